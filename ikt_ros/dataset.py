@@ -1,0 +1,334 @@
+"""The feature dataset store: per robot and context, one feature vector per (object, trial).
+
+On disk a dataset is a folder with two files, written without pickle:
+
+``index.json``
+    ``{"format": "ikt_ros.dataset", "version": 1, "robots": {name: {"feature_config": {...},
+    "feature_config_hash": "..."}}, "blocks": [{"robot", "context", "key", "rows", "dim"}],
+    "arrays_sha256": "..."}``
+``arrays.npz``
+    for each block ``key``: ``<key>.X`` ``(rows, dim)`` float64 features, ``<key>.objects``
+    ``(rows,)`` unicode object names, ``<key>.trials`` ``(rows,)`` int64 trial indices.
+    Loaded with ``allow_pickle=False``.
+
+Rows of a block are kept sorted by (object, trial); (object, trial) pairs are unique per block.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import os
+import tempfile
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from ikt_ros.config import FeatureConfig
+from ikt_ros.errors import DatasetError
+from ikt_ros.records import Context, F64Array
+
+DATASET_FORMAT = "ikt_ros.dataset"
+DATASET_VERSION = 1
+INDEX_FILE = "index.json"
+ARRAYS_FILE = "arrays.npz"
+
+
+@dataclass(frozen=True)
+class Block:
+    """All trials of one robot in one context.
+
+    ``X``: ``(rows, dim)`` float64; ``objects``: ``(rows,)`` str; ``trials``: ``(rows,)`` int64.
+    """
+
+    X: F64Array
+    objects: npt.NDArray[np.str_]
+    trials: npt.NDArray[np.int64]
+
+    @property
+    def dim(self) -> int:
+        """Feature vector length."""
+        return int(self.X.shape[1])
+
+    def object_names(self) -> list[str]:
+        """Distinct object names in sorted order."""
+        return sorted({str(o) for o in self.objects})
+
+    def rows_of(self, objects: Sequence[str]) -> npt.NDArray[np.intp]:
+        """Row indices of the given objects, grouped in the order given (trials ascending)."""
+        wanted = {name: i for i, name in enumerate(objects)}
+        rows = [r for r, o in enumerate(self.objects) if str(o) in wanted]
+        rows.sort(key=lambda r: (wanted[str(self.objects[r])], int(self.trials[r])))
+        return np.asarray(rows, dtype=np.intp)
+
+    def trials_per_object(self) -> dict[str, int]:
+        """Number of trials of each object."""
+        names, counts = np.unique(self.objects, return_counts=True)
+        return {str(n): int(c) for n, c in zip(names, counts, strict=True)}
+
+
+class FeatureDataset:
+    """Feature vectors of one or more robots, keyed by ``(robot, context)``.
+
+    Each robot carries the :class:`FeatureConfig` that produced its features.
+    """
+
+    def __init__(self) -> None:
+        self._configs: dict[str, FeatureConfig] = {}
+        self._blocks: dict[tuple[str, Context], Block] = {}
+
+    # -- building -------------------------------------------------------------------------
+    def add_robot(self, robot: str, config: FeatureConfig) -> None:
+        """Declare a robot and its feature configuration (again with the same one is a no-op)."""
+        known = self._configs.get(robot)
+        if known is not None and known.config_hash() != config.config_hash():
+            raise DatasetError(
+                f"robot {robot!r} is already in the dataset with another feature configuration"
+            )
+        self._configs[robot] = config
+
+    def add(
+        self,
+        robot: str,
+        context: Context,
+        X: npt.ArrayLike,
+        objects: Sequence[str],
+        trials: Sequence[int] | npt.NDArray[np.integer],
+    ) -> None:
+        """Add rows to the block of ``(robot, context)``; rows of an existing block are merged.
+
+        Raises :class:`DatasetError` for unknown robots, shape mismatches, non-finite values or
+        a duplicate (object, trial) pair.
+        """
+        if robot not in self._configs:
+            raise DatasetError(f"robot {robot!r}: call add_robot() with its feature config first")
+        x = np.asarray(X, dtype=np.float64)
+        obj = np.asarray([str(o) for o in objects], dtype=np.str_)
+        tri = np.asarray(trials, dtype=np.int64)
+        where = f"{robot}/{context.key}"
+        if x.ndim != 2 or x.shape[0] != obj.shape[0] or obj.shape != tri.shape:
+            raise DatasetError(
+                f"{where}: expected X (rows, dim) with one object and trial per row, got "
+                f"X {x.shape}, objects {obj.shape}, trials {tri.shape}"
+            )
+        if not np.all(np.isfinite(x)):
+            raise DatasetError(f"{where}: features contain NaN or Inf")
+        expected = self._configs[robot].dims().get(context.modality)
+        if expected is not None and x.shape[1] != expected:
+            raise DatasetError(
+                f"{where}: {x.shape[1]} features per row, the feature config gives {expected}"
+            )
+        old = self._blocks.get((robot, context))
+        if old is not None:
+            if old.dim != x.shape[1]:
+                raise DatasetError(f"{where}: {x.shape[1]} features per row, block has {old.dim}")
+            x = np.concatenate([old.X, x])
+            obj = np.concatenate([old.objects, obj])
+            tri = np.concatenate([old.trials, tri])
+        self._blocks[(robot, context)] = _sorted_block(x, obj, tri, where)
+
+    # -- reading --------------------------------------------------------------------------
+    @property
+    def robots(self) -> list[str]:
+        """Robot names, sorted."""
+        return sorted(self._configs)
+
+    def feature_config(self, robot: str) -> FeatureConfig:
+        """The feature configuration of ``robot``."""
+        try:
+            return self._configs[robot]
+        except KeyError:
+            raise DatasetError(
+                f"robot {robot!r} is not in the dataset (robots: {', '.join(self.robots)})"
+            ) from None
+
+    def contexts(self, robot: str) -> list[Context]:
+        """Contexts recorded for ``robot``, sorted in the paper's behavior/modality order."""
+        from ikt_ros.records import BEHAVIORS, MODALITIES
+
+        def order(c: Context) -> tuple[int, int, str]:
+            b = BEHAVIORS.index(c.behavior) if c.behavior in BEHAVIORS else len(BEHAVIORS)
+            m = MODALITIES.index(c.modality) if c.modality in MODALITIES else len(MODALITIES)
+            return (b, m, c.key)
+
+        return sorted((c for r, c in self._blocks if r == robot), key=order)
+
+    def block(self, robot: str, context: Context) -> Block:
+        """The block of ``(robot, context)``; :class:`DatasetError` when absent."""
+        try:
+            return self._blocks[(robot, context)]
+        except KeyError:
+            have = ", ".join(c.key for c in self.contexts(robot)) or "none"
+            raise DatasetError(
+                f"no {context.key} features for robot {robot!r} (contexts: {have})"
+            ) from None
+
+    def objects(self, robot: str) -> list[str]:
+        """Objects seen by ``robot`` in every one of its contexts, sorted."""
+        blocks = [self._blocks[(robot, c)] for c in self.contexts(robot)]
+        if not blocks:
+            return []
+        common = set(blocks[0].object_names())
+        for b in blocks[1:]:
+            common &= set(b.object_names())
+        return sorted(common)
+
+    def single_robot(self) -> str:
+        """The dataset's only robot; :class:`DatasetError` when there are several or none."""
+        if len(self._configs) != 1:
+            raise DatasetError(
+                f"expected a dataset of one robot, found {len(self._configs)} "
+                f"({', '.join(self.robots) or 'none'}); name the robot"
+            )
+        return self.robots[0]
+
+    def summary(self) -> dict[str, Any]:
+        """The ``ikt info --json`` document (see README)."""
+        contexts: dict[str, dict[str, Any]] = {}
+        per_robot: dict[str, Any] = {}
+        for robot in self.robots:
+            robot_contexts = {}
+            for c in self.contexts(robot):
+                b = self._blocks[(robot, c)]
+                tpo = b.trials_per_object()
+                entry = {
+                    "dim": b.dim,
+                    "objects": len(tpo),
+                    "trials": int(b.X.shape[0]),
+                    "trials_per_object": {
+                        "min": min(tpo.values()),
+                        "max": max(tpo.values()),
+                    },
+                }
+                robot_contexts[c.key] = entry
+                contexts.setdefault(c.key, entry)
+            per_robot[robot] = {
+                "feature_config_hash": self._configs[robot].config_hash(),
+                "objects": len(self.objects(robot)),
+                "contexts": robot_contexts,
+            }
+        return {"robots": self.robots, "contexts": contexts, "per_robot": per_robot}
+
+    # -- files ----------------------------------------------------------------------------
+    def save(self, path: str | os.PathLike[str]) -> Path:
+        """Write the dataset folder atomically (index last, so a crash leaves no valid index)."""
+        folder = Path(path)
+        folder.mkdir(parents=True, exist_ok=True)
+        arrays: dict[str, npt.NDArray[Any]] = {}
+        blocks_meta = []
+        for i, ((robot, context), b) in enumerate(sorted(self._blocks.items())):
+            key = f"b{i:03d}"
+            arrays[f"{key}.X"] = b.X
+            arrays[f"{key}.objects"] = b.objects
+            arrays[f"{key}.trials"] = b.trials
+            blocks_meta.append(
+                {"robot": robot, "context": context.key, "key": key, "rows": int(b.X.shape[0]),
+                 "dim": b.dim}
+            )
+        buffer = io.BytesIO()
+        np.savez_compressed(buffer, **arrays)  # type: ignore[arg-type]
+        payload = buffer.getvalue()
+        index = {
+            "format": DATASET_FORMAT,
+            "version": DATASET_VERSION,
+            "robots": {
+                r: {"feature_config": c.to_dict(), "feature_config_hash": c.config_hash()}
+                for r, c in sorted(self._configs.items())
+            },
+            "blocks": blocks_meta,
+            "arrays_sha256": hashlib.sha256(payload).hexdigest(),
+        }
+        _atomic_write(folder / ARRAYS_FILE, payload)
+        _atomic_write(folder / INDEX_FILE, (json.dumps(index, indent=1) + "\n").encode())
+        return folder
+
+    @classmethod
+    def load(cls, path: str | os.PathLike[str]) -> FeatureDataset:
+        """Read a dataset folder, verifying format, version and checksum."""
+        folder = Path(path)
+        index_path = folder / INDEX_FILE
+        if not index_path.is_file():
+            raise DatasetError(
+                f"{folder}: not a feature dataset (no {INDEX_FILE}); create one with "
+                "'ikt import-upstream' or 'ikt extract'"
+            )
+        try:
+            index = json.loads(index_path.read_text(encoding="utf-8"))
+        except (OSError, ValueError) as err:
+            raise DatasetError(f"{index_path}: unreadable index ({err})") from err
+        if not isinstance(index, dict) or index.get("format") != DATASET_FORMAT:
+            raise DatasetError(f"{index_path}: not an {DATASET_FORMAT} index")
+        if index.get("version") != DATASET_VERSION:
+            raise DatasetError(
+                f"{index_path}: dataset format version {index.get('version')!r}, this ikt_ros "
+                f"reads version {DATASET_VERSION}"
+            )
+        arrays_path = folder / ARRAYS_FILE
+        try:
+            payload = arrays_path.read_bytes()
+        except OSError as err:
+            raise DatasetError(f"{arrays_path}: cannot read ({err.strerror})") from err
+        if hashlib.sha256(payload).hexdigest() != index.get("arrays_sha256"):
+            raise DatasetError(f"{arrays_path}: checksum mismatch (file changed or truncated)")
+        dataset = cls()
+        try:
+            for robot, meta in index["robots"].items():
+                where = f"{index_path} robot {robot!r}"
+                dataset.add_robot(robot, FeatureConfig.from_dict(meta["feature_config"], where))
+            with np.load(io.BytesIO(payload), allow_pickle=False) as npz:
+                for meta in index["blocks"]:
+                    key = meta["key"]
+                    dataset.add(
+                        meta["robot"],
+                        Context.parse(meta["context"]),
+                        npz[f"{key}.X"],
+                        [str(o) for o in npz[f"{key}.objects"]],
+                        npz[f"{key}.trials"],
+                    )
+        except (KeyError, TypeError, ValueError) as err:
+            raise DatasetError(f"{folder}: inconsistent dataset ({err!r})") from err
+        return dataset
+
+
+def _sorted_block(
+    x: F64Array, obj: npt.NDArray[np.str_], tri: npt.NDArray[np.int64], where: str
+) -> Block:
+    order = np.lexsort((tri, obj))
+    x, obj, tri = x[order], obj[order], tri[order]
+    if len(obj) > 1:
+        same = (obj[1:] == obj[:-1]) & (tri[1:] == tri[:-1])
+        if np.any(same):
+            i = int(np.argmax(same))
+            raise DatasetError(f"{where}: duplicate trial {int(tri[i])} of object {obj[i]!r}")
+    x.setflags(write=False)
+    obj.setflags(write=False)
+    tri.setflags(write=False)
+    return Block(X=x, objects=obj, trials=tri)
+
+
+def _atomic_write(path: Path, payload: bytes) -> None:
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
+    try:
+        with os.fdopen(fd, "wb") as handle:
+            handle.write(payload)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def merge(datasets: Iterable[FeatureDataset]) -> FeatureDataset:
+    """One dataset holding every robot and block of ``datasets`` (robots must not clash)."""
+    out = FeatureDataset()
+    for ds in datasets:
+        for robot in ds.robots:
+            out.add_robot(robot, ds.feature_config(robot))
+            for c in ds.contexts(robot):
+                b = ds.block(robot, c)
+                out.add(robot, c, b.X, list(b.objects), b.trials)
+    return out

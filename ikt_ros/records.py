@@ -1,0 +1,197 @@
+"""Frozen, typed records passed between the pipeline stages.
+
+Units are in the names: ``t_ns`` is a time stamp in integer nanoseconds of the sensor clock
+(the message header stamp), ``rate_hz`` a rate in hertz. Arrays are numpy arrays; their shapes
+are stated per field. Records never hold ROS messages: converting messages to records is the job
+of :mod:`ikt_ros.io.convert`.
+"""
+
+from __future__ import annotations
+
+import enum
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+import numpy as np
+import numpy.typing as npt
+
+from ikt_ros.errors import ConfigError
+
+FloatArray = npt.NDArray[np.floating]
+F32Array = npt.NDArray[np.float32]
+F64Array = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.integer]
+
+BEHAVIORS: tuple[str, ...] = ("grasp", "pick", "hold", "shake", "lower", "drop", "push")
+"""The seven interactive behaviors, in the paper's order (``look`` is visual and unused)."""
+
+MODALITIES: tuple[str, ...] = ("audio", "effort", "force")
+"""The three non-visual modalities, in the paper's order."""
+
+
+@dataclass(frozen=True, order=True)
+class Context:
+    """One behavior performed while sensing one modality, e.g. ``shake-audio``."""
+
+    behavior: str
+    modality: str
+
+    @property
+    def key(self) -> str:
+        """The ``<behavior>-<modality>`` name used in files, JSON and on the command line."""
+        return f"{self.behavior}-{self.modality}"
+
+    @classmethod
+    def parse(cls, text: str) -> Context:
+        """Parse ``<behavior>-<modality>``; raises :class:`ConfigError` on anything else."""
+        behavior, sep, modality = text.strip().rpartition("-")
+        if not sep or not behavior or not modality:
+            raise ConfigError(
+                f"context {text!r}: expected '<behavior>-<modality>', e.g. 'shake-audio'"
+            )
+        return cls(behavior, modality)
+
+    def __str__(self) -> str:
+        return self.key
+
+
+def all_contexts() -> tuple[Context, ...]:
+    """The 21 contexts (7 behaviors x 3 modalities) in behavior-major order."""
+    return tuple(Context(b, m) for b in BEHAVIORS for m in MODALITIES)
+
+
+class EventPhase(enum.IntEnum):
+    """Phase of a behavior event; values match ``ikt_ros_msgs/BehaviorEvent``."""
+
+    START = 0
+    END = 1
+    ABORT = 2
+
+
+@dataclass(frozen=True)
+class BehaviorEventRecord:
+    """A robot starts, ends or aborts one behavior on one object.
+
+    ``object_label`` may be empty for an unlabeled run; ``trial`` is the trial index (>= 0).
+    """
+
+    t_ns: int
+    robot: str
+    behavior: str
+    object_label: str
+    trial: int
+    phase: EventPhase
+
+
+@dataclass(frozen=True)
+class JointSample:
+    """One joint state message, reordered to the robot profile's joint order.
+
+    ``effort``, ``position``, ``velocity``: shape ``(J,)`` float64, NaN where the message did not
+    provide a value for that joint (see :mod:`ikt_ros.io.convert` for the rules).
+    """
+
+    t_ns: int
+    position: F64Array
+    velocity: F64Array
+    effort: F64Array
+
+
+@dataclass(frozen=True)
+class WrenchSample:
+    """One end-effector wrench: ``force`` (N) and ``torque`` (N m), each shape ``(3,)`` float64."""
+
+    t_ns: int
+    force: F64Array
+    torque: F64Array
+
+
+@dataclass(frozen=True)
+class AudioFrames:
+    """Decoded PCM audio: ``samples`` shape ``(n, channels)`` float32 in [-1, 1].
+
+    ``t_ns`` is the stamp of the first sample.
+    """
+
+    t_ns: int
+    samples: F32Array
+    rate_hz: int
+
+
+@dataclass(frozen=True)
+class AudioFormat:
+    """What an ``audio_common_msgs/AudioInfo`` message says about the audio stream."""
+
+    channels: int
+    rate_hz: int
+    sample_format: str
+    coding_format: str
+    bitrate: int = 0
+
+
+@dataclass(frozen=True)
+class Trial:
+    """The raw streams of one behavior trial, cut between its START and END stamps.
+
+    ``effort``: ``(T, J)`` float64 joint efforts at stamps ``effort_t_ns`` ``(T,)``;
+    ``force``: ``(F, 3)`` float64 at ``force_t_ns`` ``(F,)``;
+    ``audio``: ``(S,)`` float32 mono samples at ``audio_rate_hz`` starting at ``audio_t_ns``.
+    A modality that was not recorded has zero rows; ``missing`` names such modalities.
+    """
+
+    robot: str
+    behavior: str
+    object_label: str
+    trial: int
+    start_ns: int
+    end_ns: int
+    effort_t_ns: npt.NDArray[np.int64]
+    effort: F64Array
+    force_t_ns: npt.NDArray[np.int64]
+    force: F64Array
+    audio: F32Array
+    audio_rate_hz: int
+    audio_t_ns: int
+    missing: tuple[str, ...] = ()
+
+    @property
+    def duration_s(self) -> float:
+        """Length of the trial in seconds (END stamp minus START stamp)."""
+        return (self.end_ns - self.start_ns) / 1e9
+
+
+@dataclass(frozen=True)
+class TrialFeatures:
+    """The feature vectors of one trial, one per modality (``features[modality]`` shape ``(D,)``)."""
+
+    robot: str
+    behavior: str
+    object_label: str
+    trial: int
+    start_ns: int
+    end_ns: int
+    features: Mapping[str, F64Array] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class PropertyEstimate:
+    """The recognised class of one property with its probability and the full distribution."""
+
+    label: str
+    probability: float
+    classes: tuple[str, ...]
+    probabilities: tuple[float, ...]
+    low_confidence: bool = False
+
+
+@dataclass(frozen=True)
+class Prediction:
+    """Property estimates for one trial (keys: ``weight``, ``content``, ``object``)."""
+
+    robot: str
+    behavior: str
+    trial: int
+    object_label: str
+    stamp_ns: int
+    contexts: tuple[str, ...]
+    properties: Mapping[str, PropertyEstimate]
