@@ -332,3 +332,61 @@ def merge(datasets: Iterable[FeatureDataset]) -> FeatureDataset:
                 b = ds.block(robot, c)
                 out.add(robot, c, b.X, list(b.objects), b.trials)
     return out
+
+
+@dataclass(frozen=True)
+class LabeledRows:
+    """Rows of one context for a list of objects: ``X`` ``(n, D)``, ``y`` labels, ``groups`` names.
+
+    Rows are grouped by object in the order the objects were given, trials ascending.
+    """
+
+    X: F64Array
+    y: npt.NDArray[np.str_]
+    groups: npt.NDArray[np.str_]
+    trials: npt.NDArray[np.int64]
+
+
+def labeled_rows(
+    dataset: FeatureDataset,
+    robot: str,
+    context: Context,
+    objects: Sequence[str],
+    task: str,
+    *,
+    max_trials: int | None = None,
+    trial_subset: Sequence[int] | None = None,
+) -> LabeledRows:
+    """Select the rows of ``objects`` in one context and label them for ``task``.
+
+    ``trial_subset`` keeps only those trial indices; ``max_trials`` keeps the first trials of
+    each object. Raises :class:`DatasetError` when an object has no rows.
+    """
+    from ikt_ros.catalogue import task_labels
+
+    block = dataset.block(robot, context)
+    rows = block.rows_of(objects)
+    if trial_subset is not None:
+        keep = np.isin(block.trials[rows], np.asarray(list(trial_subset)))
+        rows = rows[keep]
+    names = block.objects[rows]
+    if max_trials is not None:
+        first: dict[str, int] = {}
+        keep_list = []
+        for i, n in enumerate(names):
+            first[str(n)] = first.get(str(n), 0) + 1
+            keep_list.append(first[str(n)] <= max_trials)
+        rows = rows[np.asarray(keep_list, dtype=bool)]
+        names = block.objects[rows]
+    missing = sorted(set(objects) - {str(n) for n in names})
+    if missing:
+        raise DatasetError(
+            f"{robot}/{context.key}: no trials for {len(missing)} object(s): "
+            f"{', '.join(missing[:5])}{' ...' if len(missing) > 5 else ''}"
+        )
+    return LabeledRows(
+        X=block.X[rows],
+        y=np.asarray(task_labels([str(n) for n in names], task), dtype=np.str_),
+        groups=names,
+        trials=block.trials[rows],
+    )

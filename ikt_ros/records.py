@@ -130,6 +130,24 @@ class AudioFormat:
 
 
 @dataclass(frozen=True)
+class StreamGap:
+    """A stretch ``[start_ns, end_ns)`` inside a trial without samples of one modality.
+
+    Reported by :mod:`ikt_ros.segmentation` when consecutive samples (or the trial's START / END
+    and the first / last sample) are further apart than its gap threshold.
+    """
+
+    modality: str
+    start_ns: int
+    end_ns: int
+
+    @property
+    def duration_s(self) -> float:
+        """Length of the gap in seconds."""
+        return (self.end_ns - self.start_ns) / 1e9
+
+
+@dataclass(frozen=True)
 class Trial:
     """The raw streams of one behavior trial, cut between its START and END stamps.
 
@@ -137,6 +155,7 @@ class Trial:
     ``force``: ``(F, 3)`` float64 at ``force_t_ns`` ``(F,)``;
     ``audio``: ``(S,)`` float32 mono samples at ``audio_rate_hz`` starting at ``audio_t_ns``.
     A modality that was not recorded has zero rows; ``missing`` names such modalities.
+    ``gaps`` lists stretches without samples longer than the segmenter's gap threshold.
     """
 
     robot: str
@@ -153,6 +172,7 @@ class Trial:
     audio_rate_hz: int
     audio_t_ns: int
     missing: tuple[str, ...] = ()
+    gaps: tuple[StreamGap, ...] = ()
 
     @property
     def duration_s(self) -> float:

@@ -1,0 +1,1 @@
+"""Sub-commands of the ``ikt`` command line, one module each."""

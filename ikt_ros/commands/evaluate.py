@@ -1,0 +1,154 @@
+"""``ikt evaluate``: the paper's protocols on feature datasets, with JSON report and plot."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+from ikt_ros.errors import ConfigError
+
+
+def _int_list(text: str) -> list[int]:
+    try:
+        values = [int(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated integers, got {text!r}") from None
+    if not values:
+        raise argparse.ArgumentTypeError("expected at least one integer")
+    return values
+
+
+def _str_list(text: str) -> list[str]:
+    return [v.strip() for v in text.split(",") if v.strip()]
+
+
+def add_parser(sub: Any) -> argparse.ArgumentParser:
+    """Register the sub-command."""
+    p: argparse.ArgumentParser = sub.add_parser(
+        "evaluate",
+        help="run the property or identity protocol and write a JSON report (+ plot)",
+        description="Evaluate target-only recognition and transfer (KEMA, EDN) with the "
+        "paper's protocols. See README, 'Evaluation report'.",
+    )
+    p.add_argument("--target", required=True, metavar="DATASET", help="target robot's dataset")
+    p.add_argument("--target-robot", default=None, help="robot in the target dataset")
+    p.add_argument("--source", default=None, metavar="DATASET", help="source robot's dataset")
+    p.add_argument("--source-robot", default=None, help="robot in the source dataset")
+    p.add_argument("--task", required=True, choices=("weight", "content", "object"))
+    p.add_argument("--protocol", default="property", choices=("property", "identity"))
+    p.add_argument("--methods", type=_str_list, default=["baseline"],
+                   help="comma-separated: baseline,kema,edn (default baseline)")
+    p.add_argument("--classifier", default="default", choices=("default", "upstream"))
+    p.add_argument("--correspondence", type=_str_list, default=["object"],
+                   help="object and/or property (comma-separated; transfer methods)")
+    p.add_argument("--source-context", default=None, metavar="B-M")
+    p.add_argument("--target-context", default=None, metavar="B-M")
+    p.add_argument("--source-sees-test-objects", action="store_true",
+                   help="let the source robot's data of the target's test objects be used "
+                   "(the original paper's setting; reported separately)")
+    p.add_argument("--counts", type=_int_list, default=None,
+                   help="object counts (property) or trial counts (identity); default: paper's")
+    p.add_argument("--folds", default=None, metavar="FOLDS.json", help="object folds to use")
+    p.add_argument("--repeats", type=int, default=10, help="number of seeded folds/repetitions")
+    p.add_argument("--augment", type=int, default=0,
+                   help="Gaussian trials added per training object (paper: 5; default 0)")
+    p.add_argument("--edn-epochs", type=int, default=1000)
+    p.add_argument("--device", default="cpu", help="torch device for EDN: cpu, cuda or auto")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--jobs", type=int, default=None, help="parallel workers (default: all cores)")
+    p.add_argument("--backend", default="loky",
+                   help="joblib backend: loky, threading, sequential, dask, ray, ...")
+    p.add_argument("--json", required=True, metavar="OUT.json", help="report to write")
+    p.add_argument("--plot", default=None, metavar="OUT.png", help="figure to write")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    return p
+
+
+def run(args: argparse.Namespace) -> int:
+    """Load data, build folds, run the protocol, write JSON (+ plot), print a summary table."""
+    from ikt_ros.dataset import FeatureDataset
+    from ikt_ros.evaluation.folds import load_folds, make_folds
+    from ikt_ros.evaluation.identity import IDENTITY_COUNTS, run_identity_protocol
+    from ikt_ros.evaluation.plots import plot_report
+    from ikt_ros.evaluation.property import PROPERTY_COUNTS, run_property_protocol
+    from ikt_ros.evaluation.runner import default_jobs
+    from ikt_ros.evaluation.setup import EvalSetup, resolve_pairs
+
+    if args.repeats < 1:
+        raise ConfigError("--repeats must be >= 1")
+    target = FeatureDataset.load(args.target)
+    target_robot = args.target_robot or target.single_robot()
+    source = FeatureDataset.load(args.source) if args.source else None
+    source_robot = None
+    if source is not None:
+        source_robot = args.source_robot or source.single_robot()
+    pairs = resolve_pairs(target, target_robot, source, source_robot,
+                          args.source_context, args.target_context)
+    jobs = args.jobs or default_jobs()
+    reports = []
+    methods = tuple(args.methods)
+    correspondences = args.correspondence if any(m != "baseline" for m in methods) else ["object"]
+    for correspondence in correspondences:
+        setup = EvalSetup(
+            target=target, target_robot=target_robot, task=args.task, pairs=pairs,
+            classifier=args.classifier, augment=args.augment, seed=args.seed,
+            source=source, source_robot=source_robot, correspondence=correspondence,
+            source_sees_test_objects=args.source_sees_test_objects,
+            edn_epochs=args.edn_epochs, device=args.device,
+        )
+        if args.protocol == "property":
+            if args.task == "object":
+                raise ConfigError("the property protocol needs --task weight or content")
+            objects = target.objects(target_robot)
+            folds = (load_folds(args.folds, objects) if args.folds
+                     else make_folds(objects, args.task, n_folds=args.repeats, seed=args.seed))
+            counts = args.counts or list(PROPERTY_COUNTS[args.task])
+            report = run_property_protocol(setup, methods, folds, counts, jobs=jobs,
+                                           backend=args.backend, progress=not args.quiet)
+        else:
+            counts = args.counts or list(IDENTITY_COUNTS)
+            report = run_identity_protocol(setup, methods, counts, repeats=args.repeats,
+                                           jobs=jobs, backend=args.backend,
+                                           progress=not args.quiet)
+        reports.append(report)
+    document = reports[0] if len(reports) == 1 else {
+        "task": args.task, "protocol": args.protocol,
+        "by_correspondence": {r["correspondence"]: r for r in reports},
+    }
+    out = Path(args.json)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(document, indent=1) + "\n", encoding="utf-8")
+    for report in reports:
+        print_table(report)
+        if args.plot:
+            plot_path = Path(args.plot)
+            if len(reports) > 1:
+                plot_path = plot_path.with_name(
+                    f"{plot_path.stem}-{report['correspondence']}{plot_path.suffix}")
+            plot_report(report, plot_path)
+            print(f"plot: {plot_path}")
+    print(f"report: {out}")
+    return 0
+
+
+def print_table(report: dict[str, Any]) -> None:
+    """Mean accuracy per count and method, A_all and mDA, as a plain-text table."""
+    methods = list(report["methods"])
+    unit = "trials" if report["protocol"] == "identity" else "objects"
+    head = f"{unit:>8} " + " ".join(f"{m:>16}" for m in methods)
+    print(f"{report['task']} ({report['protocol']}, {report['classifier']} classifier, "
+          f"{report['correspondence']} correspondence) {', '.join(report['pairs'][:3])}"
+          f"{' ...' if len(report['pairs']) > 3 else ''}")
+    print(head)
+    for c in report["counts"]:
+        cells = []
+        for m in methods:
+            e = report["methods"][m][str(c)]
+            cells.append(f"{e['mean']:7.1f} +- {e['std']:5.1f}")
+        print(f"{c:>8} " + " ".join(f"{x:>16}" for x in cells))
+    a = report["a_all"]
+    print(f"A_all {a['mean']:.1f} +- {a['std']:.1f}; mDA "
+          + ", ".join(f"{m} {v:.1f}" for m, v in report["mDA"].items())
+          + f"; {report['elapsed_s']:.0f} s")

@@ -1,0 +1,78 @@
+"""What one evaluation compares: target (and source) data, task, context pairs, options."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from ikt_ros.dataset import FeatureDataset
+from ikt_ros.errors import EvaluationError
+from ikt_ros.records import Context
+
+METHODS: tuple[str, ...] = ("baseline", "kema", "edn")
+CORRESPONDENCES: tuple[str, ...] = ("object", "property")
+
+
+@dataclass(frozen=True)
+class EvalSetup:
+    """Everything a protocol unit needs besides the fold and the object/trial count.
+
+    ``pairs`` lists ``(source context, target context)``; the baseline only uses the target
+    side. ``augment`` is the number of Gaussian trials added per training object (0 = off).
+    """
+
+    target: FeatureDataset
+    target_robot: str
+    task: str
+    pairs: tuple[tuple[Context, Context], ...]
+    classifier: str = "default"
+    augment: int = 0
+    seed: int = 0
+    source: FeatureDataset | None = None
+    source_robot: str | None = None
+    correspondence: str = "object"
+    source_sees_test_objects: bool = False
+    edn_epochs: int = 1000
+    device: str = "cpu"
+
+    def check(self, methods: tuple[str, ...]) -> None:
+        """Raise :class:`EvaluationError` when the methods need data the setup lacks."""
+        unknown = [m for m in methods if m not in METHODS]
+        if unknown:
+            raise EvaluationError(
+                f"unknown method(s) {', '.join(unknown)}; expected {', '.join(METHODS)}"
+            )
+        if any(m != "baseline" for m in methods) and self.source is None:
+            raise EvaluationError("transfer methods need --source DATASET")
+        if self.correspondence not in CORRESPONDENCES:
+            raise EvaluationError(
+                f"correspondence {self.correspondence!r}: expected one of "
+                f"{', '.join(CORRESPONDENCES)}"
+            )
+
+
+def resolve_pairs(
+    target: FeatureDataset,
+    target_robot: str,
+    source: FeatureDataset | None,
+    source_robot: str | None,
+    source_context: str | None,
+    target_context: str | None,
+) -> tuple[tuple[Context, Context], ...]:
+    """The context pairs to evaluate: the one given, or every context both robots share."""
+    target_contexts = target.contexts(target_robot)
+    if (source_context is None) != (target_context is None):
+        raise EvaluationError("give both --source-context and --target-context, or neither")
+    if source_context is not None and target_context is not None:
+        s, t = Context.parse(source_context), Context.parse(target_context)
+        if t not in target_contexts:
+            raise EvaluationError(f"target has no {t.key} features")
+        if source is not None and source_robot is not None:
+            if s not in source.contexts(source_robot):
+                raise EvaluationError(f"source has no {s.key} features")
+        return ((s, t),)
+    if source is None or source_robot is None:
+        return tuple((c, c) for c in target_contexts)
+    shared = [c for c in target_contexts if c in set(source.contexts(source_robot))]
+    if not shared:
+        raise EvaluationError("source and target share no context; name a pair")
+    return tuple((c, c) for c in shared)

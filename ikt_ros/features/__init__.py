@@ -1,0 +1,1 @@
+"""Pure feature functions: audio (log-mel histogram) and haptic (temporal binning)."""

@@ -1,0 +1,211 @@
+"""Write rosbag2 bags (MCAP or sqlite3, CDR, message definitions embedded).
+
+::
+
+    with BagWriter(tmp / "bag", storage="mcap") as bag:       # or storage="sqlite3"
+        bag.add_topic("/joint_states", "sensor_msgs/msg/JointState", qos="sensor_data")
+        bag.write("/joint_states", t_ns, msg)                 # msg: a typestore message object
+    write_bag(path, [(topic, msgtype, t_ns, msg), ...], storage="mcap")
+
+- ``msg`` objects come from :func:`ikt_ros.io.schemas.msg_class` (or the constructors of
+  :mod:`ikt_ros.io.convert`); ``t_ns`` is the log time (int ns). Messages may be written in any
+  order: readers return them in log-time order.
+- ``qos`` is a :data:`QOS_PRESETS` key (``default``, ``sensor_data``, ``latched``) or a sequence
+  of rosbags ``Qos`` profiles, recorded as the topic's offered QoS (``ros2 bag play`` uses it).
+- On an exception inside the ``with`` block the partial bag directory is removed.
+- Errors: :class:`BagError` (path exists, unknown type or topic, I/O), :class:`MessageError` (a
+  message of the wrong type, or one that does not serialise, naming the topic).
+
+Also available from :mod:`ikt_ros.io.bags`.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+from collections import Counter
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+from types import TracebackType
+from typing import TYPE_CHECKING, Any, Literal
+
+from rosbags.interfaces import (
+    Connection,
+    Qos,
+    QosDurability,
+    QosHistory,
+    QosLiveliness,
+    QosReliability,
+    QosTime,
+)
+from rosbags.rosbag2 import StoragePlugin, Writer
+
+from ikt_ros.errors import BagError, MessageError
+from ikt_ros.io import schemas
+
+if TYPE_CHECKING:
+    from rosbags.typesys.store import Typestore
+
+PathLike = str | os.PathLike[str]
+
+
+def _reason(err: BaseException) -> str:
+    return str(err).strip().rstrip(".") or type(err).__name__
+
+
+_MAX_TIME = QosTime(9223372036, 854775807)  # "infinite", as rosbag2 records it
+QOS_PRESETS: dict[str, Qos] = {
+    "default": Qos(QosHistory.KEEP_LAST, 10, QosReliability.RELIABLE, QosDurability.VOLATILE,
+                   _MAX_TIME, _MAX_TIME, QosLiveliness.AUTOMATIC, _MAX_TIME, False),
+    "sensor_data": Qos(QosHistory.KEEP_LAST, 5, QosReliability.BEST_EFFORT,
+                       QosDurability.VOLATILE, _MAX_TIME, _MAX_TIME, QosLiveliness.AUTOMATIC,
+                       _MAX_TIME, False),
+    "latched": Qos(QosHistory.KEEP_LAST, 1, QosReliability.RELIABLE,
+                   QosDurability.TRANSIENT_LOCAL, _MAX_TIME, _MAX_TIME, QosLiveliness.AUTOMATIC,
+                   _MAX_TIME, False),
+}
+"""Offered QoS written with a topic: ROS 2 defaults, ``rclpy.qos.qos_profile_sensor_data``,
+and a latched (transient-local, depth 1) profile for ``AudioInfo``-like topics."""
+
+Storage = Literal["mcap", "sqlite3"]
+
+
+class BagWriter:
+    """Write a rosbag2 bag (CDR, definitions embedded) from typestore message objects.
+
+    ``path`` is the bag directory to create (must not exist); ``storage`` is ``"mcap"`` or
+    ``"sqlite3"``; ``typestore`` defaults to :func:`ikt_ros.io.schemas.typestore`.
+    """
+
+    def __init__(
+        self, path: PathLike, storage: Storage = "mcap", *, typestore: Typestore | None = None
+    ) -> None:
+        plugins = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
+        if storage not in plugins:
+            raise BagError(f"{path}: storage {storage!r} is not 'mcap' or 'sqlite3'")
+        self.path = Path(path)
+        self.storage = storage
+        self.typestore = typestore or schemas.typestore()
+        self._plugin = plugins[storage]
+        self._writer: Writer | None = None
+        self._conns: dict[str, Connection] = {}
+        self.counts: Counter[str] = Counter()
+        """Messages written per topic."""
+
+    def __enter__(self) -> BagWriter:
+        self.open()
+        return self
+
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort()
+
+    def open(self) -> None:
+        """Create the bag directory; :class:`BagError` if ``path`` exists."""
+        if self.path.exists():
+            raise BagError(f"{self.path}: exists already; not overwriting")
+        try:
+            self._writer = Writer(self.path, version=Writer.VERSION_LATEST,
+                                  storage_plugin=self._plugin)
+            self._writer.open()
+        except Exception as err:  # WriterError, OSError, sqlite3.Error
+            self._writer = None
+            raise BagError(f"{self.path}: cannot create bag: {_reason(err)}") from err
+
+    def add_topic(self, topic: str, msgtype: str, qos: str | Sequence[Qos] | None = None) -> None:
+        """Declare ``topic`` of ``msgtype``; ``qos``: a :data:`QOS_PRESETS` key or Qos profiles."""
+        writer = self._open_writer()
+        if topic in self._conns:
+            raise BagError(f"{self.path}: topic {topic} added twice")
+        if msgtype not in self.typestore.fielddefs:
+            raise BagError(f"{self.path}: topic {topic}: unknown message type {msgtype!r}")
+        if qos is None or isinstance(qos, str):
+            key = qos or "default"
+            if key not in QOS_PRESETS:
+                raise BagError(f"{self.path}: topic {topic}: QoS preset {key!r} is not one of "
+                               f"{', '.join(QOS_PRESETS)}")
+            profiles: Sequence[Qos] = [QOS_PRESETS[key]]
+        else:
+            profiles = list(qos)
+        try:
+            self._conns[topic] = writer.add_connection(
+                topic, msgtype, typestore=self.typestore, offered_qos_profiles=profiles
+            )
+        except Exception as err:  # WriterError, TypesysError
+            raise BagError(f"{self.path}: topic {topic}: {_reason(err)}") from err
+
+    @property
+    def topics(self) -> dict[str, str]:
+        """Topics added so far -> their message type."""
+        return {topic: conn.msgtype for topic, conn in self._conns.items()}
+
+    def write(self, topic: str, t_ns: int, msg: Any) -> None:
+        """Serialise ``msg`` (CDR) and write it on ``topic`` at log time ``t_ns`` (int ns >= 0)."""
+        writer = self._open_writer()
+        conn = self._conns.get(topic)
+        if conn is None:
+            raise BagError(f"{self.path}: topic {topic} was not added (call add_topic first)")
+        have = getattr(msg, "__msgtype__", conn.msgtype)
+        if have != conn.msgtype:
+            raise MessageError(f"{self.path}: topic {topic} has type {conn.msgtype}, "
+                               f"got a {have} message")
+        if t_ns < 0:
+            raise BagError(f"{self.path}: topic {topic}: log time {t_ns} ns is negative")
+        try:
+            data = self.typestore.serialize_cdr(msg, conn.msgtype)
+        except Exception as err:  # SerdeError, struct.error, AttributeError, ...
+            raise MessageError(f"{self.path}: topic {topic}: cannot serialise the "
+                               f"{conn.msgtype} message: {_reason(err)}") from err
+        writer.write(conn, int(t_ns), data)
+        self.counts[topic] += 1
+
+    def close(self) -> None:
+        """Finish the bag (index, ``metadata.yaml``)."""
+        writer, self._writer = self._writer, None
+        if writer is None:
+            return
+        try:
+            writer.close()
+        except Exception as err:  # WriterError, OSError, sqlite3.Error
+            raise BagError(f"{self.path}: cannot finish bag: {_reason(err)}") from err
+
+    def abort(self) -> None:
+        """Give up: close the storage and remove the partial bag directory."""
+        writer, self._writer = self._writer, None
+        if writer is None:
+            return
+        try:
+            writer.abort()
+        finally:
+            shutil.rmtree(self.path, ignore_errors=True)
+
+    def _open_writer(self) -> Writer:
+        if self._writer is None:
+            raise BagError(f"{self.path}: the bag writer is not open")
+        return self._writer
+
+
+def write_bag(
+    path: PathLike,
+    messages: Iterable[tuple[str, str, int, Any]],
+    *,
+    storage: Storage = "mcap",
+    qos: dict[str, str] | None = None,
+    typestore: Typestore | None = None,
+) -> Path:
+    """Write ``(topic, msgtype, t_ns, msg)`` tuples to a new bag; topics added on first use.
+
+    ``qos`` maps topic -> :data:`QOS_PRESETS` key (default ``"default"``). Returns the bag path.
+    """
+    qos = qos or {}
+    with BagWriter(path, storage, typestore=typestore) as bag:
+        for topic, msgtype, t_ns, msg in messages:
+            if topic not in bag.topics:
+                bag.add_topic(topic, msgtype, qos.get(topic))
+            bag.write(topic, t_ns, msg)
+    return Path(path)

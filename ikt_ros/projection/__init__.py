@@ -1,0 +1,1 @@
+"""Projections between robots: KEMA (numpy/scipy) and EDN (torch)."""

@@ -1,0 +1,339 @@
+"""Property recognition: one classifier per context, combined by a weighted sum of probabilities.
+
+Two classifier configurations share one harness:
+
+``default``
+    Features standardised with training statistics; RBF SVM (``C=1``, ``gamma=1/D`` on unit
+    variance features); probabilities calibrated by temperature scaling of the SVM's
+    one-vs-rest scores, fitted on out-of-fold scores of a cross-validation grouped by object;
+    context weight = that same out-of-fold accuracy (never resubstitution, never test data).
+``upstream``
+    The original paper's configuration, kept to show the harness is faithful: unscaled
+    features, ``gamma = 1/n_features``, Platt-scaled probabilities, prediction =
+    ``argmax(predict_proba)``, context weight = resubstitution accuracy, and a context with
+    0 % accuracy gets weight 1 (as the original code does).
+
+Labels are strings; ``classes_`` are sorted. ``groups`` are object names (for grouped CV).
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import numpy.typing as npt
+from scipy.optimize import minimize_scalar
+from sklearn.calibration import CalibratedClassifierCV
+from sklearn.model_selection import GroupKFold, StratifiedGroupKFold, StratifiedKFold
+from sklearn.svm import SVC
+
+from ikt_ros.errors import ConfigError, ModelError
+from ikt_ros.records import F64Array
+from ikt_ros.svm import SvmState, ovr_scores
+
+CLASSIFIERS: tuple[str, ...] = ("default", "upstream")
+StrArray = npt.NDArray[np.str_]
+
+
+@dataclass
+class ScalerState:
+    """Per-feature standardisation ``(x - mean) / scale``; shapes ``(D,)``."""
+
+    mean: F64Array
+    scale: F64Array
+
+    @classmethod
+    def fit(cls, X: F64Array) -> ScalerState:
+        """Training mean and population std (std 0 -> scale 1)."""
+        mean = X.mean(axis=0)
+        scale = X.std(axis=0)
+        scale[scale < 1e-12] = 1.0
+        return cls(mean=mean, scale=scale)
+
+    @classmethod
+    def identity(cls, dim: int) -> ScalerState:
+        """No scaling (the upstream configuration)."""
+        return cls(mean=np.zeros(dim), scale=np.ones(dim))
+
+    def transform(self, X: F64Array) -> F64Array:
+        """Standardised copy of ``X`` ``(n, D)``."""
+        return (X - self.mean) / self.scale
+
+
+@dataclass
+class ContextClassifier:
+    """RBF SVM for one context; see the module docstring for the two ``kind`` values.
+
+    After :meth:`fit`: ``classes_`` (sorted labels), ``cv_accuracy_`` (out-of-fold, grouped by
+    object; ``default`` only), ``train_accuracy_`` (resubstitution), ``weight_`` (what the
+    combination uses), ``temperature_`` (``default``) or ``platt_`` (``upstream``).
+    """
+
+    kind: str = "default"
+    C: float = 1.0
+    n_splits: int = 5
+    seed: int = 0
+    classes_: tuple[str, ...] = ()
+    scaler_: ScalerState | None = None
+    svm_: SvmState | None = None
+    temperature_: float = 1.0
+    platt_: CalibratedClassifierCV | None = field(default=None, repr=False)
+    cv_accuracy_: float = float("nan")
+    train_accuracy_: float = float("nan")
+    weight_: float = 1.0
+
+    def __post_init__(self) -> None:
+        if self.kind not in CLASSIFIERS:
+            raise ConfigError(f"classifier {self.kind!r}: expected one of {', '.join(CLASSIFIERS)}")
+
+    # -- fitting ----------------------------------------------------------------------------
+    def fit(
+        self, X: npt.ArrayLike, y: Sequence[str] | StrArray, groups: Sequence[str] | StrArray
+    ) -> ContextClassifier:
+        """Fit on rows ``X`` ``(n, D)`` with labels ``y`` and object names ``groups``."""
+        x = np.asarray(X, dtype=np.float64)
+        labels = np.asarray(y, dtype=np.str_)
+        objs = np.asarray(groups, dtype=np.str_)
+        if x.ndim != 2 or len(labels) != len(x) or len(objs) != len(x) or len(x) == 0:
+            raise ModelError(
+                f"classifier fit: X {x.shape}, y {labels.shape}, groups {objs.shape} do not match"
+            )
+        self.classes_ = tuple(sorted(set(labels.tolist())))
+        y_idx = np.searchsorted(np.asarray(self.classes_), labels)
+        if self.kind == "default":
+            self._fit_default(x, y_idx, objs)
+        else:
+            self._fit_upstream(x, y_idx)
+        return self
+
+    def _fit_default(self, x: F64Array, y: npt.NDArray[np.intp], groups: StrArray) -> None:
+        n_classes = len(self.classes_)
+        oof = _grouped_oof_scores(x, y, groups, n_classes, self.C, self.n_splits, self.seed)
+        self.scaler_ = ScalerState.fit(x)
+        self.svm_ = _fit_svm(self.scaler_.transform(x), y, self.C, "scale")
+        if oof is None:
+            self.cv_accuracy_ = float("nan")
+            self.temperature_ = 1.0
+            self.weight_ = 0.0
+        else:
+            valid = np.isfinite(oof[np.arange(len(y)), y])
+            self.cv_accuracy_ = float(np.mean(np.argmax(oof, axis=1) == y))
+            self.temperature_ = _fit_temperature(oof[valid], y[valid])
+            self.weight_ = self.cv_accuracy_
+        self.train_accuracy_ = float(np.mean(self.predict_index(x) == y))
+
+    def _fit_upstream(self, x: F64Array, y: npt.NDArray[np.intp]) -> None:
+        self.scaler_ = ScalerState.identity(x.shape[1])
+        if len(self.classes_) < 2:
+            self.svm_ = None
+            self.platt_ = None
+        else:
+            svc = SVC(kernel="rbf", C=self.C, gamma="auto")
+            folds = min(5, int(np.min(np.bincount(y))))
+            if folds >= 2:
+                cv = StratifiedKFold(n_splits=folds, shuffle=True, random_state=self.seed)
+                platt = CalibratedClassifierCV(svc, method="sigmoid", cv=cv, ensemble=False)
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore")
+                    platt.fit(x, y)
+                self.platt_ = platt
+            else:
+                self.platt_ = None
+            self.svm_ = SvmState.from_svc(SVC(kernel="rbf", C=self.C, gamma="auto").fit(x, y))
+        train_acc = float(np.mean(self.predict_index(x) == y))
+        self.train_accuracy_ = train_acc
+        self.weight_ = train_acc if train_acc > 0 else 1.0
+
+    # -- prediction -------------------------------------------------------------------------
+    def _check(self, X: npt.ArrayLike) -> F64Array:
+        if self.scaler_ is None:
+            raise ModelError("classifier used before fit()")
+        x = np.asarray(X, dtype=np.float64)
+        if x.ndim != 2 or x.shape[1] != self.scaler_.mean.shape[0]:
+            raise ModelError(
+                f"classifier input: expected (n, {self.scaler_.mean.shape[0]}), got {x.shape}"
+            )
+        return x
+
+    def predict_proba(self, X: npt.ArrayLike) -> F64Array:
+        """Class probabilities ``(n, len(classes_))``; rows sum to 1."""
+        x = self._check(X)
+        n_classes = len(self.classes_)
+        if n_classes == 1:
+            return np.ones((x.shape[0], 1))
+        if self.kind == "upstream":
+            if self.platt_ is not None:
+                return np.asarray(self.platt_.predict_proba(x), dtype=np.float64)
+            return _softmax(ovr_scores(self._svm(), x))
+        scores = ovr_scores(self._svm(), self.scaler_.transform(x))  # type: ignore[union-attr]
+        return _softmax(self.temperature_ * scores)
+
+    def predict_index(self, X: npt.ArrayLike) -> npt.NDArray[np.intp]:
+        """Index into ``classes_`` of the prediction for each row."""
+        if self.kind == "upstream":
+            return np.argmax(self.predict_proba(X), axis=1)
+        x = self._check(X)
+        if len(self.classes_) == 1:
+            return np.zeros(x.shape[0], dtype=np.intp)
+        return np.argmax(ovr_scores(self._svm(), self.scaler_.transform(x)), axis=1)  # type: ignore[union-attr]
+
+    def predict(self, X: npt.ArrayLike) -> StrArray:
+        """Predicted labels ``(n,)``."""
+        return np.asarray(self.classes_, dtype=np.str_)[self.predict_index(X)]
+
+    def _svm(self) -> SvmState:
+        if self.svm_ is None:
+            raise ModelError("classifier has no SVM (fewer than two classes)")
+        return self.svm_
+
+
+def _fit_svm(x: F64Array, y: npt.NDArray[np.intp], C: float, gamma: str) -> SvmState | None:
+    if len(np.unique(y)) < 2:
+        return None
+    return SvmState.from_svc(SVC(kernel="rbf", C=C, gamma=gamma).fit(x, y))
+
+
+def _grouped_oof_scores(
+    x: F64Array,
+    y: npt.NDArray[np.intp],
+    groups: StrArray,
+    n_classes: int,
+    C: float,
+    n_splits: int,
+    seed: int,
+) -> F64Array | None:
+    """Out-of-fold one-vs-rest scores ``(n, n_classes)`` from a CV grouped by object.
+
+    Each fold standardises with its own training rows. A class absent from a fold's training
+    rows gets score ``-inf`` there. ``None`` when there are fewer than two objects.
+    """
+    n_groups = len(np.unique(groups))
+    splits = min(n_splits, n_groups)
+    if splits < 2:
+        return None
+    per_class_groups = [len(np.unique(groups[y == c])) for c in np.unique(y)]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        if min(per_class_groups) >= splits:
+            cv: GroupKFold | StratifiedGroupKFold = StratifiedGroupKFold(
+                n_splits=splits, shuffle=True, random_state=seed
+            )
+        else:
+            cv = GroupKFold(n_splits=splits)
+        folds = list(cv.split(x, y, groups))
+    oof = np.full((len(y), n_classes), -np.inf)
+    for train, test in folds:
+        present = np.unique(y[train])
+        if len(present) == 1:
+            oof[np.ix_(test, present)] = 0.0
+            continue
+        scaler = ScalerState.fit(x[train])
+        remap = np.searchsorted(present, y[train])
+        svm = SvmState.from_svc(
+            SVC(kernel="rbf", C=C, gamma="scale").fit(scaler.transform(x[train]), remap)
+        )
+        oof[np.ix_(test, present)] = ovr_scores(svm, scaler.transform(x[test]))
+    return oof
+
+
+def _softmax(z: F64Array) -> F64Array:
+    z = z - np.max(z, axis=1, keepdims=True)
+    e = np.exp(z)
+    return e / np.sum(e, axis=1, keepdims=True)  # type: ignore[no-any-return]
+
+
+def _fit_temperature(scores: F64Array, y: npt.NDArray[np.intp]) -> float:
+    """Temperature ``t`` minimising the negative log-likelihood of ``softmax(t * scores)``."""
+    if len(y) == 0:
+        return 1.0
+    finite = np.where(np.isfinite(scores), scores, -1e9)
+
+    def nll(log_t: float) -> float:
+        p = _softmax(np.exp(log_t) * finite)
+        return float(-np.mean(np.log(np.clip(p[np.arange(len(y)), y], 1e-12, None))))
+
+    result = minimize_scalar(nll, bounds=(np.log(0.05), np.log(50.0)), method="bounded")
+    return float(np.exp(result.x))
+
+
+@dataclass
+class ContextData:
+    """Training rows of one context: ``X`` ``(n, D)``, labels ``y`` and object names ``groups``."""
+
+    X: F64Array
+    y: StrArray
+    groups: StrArray
+
+
+@dataclass
+class CombinedRecognizer:
+    """One :class:`ContextClassifier` per context and their weighted probability combination.
+
+    ``weights_[key]`` is each context's normalised weight; ``classes_`` the union of labels.
+    """
+
+    kind: str = "default"
+    C: float = 1.0
+    n_splits: int = 5
+    seed: int = 0
+    classifiers_: dict[str, ContextClassifier] = field(default_factory=dict)
+    classes_: tuple[str, ...] = ()
+    weights_: dict[str, float] = field(default_factory=dict)
+
+    def fit(self, data: Mapping[str, ContextData]) -> CombinedRecognizer:
+        """Fit one classifier per context key."""
+        if not data:
+            raise ModelError("recognizer fit: no contexts given")
+        self.classifiers_ = {
+            key: ContextClassifier(self.kind, self.C, self.n_splits, self.seed).fit(
+                d.X, d.y, d.groups
+            )
+            for key, d in data.items()
+        }
+        self.classes_ = tuple(sorted(set().union(*(c.classes_ for c in self.classifiers_.values()))))
+        raw = {k: max(c.weight_, 0.0) for k, c in self.classifiers_.items()}
+        total = sum(raw.values())
+        if total <= 0:  # no context beat zero out of fold: fall back to equal weights
+            raw = dict.fromkeys(raw, 1.0)
+            total = float(len(raw))
+        self.weights_ = {k: w / total for k, w in raw.items()}
+        return self
+
+    def context_proba(self, key: str, X: npt.ArrayLike) -> F64Array:
+        """Probabilities of one context mapped onto ``classes_`` ``(n, n_classes)``."""
+        try:
+            clf = self.classifiers_[key]
+        except KeyError:
+            raise ModelError(
+                f"context {key!r} is not in the model (contexts: {', '.join(self.classifiers_)})"
+            ) from None
+        p = clf.predict_proba(X)
+        out = np.zeros((p.shape[0], len(self.classes_)))
+        out[:, np.searchsorted(np.asarray(self.classes_), np.asarray(clf.classes_))] = p
+        return out
+
+    def predict_proba(self, Xs: Mapping[str, npt.ArrayLike]) -> F64Array:
+        """Weighted, renormalised sum over the given contexts ``(n, n_classes)``.
+
+        Contexts missing from ``Xs`` are left out and the remaining weights renormalised.
+        """
+        keys = [k for k in Xs if k in self.classifiers_]
+        unknown = [k for k in Xs if k not in self.classifiers_]
+        if unknown:
+            raise ModelError(f"contexts not in the model: {', '.join(unknown)}")
+        if not keys:
+            raise ModelError("predict: no contexts given")
+        total = None
+        for k in keys:
+            contribution = self.weights_[k] * self.context_proba(k, Xs[k])
+            total = contribution if total is None else total + contribution
+        assert total is not None
+        sums = total.sum(axis=1, keepdims=True)
+        sums[sums <= 0] = 1.0
+        return total / sums  # type: ignore[no-any-return]
+
+    def predict(self, Xs: Mapping[str, npt.ArrayLike]) -> StrArray:
+        """Labels ``(n,)`` = argmax of :meth:`predict_proba`."""
+        return np.asarray(self.classes_, dtype=np.str_)[np.argmax(self.predict_proba(Xs), axis=1)]

@@ -1,0 +1,1 @@
+"""Message lookup, the Node base, the offline host and the rclpy glue."""

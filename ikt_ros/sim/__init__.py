@@ -1,0 +1,1 @@
+"""Synthetic robots that produce raw sensor streams and write bags."""

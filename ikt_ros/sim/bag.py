@@ -1,0 +1,239 @@
+"""Write simulated sessions into rosbag2 bags (MCAP or sqlite3) through :mod:`ikt_ros.io`.
+
+Topics come from the robot profile (``profile.topics``):
+
+- ``joint_states``: ``sensor_msgs/msg/JointState`` (name, position, velocity, effort) at the
+  profile's ``joint_states`` rate, QoS ``sensor_data``;
+- ``wrench``: ``geometry_msgs/msg/WrenchStamped`` in the gripper frame, QoS ``sensor_data``;
+- ``audio``: ``audio_common_msgs/msg/AudioDataStamped``, mono S16LE chunks of
+  :data:`AUDIO_CHUNK_S` (stamp = first sample), QoS ``sensor_data``;
+- ``audio_info``: ``audio_common_msgs/msg/AudioInfo``, once at the session start, QoS ``latched``;
+- ``events``: ``ikt_ros_msgs/msg/BehaviorEvent`` START/END of every trial, QoS ``default``.
+
+Header stamps are sensor time and the log time of every message equals its stamp. Within a
+segment messages are written in stamp order (an event before sensor samples of the same stamp).
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
+
+from ikt_ros.config import RobotProfile
+from ikt_ros.errors import BagError
+from ikt_ros.io import convert, schemas
+from ikt_ros.io.bags import BagWriter, Storage
+from ikt_ros.records import AudioFormat
+from ikt_ros.sim.session import SimSegment
+
+AUDIO_CHUNK_S = 0.04
+"""Length of one audio message (s): 640 samples at 16 kHz."""
+
+JOINT_STATE = "sensor_msgs/msg/JointState"
+WRENCH = "geometry_msgs/msg/WrenchStamped"
+AUDIO = "audio_common_msgs/msg/AudioDataStamped"
+AUDIO_INFO = "audio_common_msgs/msg/AudioInfo"
+EVENT = "ikt_ros_msgs/msg/BehaviorEvent"
+
+
+@dataclass
+class BagSummary:
+    """What was written: messages per topic, trials, the session's time span and bytes on disk."""
+
+    path: Path
+    storage: str
+    counts: dict[str, int] = field(default_factory=dict)
+    trials: int = 0
+    start_ns: int = 0
+    stop_ns: int = 0
+    size_bytes: int = 0
+
+    @property
+    def duration_s(self) -> float:
+        """Length of the recorded session (s)."""
+        return (self.stop_ns - self.start_ns) / 1e9
+
+
+class _ZstdMcapBagWriter(BagWriter):
+    """:class:`~ikt_ros.io.bags.BagWriter` whose MCAP chunks are zstd-compressed.
+
+    Chunk compression is storage-side (``metadata.yaml`` records no compression; every MCAP
+    reader decompresses chunks itself) and shrinks a simulated session about 2.3 times.
+    ``BagWriter`` has no compression option yet, so this overrides its ``open``; it should move
+    into :mod:`ikt_ros.io.bags` as a ``compression`` argument.
+    """
+
+    def open(self) -> None:
+        """Create the bag directory with zstd chunk compression; BagError if ``path`` exists."""
+        if self.path.exists():
+            raise BagError(f"{self.path}: exists already; not overwriting")
+        try:
+            writer = Writer(self.path, version=Writer.VERSION_LATEST,
+                            storage_plugin=StoragePlugin.MCAP)
+            writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
+            writer.open()
+        except Exception as err:  # WriterError, OSError
+            raise BagError(f"{self.path}: cannot create bag: {err}") from err
+        self._writer = writer
+
+
+def open_bag(path: str | Path, storage: Storage = "mcap", *, compress: bool = True) -> BagWriter:
+    """A :class:`BagWriter` for ``path``; MCAP chunks are zstd-compressed when ``compress``.
+
+    sqlite3 bags are never compressed (rosbag2's sqlite3 storage has only per-message or
+    whole-file compression, both poor or awkward for small messages).
+    """
+    if storage == "mcap" and compress:
+        return _ZstdMcapBagWriter(path, storage)
+    return BagWriter(path, storage)
+
+
+def audio_format(rate_hz: int) -> AudioFormat:
+    """The AudioInfo of the simulated microphone: mono S16LE PCM at ``rate_hz``."""
+    return AudioFormat(
+        channels=1, rate_hz=rate_hz, sample_format="S16LE", coding_format="wave",
+        bitrate=16 * rate_hz,
+    )
+
+
+def _dir_size(path: Path) -> int:
+    total = 0
+    for root, _dirs, files in os.walk(path):
+        total += sum((Path(root) / f).stat().st_size for f in files)
+    return total
+
+
+class _Messages:
+    """Message classes of the high-rate topics, looked up once (:func:`schemas.msg_class`).
+
+    Joint state and wrench messages are built straight from the classes (every field a keyword):
+    at ~2,000 messages per simulated second this is 3-4x cheaper than the validating record
+    converters of :mod:`ikt_ros.io.convert`, which are still used for the other topics.
+    """
+
+    def __init__(self) -> None:
+        self.time = schemas.msg_class("builtin_interfaces/msg/Time")
+        self.header = schemas.msg_class("std_msgs/msg/Header")
+        self.joint_state = schemas.msg_class(JOINT_STATE)
+        self.vector3 = schemas.msg_class("geometry_msgs/msg/Vector3")
+        self.wrench = schemas.msg_class("geometry_msgs/msg/Wrench")
+        self.wrench_stamped = schemas.msg_class(WRENCH)
+
+    def stamp(self, t_ns: int, frame_id: str) -> Any:
+        """A ``std_msgs/Header`` for stamp ``t_ns`` (int ns)."""
+        sec, nanosec = divmod(t_ns, 1_000_000_000)
+        return self.header(stamp=self.time(sec=sec, nanosec=nanosec), frame_id=frame_id)
+
+
+def _write_segment(
+    bag: BagWriter, profile: RobotProfile, segment: SimSegment, classes: _Messages
+) -> None:
+    """All messages of one segment, in stamp order."""
+    topics = profile.topics
+    chunk = max(1, round(AUDIO_CHUNK_S * segment.audio_rate_hz))
+    n_audio = segment.audio.size
+    audio_starts = np.arange(0, n_audio, chunk)
+    audio_t = segment.audio_t_ns + np.round(audio_starts * 1e9 / segment.audio_rate_hz)
+    events = segment.events()
+    # One merged order: (stamp, kind) with events (kind 0) first at equal stamps.
+    stamps = np.concatenate([
+        np.array([e.t_ns for e in events], dtype=np.int64),
+        segment.joint_t_ns,
+        segment.wrench_t_ns,
+        audio_t.astype(np.int64),
+    ])
+    kinds = np.concatenate([
+        np.zeros(len(events), dtype=np.int64),
+        np.full(segment.joint_t_ns.size, 1),
+        np.full(segment.wrench_t_ns.size, 2),
+        np.full(audio_t.size, 3),
+    ])
+    index = np.concatenate([
+        np.arange(len(events)),
+        np.arange(segment.joint_t_ns.size),
+        np.arange(segment.wrench_t_ns.size),
+        np.arange(audio_t.size),
+    ])
+    order = np.lexsort((kinds, stamps))
+    pcm = segment.audio.astype("<i2").tobytes()
+    names = list(segment.joint_names)
+    position = np.ascontiguousarray(segment.position, dtype=np.float64)
+    velocity = np.ascontiguousarray(segment.velocity, dtype=np.float64)
+    effort = np.ascontiguousarray(segment.effort, dtype=np.float64)
+    force = segment.force.tolist()
+    torque = segment.torque.tolist()
+    frame = segment.wrench_frame
+    c = classes
+    for kind, i, t_ns in zip(
+        kinds[order].tolist(), index[order].tolist(), stamps[order].tolist(), strict=True
+    ):
+        if kind == 1:
+            msg = c.joint_state(
+                header=c.stamp(t_ns, ""), name=names, position=position[i],
+                velocity=velocity[i], effort=effort[i],
+            )
+            bag.write(topics.joint_states, t_ns, msg)
+        elif kind == 2:
+            fx, fy, fz = force[i]
+            tx, ty, tz = torque[i]
+            wrench = c.wrench(
+                force=c.vector3(x=fx, y=fy, z=fz), torque=c.vector3(x=tx, y=ty, z=tz)
+            )
+            bag.write(topics.wrench, t_ns, c.wrench_stamped(header=c.stamp(t_ns, frame),
+                                                            wrench=wrench))
+        elif kind == 3:
+            start = int(audio_starts[i]) * 2
+            data = pcm[start : start + 2 * chunk]
+            bag.write(topics.audio, t_ns, convert.audio_msg(data, t_ns))
+        else:
+            bag.write(topics.events, t_ns, convert.behavior_event_msg(events[i]))
+
+
+def write_bag(
+    path: str | Path,
+    profile: RobotProfile,
+    segments: Iterable[SimSegment],
+    *,
+    storage: Storage = "mcap",
+    compress: bool = True,
+    on_segment: Callable[[SimSegment], None] | None = None,
+) -> BagSummary:
+    """Write simulated ``segments`` (in time order) of ``profile``'s robot to a new bag.
+
+    MCAP chunks are zstd-compressed unless ``compress`` is false (see :func:`open_bag`).
+    ``on_segment`` is called after each segment (e.g. to advance a progress bar). Raises
+    :class:`BagError` if ``path`` exists or cannot be written; a partial bag is removed.
+    """
+    path = Path(path)
+    summary = BagSummary(path=path, storage=storage)
+    topics = profile.topics
+    with open_bag(path, storage, compress=compress) as bag:
+        bag.add_topic(topics.joint_states, JOINT_STATE, "sensor_data")
+        bag.add_topic(topics.wrench, WRENCH, "sensor_data")
+        bag.add_topic(topics.audio_info, AUDIO_INFO, "latched")
+        bag.add_topic(topics.audio, AUDIO, "sensor_data")
+        bag.add_topic(topics.events, EVENT, "default")
+        classes = _Messages()
+        first = True
+        for segment in segments:
+            if first:
+                fmt = audio_format(segment.audio_rate_hz)
+                bag.write(topics.audio_info, segment.start_ns, convert.audio_info_msg(fmt))
+                summary.start_ns = segment.start_ns
+                first = False
+            _write_segment(bag, profile, segment, classes)
+            summary.trials += 1
+            summary.stop_ns = segment.stop_ns
+            if on_segment is not None:
+                on_segment(segment)
+        if first:
+            raise BagError(f"{path}: nothing to write (no simulated trials)")
+        summary.counts = dict(bag.counts)
+    summary.size_bytes = _dir_size(path)
+    return summary

@@ -1,0 +1,221 @@
+"""Source + target data -> a trained target model (target-only baseline, KEMA or EDN).
+
+One code path trains the models that ``ikt evaluate`` scores and that ``ikt train`` writes to a
+bundle. For every context pair ``(source context, target context)``:
+
+``baseline``
+    the target's own (augmented) rows train its recogniser.
+``kema``
+    KEMA aligns the source and target rows in a shared latent space, with labels given by the
+    correspondence (object names for ``object``, property classes for ``property``); the
+    recogniser is trained on ``[Z_source; Z_target]`` and new target trials are projected with
+    the target's projection (METHOD.md, KEMA step 5-6).
+``edn``
+    an encoder-decoder network maps source rows to the target's feature space, trained on
+    pairs with equal correspondence label; the recogniser is trained on the target's real rows
+    plus rows generated from the source's rows of every source object.
+
+Which source objects may be used is the caller's decision (``source_objects``): the strict
+setting excludes the target's test objects; the original paper's setting includes them.
+Augmentation (``augment`` trials per object) is applied to source and target training rows
+separately, before any pairing.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from ikt_ros.augment import augment_trials
+from ikt_ros.catalogue import task_labels
+from ikt_ros.dataset import FeatureDataset, LabeledRows, labeled_rows
+from ikt_ros.errors import ConfigError, ModelError
+from ikt_ros.recognition import CombinedRecognizer, ContextData
+from ikt_ros.records import Context, F64Array
+
+TRANSFER_METHODS: tuple[str, ...] = ("baseline", "kema", "edn")
+
+
+@dataclass(frozen=True)
+class TransferOptions:
+    """Options shared by training and evaluation (see the module docstring)."""
+
+    method: str = "baseline"
+    task: str = "weight"
+    correspondence: str = "object"
+    classifier: str = "default"
+    augment: int = 0
+    seed: int = 0
+    edn_epochs: int = 1000
+    device: str = "cpu"
+    kema_params: Mapping[str, Any] = field(default_factory=dict)
+    edn_params: Mapping[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.method not in TRANSFER_METHODS:
+            raise ConfigError(
+                f"method {self.method!r}: expected one of {', '.join(TRANSFER_METHODS)}"
+            )
+        if self.correspondence not in ("object", "property"):
+            raise ConfigError(
+                f"correspondence {self.correspondence!r}: expected 'object' or 'property'"
+            )
+
+
+@dataclass
+class TransferModel:
+    """A trained target model: per target context a projection (or none) and the recogniser.
+
+    ``projections[target_key]`` is ``None`` (baseline and EDN: the recogniser reads the target's
+    own features) or a fitted KEMA whose domain 1 is the target. ``pairs`` maps each target
+    context key to its source context key.
+    """
+
+    options: TransferOptions
+    pairs: dict[str, str]
+    recognizer: CombinedRecognizer
+    projections: dict[str, Any] = field(default_factory=dict)
+    generators: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def classes(self) -> tuple[str, ...]:
+        """Class labels of the recognised property."""
+        return self.recognizer.classes_
+
+    def latent(self, key: str, X: npt.ArrayLike) -> F64Array:
+        """What the recogniser of target context ``key`` reads for target rows ``X``."""
+        x = np.asarray(X, dtype=np.float64)
+        projection = self.projections.get(key)
+        if projection is None:
+            return x
+        return np.asarray(projection.transform(x, domain=1), dtype=np.float64)
+
+    def predict_proba(self, Xs: Mapping[str, npt.ArrayLike]) -> F64Array:
+        """Combined class probabilities ``(n, n_classes)`` for target rows keyed by context."""
+        return self.recognizer.predict_proba({k: self.latent(k, X) for k, X in Xs.items()})
+
+    def context_proba(self, key: str, X: npt.ArrayLike) -> F64Array:
+        """One context's probabilities ``(n, n_classes)``."""
+        return self.recognizer.context_proba(key, self.latent(key, X))
+
+    def predict(self, Xs: Mapping[str, npt.ArrayLike]) -> npt.NDArray[np.str_]:
+        """Predicted labels ``(n,)``."""
+        return np.asarray(self.classes, dtype=np.str_)[np.argmax(self.predict_proba(Xs), axis=1)]
+
+
+def _augmented(rows: LabeledRows, k: int, task: str, rng: np.random.Generator) -> LabeledRows:
+    if k <= 0:
+        return rows
+    aug = augment_trials(rows.X, rows.groups, k=k, rng=rng)
+    groups = rows.groups[aug.index]
+    return LabeledRows(
+        X=aug.X,
+        y=rows.y[aug.index],
+        groups=groups,
+        trials=np.where(aug.generated, -1, rows.trials[aug.index]),
+    )
+
+
+def _correspondence_labels(rows: LabeledRows, correspondence: str, task: str) -> npt.NDArray[Any]:
+    if correspondence == "object":
+        return rows.groups
+    return np.asarray(task_labels([str(g) for g in rows.groups], task), dtype=np.str_)
+
+
+def train_transfer(
+    options: TransferOptions,
+    target: FeatureDataset,
+    target_robot: str,
+    target_objects: Sequence[str],
+    pairs: Sequence[tuple[Context, Context]],
+    *,
+    source: FeatureDataset | None = None,
+    source_robot: str | None = None,
+    source_objects: Sequence[str] = (),
+    target_trials: Sequence[int] | None = None,
+) -> TransferModel:
+    """Train the target model of ``options.method`` for every ``(source, target)`` context pair.
+
+    ``target_objects``: the objects the target robot explored (its training objects);
+    ``source_objects``: the source robot's objects that may be used (transfer methods only);
+    ``target_trials``: restrict the target's trials (identity protocol).
+    """
+    rng = np.random.default_rng(options.seed)
+    needs_source = options.method != "baseline"
+    if needs_source and (source is None or source_robot is None or not source_objects):
+        raise ModelError(f"method {options.method!r} needs source data and source objects")
+    data: dict[str, ContextData] = {}
+    projections: dict[str, Any] = {}
+    generators: dict[str, Any] = {}
+    for s_ctx, t_ctx in pairs:
+        t_rows = labeled_rows(
+            target, target_robot, t_ctx, target_objects, options.task, trial_subset=target_trials
+        )
+        t_rows = _augmented(t_rows, options.augment, options.task, rng)
+        if not needs_source:
+            data[t_ctx.key] = ContextData(t_rows.X, t_rows.y, t_rows.groups)
+            continue
+        assert source is not None and source_robot is not None
+        s_rows = labeled_rows(source, source_robot, s_ctx, source_objects, options.task)
+        s_rows = _augmented(s_rows, options.augment, options.task, rng)
+        if options.method == "kema":
+            projection, ctx_data = _fit_kema(options, s_rows, t_rows)
+            projections[t_ctx.key] = projection
+        else:
+            generator, ctx_data = _fit_edn(options, s_rows, t_rows)
+            generators[t_ctx.key] = generator
+        data[t_ctx.key] = ctx_data
+    recognizer = CombinedRecognizer(kind=options.classifier, seed=options.seed).fit(data)
+    return TransferModel(
+        options=options,
+        pairs={t.key: s.key for s, t in pairs},
+        recognizer=recognizer,
+        projections=projections,
+        generators=generators,
+    )
+
+
+def _fit_kema(
+    options: TransferOptions, s_rows: LabeledRows, t_rows: LabeledRows
+) -> tuple[Any, ContextData]:
+    from ikt_ros.projection.kema import KEMA
+
+    params = dict(options.kema_params)
+    params.setdefault("random_state", options.seed)
+    kema = KEMA(**params)
+    ys = [
+        _correspondence_labels(s_rows, options.correspondence, options.task),
+        _correspondence_labels(t_rows, options.correspondence, options.task),
+    ]
+    kema.fit([s_rows.X, t_rows.X], ys)
+    Z = np.vstack([kema.transform(s_rows.X, domain=0), kema.transform(t_rows.X, domain=1)])
+    y = np.concatenate([s_rows.y, t_rows.y])
+    groups = np.concatenate([s_rows.groups, t_rows.groups])
+    return kema, ContextData(Z, y, groups)
+
+
+def _fit_edn(
+    options: TransferOptions, s_rows: LabeledRows, t_rows: LabeledRows
+) -> tuple[Any, ContextData]:
+    from ikt_ros.projection.edn import EDN
+
+    params = dict(options.edn_params)
+    params.setdefault("epochs", options.edn_epochs)
+    params.setdefault("seed", options.seed)
+    params.setdefault("device", options.device)
+    edn = EDN(**params)
+    edn.fit(
+        s_rows.X,
+        _correspondence_labels(s_rows, options.correspondence, options.task),
+        t_rows.X,
+        _correspondence_labels(t_rows, options.correspondence, options.task),
+    )
+    generated = np.asarray(edn.transform(s_rows.X), dtype=np.float64)
+    X = np.vstack([t_rows.X, generated])
+    y = np.concatenate([t_rows.y, s_rows.y])
+    groups = np.concatenate([t_rows.groups, s_rows.groups])
+    return edn, ContextData(X, y, groups)
