@@ -17,9 +17,12 @@ from ikt_ros import __version__
 from ikt_ros.errors import IktError
 
 COMMANDS: tuple[str, ...] = (
+    "simulate",
+    "extract",
     "import_upstream",
     "info",
     "evaluate",
+    "train",
     "inspect",
 )
 """Modules under ``ikt_ros.commands`` that provide a sub-command, in ``--help`` order."""

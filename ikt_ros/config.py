@@ -66,7 +66,8 @@ class FeatureConfig:
 
     def to_dict(self) -> dict[str, Any]:
         """Plain JSON-ready form (tuples become lists)."""
-        return json.loads(json.dumps(asdict(self)))  # type: ignore[no-any-return]
+        plain: dict[str, Any] = json.loads(json.dumps(asdict(self)))
+        return plain
 
     def config_hash(self) -> str:
         """SHA-256 of the canonical JSON form: equal hashes mean identical feature pipelines."""
@@ -75,7 +76,7 @@ class FeatureConfig:
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any], where: str = "feature config") -> FeatureConfig:
-        """Inverse of :meth:`to_dict`; raises :class:`ConfigError` naming ``where`` on bad input."""
+        """Inverse of :meth:`to_dict`; raises :class:`ConfigError` naming ``where``."""
         try:
             audio = AudioFeatureConfig(**dict(data.get("audio", {})))
             haptic = HapticFeatureConfig(**dict(data.get("haptic", {})))

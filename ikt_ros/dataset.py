@@ -373,7 +373,7 @@ def labeled_rows(
     if max_trials is not None:
         first: dict[str, int] = {}
         keep_list = []
-        for i, n in enumerate(names):
+        for n in names:
             first[str(n)] = first.get(str(n), 0) + 1
             keep_list.append(first[str(n)] <= max_trials)
         rows = rows[np.asarray(keep_list, dtype=bool)]

@@ -31,7 +31,7 @@ from sklearn.svm import SVC
 
 from ikt_ros.errors import ConfigError, ModelError
 from ikt_ros.records import F64Array
-from ikt_ros.svm import SvmState, ovr_scores
+from ikt_ros.svm import SvmState, ovo_decision, ovr_scores
 
 CLASSIFIERS: tuple[str, ...] = ("default", "upstream")
 StrArray = npt.NDArray[np.str_]
@@ -68,7 +68,9 @@ class ContextClassifier:
 
     After :meth:`fit`: ``classes_`` (sorted labels), ``cv_accuracy_`` (out-of-fold, grouped by
     object; ``default`` only), ``train_accuracy_`` (resubstitution), ``weight_`` (what the
-    combination uses), ``temperature_`` (``default``) or ``platt_`` (``upstream``).
+    combination uses), ``temperature_`` (``default``) or the per-class Platt sigmoid
+    ``platt_a_``, ``platt_b_`` (``upstream``: ``p_k ~ 1 / (1 + exp(a_k s_k + b_k))`` on the
+    one-vs-rest score ``s_k``, normalised over classes, as scikit-learn's calibration does).
     """
 
     kind: str = "default"
@@ -79,14 +81,17 @@ class ContextClassifier:
     scaler_: ScalerState | None = None
     svm_: SvmState | None = None
     temperature_: float = 1.0
-    platt_: CalibratedClassifierCV | None = field(default=None, repr=False)
+    platt_a_: F64Array | None = None
+    platt_b_: F64Array | None = None
     cv_accuracy_: float = float("nan")
     train_accuracy_: float = float("nan")
     weight_: float = 1.0
 
     def __post_init__(self) -> None:
         if self.kind not in CLASSIFIERS:
-            raise ConfigError(f"classifier {self.kind!r}: expected one of {', '.join(CLASSIFIERS)}")
+            raise ConfigError(
+                f"classifier {self.kind!r}: expected one of {', '.join(CLASSIFIERS)}"
+            )
 
     # -- fitting ----------------------------------------------------------------------------
     def fit(
@@ -126,22 +131,23 @@ class ContextClassifier:
 
     def _fit_upstream(self, x: F64Array, y: npt.NDArray[np.intp]) -> None:
         self.scaler_ = ScalerState.identity(x.shape[1])
-        if len(self.classes_) < 2:
-            self.svm_ = None
-            self.platt_ = None
-        else:
-            svc = SVC(kernel="rbf", C=self.C, gamma="auto")
-            folds = min(5, int(np.min(np.bincount(y))))
-            if folds >= 2:
-                cv = StratifiedKFold(n_splits=folds, shuffle=True, random_state=self.seed)
-                platt = CalibratedClassifierCV(svc, method="sigmoid", cv=cv, ensemble=False)
-                with warnings.catch_warnings():
-                    warnings.simplefilter("ignore")
-                    platt.fit(x, y)
-                self.platt_ = platt
-            else:
-                self.platt_ = None
-            self.svm_ = SvmState.from_svc(SVC(kernel="rbf", C=self.C, gamma="auto").fit(x, y))
+        self.svm_ = _fit_svm(x, y, self.C, "auto")
+        self.platt_a_ = self.platt_b_ = None
+        folds = min(5, int(np.min(np.bincount(y)))) if len(self.classes_) > 1 else 0
+        if folds >= 2:
+            # Platt scaling fitted on out-of-fold scores of a trial-level CV, then applied to
+            # the SVM fitted on all rows: what CalibratedClassifierCV(ensemble=False) does.
+            cv = StratifiedKFold(n_splits=folds, shuffle=True, random_state=self.seed)
+            platt = CalibratedClassifierCV(
+                SVC(kernel="rbf", C=self.C, gamma="auto"), method="sigmoid", cv=cv,
+                ensemble=False,
+            )
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                platt.fit(x, y)
+            calibrators = platt.calibrated_classifiers_[0].calibrators
+            self.platt_a_ = np.array([float(c.a_) for c in calibrators])
+            self.platt_b_ = np.array([float(c.b_) for c in calibrators])
         train_acc = float(np.mean(self.predict_index(x) == y))
         self.train_accuracy_ = train_acc
         self.weight_ = train_acc if train_acc > 0 else 1.0
@@ -163,25 +169,40 @@ class ContextClassifier:
         n_classes = len(self.classes_)
         if n_classes == 1:
             return np.ones((x.shape[0], 1))
-        if self.kind == "upstream":
-            if self.platt_ is not None:
-                return np.asarray(self.platt_.predict_proba(x), dtype=np.float64)
-            return _softmax(ovr_scores(self._svm(), x))
         scores = ovr_scores(self._svm(), self.scaler_.transform(x))  # type: ignore[union-attr]
-        return _softmax(self.temperature_ * scores)
+        if self.kind == "default":
+            return _softmax(self.temperature_ * scores)
+        if self.platt_a_ is None or self.platt_b_ is None:
+            return _softmax(scores)
+        if n_classes == 2:  # one calibrator on the binary decision value (> 0: second class)
+            d = ovo_decision(self._svm(), x)[:, 0]
+            p1 = _sigmoid(-(self.platt_a_[0] * d + self.platt_b_[0]))
+            return np.column_stack([1.0 - p1, p1])
+        p = _sigmoid(-(scores * self.platt_a_ + self.platt_b_))
+        sums = p.sum(axis=1, keepdims=True)
+        uniform = sums[:, 0] <= 0
+        p[uniform] = 1.0
+        sums[uniform] = n_classes
+        return p / sums  # type: ignore[no-any-return]
 
     def predict_index(self, X: npt.ArrayLike) -> npt.NDArray[np.intp]:
         """Index into ``classes_`` of the prediction for each row."""
         if self.kind == "upstream":
-            return np.argmax(self.predict_proba(X), axis=1)
+            index: npt.NDArray[np.intp] = np.argmax(self.predict_proba(X), axis=1)
+            return index
         x = self._check(X)
         if len(self.classes_) == 1:
             return np.zeros(x.shape[0], dtype=np.intp)
-        return np.argmax(ovr_scores(self._svm(), self.scaler_.transform(x)), axis=1)  # type: ignore[union-attr]
+        assert self.scaler_ is not None
+        best: npt.NDArray[np.intp] = np.argmax(
+            ovr_scores(self._svm(), self.scaler_.transform(x)), axis=1
+        )
+        return best
 
     def predict(self, X: npt.ArrayLike) -> StrArray:
         """Predicted labels ``(n,)``."""
-        return np.asarray(self.classes_, dtype=np.str_)[self.predict_index(X)]
+        labels: StrArray = np.asarray(self.classes_, dtype=np.str_)[self.predict_index(X)]
+        return labels
 
     def _svm(self) -> SvmState:
         if self.svm_ is None:
@@ -238,6 +259,11 @@ def _grouped_oof_scores(
     return oof
 
 
+def _sigmoid(z: F64Array) -> F64Array:
+    out: F64Array = 0.5 * (1.0 + np.tanh(0.5 * z))
+    return out
+
+
 def _softmax(z: F64Array) -> F64Array:
     z = z - np.max(z, axis=1, keepdims=True)
     e = np.exp(z)
@@ -292,7 +318,10 @@ class CombinedRecognizer:
             )
             for key, d in data.items()
         }
-        self.classes_ = tuple(sorted(set().union(*(c.classes_ for c in self.classifiers_.values()))))
+        labels: set[str] = set()
+        for clf in self.classifiers_.values():
+            labels.update(clf.classes_)
+        self.classes_ = tuple(sorted(labels))
         raw = {k: max(c.weight_, 0.0) for k, c in self.classifiers_.items()}
         total = sum(raw.values())
         if total <= 0:  # no context beat zero out of fold: fall back to equal weights
@@ -336,4 +365,7 @@ class CombinedRecognizer:
 
     def predict(self, Xs: Mapping[str, npt.ArrayLike]) -> StrArray:
         """Labels ``(n,)`` = argmax of :meth:`predict_proba`."""
-        return np.asarray(self.classes_, dtype=np.str_)[np.argmax(self.predict_proba(Xs), axis=1)]
+        labels: StrArray = np.asarray(self.classes_, dtype=np.str_)[
+            np.argmax(self.predict_proba(Xs), axis=1)
+        ]
+        return labels

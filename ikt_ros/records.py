@@ -182,7 +182,7 @@ class Trial:
 
 @dataclass(frozen=True)
 class TrialFeatures:
-    """The feature vectors of one trial, one per modality (``features[modality]`` shape ``(D,)``)."""
+    """The feature vectors of one trial: ``features[modality]`` has shape ``(D,)``."""
 
     robot: str
     behavior: str

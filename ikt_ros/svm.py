@@ -52,7 +52,10 @@ class SvmState:
 
 
 def ovo_decision(state: SvmState, X: F64Array) -> F64Array:
-    """One-vs-one decision values ``(n, n_pairs)``; pair ``(i, j)`` > 0 votes for class ``i``."""
+    """One-vs-one decision values ``(n, n_pairs)``; pair ``(i, j)`` > 0 votes for class ``i``.
+
+    (For a binary SVC the sign is scikit-learn's: > 0 means the second class.)
+    """
     sv = state.support_vectors
     sq = np.einsum("ij,ij->i", X, X)[:, None] + np.einsum("ij,ij->i", sv, sv)[None, :]
     sq -= 2.0 * (X @ sv.T)
@@ -86,6 +89,10 @@ def ovr_scores(state: SvmState, X: npt.ArrayLike) -> F64Array:
     if n_classes < 2:
         return np.zeros((x.shape[0], max(n_classes, 1)))
     dec = ovo_decision(state, x)
+    if n_classes == 2:
+        # scikit-learn negates the public dual coefficients and intercept of a binary SVC, so
+        # there a positive value votes for the second class.
+        dec = -dec
     votes = np.zeros((x.shape[0], n_classes))
     confidence = np.zeros((x.shape[0], n_classes))
     p = 0

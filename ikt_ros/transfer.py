@@ -104,7 +104,10 @@ class TransferModel:
 
     def predict(self, Xs: Mapping[str, npt.ArrayLike]) -> npt.NDArray[np.str_]:
         """Predicted labels ``(n,)``."""
-        return np.asarray(self.classes, dtype=np.str_)[np.argmax(self.predict_proba(Xs), axis=1)]
+        labels: npt.NDArray[np.str_] = np.asarray(self.classes, dtype=np.str_)[
+            np.argmax(self.predict_proba(Xs), axis=1)
+        ]
+        return labels
 
 
 def _augmented(rows: LabeledRows, k: int, task: str, rng: np.random.Generator) -> LabeledRows:

@@ -40,10 +40,17 @@ class UnitResult:
     per_context: dict[str, float]
 
 
-def score_unit(setup: EvalSetup, method: str, fold: Fold, train: Sequence[str], count: int,
-               trials: Sequence[int] | None = None, test_trials: Sequence[int] | None = None,
-               test_objects: Sequence[str] | None = None,
-               source_objects: Sequence[str] | None = None) -> UnitResult:
+def score_unit(
+    setup: EvalSetup,
+    method: str,
+    fold: Fold,
+    train: Sequence[str],
+    count: int,
+    trials: Sequence[int] | None = None,
+    test_trials: Sequence[int] | None = None,
+    test_objects: Sequence[str] | None = None,
+    source_objects: Sequence[str] | None = None,
+) -> UnitResult:
     """Train ``method`` on the target's ``train`` objects and score it on the test objects."""
     options = TransferOptions(
         method=method,
@@ -110,9 +117,8 @@ def run_property_protocol(
     if bad:
         raise EvaluationError(f"counts {bad} outside 1..{n_train} training objects per fold")
     started = time.perf_counter()
-    units: list[tuple[Any, ...]] = [
-        (setup, m, f, c) for m in methods for f in folds for c in counts
-    ]
+    units: list[tuple[Any, ...]] = [(setup, m, f, c) for m in methods for f in folds
+                                     for c in counts]
     a_all_units = [(setup, "baseline", f, len(f.train)) for f in folds]
     results = run_units(_property_unit, units + a_all_units, jobs=jobs, backend=backend,
                         desc=f"{setup.task} property protocol", progress=progress)

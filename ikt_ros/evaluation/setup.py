@@ -66,9 +66,10 @@ def resolve_pairs(
         s, t = Context.parse(source_context), Context.parse(target_context)
         if t not in target_contexts:
             raise EvaluationError(f"target has no {t.key} features")
-        if source is not None and source_robot is not None:
-            if s not in source.contexts(source_robot):
-                raise EvaluationError(f"source has no {s.key} features")
+        if source is not None and source_robot is not None and s not in source.contexts(
+            source_robot
+        ):
+            raise EvaluationError(f"source has no {s.key} features")
         return ((s, t),)
     if source is None or source_robot is None:
         return tuple((c, c) for c in target_contexts)

@@ -70,7 +70,7 @@ def safe_load_pickle(path: str | Path) -> Any:
         return RestrictedUnpickler(io.BytesIO(payload), str(p)).load()
     except UnsafePickleError:
         raise
-    except Exception as err:  # noqa: BLE001 - any unpickling failure is a bad file for us.
+    except Exception as err:  # any unpickling failure means a bad file for us
         raise DatasetError(f"{p}: not a readable pickle ({type(err).__name__}: {err})") from err
 
 

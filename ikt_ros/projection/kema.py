@@ -69,7 +69,10 @@ class KEMA:
     is ``k`` of each domain's kNN graph (clipped to ``n_d - 1``); ``sigma_scale`` multiplies each
     domain's mean pairwise distance to give its RBF width, unless ``sigmas`` gives one width per
     domain (feature units); ``max_components`` caps the latent dimension; ``tol`` is the relative
-    eigenvalue tolerance of every numerical rank and range reduction; ``approximation`` is
+    eigenvalue tolerance of every numerical rank and range reduction (the entries of ``E_d``
+    grow like ``tol^(-1/2)``, and so does the rounding error of an out-of-sample projection:
+    with the default ``1e-8`` a training row projects to within ~1e-8 of its in-sample value,
+    with ``1e-10`` only ~1e-6, at no gain in accuracy on our tests); ``approximation`` is
     ``"exact"`` or ``"nystroem"`` (with ``n_landmarks`` rows per domain drawn with
     ``random_state``).
 
@@ -87,7 +90,7 @@ class KEMA:
         sigma_scale: float = 15.0,
         max_components: int = 100,
         sigmas: Sequence[float] | None = None,
-        tol: float = 1e-10,
+        tol: float = 1e-8,
         approximation: str = "exact",
         n_landmarks: int = 1000,
         random_state: int = 0,
@@ -128,6 +131,8 @@ class KEMA:
         self._check_params()
         X_list, codes, _ = _check_data(Xs, ys)
         n_domains = len(X_list)
+        if self.sigmas is not None and len(self.sigmas) != n_domains:
+            raise ConfigError(f"KEMA sigmas: {len(self.sigmas)} widths for {n_domains} domains")
         sigmas: list[float] = []
         graphs: list[sp.csr_matrix] = []
         for d, X in enumerate(X_list):
@@ -488,7 +493,8 @@ def _check_data(
         raise ModelError(f"KEMA.fit: {len(Xs)} feature arrays but {len(ys)} label arrays")
     if len(Xs) < 2:
         raise ModelError(f"KEMA.fit: needs at least 2 domains, got {len(Xs)}")
-    X_list = [_as_matrix(X, f"KEMA.fit: Xs[{d}]") for d, X in enumerate(Xs)]
+    # Copies: the model keeps the training rows as its kernel basis.
+    X_list = [_as_matrix(X, f"KEMA.fit: Xs[{d}]").copy() for d, X in enumerate(Xs)]
     labels: list[npt.NDArray[np.str_]] = []
     for d, (X, y) in enumerate(zip(X_list, ys, strict=True)):
         if X.shape[0] < 2:

@@ -68,7 +68,7 @@ CONTENT_MODELS: dict[str, ContentModel] = {
         noise=(1500.0, 7500.0, 0.001, 0.5), kernel_s=0.06,
     ),
     "buttons": ContentModel(
-        natural_hz=7.0, zeta=0.45, threshold=1.5, rate=22.0, hit_amp=0.025,
+        natural_hz=7.0, zeta=0.45, threshold=1.5, rate=22.0, hit_amp=0.04,
         modes=((1100.0, 0.003, 0.6),), noise=(400.0, 1800.0, 0.003, 1.0), kernel_s=0.012,
     ),
 }

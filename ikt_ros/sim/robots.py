@@ -250,7 +250,7 @@ def _baxter(profile: RobotProfile) -> SimRobot:
         gripper_hz=880.0,
         gripper_amp=0.02,
         mic_gain=1.0,
-        mic_noise=0.0012,
+        mic_noise=0.0003,
         mic_tilt=0.25,
     )
     workspace = Workspace(
@@ -323,12 +323,12 @@ def _ur5(profile: RobotProfile) -> SimRobot:
         hum_rolloff=1.1,
         whine_hz_per_speed=1150.0,
         whine_amp_per_speed=0.006,
-        fan_amp=0.0008,
+        fan_amp=0.0003,
         fan_cutoff_hz=400.0,
         gripper_hz=1370.0,
         gripper_amp=0.012,
         mic_gain=1.4,
-        mic_noise=0.0008,
+        mic_noise=0.00012,
         mic_tilt=-0.35,
     )
     workspace = Workspace(

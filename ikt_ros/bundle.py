@@ -1,0 +1,378 @@
+"""The model bundle a target robot loads: safe, versioned, checksummed, feature-checked.
+
+A bundle is a folder::
+
+    manifest.json      what the model is (below) and the SHA-256 of every other file
+    arrays.npz         recognisers and projections as plain arrays (np.load allow_pickle=False)
+    edn-<task>-<context>.safetensors   EDN weights (EDN bundles; not needed to predict)
+
+``manifest.json``: ``format`` (``"ikt_ros.bundle"``), ``format_version``, ``created``,
+``versions`` (ikt_ros, numpy, scipy, scikit-learn, torch), ``method``, ``correspondence``,
+``classifier``, ``augment``, ``seed``, ``source_robot``, ``target_robot``,
+``feature_config`` (the target's) and ``feature_config_hash``, ``source_feature_config_hash``,
+``target_objects``, ``files`` (name -> SHA-256) and ``tasks``: per task (``weight``,
+``content``, ``object``) its ``classes`` (the label map: class index = position) and
+``contexts``: per target context its ``source_context``, ``projection`` (``none``/``kema``),
+``weight``, ``dim``, ``cv_accuracy`` and ``train_accuracy``.
+
+Loading checks, in order: the manifest parses and has our format and version, every listed file
+exists and matches its SHA-256, the arrays are complete. :meth:`Bundle.check_features` refuses
+features computed with another feature configuration (hash mismatch).
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import hashlib
+import io
+import json
+import os
+import shutil
+import tempfile
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from ikt_ros import __version__
+from ikt_ros.config import FeatureConfig
+from ikt_ros.errors import BundleError, ModelError
+from ikt_ros.recognition import CombinedRecognizer, ContextClassifier, ScalerState
+from ikt_ros.records import Context, F64Array, PropertyEstimate
+from ikt_ros.svm import SvmState
+from ikt_ros.transfer import TransferModel, TransferOptions
+
+BUNDLE_FORMAT = "ikt_ros.bundle"
+BUNDLE_VERSION = 1
+MANIFEST = "manifest.json"
+ARRAYS = "arrays.npz"
+
+
+def _sha256(payload: bytes) -> str:
+    return hashlib.sha256(payload).hexdigest()
+
+
+def _versions() -> dict[str, str]:
+    import scipy
+    import sklearn
+
+    out = {"ikt_ros": __version__, "numpy": np.__version__, "scipy": scipy.__version__,
+           "scikit-learn": sklearn.__version__}
+    try:
+        import torch
+
+        out["torch"] = str(torch.__version__)
+    except ImportError:  # pragma: no cover - torch is a dependency
+        pass
+    return out
+
+
+# -- classifier <-> arrays -------------------------------------------------------------------
+def _classifier_arrays(prefix: str, clf: ContextClassifier) -> dict[str, npt.NDArray[Any]]:
+    if clf.scaler_ is None:
+        raise ModelError(f"{prefix}: classifier is not fitted")
+    out: dict[str, npt.NDArray[Any]] = {
+        f"{prefix}/scaler_mean": clf.scaler_.mean,
+        f"{prefix}/scaler_scale": clf.scaler_.scale,
+        f"{prefix}/temperature": np.asarray(clf.temperature_),
+        f"{prefix}/classes": np.asarray(clf.classes_, dtype=np.str_),
+    }
+    if clf.svm_ is not None:
+        out[f"{prefix}/sv"] = clf.svm_.support_vectors
+        out[f"{prefix}/dual_coef"] = clf.svm_.dual_coef
+        out[f"{prefix}/intercept"] = clf.svm_.intercept
+        out[f"{prefix}/n_support"] = clf.svm_.n_support
+        out[f"{prefix}/gamma"] = np.asarray(clf.svm_.gamma)
+    if clf.platt_a_ is not None and clf.platt_b_ is not None:
+        out[f"{prefix}/platt_a"] = clf.platt_a_
+        out[f"{prefix}/platt_b"] = clf.platt_b_
+    return out
+
+
+def _classifier_from(prefix: str, arrays: Mapping[str, npt.NDArray[Any]],
+                     kind: str) -> ContextClassifier:
+    clf = ContextClassifier(kind=kind)
+    clf.classes_ = tuple(str(c) for c in arrays[f"{prefix}/classes"])
+    clf.scaler_ = ScalerState(mean=arrays[f"{prefix}/scaler_mean"],
+                              scale=arrays[f"{prefix}/scaler_scale"])
+    clf.temperature_ = float(arrays[f"{prefix}/temperature"])
+    if f"{prefix}/sv" in arrays:
+        clf.svm_ = SvmState(
+            support_vectors=arrays[f"{prefix}/sv"],
+            dual_coef=arrays[f"{prefix}/dual_coef"],
+            intercept=arrays[f"{prefix}/intercept"],
+            n_support=arrays[f"{prefix}/n_support"].astype(np.int64),
+            gamma=float(arrays[f"{prefix}/gamma"]),
+        )
+    if f"{prefix}/platt_a" in arrays:
+        clf.platt_a_ = arrays[f"{prefix}/platt_a"]
+        clf.platt_b_ = arrays[f"{prefix}/platt_b"]
+    _, clf.weight_, clf.cv_accuracy_, clf.train_accuracy_ = (
+        float(v) for v in arrays[f"{prefix}/weights"])
+    return clf
+
+
+def _nan_to_none(v: float) -> float | None:
+    return None if not np.isfinite(v) else round(float(v), 6)
+
+
+# -- bundle ------------------------------------------------------------------------------------
+@dataclass
+class Bundle:
+    """A loaded (or freshly trained) bundle: one :class:`TransferModel` per task."""
+
+    manifest: dict[str, Any]
+    models: dict[str, TransferModel]
+    path: Path | None = None
+
+    @property
+    def feature_config_hash(self) -> str:
+        """Hash of the target feature configuration the bundle was trained for."""
+        return str(self.manifest["feature_config_hash"])
+
+    @property
+    def tasks(self) -> list[str]:
+        """Recognised properties, e.g. ``['weight', 'content']``."""
+        return list(self.models)
+
+    def contexts(self, behavior: str | None = None) -> list[str]:
+        """Target context keys the bundle knows (of one behavior, if given)."""
+        keys = sorted({k for m in self.models.values() for k in m.recognizer.classifiers_})
+        if behavior is None:
+            return keys
+        return [k for k in keys if Context.parse(k).behavior == behavior]
+
+    def check_features(self, config_hash: str, where: str = "features") -> None:
+        """Refuse features computed with another feature configuration."""
+        if config_hash and config_hash != self.feature_config_hash:
+            raise BundleError(
+                f"{where}: feature configuration {config_hash[:12]} does not match the bundle's "
+                f"{self.feature_config_hash[:12]} (trained for robot "
+                f"{self.manifest.get('target_robot')!r}); re-extract with the bundle's profile"
+            )
+
+    def predict(
+        self,
+        behavior: str,
+        features: Mapping[str, npt.ArrayLike],
+        *,
+        config_hash: str = "",
+        threshold: float = 0.0,
+    ) -> dict[str, PropertyEstimate]:
+        """Estimate every task's property from one trial's ``features[modality]`` ``(D,)``.
+
+        Uses every context of ``behavior`` that the bundle knows and the trial has; raises
+        :class:`ModelError` for an unknown behavior, no usable modality or a wrong dimension.
+        """
+        self.check_features(config_hash)
+        known = self.contexts(behavior)
+        if not known:
+            raise ModelError(
+                f"behavior {behavior!r}: the bundle has no context of it (contexts: "
+                f"{', '.join(self.contexts())})"
+            )
+        Xs: dict[str, F64Array] = {}
+        for key in known:
+            modality = Context.parse(key).modality
+            if modality not in features:
+                continue
+            x = np.asarray(features[modality], dtype=np.float64).reshape(1, -1)
+            if x.size == 0:
+                raise ModelError(f"{key}: empty feature vector")
+            Xs[key] = x
+        if not Xs:
+            raise ModelError(
+                f"behavior {behavior!r}: none of the modalities "
+                f"{', '.join(Context.parse(k).modality for k in known)} given"
+            )
+        out = {}
+        for task, model in self.models.items():
+            keys = {k: v for k, v in Xs.items() if k in model.recognizer.classifiers_}
+            if not keys:
+                continue
+            for k, x in keys.items():
+                expected = int(self.manifest["tasks"][task]["contexts"][k]["dim"])
+                if x.shape[1] != expected:
+                    raise ModelError(f"{k}: {x.shape[1]} features, the bundle expects {expected}")
+            p = model.predict_proba(keys)[0]
+            i = int(np.argmax(p))
+            out[task] = PropertyEstimate(
+                label=model.classes[i],
+                probability=float(p[i]),
+                classes=tuple(model.classes),
+                probabilities=tuple(float(v) for v in p),
+                low_confidence=bool(p[i] < threshold),
+            )
+        return out
+
+    # -- writing ------------------------------------------------------------------------------
+    def save(self, path: str | os.PathLike[str]) -> Path:
+        """Write the bundle folder (atomically replaced if it exists)."""
+        arrays: dict[str, npt.NDArray[Any]] = {}
+        extra_files: dict[str, bytes] = {}
+        tasks_meta = self.manifest["tasks"]
+        for task, model in self.models.items():
+            for key, clf in model.recognizer.classifiers_.items():
+                arrays.update(_classifier_arrays(f"{task}/{key}/clf", clf))
+                arrays[f"{task}/{key}/clf/weights"] = np.array(
+                    [model.recognizer.weights_[key], clf.weight_, clf.cv_accuracy_,
+                     clf.train_accuracy_])
+                projection = model.projections.get(key)
+                if projection is not None:
+                    for name, value in projection.to_arrays().items():
+                        arrays[f"{task}/{key}/kema/{name}"] = np.asarray(value)
+                generator = model.generators.get(key)
+                if generator is not None:
+                    extra_files[f"edn-{task}-{key}.safetensors"] = _edn_safetensors(generator)
+                    tasks_meta[task]["contexts"][key]["edn_params"] = generator.get_params()
+        buffer = io.BytesIO()
+        np.savez_compressed(buffer, **arrays)  # type: ignore[arg-type]
+        files = {ARRAYS: buffer.getvalue(), **extra_files}
+        manifest = dict(self.manifest)
+        manifest["files"] = {name: _sha256(data) for name, data in sorted(files.items())}
+        target = Path(path)
+        target.parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(dir=target.parent, prefix=f".{target.name}."))
+        try:
+            for name, data in files.items():
+                (tmp / name).write_bytes(data)
+            (tmp / MANIFEST).write_text(json.dumps(manifest, indent=1) + "\n", encoding="utf-8")
+            if target.exists():
+                shutil.rmtree(target)
+            os.replace(tmp, target)
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
+        self.manifest = manifest
+        self.path = target
+        return target
+
+
+def _edn_safetensors(generator: Any) -> bytes:
+    from safetensors.numpy import save
+
+    tensors = {k: np.ascontiguousarray(v) for k, v in generator.to_arrays().items()}
+    return bytes(save(tensors))
+
+
+def build_bundle(
+    models: Mapping[str, TransferModel],
+    *,
+    target_robot: str,
+    target_config: FeatureConfig,
+    source_robot: str | None,
+    source_config: FeatureConfig | None,
+    target_objects: Sequence[str],
+) -> Bundle:
+    """Wrap trained task models (all of one method) in a :class:`Bundle` with its manifest."""
+    if not models:
+        raise ModelError("build_bundle: no task models")
+    first = next(iter(models.values())).options
+    tasks: dict[str, Any] = {}
+    for task, model in models.items():
+        dims = target_config.dims()
+        contexts = {}
+        for key, clf in model.recognizer.classifiers_.items():
+            contexts[key] = {
+                "source_context": model.pairs.get(key, key),
+                "projection": "kema" if key in model.projections else "none",
+                "weight": round(model.recognizer.weights_[key], 6),
+                "raw_weight": round(clf.weight_, 6),
+                "dim": dims.get(Context.parse(key).modality, 0),
+                "cv_accuracy": _nan_to_none(clf.cv_accuracy_),
+                "train_accuracy": round(clf.train_accuracy_, 6),
+            }
+        tasks[task] = {"classes": list(model.classes), "contexts": contexts}
+    manifest = {
+        "format": BUNDLE_FORMAT,
+        "format_version": BUNDLE_VERSION,
+        "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        "versions": _versions(),
+        "method": first.method,
+        "correspondence": first.correspondence,
+        "classifier": first.classifier,
+        "augment": first.augment,
+        "seed": first.seed,
+        "source_robot": source_robot,
+        "target_robot": target_robot,
+        "feature_config": target_config.to_dict(),
+        "feature_config_hash": target_config.config_hash(),
+        "source_feature_config_hash": source_config.config_hash() if source_config else None,
+        "target_objects": list(target_objects),
+        "tasks": tasks,
+    }
+    return Bundle(manifest=manifest, models=dict(models))
+
+
+def load_bundle(path: str | os.PathLike[str]) -> Bundle:
+    """Read and verify a bundle folder (see the module docstring for the checks)."""
+    folder = Path(path)
+    manifest_path = folder / MANIFEST
+    if not manifest_path.is_file():
+        raise BundleError(f"{folder}: not a model bundle (no {MANIFEST})")
+    try:
+        manifest = json.loads(manifest_path.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as err:
+        raise BundleError(f"{manifest_path}: unreadable manifest ({err})") from err
+    if not isinstance(manifest, dict) or manifest.get("format") != BUNDLE_FORMAT:
+        raise BundleError(f"{manifest_path}: not an {BUNDLE_FORMAT} manifest")
+    if manifest.get("format_version") != BUNDLE_VERSION:
+        raise BundleError(
+            f"{manifest_path}: bundle format version {manifest.get('format_version')!r}, this "
+            f"ikt_ros reads version {BUNDLE_VERSION}; retrain with 'ikt train'"
+        )
+    files = manifest.get("files")
+    if not isinstance(files, dict) or ARRAYS not in files:
+        raise BundleError(f"{manifest_path}: manifest lists no {ARRAYS}")
+    payloads: dict[str, bytes] = {}
+    for name, digest in files.items():
+        if "/" in name or name.startswith("."):
+            raise BundleError(f"{manifest_path}: invalid file name {name!r}")
+        try:
+            data = (folder / name).read_bytes()
+        except OSError as err:
+            raise BundleError(f"{folder / name}: cannot read ({err.strerror})") from err
+        if _sha256(data) != digest:
+            raise BundleError(f"{folder / name}: SHA-256 mismatch (tampered or truncated)")
+        payloads[name] = data
+    try:
+        with np.load(io.BytesIO(payloads[ARRAYS]), allow_pickle=False) as npz:
+            arrays = {k: npz[k] for k in npz.files}
+        config = FeatureConfig.from_dict(manifest["feature_config"], str(manifest_path))
+        if config.config_hash() != manifest["feature_config_hash"]:
+            raise BundleError(f"{manifest_path}: feature_config does not match its hash")
+        models = {task: _model_from(manifest, task, arrays) for task in manifest["tasks"]}
+    except BundleError:
+        raise
+    except (KeyError, TypeError, ValueError, ModelError) as err:
+        raise BundleError(f"{folder}: inconsistent bundle ({err!r})") from err
+    return Bundle(manifest=manifest, models=models, path=folder)
+
+
+def _model_from(manifest: Mapping[str, Any], task: str,
+                arrays: Mapping[str, npt.NDArray[Any]]) -> TransferModel:
+    from ikt_ros.projection.kema import KEMA
+
+    meta = manifest["tasks"][task]
+    kind = manifest["classifier"]
+    recognizer = CombinedRecognizer(kind=kind)
+    projections: dict[str, Any] = {}
+    for key, ctx in meta["contexts"].items():
+        recognizer.classifiers_[key] = _classifier_from(f"{task}/{key}/clf", arrays, kind)
+        recognizer.weights_[key] = float(arrays[f"{task}/{key}/clf/weights"][0])
+        if ctx["projection"] == "kema":
+            prefix = f"{task}/{key}/kema/"
+            projections[key] = KEMA.from_arrays(
+                {k[len(prefix):]: v for k, v in arrays.items() if k.startswith(prefix)}
+            )
+    recognizer.classes_ = tuple(meta["classes"])
+    options = TransferOptions(
+        method=manifest["method"], task=task, correspondence=manifest["correspondence"],
+        classifier=kind, augment=int(manifest["augment"]), seed=int(manifest["seed"]),
+    )
+    pairs = {k: v["source_context"] for k, v in meta["contexts"].items()}
+    return TransferModel(options=options, pairs=pairs, recognizer=recognizer,
+                         projections=projections)

@@ -1,0 +1,122 @@
+"""``ikt extract BAG... --robot PROFILE -o DATASET``: bags -> feature dataset store.
+
+Exit status: 0 when at least one trial was extracted and the dataset written (anything skipped
+is printed as a warning); :data:`NOTHING_EXTRACTED_EXIT` (1) when no trial was extracted (nothing
+is written); with ``--strict`` also 1 when anything was skipped or failed (the dataset is still
+written). Errors exit with their :class:`~ikt_ros.errors.IktError` code: 2 bad option or profile,
+3 duplicate trial, 5 / 6 unreadable or truncated bag, 8 bad trial table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+from ikt_ros.config import load_profile
+from ikt_ros.errors import ConfigError
+from ikt_ros.extract import DEFAULT_REORDER_WINDOW_S, extract_bags
+from ikt_ros.extract_stream import STREAM_KEYS
+
+NOTHING_EXTRACTED_EXIT = 1
+"""Exit status when no trial was extracted (or, with ``--strict``, anything was skipped)."""
+
+_TOPIC_FLAGS = {key: f"--{key.replace('_', '-')}-topic" for key in STREAM_KEYS}
+
+
+def add_parser(sub: Any) -> argparse.ArgumentParser:
+    """Register the sub-command."""
+    p: argparse.ArgumentParser = sub.add_parser(
+        "extract",
+        help="cut bags into trials and write their features as a dataset",
+        description=(
+            "Read JointState (effort), WrenchStamped (force) and AudioDataStamped (+ AudioInfo) "
+            "from bags (rosbag2 directory, .mcap, .db3 or ROS 1 .bag), cut them into trials at "
+            "behavior events (or the rows of a trial table), compute every trial's features and "
+            "write the feature dataset store (see docs/extraction.md)."
+        ),
+    )
+    p.add_argument("bags", nargs="+", metavar="BAG", help="bags to read, in order")
+    p.add_argument("--robot", required=True, metavar="PROFILE",
+                   help="robot profile: baxter, ur5 or a YAML path")
+    p.add_argument("--trials", metavar="TABLE.csv",
+                   help="trial table (start_s,end_s,behavior,object,trial); replaces bag events")
+    p.add_argument("--topic-map", action="append", default=[], metavar="KEY=TOPIC",
+                   help=f"topic override (repeatable), KEY one of {', '.join(STREAM_KEYS)}; an empty "
+                        "TOPIC turns the stream off")
+    for key, flag in _TOPIC_FLAGS.items():
+        p.add_argument(flag, dest=f"topic_{key}", metavar="TOPIC",
+                       help=f"read {key} from TOPIC (same as --topic-map {key}=TOPIC)")
+    p.add_argument("--on-duplicate", choices=("error", "keep-first"), default="error",
+                   help="a trial seen twice: fail (default) or keep the first")
+    p.add_argument("--reorder-window", type=float, default=DEFAULT_REORDER_WINDOW_S,
+                   metavar="S", help="tolerated stamp disorder in seconds "
+                                     f"(default {DEFAULT_REORDER_WINDOW_S:g})")
+    p.add_argument("--max-trial-s", type=float, metavar="S",
+                   help="longest accepted trial (default: the profile's max_trial_s)")
+    p.add_argument("-o", "--output", required=True, metavar="DATASET",
+                   help="dataset folder to write")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing dataset")
+    p.add_argument("--strict", action="store_true",
+                   help=f"exit {NOTHING_EXTRACTED_EXIT} when anything was skipped or failed")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return p
+
+
+def topic_overrides(args: argparse.Namespace) -> dict[str, str]:
+    """``--topic-map`` and ``--<key>-topic`` as one mapping; ConfigError on a bad or clashing one."""
+    out: dict[str, str] = {}
+    for item in args.topic_map:
+        key, sep, topic = item.partition("=")
+        key = key.strip().replace("-", "_")
+        if not sep or key not in STREAM_KEYS:
+            raise ConfigError(f"--topic-map {item!r}: expected KEY=TOPIC with KEY one of "
+                              f"{', '.join(STREAM_KEYS)}")
+        out[key] = topic.strip()
+    for key, flag in _TOPIC_FLAGS.items():
+        topic = getattr(args, f"topic_{key}")
+        if topic is None:
+            continue
+        if key in out and out[key] != topic.strip():
+            raise ConfigError(f"{flag} {topic!r} contradicts --topic-map {key}={out[key]}")
+        out[key] = topic.strip()
+    return out
+
+
+def _check_output(path: Path, overwrite: bool) -> None:
+    if path.exists() and not overwrite and (not path.is_dir() or any(path.iterdir())):
+        raise ConfigError(f"-o {path}: exists already; not overwriting (use --overwrite)")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Extract, write the dataset, print the summary; returns the exit status."""
+    profile = load_profile(args.robot)
+    output = Path(args.output)
+    _check_output(output, args.overwrite)
+    topics = topic_overrides(args)
+
+    from tqdm import tqdm
+
+    with tqdm(total=0, unit="msg", unit_scale=True, disable=args.no_progress,
+              file=sys.stderr) as bar:
+        dataset, summary = extract_bags(
+            args.bags, profile, trial_table=args.trials, topics=topics,
+            on_duplicate=args.on_duplicate, reorder_window_s=args.reorder_window,
+            max_trial_s=args.max_trial_s, progress=bar,
+        )
+    written = summary.extracted > 0
+    if written:
+        dataset.save(output)
+    if args.json:
+        document = summary.to_dict()
+        document["dataset"] = str(output) if written else None
+        print(json.dumps(document, indent=2))
+    else:
+        print("\n".join(summary.lines()))
+        print(f"wrote {output}" if written else f"no trial extracted: {output} not written")
+    if not written or (args.strict and summary.problems):
+        return NOTHING_EXTRACTED_EXIT
+    return 0

@@ -1,0 +1,118 @@
+"""``ikt train``: train a target model (baseline, KEMA or EDN) and write a model bundle."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+from ikt_ros.errors import ConfigError
+
+
+def add_parser(sub: Any) -> argparse.ArgumentParser:
+    """Register the sub-command."""
+    p: argparse.ArgumentParser = sub.add_parser(
+        "train",
+        help="train projections + target recognisers and write a model bundle",
+        description="Train the target robot's recognisers for every shared context (or the "
+        "given pair), with knowledge transferred from the source robot, and write a bundle "
+        "that transfer_node and 'ikt predict' load.",
+    )
+    p.add_argument("--target", required=True, metavar="DS", help="target robot's dataset")
+    p.add_argument("--target-robot", default=None)
+    p.add_argument("--source", default=None, metavar="DS",
+                   help="source robot's dataset (needed for kema and edn)")
+    p.add_argument("--source-robot", default=None)
+    p.add_argument("--method", required=True, choices=("baseline", "kema", "edn"))
+    p.add_argument("--correspondence", default="object", choices=("object", "property"))
+    p.add_argument("--task", default="weight,content",
+                   help="comma-separated tasks: weight, content, object (default weight,content)")
+    p.add_argument("--source-context", default=None, metavar="B-M")
+    p.add_argument("--target-context", default=None, metavar="B-M")
+    p.add_argument("--target-objects", default=None, metavar="N|FILE",
+                   help="objects the target explored: the first N of a seeded balanced order, "
+                   "or a file with one object name per line (default: all)")
+    p.add_argument("--classifier", default="default", choices=("default", "upstream"))
+    p.add_argument("--augment", type=int, default=0, help="Gaussian trials per object (paper: 5)")
+    p.add_argument("--edn-epochs", type=int, default=1000)
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("-o", "--output", required=True, metavar="BUNDLE")
+    return p
+
+
+def resolve_target_objects(
+    spec: str | None, objects: list[str], task: str, seed: int
+) -> list[str]:
+    """All objects, the first N of a balanced seeded order, or the names listed in a file."""
+    import numpy as np
+
+    from ikt_ros.evaluation.folds import balanced_order
+
+    if spec is None:
+        return objects
+    if spec.isdigit():
+        n = int(spec)
+        if not 1 <= n <= len(objects):
+            raise ConfigError(f"--target-objects {n}: the target has {len(objects)} objects")
+        return balanced_order(objects, task, np.random.default_rng(seed))[:n]
+    path = Path(spec)
+    try:
+        names = [ln.strip() for ln in path.read_text(encoding="utf-8").splitlines()]
+    except OSError as err:
+        raise ConfigError(f"--target-objects {spec}: not a number and not a readable file "
+                          f"({err.strerror})") from err
+    names = [n for n in names if n and not n.startswith("#")]
+    unknown = sorted(set(names) - set(objects))
+    if unknown:
+        raise ConfigError(f"{path}: objects not in the target dataset: {', '.join(unknown[:8])}")
+    if not names:
+        raise ConfigError(f"{path}: no object names")
+    return names
+
+
+def run(args: argparse.Namespace) -> int:
+    """Train every task and write the bundle."""
+    from ikt_ros.bundle import build_bundle
+    from ikt_ros.catalogue import check_task
+    from ikt_ros.dataset import FeatureDataset
+    from ikt_ros.evaluation.setup import resolve_pairs
+    from ikt_ros.transfer import TransferOptions, train_transfer
+
+    tasks = [check_task(t.strip()) for t in args.task.split(",") if t.strip()]
+    if not tasks:
+        raise ConfigError("--task: give at least one task")
+    target = FeatureDataset.load(args.target)
+    target_robot = args.target_robot or target.single_robot()
+    source = FeatureDataset.load(args.source) if args.source else None
+    if args.method != "baseline" and source is None:
+        raise ConfigError(f"--method {args.method} needs --source DATASET")
+    source_robot = (args.source_robot or source.single_robot()) if source else None
+    pairs = resolve_pairs(target, target_robot, source, source_robot,
+                          args.source_context, args.target_context)
+    objects = resolve_target_objects(args.target_objects, target.objects(target_robot),
+                                     tasks[0], args.seed)
+    source_objects = source.objects(source_robot) if source and source_robot else []
+    models = {}
+    for task in tasks:
+        options = TransferOptions(
+            method=args.method, task=task, correspondence=args.correspondence,
+            classifier=args.classifier, augment=args.augment, seed=args.seed,
+            edn_epochs=args.edn_epochs, device=args.device,
+        )
+        print(f"training {args.method} for {task}: {len(objects)} target objects, "
+              f"{len(pairs)} context pair(s)")
+        models[task] = train_transfer(
+            options, target, target_robot, objects, pairs,
+            source=source, source_robot=source_robot, source_objects=source_objects,
+        )
+    bundle = build_bundle(
+        models, target_robot=target_robot, target_config=target.feature_config(target_robot),
+        source_robot=source_robot,
+        source_config=source.feature_config(source_robot) if source and source_robot else None,
+        target_objects=objects,
+    )
+    path = bundle.save(args.output)
+    print(f"wrote bundle {path} ({', '.join(tasks)}; feature config "
+          f"{bundle.feature_config_hash[:12]})")
+    return 0

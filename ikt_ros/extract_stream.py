@@ -1,0 +1,356 @@
+"""One bag's messages -> segmenter records: the reading half of ``ikt extract``.
+
+Streams. A robot profile names five topics (``profile.topics``); each is a *stream key*:
+
+=============== ===================================================== ==================
+key             message type                                          gives
+=============== ===================================================== ==================
+``joint_states`` ``sensor_msgs/msg/JointState``                        effort
+``wrench``       ``geometry_msgs/msg/WrenchStamped``                   force
+``audio``        ``audio_common_msgs/msg/AudioDataStamped`` (or        audio
+                 unstamped ``AudioData``: stamped with its log time)
+``audio_info``   ``audio_common_msgs/msg/AudioInfo``                   the PCM format
+``events``       ``ikt_ros_msgs/msg/BehaviorEvent``                    START / END / ABORT
+=============== ===================================================== ==================
+
+:func:`resolve_topics` applies overrides (``{"wrench": "/wrist_right_ft"}``; an empty name turns a
+stream off) and :func:`plan_bag` checks one bag against them, before anything is read:
+
+- a topic named explicitly (an override) must be in the bag, with the right type;
+- a profile topic absent from the bag is only a note (its modality will be missing);
+- at least one sensor stream (joint_states, wrench, audio) must be present;
+- the events topic must be present and non-empty unless a trial table gives the events; with a
+  trial table the bag's events are not read (a note says how many were ignored).
+
+Every failure raises :class:`BagError` naming the bag and the topic and listing the bag's topics.
+
+Conversion (:class:`RecordStream`). Messages are read in log-time order, one at a time (memory does
+not grow with the bag), deserialised and converted with :mod:`ikt_ros.io.convert`: joints by name
+into the profile's order, wrench force in N, audio decoded by :class:`~ikt_ros.io.audio.PcmDecoder`
+with the format of the latest ``AudioInfo``. A message that cannot be deserialised or converted is
+counted per topic with its first error (``failed_messages``) and skipped; it never stops the bag.
+
+Audio before ``AudioInfo``. When the bag has an ``AudioInfo`` topic, audio that arrives before the
+first ``AudioInfo`` is held back -- together with every other record, so the stream stays in stamp
+order -- until it arrives, then decoded with it. If none arrives within
+:data:`AUDIO_INFO_WAIT_S` of stamp time (or the bag has no ``AudioInfo`` at all), the profile
+default is assumed with a note: mono S16LE at ``profile.rates_hz["audio"]`` (else the feature
+sample rate). A later ``AudioInfo`` with another format switches the decoder.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Callable, Iterator, Mapping
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import Any
+
+from ikt_ros.config import RobotProfile, TopicConfig
+from ikt_ros.errors import BagError, ConfigError, DataLossError, MessageError
+from ikt_ros.extract_report import ExtractionSummary
+from ikt_ros.io.audio import PcmDecoder
+from ikt_ros.io.bags import BagReader, TopicInfo
+from ikt_ros.io.convert import (
+    JointStateConverter,
+    audio_format_from_msg,
+    audio_payload,
+    behavior_event_to_record,
+    wrench_to_sample,
+)
+from ikt_ros.records import AudioFormat
+from ikt_ros.segmentation import StreamItem
+
+__all__ = [
+    "AUDIO_INFO_WAIT_S",
+    "MODALITY_OF",
+    "MSG_TYPES",
+    "STREAM_KEYS",
+    "BagPlan",
+    "RecordStream",
+    "default_audio_format",
+    "plan_bag",
+    "resolve_topics",
+]
+
+STREAM_KEYS: tuple[str, ...] = tuple(f.name for f in fields(TopicConfig))
+"""The stream keys, as in ``TopicConfig``: joint_states, wrench, audio, audio_info, events."""
+
+MODALITY_OF: dict[str, str] = {"joint_states": "effort", "wrench": "force", "audio": "audio"}
+"""Sensor stream key -> the modality it gives."""
+
+MSG_TYPES: dict[str, tuple[str, ...]] = {
+    "joint_states": ("sensor_msgs/msg/JointState",),
+    "wrench": ("geometry_msgs/msg/WrenchStamped",),
+    "audio": ("audio_common_msgs/msg/AudioDataStamped", "audio_common_msgs/msg/AudioData"),
+    "audio_info": ("audio_common_msgs/msg/AudioInfo",),
+    "events": ("ikt_ros_msgs/msg/BehaviorEvent",),
+}
+"""Accepted message types per stream key."""
+
+AUDIO_INFO_WAIT_S = 2.0
+"""How long (stamp time) audio is held back waiting for the first ``AudioInfo``."""
+
+_HOLD_MAX = 20_000  # records held back at most while waiting for AudioInfo
+_PROGRESS_EVERY = 2000
+
+
+def resolve_topics(
+    profile: RobotProfile, overrides: Mapping[str, str] | None = None
+) -> tuple[dict[str, str], frozenset[str]]:
+    """The topic of every stream key, and the keys named explicitly by ``overrides``.
+
+    :raises ConfigError: an override key that is not a stream key.
+    """
+    topics = {key: str(getattr(profile.topics, key)) for key in STREAM_KEYS}
+    overrides = dict(overrides or {})
+    unknown = sorted(set(overrides) - set(STREAM_KEYS))
+    if unknown:
+        raise ConfigError(f"topic override(s) {', '.join(unknown)}: unknown stream (expected "
+                          f"{', '.join(STREAM_KEYS)})")
+    topics.update({k: str(v).strip() for k, v in overrides.items()})
+    return topics, frozenset(k for k, v in overrides.items() if str(v).strip())
+
+
+def default_audio_format(profile: RobotProfile) -> AudioFormat:
+    """Mono S16LE PCM at the profile's nominal audio rate (else its feature sample rate)."""
+    rate = profile.rates_hz.get("audio", profile.features.audio.sample_rate_hz)
+    return AudioFormat(channels=1, rate_hz=int(rate), sample_format="S16LE", coding_format="pcm")
+
+
+@dataclass(frozen=True)
+class BagPlan:
+    """What will be read from one bag: stream key -> topic (as spelled in the bag) and count."""
+
+    path: Path
+    format: str
+    topics: Mapping[str, str]
+    counts: Mapping[str, int]
+    notes: tuple[str, ...] = ()
+
+    @property
+    def messages(self) -> int:
+        """Messages that will be read, all streams."""
+        return sum(self.counts.values())
+
+
+def _find(available: Mapping[str, TopicInfo], name: str) -> TopicInfo | None:
+    """The bag's topic called ``name``, with or without the leading ``/``."""
+    for topic, info in available.items():
+        if topic.lstrip("/") == name.lstrip("/"):
+            return info
+    return None
+
+
+def _listing(available: Mapping[str, TopicInfo]) -> str:
+    return ", ".join(f"{t} ({i.msgtype}, {i.count})" for t, i in available.items()) or "none"
+
+
+def plan_bag(
+    bag: BagReader, topics: Mapping[str, str], explicit: frozenset[str], *, with_table: bool
+) -> BagPlan:
+    """Check an open bag against ``topics`` (see the module docstring); BagError if unusable."""
+    available = bag.topics
+    chosen: dict[str, str] = {}
+    counts: dict[str, int] = {}
+    notes: list[str] = []
+
+    def fail(what: str) -> BagError:
+        return BagError(f"{bag.path}: {what} (the bag's topics: {_listing(available)})")
+
+    for key in STREAM_KEYS:
+        name = topics.get(key, "")
+        if not name:
+            continue
+        info = _find(available, name)
+        if key == "events" and with_table:
+            if info is not None and info.count:
+                notes.append(f"{bag.path}: {info.count} events on {info.topic} ignored: the "
+                             "trial table takes precedence")
+            continue
+        if info is None:
+            if key in explicit:
+                raise fail(f"no topic {name!r} (given for {key})")
+            if key == "events":
+                raise fail(f"no behavior events: topic {name!r} is absent; give a trial table "
+                           "(--trials) or the events topic (--events-topic)")
+            if key in MODALITY_OF:
+                notes.append(f"{bag.path}: no topic {name} ({key}): no {MODALITY_OF[key]} "
+                             "features")
+            continue
+        if info.msgtype not in MSG_TYPES[key]:
+            raise fail(f"topic {info.topic} ({key}) has type {info.msgtype}, expected "
+                       f"{' or '.join(MSG_TYPES[key])}")
+        if not info.known:
+            raise fail(f"topic {info.topic}: type {info.msgtype} has no definition in the bag")
+        if key == "events" and info.count == 0:
+            raise fail(f"no behavior events: topic {info.topic} is empty; give a trial table")
+        chosen[key], counts[key] = info.topic, info.count
+    if not any(counts.get(k) for k in MODALITY_OF):
+        wanted = ", ".join(f"{topics.get(k) or '(off)'} ({k})" for k in MODALITY_OF)
+        raise fail(f"none of the sensor topics {wanted} has messages; name them with "
+                   "--joint-states-topic, --wrench-topic or --audio-topic")
+    return BagPlan(bag.path, bag.format, chosen, counts, tuple(notes))
+
+
+class RecordStream:
+    """Iterate over the records of one open bag, converting as it goes (module docstring).
+
+    ``summary`` receives failures (``failed_messages``) and notes; ``progress`` is called with the
+    number of messages read since its last call.
+    """
+
+    def __init__(
+        self,
+        bag: BagReader,
+        plan: BagPlan,
+        profile: RobotProfile,
+        summary: ExtractionSummary,
+        progress: Callable[[int], object] | None = None,
+    ) -> None:
+        self.bag, self.plan, self.profile, self.summary = bag, plan, profile, summary
+        self.progress = progress
+        self.joints = JointStateConverter(profile.joints)
+        self.messages = 0
+        """Messages read so far."""
+        self._decoder: PcmDecoder | None = None
+        self._audio_error = ""  # why audio cannot be decoded (an unusable AudioInfo)
+        self._wait_info = plan.counts.get("audio_info", 0) > 0 and "audio" in plan.topics
+        self._held: deque[StreamItem | tuple[int, bytes]] = deque()
+        self._held_since: int | None = None
+        self._keys = {topic: key for key, topic in plan.topics.items()}
+        self._stamped_note = False
+
+    def __iter__(self) -> Iterator[StreamItem]:
+        bag, plan = self.bag, self.plan
+        conns = bag.select(plan.topics.values())
+        handlers: dict[int, tuple[str, str, Callable[[int, Any], Iterator[StreamItem]]]] = {}
+        for conn in conns:
+            key = self._keys[conn.topic]
+            handlers[id(conn)] = (conn.topic, conn.msgtype, getattr(self, f"_on_{key}"))
+        unreported = 0
+        for conn, t_log, raw in bag.raw_messages(conns):
+            topic, msgtype, handler = handlers[id(conn)]
+            self.messages += 1
+            unreported += 1
+            if unreported >= _PROGRESS_EVERY and self.progress is not None:
+                self.progress(unreported)
+                unreported = 0
+            try:
+                msg = bag.deserialize(raw, msgtype)
+                for item in handler(t_log, msg):
+                    if self._held:
+                        self._hold(item)
+                    else:
+                        yield item
+            except (DataLossError, MessageError) as err:
+                self.summary.failed_messages.add(topic, str(err))
+            if self._held and self._held_since is not None and self._held_limit(t_log):
+                yield from self._give_up_waiting("none arrived within "
+                                                 f"{AUDIO_INFO_WAIT_S:g} s of the first audio")
+        if self.progress is not None and unreported:
+            self.progress(unreported)
+        if self._held:
+            yield from self._give_up_waiting("none arrived before the end of the bag")
+        self._joint_notes()
+
+    # -- per stream --------------------------------------------------------------------------
+
+    def _on_joint_states(self, t_log: int, msg: Any) -> Iterator[StreamItem]:
+        sample = self.joints(msg)
+        if sample is not None:
+            yield sample
+
+    def _on_wrench(self, t_log: int, msg: Any) -> Iterator[StreamItem]:
+        yield wrench_to_sample(msg)
+
+    def _on_events(self, t_log: int, msg: Any) -> Iterator[StreamItem]:
+        yield behavior_event_to_record(msg)
+
+    def _on_audio_info(self, t_log: int, msg: Any) -> Iterator[StreamItem]:
+        fmt = audio_format_from_msg(msg)
+        try:
+            if self._decoder is None:
+                self._decoder = PcmDecoder(fmt)
+            else:
+                self._decoder.set_format(fmt)
+        except MessageError as err:
+            self._audio_error = f"unusable AudioInfo: {err}"
+            self._decoder = None
+            self._wait_info = False
+            yield from self._release()  # the held audio is counted as failed
+            raise
+        self._audio_error = ""
+        self._wait_info = False
+        yield from self._release()
+
+    def _on_audio(self, t_log: int, msg: Any) -> Iterator[StreamItem]:
+        t_ns, data = audio_payload(msg)
+        if t_ns is None:
+            t_ns = t_log
+            if not self._stamped_note:
+                self._stamped_note = True
+                self.summary.note(f"{self.bag.path}: audio on {self.plan.topics['audio']} is "
+                                  "unstamped AudioData: stamped with its log time")
+        if self._audio_error:
+            raise MessageError(self._audio_error)
+        if self._decoder is None:
+            if self._wait_info:
+                if self._held_since is None:
+                    self._held_since = t_log
+                self._hold((t_ns, data))
+                return
+            self._assume_default("the bag has no AudioInfo")
+        assert self._decoder is not None
+        frames = self._decoder.decode(data, t_ns)
+        if frames is not None:
+            yield frames
+
+    # -- audio before AudioInfo --------------------------------------------------------------
+
+    def _hold(self, entry: StreamItem | tuple[int, bytes]) -> None:
+        self._held.append(entry)
+
+    def _held_limit(self, t_log: int) -> bool:
+        assert self._held_since is not None
+        return (len(self._held) > _HOLD_MAX
+                or t_log - self._held_since > AUDIO_INFO_WAIT_S * 1e9)
+
+    def _assume_default(self, why: str) -> None:
+        fmt = default_audio_format(self.profile)
+        self._decoder = PcmDecoder(fmt)
+        self._wait_info = False
+        self.summary.note(
+            f"{self.bag.path}: audio before any AudioInfo ({why}): assumed {fmt.sample_format} "
+            f"{fmt.channels} channel(s) at {fmt.rate_hz} Hz (profile default)"
+        )
+
+    def _give_up_waiting(self, why: str) -> Iterator[StreamItem]:
+        self._assume_default(f"waited for AudioInfo on {self.plan.topics['audio_info']}: {why}")
+        yield from self._release()
+
+    def _release(self) -> Iterator[StreamItem]:
+        """Decode the held audio with the now known format; yield every held record in order."""
+        held, self._held, self._held_since = self._held, deque(), None
+        decoder = self._decoder
+        for entry in held:
+            if not isinstance(entry, tuple):
+                yield entry
+                continue
+            t_ns, data = entry
+            if decoder is None:  # an unusable AudioInfo: the held audio cannot be decoded
+                self.summary.failed_messages.add(self.plan.topics["audio"], self._audio_error)
+                continue
+            try:
+                frames = decoder.decode(data, t_ns)
+            except MessageError as err:
+                self.summary.failed_messages.add(self.plan.topics["audio"], str(err))
+                continue
+            if frames is not None:
+                yield frames
+
+    def _joint_notes(self) -> None:
+        stats = self.joints.stats
+        if stats.messages and (stats.foreign or stats.missing or stats.short or stats.nonfinite):
+            self.summary.note(f"{self.bag.path}: {self.plan.topics['joint_states']}: "
+                              f"{stats.summary()}")
