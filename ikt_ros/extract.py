@@ -140,9 +140,10 @@ class _Collector:
         if not self._unique(key, bag, trial):
             return
         for modality, reason in skipped.items():
-            if reason == _MISSING:
-                cause = "topic not in bag" if modality in self.absent else "no samples in trial"
-                self.summary.modalities.add(f"{modality}: {cause}", where)
+            if reason == _MISSING and modality in self.absent:
+                self.summary.unrecorded[modality] += 1
+            elif reason == _MISSING:
+                self.summary.modalities.add(f"{modality}: no samples in trial", where)
             else:
                 self.summary.feature_errors.add(modality, reason)
         for modality, vector in features.items():

@@ -11,8 +11,9 @@
 - ``samples``: samples the segmenter dropped (``late_samples.<modality>``,
   ``bad_samples.<modality>``) and, for information, ``outside_samples.<modality>`` (samples
   between trials) and ``gap_trials.<modality>`` (trials with a gap);
-- ``modalities``: modalities without features in trials that did give rows (``effort: topic not
-  in bag``, ``audio: no samples in trial``);
+- ``modalities``: modalities without samples in trials that did give rows (``audio: no samples
+  in trial``); ``unrecorded``, for information: modalities whose topic the bag does not have
+  (a force-only bag gives force rows only, by design);
 - ``feature_errors``: per modality, trials whose present data could not be turned into features;
 - ``failed_messages``: per topic, messages that could not be deserialised or converted;
 - ``notes``: everything else worth knowing (assumed audio format, events ignored because a trial
@@ -89,6 +90,7 @@ class ExtractionSummary:
     segmentation: Tally = field(default_factory=Tally)
     samples: Counter[str] = field(default_factory=Counter)
     modalities: Tally = field(default_factory=Tally)
+    unrecorded: Counter[str] = field(default_factory=Counter)
     feature_errors: Tally = field(default_factory=Tally)
     failed_messages: Tally = field(default_factory=Tally)
     notes: list[str] = field(default_factory=list)
@@ -134,7 +136,7 @@ class ExtractionSummary:
         sections = [
             ("trials skipped", self.skipped),
             ("trials discarded or events ignored by segmentation", self.segmentation),
-            ("modalities without features (the trial's other modalities were kept)",
+            ("modalities without samples (the trial's other modalities were kept)",
              self.modalities),
             ("feature errors (trial kept for its other modalities)", self.feature_errors),
             ("messages that failed to convert", self.failed_messages),
@@ -150,6 +152,9 @@ class ExtractionSummary:
         info = {k: n for k, n in self.samples.items() if k not in lost}
         if info:
             out.append("info: " + ", ".join(f"{k} {n}" for k, n in sorted(info.items())))
+        if self.unrecorded:
+            out.append("info: trials without a modality the bag does not record: " + ", ".join(
+                f"{m} {n}" for m, n in sorted(self.unrecorded.items())))
         out.extend(f"note: {text}" for text in self.notes)
         if not self.problems:
             out.append("nothing skipped, nothing failed")
@@ -169,6 +174,7 @@ class ExtractionSummary:
             "segmentation": self.segmentation.to_dict(),
             "samples": dict(sorted(self.samples.items())),
             "modalities": self.modalities.to_dict(),
+            "unrecorded": dict(sorted(self.unrecorded.items())),
             "feature_errors": self.feature_errors.to_dict(),
             "failed_messages": self.failed_messages.to_dict(),
             "notes": list(self.notes),

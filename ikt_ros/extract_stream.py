@@ -272,7 +272,9 @@ class RecordStream:
         try:
             if self._decoder is None:
                 self._decoder = PcmDecoder(fmt)
-            else:
+            elif fmt != self._decoder.format:
+                self.summary.note(f"{self.bag.path}: AudioInfo at log time {t_log} ns changes "
+                                  f"the audio format from {self._decoder.format} to {fmt}")
                 self._decoder.set_format(fmt)
         except MessageError as err:
             self._audio_error = f"unusable AudioInfo: {err}"

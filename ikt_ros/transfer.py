@@ -52,6 +52,7 @@ class TransferOptions:
     seed: int = 0
     edn_epochs: int = 1000
     device: str = "cpu"
+    torch_threads: int = 0
     kema_params: Mapping[str, Any] = field(default_factory=dict)
     edn_params: Mapping[str, Any] = field(default_factory=dict)
 
@@ -114,12 +115,12 @@ def _augmented(rows: LabeledRows, k: int, task: str, rng: np.random.Generator) -
     if k <= 0:
         return rows
     aug = augment_trials(rows.X, rows.groups, k=k, rng=rng)
-    groups = rows.groups[aug.index]
+    groups = rows.groups[aug.origin]
     return LabeledRows(
         X=aug.X,
-        y=rows.y[aug.index],
+        y=rows.y[aug.origin],
         groups=groups,
-        trials=np.where(aug.generated, -1, rows.trials[aug.index]),
+        trials=np.where(aug.generated, -1, rows.trials[aug.origin]),
     )
 
 
@@ -204,8 +205,10 @@ def _fit_kema(
 def _fit_edn(
     options: TransferOptions, s_rows: LabeledRows, t_rows: LabeledRows
 ) -> tuple[Any, ContextData]:
-    from ikt_ros.projection.edn import EDN
+    from ikt_ros.projection.edn import EDN, set_torch_threads
 
+    if options.torch_threads:
+        set_torch_threads(options.torch_threads)
     params = dict(options.edn_params)
     params.setdefault("epochs", options.edn_epochs)
     params.setdefault("seed", options.seed)

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import io
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -292,3 +294,11 @@ def test_bad_fit_input_raises_model_error(two_domains, change, message: str) -> 
 def test_bad_hyper_parameters_raise_config_error(two_domains, kwargs) -> None:
     with pytest.raises(ConfigError, match="KEMA"):
         KEMA(**kwargs).fit(*two_domains)
+
+
+def test_kema_and_augment_do_not_import_torch() -> None:
+    code = (
+        "import sys, ikt_ros.projection, ikt_ros.projection.kema, ikt_ros.augment; "
+        "sys.exit('torch' in sys.modules)"
+    )
+    assert subprocess.run([sys.executable, "-c", code], check=False).returncode == 0

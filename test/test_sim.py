@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 from scipy import signal
@@ -178,7 +180,7 @@ def _band_levels(audio: np.ndarray, fs: int = 16000) -> np.ndarray:
     f, psd = signal.welch(audio.astype(float), fs=fs, nperseg=1024)
     edges = np.geomspace(200, 8000, 13)
     return np.array([10 * np.log10(psd[(f >= lo) & (f < hi)].mean() + 1e-20)
-                     for lo, hi in zip(edges[:-1], edges[1:], strict=True)])
+                     for lo, hi in itertools.pairwise(edges)])
 
 
 @pytest.mark.parametrize("robot", ROBOTS)

@@ -84,6 +84,17 @@ def test_bag_round_trip(tmp_path: Path, robot: str, storage: str, compress: bool
         assert stamps == sorted(stamps)
 
 
+def test_same_seed_same_bag_bytes(tmp_path: Path) -> None:
+    profile = load_profile("ur5")
+    files = []
+    for folder in ("a", "b"):
+        path = tmp_path / folder / "bag"
+        path.parent.mkdir()
+        write_bag(path, profile, simulate("ur5", OBJECTS, ["shake"], trials=1, seed=11))
+        files.append((path / "bag.mcap").read_bytes())
+    assert files[0] == files[1]
+
+
 def test_existing_bag_is_not_overwritten(tmp_path: Path) -> None:
     path = tmp_path / "bag"
     path.mkdir()
@@ -141,3 +152,25 @@ def test_cli_refuses_existing_output(tmp_path: Path, capsys: pytest.CaptureFixtu
     code = main(["simulate", "--robot", "ur5", "-o", str(tmp_path), "--no-progress"])
     assert code == ConfigError.exit_code
     assert "exists" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
+def test_extracted_bag_features_match_the_in_memory_trials(tmp_path: Path, storage: str) -> None:
+    """Bag -> segmentation -> features gives the features of the simulated trials themselves."""
+    extract = pytest.importorskip("ikt_ros.extract")
+    from ikt_ros.features.extractor import extract_features
+    from ikt_ros.records import Context
+
+    profile = load_profile("baxter")
+    segments = list(simulate("baxter", OBJECTS, ["shake", "drop"], trials=2, seed=5))
+    path = tmp_path / "bag"
+    write_bag(path, profile, segments, storage=storage)  # type: ignore[arg-type]
+    dataset, _summary = extract.extract_bags([path], profile)
+    for segment in segments:
+        expected = extract_features(segment.to_trial(), profile.features).features
+        for modality, vector in expected.items():
+            block = dataset.block("baxter", Context(segment.behavior, modality))
+            row = [r for r in range(block.X.shape[0])
+                   if block.objects[r] == segment.object_label and block.trials[r] == segment.trial]
+            assert len(row) == 1
+            np.testing.assert_allclose(block.X[row[0]], vector, rtol=1e-6, atol=1e-6)

@@ -98,6 +98,7 @@ def run(args: argparse.Namespace) -> int:
             source=source, source_robot=source_robot, correspondence=correspondence,
             source_sees_test_objects=args.source_sees_test_objects,
             edn_epochs=args.edn_epochs, device=args.device,
+            torch_threads=1 if jobs > 1 else 0,
         )
         if args.protocol == "property":
             if args.task == "object":

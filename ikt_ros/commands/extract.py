@@ -44,8 +44,8 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     p.add_argument("--trials", metavar="TABLE.csv",
                    help="trial table (start_s,end_s,behavior,object,trial); replaces bag events")
     p.add_argument("--topic-map", action="append", default=[], metavar="KEY=TOPIC",
-                   help=f"topic override (repeatable), KEY one of {', '.join(STREAM_KEYS)}; an empty "
-                        "TOPIC turns the stream off")
+                   help=f"topic override (repeatable), KEY one of {', '.join(STREAM_KEYS)}; "
+                        "an empty TOPIC turns the stream off")
     for key, flag in _TOPIC_FLAGS.items():
         p.add_argument(flag, dest=f"topic_{key}", metavar="TOPIC",
                        help=f"read {key} from TOPIC (same as --topic-map {key}=TOPIC)")
@@ -67,7 +67,7 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
 
 
 def topic_overrides(args: argparse.Namespace) -> dict[str, str]:
-    """``--topic-map`` and ``--<key>-topic`` as one mapping; ConfigError on a bad or clashing one."""
+    """``--topic-map`` and ``--<key>-topic`` as one mapping; ConfigError if bad or clashing."""
     out: dict[str, str] = {}
     for item in args.topic_map:
         key, sep, topic = item.partition("=")
@@ -100,8 +100,8 @@ def run(args: argparse.Namespace) -> int:
 
     from tqdm import tqdm
 
-    with tqdm(total=0, unit="msg", unit_scale=True, disable=args.no_progress,
-              file=sys.stderr) as bar:
+    with tqdm(unit="msg", unit_scale=True, disable=args.no_progress, file=sys.stderr,
+              delay=0.5) as bar:
         dataset, summary = extract_bags(
             args.bags, profile, trial_table=args.trials, topics=topics,
             on_duplicate=args.on_duplicate, reorder_window_s=args.reorder_window,

@@ -14,6 +14,7 @@ from ikt_ros.sim.bag import write_bag
 from ikt_ros.sim.behaviors import check_behaviors
 from ikt_ros.sim.robots import sim_robot
 from ikt_ros.sim.session import (
+    SimSegment,
     count_trials,
     read_object_list,
     select_objects,
@@ -90,13 +91,17 @@ def run(args: argparse.Namespace) -> int:
     with tqdm(
         total=total, unit="trial", desc=f"simulate {robot.name}", disable=args.no_progress
     ) as bar:
+
+        def advance(_segment: SimSegment) -> None:
+            bar.update(1)
+
         summary = write_bag(
             output,
             robot.profile,
             simulate(robot, objects, behaviors, args.trials, args.seed),
             storage=args.storage,
             compress=not args.no_compress,
-            on_segment=lambda _segment: bar.update(1),
+            on_segment=advance,
         )
     elapsed = time.perf_counter() - started
     print(

@@ -61,6 +61,7 @@ def score_unit(
         seed=setup.seed + 7919 * count,
         edn_epochs=setup.edn_epochs,
         device=setup.device,
+        torch_threads=setup.torch_threads,
     )
     tests = list(test_objects if test_objects is not None else fold.test)
     if source_objects is None and method != "baseline":
@@ -70,8 +71,8 @@ def score_unit(
         source_objects = [o for o in available if o not in forbidden]
     model = train_transfer(
         options, setup.target, setup.target_robot, list(train), setup.pairs,
-        source=setup.source, source_robot=setup.source_robot, source_objects=list(source_objects or ()),
-        target_trials=trials,
+        source=setup.source, source_robot=setup.source_robot,
+        source_objects=list(source_objects or ()), target_trials=trials,
     )
     Xs = {}
     y_true = None

@@ -33,6 +33,7 @@ class EvalSetup:
     source_sees_test_objects: bool = False
     edn_epochs: int = 1000
     device: str = "cpu"
+    torch_threads: int = 0
 
     def check(self, methods: tuple[str, ...]) -> None:
         """Raise :class:`EvaluationError` when the methods need data the setup lacks."""

@@ -420,3 +420,9 @@ def _as_labels(y: npt.ArrayLike, n: int, what: str) -> npt.NDArray[np.str_]:
     if not (arr.dtype.kind == "U" or all(isinstance(v, str) for v in arr.tolist())):
         raise ModelError(f"{what}: labels must be strings")
     return arr.astype(str)
+
+
+def set_torch_threads(n: int) -> None:
+    """Limit torch's intra-op threads (one per worker when evaluation units run in parallel)."""
+    if n >= 1 and torch.get_num_threads() != n:
+        torch.set_num_threads(n)

@@ -8,7 +8,8 @@ The math, as METHOD.md ("Projections") and the paper write it, for domains ``d =
 - ``W = blockdiag(G_1, ..., G_N)``: binary kNN graph of each domain, symmetrised; ``L = D - W``.
 - ``Ws[i, j] = 1`` if rows ``i`` and ``j`` (of any domains) carry the same label, ``Wd[i, j] = 1``
   if different labels; rows/columns of unlabeled rows (label ``""``) are zero; both rescaled to
-  the total weight of ``W``. ``Ls``, ``Ld`` are their Laplacians.
+  the total weight of ``W`` (``Ws`` counts its diagonal: a row has its own label; diagonals never
+  change a Laplacian, only this rescaling). ``Ls``, ``Ld`` are their Laplacians.
 - ``A = (1 - mu) L + mu Ls``, ``B = Ld``; solve ``K A K alpha = lambda K B K alpha`` and keep the
   eigenvectors of the smallest ``lambda``, normalised to ``alpha' K B K alpha = 1``.
 - A row ``x`` of domain ``d`` projects to ``K_d(X_d, x)' E_d`` (``E_d``: domain ``d``'s block of
@@ -47,11 +48,11 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
-import scipy.linalg as la
 import scipy.sparse as sp
 
 from ikt_ros.errors import ConfigError, ModelError
 from ikt_ros.projection.graphs import distance_graph, rbf_kernel
+from ikt_ros.projection.pencil import pencil, solve_pencil, truncated_eigh
 
 F64 = npt.NDArray[np.float64]
 
@@ -76,10 +77,13 @@ class KEMA:
     ``"exact"`` or ``"nystroem"`` (with ``n_landmarks`` rows per domain drawn with
     ``random_state``).
 
-    Learned state (after :meth:`fit`): ``n_components_``, ``n_domains_``, ``sigmas_`` ``(N,)``,
+    Learned state (after :meth:`fit`): ``n_components_``, ``n_domains_``, ``n_features_in_``
+    (``D_d`` per domain), ``sigmas_`` ``(N,)``,
     ``eigenvalues_`` ``(n_components_,)`` ascending, and per domain ``basis_[d]`` ``(m_d, D_d)``
     (the training rows, or the landmarks), ``alpha_[d]`` ``(m_d, n_components_)`` (``E_d``),
-    ``mean_[d]`` and ``std_[d]`` ``(n_components_,)`` (the z-scoring statistics).
+    ``mean_[d]`` and ``std_[d]`` ``(n_components_,)`` (the z-scoring statistics). After
+    :meth:`fit` only (not kept by :meth:`to_arrays`): ``train_embedding_[d]``
+    ``(n_d, n_components_)``, the z-scored training projections.
     """
 
     def __init__(
@@ -153,8 +157,8 @@ class KEMA:
             coefs.append(coef)
             phis.append(phi)
 
-        P, Q = _pencil(phis, codes, graphs, float(self.mu))
-        eigenvalues, w = _solve_pencil(P, Q, int(self.max_components), float(self.tol))
+        P, Q = pencil(phis, codes, graphs, float(self.mu))
+        eigenvalues, w = solve_pencil(P, Q, int(self.max_components), float(self.tol))
         sizes = [phi.shape[1] for phi in phis]
         w_blocks = np.split(w, np.cumsum(sizes)[:-1], axis=0)
         alphas = [coef @ w_d for coef, w_d in zip(coefs, w_blocks, strict=True)]
@@ -349,11 +353,11 @@ class KEMA:
             landmarks = np.sort(rng.choice(n, size=self.n_landmarks, replace=False))
             basis = X[landmarks]
             K_nm = rbf_kernel(X, basis, sigma)  # K_d(X_d, X_m): (n, m)
-            lam, U = _truncated_eigh(K_nm[landmarks], self.tol)  # K_mm = U lam U'
+            lam, U = truncated_eigh(K_nm[landmarks], self.tol)  # K_mm = U lam U'
             coef = U / np.sqrt(lam)
             return basis, coef, K_nm @ coef
         K_d = rbf_kernel(X, X, sigma)  # K_d: (n, n)
-        lam, V = _truncated_eigh(K_d, self.tol)  # K_d = V lam V'
+        lam, V = truncated_eigh(K_d, self.tol)  # K_d = V lam V'
         return X, V / np.sqrt(lam), V * np.sqrt(lam)
 
     def _check_fitted(self) -> None:
@@ -370,97 +374,6 @@ class KEMA:
     alpha_: list[F64]
     mean_: list[F64]
     std_: list[F64]
-
-
-def _pencil(
-    phis: Sequence[F64],
-    codes: Sequence[npt.NDArray[np.int64]],
-    graphs: Sequence[sp.csr_matrix],
-    mu: float,
-) -> tuple[F64, F64]:
-    """``P = Phi' A Phi`` and ``Q = Phi' B Phi`` (``r x r``), ``Phi = blockdiag(Phi_d)``.
-
-    ``codes[d]``: ``(n_d,)`` class index of each row, -1 if unlabeled. ``Ls`` and ``Ld`` enter
-    through per-class sums ``G_c = Phi' 1_c``, because ``Ws = s_s sum_c 1_c 1_c'`` and
-    ``Wd = s_d (1_lab 1_lab' - sum_c 1_c 1_c')``.
-    """
-    n_classes = 1 + max(int(c.max()) for c in codes)
-    count = np.zeros(n_classes, dtype=np.int64)  # rows per class, all domains together
-    for c in codes:
-        count += np.bincount(c[c >= 0], minlength=n_classes)
-    n_lab = int(count.sum())
-    same = float(np.sum(count.astype(np.float64) ** 2))  # sum(Ws) before rescaling
-    w_total = float(sum(W.sum() for W in graphs))  # sum(W)
-    s_s = w_total / same  # Ws rescaled to the total weight of W
-    s_d = w_total / (float(n_lab) ** 2 - same)  # Wd rescaled to the total weight of W
-    sizes = [phi.shape[1] for phi in phis]
-    offsets = np.concatenate([[0], np.cumsum(sizes)])
-    r = int(offsets[-1])
-    P = np.zeros((r, r))
-    Q = np.zeros((r, r))
-    G_blocks = []
-    for d, (phi, c, W) in enumerate(zip(phis, codes, graphs, strict=True)):
-        lab = c >= 0
-        block = slice(offsets[d], offsets[d + 1])
-        degree = np.asarray(W.sum(axis=1)).ravel()
-        L_phi = degree[:, None] * phi - W @ phi  # L_d Phi_d, L_d = D_d - G_d
-        ds = np.where(lab, s_s * count[np.maximum(c, 0)], 0.0)  # degrees of Ws
-        dd = np.where(lab, s_d * (n_lab - count[np.maximum(c, 0)]), 0.0)  # degrees of Wd
-        P[block, block] = phi.T @ ((1.0 - mu) * L_phi + mu * ds[:, None] * phi)
-        Q[block, block] = phi.T @ (dd[:, None] * phi)
-        onehot = sp.csr_matrix(
-            (np.ones(int(lab.sum())), (c[lab], np.flatnonzero(lab))),
-            shape=(n_classes, phi.shape[0]),
-        )
-        G_blocks.append(np.asarray(onehot @ phi))  # G_c = Phi_d' 1_c, (n_classes, r_d)
-    G = np.hstack(G_blocks)  # (n_classes, r)
-    g = G.sum(axis=0)  # Phi' 1_lab
-    GG = G.T @ G
-    P -= mu * s_s * GG  # Phi' Ls Phi = Phi' Ds Phi - s_s sum_c G_c G_c'
-    Q -= s_d * (np.outer(g, g) - GG)  # Phi' Ld Phi = Phi' Dd Phi - s_d (g g' - sum_c G_c G_c')
-    return 0.5 * (P + P.T), 0.5 * (Q + Q.T)
-
-
-def _solve_pencil(P: F64, Q: F64, max_components: int, tol: float) -> tuple[F64, F64]:
-    """Smallest eigenpairs of ``P w = lambda Q w`` with ``w' Q w = 1`` (module docstring, 2-3).
-
-    Returns ``(lambda (c,), w (r, c))`` with ``c = min(max_components, rank P, rank Q)``.
-    """
-    s, U_all = la.eigh(Q)
-    keep = s > tol * max(float(s[-1]), 0.0)
-    if not np.any(keep):
-        raise ModelError("KEMA: K B K is zero; the labels do not separate any rows")
-    U, V, s = U_all[:, keep], U_all[:, ~keep], s[keep]
-    p_eig = la.eigvalsh(P)
-    p_max = max(float(p_eig[-1]), 0.0)
-    rank_P = int(np.sum(p_eig > tol * p_max)) if p_max > 0.0 else 0
-    n_comp = min(max_components, rank_P, int(s.shape[0]))
-    if n_comp < 1:
-        raise ModelError("KEMA: K A K is zero; nothing to align")
-    P_UU = U.T @ P @ U
-    if V.shape[1]:
-        P_UV = U.T @ P @ V
-        t, T = la.eigh(V.T @ P @ V)
-        good = t > tol * p_max
-        pinv_VV = (T[:, good] / t[good]) @ T[:, good].T  # truncated P_VV^+
-        schur = P_UU - P_UV @ pinv_VV @ P_UV.T
-    else:
-        schur = P_UU
-    white = 1.0 / np.sqrt(s)
-    M = white[:, None] * schur * white[None, :]  # S^(-1/2) (Schur complement) S^(-1/2)
-    lam, beta = la.eigh(0.5 * (M + M.T), subset_by_index=[0, n_comp - 1])
-    a = white[:, None] * beta
-    w = U @ a
-    if V.shape[1]:
-        w -= V @ (pinv_VV @ (P_UV.T @ a))
-    return lam, w
-
-
-def _truncated_eigh(K: F64, tol: float) -> tuple[F64, F64]:
-    """Eigenvalues above ``tol * max`` (ascending) and their eigenvectors of symmetric ``K``."""
-    lam, V = la.eigh(K)
-    keep = lam > tol * float(lam[-1])
-    return lam[keep], V[:, keep]
 
 
 def _safe_std(Z: F64) -> F64:

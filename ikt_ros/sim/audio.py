@@ -13,7 +13,8 @@ Sources, each driven by the physics at the joint rate and interpolated to the au
 - impacts: when a dropped object lands (``t = t_release + sqrt(2 h / g)``), the container's modes
   with amplitude ``~ (m / 0.15 kg)^0.6 v / 2``, damped by the fill, plus a burst of content hits
   and a bounce; a soft thump when lower sets the object down; a click when the gripper closes;
-- scraping while pushing: band-passed noise with amplitude ``~ roughness v (m g)^0.2``.
+- scraping while pushing: band-passed noise with amplitude ``~ roughness v (m g)^0.2``;
+- the room: low-passed background noise of random level and colour, sometimes a transient.
 
 The microphone scales by its gain (and the trial's gain jitter), tilts the spectrum, adds its
 self-noise and clips to [-1, 1] before conversion to signed 16-bit samples.
@@ -79,7 +80,7 @@ def hit_kernel(
     """One content hit's impulse response ``(K,)`` (peak-normalised)."""
     n = max(int(content.kernel_s * fs), 8)
     t = np.arange(n) / fs
-    pitch = timbre * rng.uniform(0.96, 1.04)
+    pitch = timbre * rng.uniform(0.92, 1.08)
     out = _modes(t, content.modes, pitch, 1.0)
     low, high, decay, amp = content.noise
     out += amp * np.exp(-t / decay) * _band_noise(rng, n, low * pitch, high * pitch, fs)
@@ -110,7 +111,7 @@ def content_hits(
     kernels = np.stack([hit_kernel(content, timbre, fs, rng) for _ in range(N_KERNELS)])
     trains = np.zeros((N_KERNELS, n), dtype=np.float32)
     trains[rng.integers(0, N_KERNELS, idx.size), idx] = level[idx] * rng.lognormal(
-        0.0, 0.35, idx.size
+        0.0, 0.6, idx.size
     )
     size = sp_fft.next_fast_len(n + kernels.shape[1] - 1, real=True)
     spec = sp_fft.rfft(trains, size, axis=1) * sp_fft.rfft(kernels.astype(np.float32), size)
@@ -142,6 +143,25 @@ def _iir(kind: str, cutoff: tuple[float, ...], order: int, fs: float) -> tuple[F
     wn = cutoff[0] if len(cutoff) == 1 else list(cutoff)
     b, a = signal.butter(order, wn, btype=kind, fs=fs)
     return np.asarray(b, dtype=float), np.asarray(a, dtype=float)
+
+
+def _room(amp: float, n: int, fs: float, rng: np.random.Generator) -> F32Array:
+    """Background noise of the room ``(n,)``.
+
+    Low-passed noise of random level and colour and, with probability 0.35, a transient burst
+    (50-200 ms of band noise) at a random time.
+    """
+    level = amp * rng.lognormal(0.0, 0.5)
+    cutoff = float(np.exp(rng.uniform(np.log(300.0), np.log(3000.0))))
+    b, a = _iir("lowpass", (round(cutoff, -1),), 1, fs)
+    out = np.float32(level) * signal.lfilter(b, a, _uniform_noise(rng, n)).astype(np.float32)
+    if rng.random() < 0.35:
+        length = int(rng.uniform(0.05, 0.2) * fs)
+        low = float(rng.uniform(200.0, 2000.0))
+        burst = _band_noise(rng, length, low, min(low * rng.uniform(2.0, 4.0), 0.45 * fs), fs)
+        burst *= amp * rng.uniform(3.0, 15.0) * np.hanning(length)
+        _add_at(out, int(rng.integers(0, max(n - length, 1))), burst)
+    return np.asarray(out, dtype=np.float32)
 
 
 def _resample_drivers(
@@ -218,7 +238,7 @@ def synthesise(
     if content is not None and has_content:
         excess = np.maximum(rattle - np.float32(content.threshold), 0.0)
         hit_rate += np.float32(content.rate * mass_factor) * excess
-        level = content.hit_amp * (obj.content_kg / 0.1) ** 0.25
+        level = plan.rattle_gain * content.hit_amp * (obj.content_kg / 0.1) ** 0.25
         hit_level += np.float32(level) * np.sqrt(
             np.clip(rattle / np.float32(4.0 * content.threshold), 0.2, 2.0)
         )
@@ -251,6 +271,8 @@ def synthesise(
         weight = (obj.mass_kg * 9.81) ** 0.2
         gain = np.float32(0.12 * plan.roughness * weight)
         out += gain * np.clip(scrape / np.float32(0.2), 0.0, 1.5) * noise
+
+    out += _room(sound.room_amp, n_samples, fs, rng)
 
     # Microphone.
     out *= np.float32(sound.mic_gain * plan.audio_gain)

@@ -58,7 +58,8 @@ class TrialPlan:
 
     ``q_start``/``q_end`` include the trial's pose jitter; ``load_start``/``load_end`` are the load
     fractions (1 = object carried by the gripper), ``grip_start``/``grip_end`` the gripper closure
-    (0 open, 1 closed) at the trial's ends; ``noise_key`` seeds the sensor noise.
+    (0 open, 1 closed) at the trial's ends; ``rattle_gain`` scales how loudly the contents happen
+    to hit the walls this time; ``noise_key`` seeds the sensor noise.
     """
 
     robot: str
@@ -82,6 +83,7 @@ class TrialPlan:
     effort_drift: F64Array
     force_drift: F64Array
     audio_gain: float
+    rattle_gain: float
     noise_key: tuple[int, ...]
 
 
@@ -168,6 +170,7 @@ def plan_trial(
         effort_drift=rng.normal(0.0, 1.0, n_j) * sensors.effort_drift,
         force_drift=rng.normal(0.0, sensors.force_drift, 3),
         audio_gain=float(10.0 ** (rng.normal(0.0, 1.0) / 20.0)),
+        rattle_gain=float(rng.lognormal(0.0, 0.5)),
         noise_key=(*key, 13),
     )
 

@@ -67,7 +67,9 @@ class SoundModel:
     summed load torque), ``hum_harmonics`` harmonics decaying as ``1/h**hum_rolloff``. Gear whine:
     a tone at ``whine_hz_per_speed * s``. Fans: low-passed noise of rms ``fan_amp``. Gripper motor:
     a tone at ``gripper_hz`` of amplitude ``gripper_amp`` while it moves. The microphone adds white
-    self-noise ``mic_noise`` and a first-order tilt ``mic_tilt`` (< 0 brighter, > 0 darker).
+    self-noise ``mic_noise`` and a first-order tilt ``mic_tilt`` (< 0 brighter, > 0 darker). The
+    room adds low-passed background noise of typical rms ``room_amp`` (varying per trial) and,
+    now and then, a transient (a door, a footstep, a voice).
     """
 
     hum_hz: float
@@ -86,6 +88,7 @@ class SoundModel:
     mic_gain: float
     mic_noise: float
     mic_tilt: float
+    room_amp: float
 
 
 @dataclass(frozen=True)
@@ -219,7 +222,7 @@ def _baxter(profile: RobotProfile) -> SimRobot:
         effort_gain=np.array([1.0, 1.02, 0.98, 1.01, 0.99, 1.0, 1.03]),
         effort_offset=np.array([0.35, -1.1, 0.22, 0.48, -0.12, 0.21, 0.05]),
         effort_noise=np.array([0.28, 0.30, 0.16, 0.13, 0.07, 0.07, 0.035]),
-        effort_drift=np.array([0.10, 0.10, 0.06, 0.05, 0.03, 0.03, 0.015]),
+        effort_drift=np.array([0.14, 0.14, 0.08, 0.07, 0.04, 0.04, 0.02]),
         effort_lsb=2.0**-8,
         actuator_hz=5.0,
         actuator_zeta=0.35,
@@ -252,6 +255,7 @@ def _baxter(profile: RobotProfile) -> SimRobot:
         mic_gain=1.0,
         mic_noise=0.0003,
         mic_tilt=0.25,
+        room_amp=0.002,
     )
     workspace = Workspace(
         grasp_point=np.array([0.63, 0.20, -0.27]),
@@ -271,7 +275,7 @@ def _baxter(profile: RobotProfile) -> SimRobot:
         sound=sound,
         gripper_mass=0.55,
         wrench_frame="left_gripper",
-        pose_jitter=0.004,
+        pose_jitter=0.005,
     )
 
 
@@ -330,6 +334,7 @@ def _ur5(profile: RobotProfile) -> SimRobot:
         mic_gain=1.4,
         mic_noise=0.00012,
         mic_tilt=-0.35,
+        room_amp=0.0012,
     )
     workspace = Workspace(
         grasp_point=np.array([0.36, 0.28, 0.07]),

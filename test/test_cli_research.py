@@ -1,0 +1,99 @@
+"""The research commands end to end: import-upstream, info, evaluate, train (real CLI)."""
+
+from __future__ import annotations
+
+import json
+import pickle
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import synthetic_dataset
+
+from ikt_ros.bundle import load_bundle
+from ikt_ros.catalogue import catalogue
+from ikt_ros.cli import main
+from ikt_ros.errors import EXIT_CODES
+
+
+def _write_upstream(tmp_path: Path) -> tuple[Path, Path]:
+    rng = np.random.default_rng(0)
+    names = sorted(catalogue())
+    data = {b: {m: {i: rng.normal(size=(1, 5, d)) for i in range(len(names))}
+                for m, d in (("audio", 100), ("effort", 60), ("force", 30))}
+            for b in ("hold", "shake")}
+    meta = {"grasp": {"objects": set(names)}}
+    (tmp_path / "d.bin").write_bytes(pickle.dumps(data))
+    (tmp_path / "m.bin").write_bytes(pickle.dumps(meta))
+    return tmp_path / "d.bin", tmp_path / "m.bin"
+
+
+def test_import_then_info_json(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    d, m = _write_upstream(tmp_path)
+    assert main(["import-upstream", str(d), "--metadata", str(m), "--robot", "ur5",
+                 "-o", str(tmp_path / "ds")]) == 0
+    capsys.readouterr()
+    assert main(["info", str(tmp_path / "ds"), "--json"]) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert info["robots"] == ["ur5"]
+    assert info["contexts"]["shake-effort"] == {
+        "dim": 60, "objects": 95, "trials": 475, "trials_per_object": {"min": 5, "max": 5}
+    }
+    assert main(["info", str(tmp_path / "ds")]) == 0
+    assert "shake-audio" in capsys.readouterr().out
+
+
+def test_user_errors_are_one_line_with_the_documented_exit_code(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    evil = tmp_path / "evil.bin"
+    evil.write_bytes(b"cos\nsystem\n(S'true'\ntR.")
+    code = main(["import-upstream", str(evil), "--metadata", str(evil), "--robot", "ur5",
+                 "-o", str(tmp_path / "x")])
+    err = capsys.readouterr().err
+    assert code == EXIT_CODES["UnsafePickleError"]
+    assert "refused to load global os.system" in err and "Traceback" not in err
+    assert not (tmp_path / "x").exists()
+    code = main(["info", str(tmp_path / "missing")])
+    assert code == EXIT_CODES["DatasetError"]
+    assert "not a feature dataset" in capsys.readouterr().err
+
+
+def test_evaluate_writes_report_and_plot(tmp_path: Path,
+                                         capsys: pytest.CaptureFixture[str]) -> None:
+    synthetic_dataset("toy", behaviors=("hold",)).save(tmp_path / "ds")
+    out, png = tmp_path / "r.json", tmp_path / "r.png"
+    assert main(["evaluate", "--target", str(tmp_path / "ds"), "--task", "content",
+                 "--counts", "7,20", "--repeats", "2", "--jobs", "1", "--quiet",
+                 "--json", str(out), "--plot", str(png)]) == 0
+    report = json.loads(out.read_text())
+    assert report["counts"] == [7, 20]
+    assert set(report["methods"]["baseline"]) == {"7", "20"}
+    assert {"mean", "std"} <= set(report["a_all"])
+    assert png.stat().st_size > 10_000
+    assert "A_all" in capsys.readouterr().out
+    code = main(["evaluate", "--target", str(tmp_path / "ds"), "--task", "object",
+                 "--json", str(out)])
+    assert code == EXIT_CODES["ConfigError"]
+
+
+def test_train_writes_a_loadable_bundle(tmp_path: Path) -> None:
+    synthetic_dataset("a", objects=30, behaviors=("hold",), seed=1, mixing_seed=1).save(
+        tmp_path / "src")
+    synthetic_dataset("b", objects=30, behaviors=("hold",), seed=2, mixing_seed=2).save(
+        tmp_path / "tgt")
+    objects = tmp_path / "objects.txt"
+    objects.write_text("\n".join(sorted(catalogue())[:10]) + "\n")
+    assert main(["train", "--source", str(tmp_path / "src"), "--target", str(tmp_path / "tgt"),
+                 "--method", "kema", "--task", "weight", "--target-objects", str(objects),
+                 "--source-context", "hold-force", "--target-context", "hold-effort",
+                 "-o", str(tmp_path / "bundle")]) == 0
+    bundle = load_bundle(tmp_path / "bundle")
+    assert bundle.manifest["method"] == "kema"
+    assert bundle.manifest["target_objects"] == sorted(catalogue())[:10]
+    assert bundle.contexts() == ["hold-effort"]
+    assert bundle.manifest["tasks"]["weight"]["contexts"]["hold-effort"]["source_context"] == (
+        "hold-force")
+    code = main(["train", "--target", str(tmp_path / "tgt"), "--method", "edn",
+                 "-o", str(tmp_path / "b2")])
+    assert code == EXIT_CODES["ConfigError"]
