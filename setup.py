@@ -42,6 +42,8 @@ setup(
             "hypothesis>=6.100",
             "types-PyYAML",
             "types-tqdm",
+            "colcon-common-extensions",
+            "colcon-ros",
         ],
     },
     zip_safe=True,
@@ -53,6 +55,9 @@ setup(
     entry_points={
         "console_scripts": [
             "ikt = ikt_ros.cli:main",
+            "feature_extractor = ikt_ros.nodes.feature_extractor:main",
+            "transfer_node = ikt_ros.nodes.transfer_node:main",
+            "bag_replay = ikt_ros.nodes.bag_replay:main",
         ],
     },
 )

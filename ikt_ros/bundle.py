@@ -294,6 +294,7 @@ def build_bundle(
         "method": first.method,
         "correspondence": first.correspondence,
         "classifier": first.classifier,
+        "kema_preset": first.kema_preset,
         "augment": first.augment,
         "seed": first.seed,
         "source_robot": source_robot,
@@ -354,7 +355,7 @@ def load_bundle(path: str | os.PathLike[str]) -> Bundle:
 
 def _model_from(manifest: Mapping[str, Any], task: str,
                 arrays: Mapping[str, npt.NDArray[Any]]) -> TransferModel:
-    from ikt_ros.projection.kema import KEMA
+    from ikt_ros.transfer import ScaledKEMA
 
     meta = manifest["tasks"][task]
     kind = manifest["classifier"]
@@ -365,13 +366,14 @@ def _model_from(manifest: Mapping[str, Any], task: str,
         recognizer.weights_[key] = float(arrays[f"{task}/{key}/clf/weights"][0])
         if ctx["projection"] == "kema":
             prefix = f"{task}/{key}/kema/"
-            projections[key] = KEMA.from_arrays(
+            projections[key] = ScaledKEMA.from_arrays(
                 {k[len(prefix):]: v for k, v in arrays.items() if k.startswith(prefix)}
             )
     recognizer.classes_ = tuple(meta["classes"])
     options = TransferOptions(
         method=manifest["method"], task=task, correspondence=manifest["correspondence"],
         classifier=kind, augment=int(manifest["augment"]), seed=int(manifest["seed"]),
+        kema_preset=str(manifest.get("kema_preset", "scaled")),
     )
     pairs = {k: v["source_context"] for k, v in meta["contexts"].items()}
     return TransferModel(options=options, pairs=pairs, recognizer=recognizer,

@@ -24,6 +24,7 @@ COMMANDS: tuple[str, ...] = (
     "evaluate",
     "train",
     "inspect",
+    "replay",
 )
 """Modules under ``ikt_ros.commands`` that provide a sub-command, in ``--help`` order."""
 

@@ -34,10 +34,19 @@ from ikt_ros.augment import augment_trials
 from ikt_ros.catalogue import task_labels
 from ikt_ros.dataset import FeatureDataset, LabeledRows, labeled_rows
 from ikt_ros.errors import ConfigError, ModelError
-from ikt_ros.recognition import CombinedRecognizer, ContextData
+from ikt_ros.recognition import CombinedRecognizer, ContextData, ScalerState
 from ikt_ros.records import Context, F64Array
 
 TRANSFER_METHODS: tuple[str, ...] = ("baseline", "kema", "edn")
+
+KEMA_PRESETS: dict[str, dict[str, Any]] = {
+    "paper": {"standardize": False, "max_components": 100},
+    "scaled": {"standardize": True, "max_components": 10},
+}
+"""KEMA configurations: ``paper`` is METHOD.md's (raw features, up to 100 components);
+``scaled`` (the default) standardises each domain's features with its training statistics and
+keeps the 10 components with the smallest eigenvalues. On the real UR5 cross-context pairs
+``scaled`` gains 3-6 points over ``paper`` at 4-20 target objects (docs/results.md)."""
 
 
 @dataclass(frozen=True)
@@ -53,6 +62,7 @@ class TransferOptions:
     edn_epochs: int = 1000
     device: str = "cpu"
     torch_threads: int = 0
+    kema_preset: str = "scaled"
     kema_params: Mapping[str, Any] = field(default_factory=dict)
     edn_params: Mapping[str, Any] = field(default_factory=dict)
 
@@ -60,6 +70,10 @@ class TransferOptions:
         if self.method not in TRANSFER_METHODS:
             raise ConfigError(
                 f"method {self.method!r}: expected one of {', '.join(TRANSFER_METHODS)}"
+            )
+        if self.kema_preset not in KEMA_PRESETS:
+            raise ConfigError(
+                f"KEMA preset {self.kema_preset!r}: expected one of {', '.join(KEMA_PRESETS)}"
             )
         if self.correspondence not in ("object", "property"):
             raise ConfigError(
@@ -183,19 +197,63 @@ def train_transfer(
     )
 
 
+class ScaledKEMA:
+    """KEMA on features standardised per domain with that domain's training statistics.
+
+    Raw features mix units within a domain (force x/y/z, joints with different loads), so the
+    RBF distance would follow the largest-range channels; standardising first makes every
+    channel count. ``transform(X, domain)`` applies the same scaling. Stored as KEMA's arrays
+    plus ``in_mean_<d>`` / ``in_scale_<d>``.
+    """
+
+    def __init__(self, kema: Any, scalers: list[ScalerState]) -> None:
+        self.kema = kema
+        self.scalers = scalers
+
+    def transform(self, X: npt.ArrayLike, domain: int) -> F64Array:
+        x = self.scalers[domain].transform(np.asarray(X, dtype=np.float64))
+        return np.asarray(self.kema.transform(x, domain=domain), dtype=np.float64)
+
+    def to_arrays(self) -> dict[str, npt.NDArray[Any]]:
+        out: dict[str, npt.NDArray[Any]] = dict(self.kema.to_arrays())
+        for d, scaler in enumerate(self.scalers):
+            out[f"in_mean_{d}"] = scaler.mean
+            out[f"in_scale_{d}"] = scaler.scale
+        return out
+
+    @classmethod
+    def from_arrays(cls, arrays: Mapping[str, npt.NDArray[Any]]) -> ScaledKEMA:
+        from ikt_ros.projection.kema import KEMA
+
+        kema = KEMA.from_arrays({k: v for k, v in arrays.items() if not k.startswith("in_")})
+        n = int(arrays["n_domains"])
+        scalers = []
+        for d in range(n):
+            if f"in_mean_{d}" in arrays:
+                scalers.append(ScalerState(mean=arrays[f"in_mean_{d}"],
+                                           scale=arrays[f"in_scale_{d}"]))
+            else:
+                scalers.append(ScalerState.identity(kema.n_features_in_[d]))
+        return cls(kema, scalers)
+
+
 def _fit_kema(
     options: TransferOptions, s_rows: LabeledRows, t_rows: LabeledRows
 ) -> tuple[Any, ContextData]:
     from ikt_ros.projection.kema import KEMA
 
-    params = dict(options.kema_params)
+    params = {**KEMA_PRESETS[options.kema_preset], **options.kema_params}
     params.setdefault("random_state", options.seed)
-    kema = KEMA(**params)
+    standardize = bool(params.pop("standardize"))
+    kema = ScaledKEMA(KEMA(**params), [
+        ScalerState.fit(s_rows.X) if standardize else ScalerState.identity(s_rows.X.shape[1]),
+        ScalerState.fit(t_rows.X) if standardize else ScalerState.identity(t_rows.X.shape[1]),
+    ])
     ys = [
         _correspondence_labels(s_rows, options.correspondence, options.task),
         _correspondence_labels(t_rows, options.correspondence, options.task),
     ]
-    kema.fit([s_rows.X, t_rows.X], ys)
+    kema.kema.fit([kema.scalers[0].transform(s_rows.X), kema.scalers[1].transform(t_rows.X)], ys)
     Z = np.vstack([kema.transform(s_rows.X, domain=0), kema.transform(t_rows.X, domain=1)])
     y = np.concatenate([s_rows.y, t_rows.y])
     groups = np.concatenate([s_rows.groups, t_rows.groups])

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
@@ -289,6 +290,12 @@ def test_cli_exit_codes_and_topic_flags(tmp_path: Path, capsys: pytest.CaptureFi
     assert [c.key for c in FeatureDataset.load(out).contexts("ur5")] == [
         "shake-effort", "shake-force"]
     assert cli.main([*args, "--overwrite", "--wrench-topic", "/ft", "--strict"]) == 0
+    capsys.readouterr()
+    assert cli.main([*args, "--overwrite", "--wrench-topic", "/ft", "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["extracted"] == 2 and report["dataset"] == str(out)
+    assert report["rows_per_context"] == {"shake-audio": 2, "shake-effort": 2, "shake-force": 2}
+    assert report["bags"][0]["topics"]["wrench"] == "/ft" and not report["problems"]
     assert cli.main([*args, "--overwrite", "--topic-map", "wrench=/ft",
                      "--wrench-topic", "/x"]) == ConfigError.exit_code
     capsys.readouterr()

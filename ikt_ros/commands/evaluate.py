@@ -55,6 +55,9 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     p.add_argument("--repeats", type=int, default=10, help="number of seeded folds/repetitions")
     p.add_argument("--augment", type=int, default=0,
                    help="Gaussian trials added per training object (paper: 5; default 0)")
+    p.add_argument("--kema", dest="kema_preset", default="scaled", choices=("scaled", "paper"),
+                   help="KEMA configuration: scaled (default: standardised inputs, 10 "
+                   "components) or paper (raw inputs, up to 100 components)")
     p.add_argument("--edn-epochs", type=int, default=1000)
     p.add_argument("--device", default="cpu", help="torch device for EDN: cpu, cuda or auto")
     p.add_argument("--seed", type=int, default=0)
@@ -98,7 +101,7 @@ def run(args: argparse.Namespace) -> int:
             source=source, source_robot=source_robot, correspondence=correspondence,
             source_sees_test_objects=args.source_sees_test_objects,
             edn_epochs=args.edn_epochs, device=args.device,
-            torch_threads=1 if jobs > 1 else 0,
+            torch_threads=1 if jobs > 1 else 0, kema_preset=args.kema_preset,
         )
         if args.protocol == "property":
             if args.task == "object":
@@ -116,7 +119,7 @@ def run(args: argparse.Namespace) -> int:
                                            progress=not args.quiet)
         reports.append(report)
     document = reports[0] if len(reports) == 1 else {
-        "task": args.task, "protocol": args.protocol,
+        "task": args.task, "protocol": args.protocol, "kema": args.kema_preset,
         "by_correspondence": {r["correspondence"]: r for r in reports},
     }
     out = Path(args.json)

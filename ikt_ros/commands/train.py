@@ -34,6 +34,8 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
                    "or a file with one object name per line (default: all)")
     p.add_argument("--classifier", default="default", choices=("default", "upstream"))
     p.add_argument("--augment", type=int, default=0, help="Gaussian trials per object (paper: 5)")
+    p.add_argument("--kema", dest="kema_preset", default="scaled", choices=("scaled", "paper"),
+                   help="KEMA configuration (see 'ikt evaluate --help')")
     p.add_argument("--edn-epochs", type=int, default=1000)
     p.add_argument("--device", default="cpu")
     p.add_argument("--seed", type=int, default=0)
@@ -98,7 +100,7 @@ def run(args: argparse.Namespace) -> int:
         options = TransferOptions(
             method=args.method, task=task, correspondence=args.correspondence,
             classifier=args.classifier, augment=args.augment, seed=args.seed,
-            edn_epochs=args.edn_epochs, device=args.device,
+            edn_epochs=args.edn_epochs, device=args.device, kema_preset=args.kema_preset,
         )
         print(f"training {args.method} for {task}: {len(objects)} target objects, "
               f"{len(pairs)} context pair(s)")

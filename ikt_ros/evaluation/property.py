@@ -62,6 +62,7 @@ def score_unit(
         edn_epochs=setup.edn_epochs,
         device=setup.device,
         torch_threads=setup.torch_threads,
+        kema_preset=setup.kema_preset,
     )
     tests = list(test_objects if test_objects is not None else fold.test)
     if source_objects is None and method != "baseline":
@@ -152,6 +153,7 @@ def property_report(
         "source_robot": setup.source_robot,
         "pairs": [f"{s.key}->{t.key}" for s, t in setup.pairs],
         "correspondence": setup.correspondence,
+        "kema": setup.kema_preset,
         "source_sees_test_objects": setup.source_sees_test_objects,
         "folds": [f.name for f in folds],
         "methods": {},

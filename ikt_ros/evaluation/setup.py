@@ -34,6 +34,7 @@ class EvalSetup:
     edn_epochs: int = 1000
     device: str = "cpu"
     torch_threads: int = 0
+    kema_preset: str = "scaled"
 
     def check(self, methods: tuple[str, ...]) -> None:
         """Raise :class:`EvaluationError` when the methods need data the setup lacks."""

@@ -2,10 +2,10 @@
 
 ::
 
-    get_message("sensor_msgs/msg/JointState")          # class; construct with every field a keyword
+    get_message("sensor_msgs/msg/JointState")          # class (build it with keywords)
     get_service("ikt_ros_msgs/srv/PredictProperties")  # .Request / .Response classes
     ros_available()                                    # rclpy + rosidl_runtime_py importable?
-    new_message(cls)                                   # an instance with every field at its default
+    new_message(cls)                                   # every field at its default
     primitive_sequence(cls, values, "float32")         # what a primitive array field takes
 
 The backend is ``"rclpy"`` when ROS 2 is importable (a sourced Jazzy workspace), else
@@ -130,8 +130,8 @@ class ServiceType:
     """An offline service type: its name and its request and response message classes."""
 
     name: str
-    Request: type[Any]  # noqa: N815 - the attribute names of rclpy's service classes
-    Response: type[Any]  # noqa: N815
+    Request: type[Any]  # the attribute names of rclpy's service classes
+    Response: type[Any]
 
 
 def get_service(name: str, backend: Backend | None = None) -> Any:

@@ -22,7 +22,6 @@ API is the common one; at run time it is a thin class that only forwards to the 
 
 from __future__ import annotations
 
-import functools
 from typing import TYPE_CHECKING, Any, TypeVar
 
 __all__ = ["NodeBase", "bind"]
@@ -46,12 +45,19 @@ else:
             super().__init__(*args, **kwargs)
 
 
-@functools.cache
+_BOUND: dict[tuple[type, ...], type] = {}
+
+
 def bind(definition: type[T], *bases: type) -> type[T]:
     """The class of ``definition`` running on ``bases`` (cached, so one class per pair)."""
+    key = (definition, *bases)
+    if key in _BOUND:
+        return _BOUND[key]
     namespace = {
         "__module__": definition.__module__,
         "__qualname__": definition.__qualname__,
         "__doc__": definition.__doc__,
     }
-    return type(definition.__name__, (definition, *bases), namespace)
+    bound = type(definition.__name__, (definition, *bases), namespace)
+    _BOUND[key] = bound
+    return bound

@@ -9,7 +9,8 @@
     host.run()                                   # until the bag is played and everything handled
     host.call_service("/predict_properties", request)       # -> response, in-process
     host.set_parameters("transfer_node", {"bundle_path": "other/"})   # -> [SetParametersResult]
-    host.shutdown()                              # flush() every node, handle what that published
+    host.flush()                                 # flush() every node, handle what that published
+    host.shutdown()                              # flush, then destroy the nodes
 
 Delivery. A published message is queued for every subscription of its topic whose QoS and type
 match (a mismatch is logged once per pair, as ROS reports incompatible QoS). Messages are
@@ -38,7 +39,8 @@ import os
 import time
 from collections import Counter, deque
 from collections.abc import Callable, Iterable, Mapping
-from typing import Any, TypeVar
+from pathlib import Path
+from typing import Any, TypeVar, cast
 
 from ikt_ros.errors import ConfigError, MessageError
 from ikt_ros.io import convert
@@ -81,7 +83,7 @@ class OfflineHost:
     ) -> None:
         self.param_entries: list[ParamEntry] = []
         for path in params_files:
-            self.param_entries.extend(load_params_file(path))
+            self.param_entries.extend(load_params_file(Path(path)))
         self.node_parameters = {k: dict(v) for k, v in (parameters or {}).items()}
         self.sim_ns = 0
         self.wall_ns = int(wall_start_ns)
@@ -120,14 +122,15 @@ class OfflineHost:
         merged.update(self.node_parameters.get(str(key), {}))
         merged.update(parameters or {})
         kwargs["parameters"] = merged
-        cls = node_class if issubclass(node_class, OfflineNode) else bind(node_class, OfflineNode)
+        cls: type[Any] = (node_class if issubclass(node_class, OfflineNode)
+                          else bind(node_class, OfflineNode))
         node = cls(**kwargs)
         assert isinstance(node, OfflineNode)
         unknown = sorted(set(node.overrides) - set(node.declared_parameters()))
         if unknown:
             node.get_logger().warning(f"parameters not declared by {node.get_name()} (ignored; "
                                       f"a typo?): {', '.join(unknown)}")
-        return node
+        return cast(N, node)
 
     def register_node(self, node: OfflineNode) -> None:
         """Called by :class:`OfflineNode` when it is created."""
@@ -324,12 +327,17 @@ class OfflineHost:
         node = self.node(node_name)
         return node.set_parameters([Parameter(k, v) for k, v in values.items()])
 
-    def shutdown(self) -> None:
-        """``flush()`` every node that has one, deliver what that published, destroy the nodes."""
+    def flush(self) -> None:
+        """End of input: ``flush()`` every node that has one and deliver what that published."""
+        self.spin_until_idle()
         for node in list(self.nodes.values()):
             flush = getattr(node, "flush", None)
             if callable(flush):
                 flush()
                 self.spin_until_idle()
+
+    def shutdown(self) -> None:
+        """:meth:`flush`, then destroy every node."""
+        self.flush()
         for node in list(self.nodes.values()):
             node.destroy_node()

@@ -1,4 +1,4 @@
-"""The offline node: rclpy's small node API, served by an :class:`~ikt_ros.runtime.offline.OfflineHost`.
+"""The offline node: rclpy's small node API, served by an offline host.
 
 :class:`OfflineNode` offers what the ikt_ros nodes use of ``rclpy.node.Node``, with the same names
 and call forms::
@@ -326,7 +326,7 @@ class OfflineNode:
         return dict(self._params)
 
     def add_on_set_parameters_callback(self, callback: ParametersCallback) -> None:
-        """``callback(params)`` vets a change before it is applied (``successful=False`` refuses)."""
+        """``callback(params)`` vets a change before it is applied (``successful=False``: no)."""
         self._callbacks.append(callback)
 
     def set_parameters(self, parameter_list: Sequence[Parameter]) -> list[Any]:

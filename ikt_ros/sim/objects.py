@@ -44,32 +44,32 @@ class ContentModel:
 
 CONTENT_MODELS: dict[str, ContentModel] = {
     "rice": ContentModel(
-        natural_hz=9.0, zeta=0.8, threshold=0.6, rate=260.0, hit_amp=0.010,
-        modes=(), noise=(3500.0, 7800.0, 0.0015, 1.0), kernel_s=0.006,
+        natural_hz=9.0, zeta=0.8, threshold=0.6, rate=260.0, hit_amp=0.006,
+        modes=(), noise=(2500.0, 7800.0, 0.0015, 1.0), kernel_s=0.006,
     ),
     "pasta": ContentModel(
-        natural_hz=6.0, zeta=0.5, threshold=1.2, rate=45.0, hit_amp=0.045,
+        natural_hz=6.0, zeta=0.5, threshold=1.2, rate=45.0, hit_amp=0.025,
         modes=((3100.0, 0.004, 0.5), (5200.0, 0.003, 0.3)),
-        noise=(1800.0, 5000.0, 0.003, 0.8), kernel_s=0.015,
+        noise=(1500.0, 6000.0, 0.003, 0.8), kernel_s=0.015,
     ),
     "marbles": ContentModel(
-        natural_hz=3.5, zeta=0.12, threshold=2.0, rate=7.0, hit_amp=0.16,
-        modes=((4300.0, 0.010, 1.0), (6900.0, 0.006, 0.6), (2200.0, 0.008, 0.3)),
-        noise=(500.0, 7000.0, 0.0008, 0.7), kernel_s=0.03,
+        natural_hz=3.5, zeta=0.12, threshold=2.0, rate=7.0, hit_amp=0.07,
+        modes=((3900.0, 0.010, 1.0), (6300.0, 0.006, 0.6), (2200.0, 0.008, 0.3)),
+        noise=(800.0, 7000.0, 0.0008, 0.7), kernel_s=0.03,
     ),
     "dices": ContentModel(
-        natural_hz=4.5, zeta=0.2, threshold=2.0, rate=10.0, hit_amp=0.11,
-        modes=((2400.0, 0.005, 1.0), (5100.0, 0.003, 0.5)),
-        noise=(800.0, 4500.0, 0.002, 0.6), kernel_s=0.02,
+        natural_hz=4.5, zeta=0.2, threshold=2.0, rate=10.0, hit_amp=0.06,
+        modes=((3300.0, 0.005, 1.0), (5600.0, 0.003, 0.5)),
+        noise=(800.0, 6000.0, 0.002, 0.6), kernel_s=0.02,
     ),
     "nutsandbolts": ContentModel(
-        natural_hz=5.0, zeta=0.25, threshold=2.4, rate=9.0, hit_amp=0.12,
-        modes=((2900.0, 0.035, 1.0), (4650.0, 0.025, 0.7), (7300.0, 0.018, 0.5)),
-        noise=(1500.0, 7500.0, 0.001, 0.5), kernel_s=0.06,
+        natural_hz=5.0, zeta=0.25, threshold=2.4, rate=9.0, hit_amp=0.06,
+        modes=((2900.0, 0.030, 1.0), (4650.0, 0.022, 0.7), (7300.0, 0.015, 0.5)),
+        noise=(1500.0, 7500.0, 0.001, 0.5), kernel_s=0.05,
     ),
     "buttons": ContentModel(
-        natural_hz=7.0, zeta=0.45, threshold=1.5, rate=22.0, hit_amp=0.04,
-        modes=((1100.0, 0.003, 0.6),), noise=(400.0, 1800.0, 0.003, 1.0), kernel_s=0.012,
+        natural_hz=7.0, zeta=0.45, threshold=1.5, rate=22.0, hit_amp=0.025,
+        modes=((1400.0, 0.003, 0.6),), noise=(500.0, 3000.0, 0.003, 1.0), kernel_s=0.012,
     ),
 }
 """Content physics, by content name (``empty`` has none)."""

@@ -1,0 +1,39 @@
+# Node parameters for the UR5 (ros2 run ikt_ros <node> --ros-args --params-file FILE;
+# also read by `ikt replay --params`). Values of a float parameter need a decimal point.
+/**:
+  ros__parameters:
+    diagnostics_period_s: 1.0
+
+feature_extractor:
+  ros__parameters:
+    robot_profile: ur5                # config/ur5.yaml: topics, joints, feature settings
+    features_topic: /ikt/trial_features
+    modalities: audio,effort,force
+    reorder_window_s: 0.5             # how far out of stamp order sensor messages may arrive
+    max_gap_s: 0.1
+    advance_period_s: 0.1
+    sensor_queue_depth: 50            # 125 Hz joint states: 0.4 s of slack per topic
+    audio_info_durability: transient_local
+    events_durability: transient_local
+    time_jump_s: 5.0
+
+transfer_node:
+  ros__parameters:
+    bundle_path: ""                   # set with the launch argument bundle:=... or ros2 param set
+    confidence_threshold: 0.5
+    features_topic: /ikt/trial_features
+    predictions_topic: /ikt/predictions
+    service_name: predict_properties
+    cache_size: 256
+
+bag_replay:
+  ros__parameters:
+    bag_path: ""
+    rate: 1.0
+    loop: false
+    topics: ""                        # empty: every topic of the bag
+    publish_clock: true
+    tick_s: 0.01
+    step_s: 0.05
+    tail_s: 1.0
+    exit_on_end: true

@@ -1,0 +1,45 @@
+"""``ikt replay``: a bag through the ROS nodes, offline, with a model bundle."""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+from ikt_ros.errors import ConfigError
+
+
+def add_parser(sub: Any) -> argparse.ArgumentParser:
+    """Register the sub-command."""
+    p: argparse.ArgumentParser = sub.add_parser(
+        "replay",
+        help="replay a bag through feature_extractor and transfer_node (no ROS needed)",
+        description=(
+            "Run bag_replay -> feature_extractor -> transfer_node in one process on the bag's "
+            "clock and write one JSON line per property prediction (see docs/nodes.md)."
+        ),
+    )
+    p.add_argument("--bag", required=True, help="bag: rosbag2 folder, .mcap, .db3 or ROS 1 .bag")
+    p.add_argument("--bundle", required=True, help="model bundle folder (ikt train)")
+    p.add_argument("--robot", metavar="PROFILE",
+                   help="robot profile name or YAML path (default: the bundle's target robot)")
+    p.add_argument("--out", metavar="PREDICTIONS.jsonl", help="write the predictions here")
+    p.add_argument("--mcap", metavar="OUT.mcap",
+                   help="write the TrialFeatures and PropertyPrediction messages (Foxglove)")
+    p.add_argument("--params", metavar="FILE",
+                   help="node parameters file (<node>: ros__parameters: ...), e.g. "
+                        "config/ur5_nodes.yaml")
+    p.add_argument("--rate", type=float, default=0.0,
+                   help="playback rate (0: as fast as possible, the default)")
+    return p
+
+
+def run(args: argparse.Namespace) -> int:
+    """Replay and print the summary."""
+    from ikt_ros.replay import replay
+
+    if args.rate < 0:
+        raise ConfigError(f"--rate {args.rate}: expected >= 0")
+    result = replay(args.bag, args.bundle, args.robot, out=args.out, mcap=args.mcap,
+                    params=args.params, rate=args.rate)
+    print(result.summary())
+    return 0

@@ -1,0 +1,264 @@
+"""bag_replay: play a bag into its topics with the recorded stamps and drive ``/clock``.
+
+Reads any bag :class:`~ikt_ros.io.bags.BagReader` reads (rosbag2 MCAP / sqlite3, bare files;
+ROS 1 ``.bag`` offline only) and publishes its messages unchanged (header stamps as recorded)
+in log-time order. Each tick first publishes ``rosgraph_msgs/Clock`` on ``/clock`` with the log
+time it plays up to, then the messages up to there, so nodes with ``use_sim_time`` follow the
+bag's clock. Under ROS the recorded CDR bytes are published as they are; offline they are
+deserialised.
+
+Pacing: a timer ticks every ``tick_s`` (this node's own clock: leave its ``use_sim_time``
+false). With ``rate`` > 0 bag time runs ``rate`` times as fast as this clock; with ``rate`` 0
+each tick advances ``step_s`` of bag time (jumping over stretches without messages), which is
+as fast as possible offline (the offline host's wall clock jumps to the next tick) and about
+``step_s / tick_s`` times real time under ROS. At most ``max_burst`` messages go out per tick.
+After the last message ``/clock`` runs on for ``tail_s`` so that consumers' timers flush; then
+the bag starts over (``loop``) or the node finishes (and exits when ``exit_on_end``).
+
+QoS: reliable, depth ``queue_depth``; transient local (latched) for topics recorded so and for
+``AudioInfo`` (depth 1) and ``BehaviorEvent`` (depth 10), so that transient-local subscribers
+connect. Parameters: ``bag_path``, ``rate`` (1.0), ``loop`` (false), ``topics`` ("" = all,
+else comma-separated), ``publish_clock`` (true), ``tick_s`` (0.01), ``step_s`` (0.05),
+``max_burst`` (1000), ``tail_s`` (1.0), ``exit_on_end`` (true), ``queue_depth`` (100),
+``diagnostics_period_s`` (1.0).
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from collections.abc import Iterator
+from typing import Any
+
+from ikt_ros.errors import BagError, DataLossError, IktError
+from ikt_ros.io import convert
+from ikt_ros.io.bags import BagReader
+from ikt_ros.runtime.health import NodeHealth
+from ikt_ros.runtime.node import NodeBase
+from ikt_ros.runtime.qos import QosSpec, latched, reliable
+
+__all__ = ["BagReplay", "main"]
+
+_NS = 1_000_000_000
+LATCHED_TYPES = {"audio_common_msgs/msg/AudioInfo": 1, "ikt_ros_msgs/msg/BehaviorEvent": 10}
+"""Message types always published transient local, with their history depth."""
+
+
+def recorded_latched(connection: Any) -> bool:
+    """Whether a bag connection was recorded transient local (rosbag2) or latched (ROS 1)."""
+    ext = getattr(connection, "ext", None)
+    if int(getattr(ext, "latching", 0) or 0):
+        return True
+    for profile in getattr(ext, "offered_qos_profiles", None) or ():
+        durability = getattr(profile, "durability", None)
+        if getattr(durability, "name", "") == "TRANSIENT_LOCAL":
+            return True
+    return False
+
+
+class BagReplay(NodeBase):
+    """Plays a bag into the graph (see the module docstring)."""
+
+    NODE_NAME = "bag_replay"
+
+    def __init__(self, node_name: str = NODE_NAME, **kwargs: Any) -> None:
+        super().__init__(node_name, **kwargs)
+        param = self._declare
+        self.bag_path = param("bag_path", "")
+        self.rate = float(param("rate", 1.0))
+        self.loop = bool(param("loop", False))
+        wanted = [t.strip() for t in param("topics", "").split(",") if t.strip()]
+        self.publish_clock = bool(param("publish_clock", True))
+        tick_s = param("tick_s", 0.01)
+        self.step_ns = max(1, round(param("step_s", 0.05) * _NS))
+        self.max_burst = max(1, param("max_burst", 1000))
+        self.tail_ns = max(0, round(param("tail_s", 1.0) * _NS))
+        self.exit_on_end = bool(param("exit_on_end", True))
+        self.queue_depth = max(1, param("queue_depth", 100))
+        period = param("diagnostics_period_s", 1.0)
+
+        self.health = NodeHealth(self, period_s=period)
+        self.health.sources.append(self._report)
+        self.played: Counter[str] = Counter()
+        self.loops = 0
+        self.finished = False
+        self.error = ""
+        self.publishers_: dict[str, Any] = {}
+        self._bag: BagReader | None = None
+        self._source: Iterator[tuple[Any, int, bytes]] | None = None
+        self._next: tuple[Any, int, bytes] | None = None
+        self._connections: list[Any] = []
+        self._start_ns = self._end_ns = 0
+        self._wall0: int | None = None
+        self._target = 0
+        self._clock_cls = self.get_message("rosgraph_msgs/msg/Clock")
+        self._clock_pub = self.create_publisher(self._clock_cls, "/clock", reliable(10))
+        self.add_on_set_parameters_callback(self._on_parameters)
+        try:
+            self._open(wanted)
+        except IktError as err:
+            self._fail(str(err))
+            return
+        self.timer = self.create_timer(tick_s, self.health.guard("timer:playback", self._tick))
+
+    def _declare(self, name: str, default: Any) -> Any:
+        return self.declare_parameter(name, default).value
+
+    def _on_parameters(self, params: list[Any]) -> Any:
+        result = self.get_message("rcl_interfaces/msg/SetParametersResult")
+        for p in params:
+            if p.name == "rate" and float(p.value) >= 0:
+                self.rate = float(p.value)
+                self._wall0 = None  # re-anchor the pacing at the current position
+            elif p.name != "use_sim_time":
+                return result(successful=False,
+                              reason=f"{p.name}: read at start-up; restart the node")
+        return result(successful=True, reason="")
+
+    # -- opening ---------------------------------------------------------------------------------
+
+    def _open(self, wanted: list[str]) -> None:
+        if not self.bag_path:
+            raise BagError("no bag_path set")
+        bag = BagReader(self.bag_path)
+        bag.open()
+        self._bag = bag
+        if self.backend == "rclpy" and bag.format == "rosbag1":
+            raise BagError(f"{self.bag_path}: ROS 1 bags can be replayed offline only (ikt "
+                           "replay); convert it with rosbags-convert for ROS 2")
+        infos = bag.topics
+        missing = [t for t in wanted if t.lstrip("/") not in {k.lstrip("/") for k in infos}]
+        if missing:
+            self.get_logger().warning(f"{self.bag_path}: no topic {', '.join(missing)} in the bag")
+        for conn in bag.select(wanted or None):
+            if not bag.is_known(conn.msgtype):
+                self.get_logger().warning(f"{conn.topic}: unknown type {conn.msgtype}; skipped")
+                continue
+            if conn.topic not in self.publishers_:
+                try:
+                    cls = self.get_message(conn.msgtype)
+                except IktError as err:
+                    self.get_logger().warning(f"{conn.topic}: {err}; skipped")
+                    continue
+                self.publishers_[conn.topic] = self.create_publisher(
+                    cls, conn.topic, self._qos(conn))
+            self._connections.append(conn)
+        self._start_ns = bag.start_ns or 0
+        self._end_ns = bag.end_ns or 0
+        self._restart()
+        self.get_logger().info(
+            f"playing {self.bag_path} ({bag.format}, {len(self.publishers_)} topics, "
+            f"{(self._end_ns - self._start_ns) / 1e9:.1f} s) at rate "
+            f"{self.rate:g}{' (as fast as possible)' if self.rate == 0 else ''}")
+
+    def _qos(self, conn: Any) -> QosSpec:
+        if conn.msgtype in LATCHED_TYPES:
+            return latched(LATCHED_TYPES[conn.msgtype])
+        if recorded_latched(conn):
+            return latched(1)
+        return reliable(self.queue_depth)
+
+    def _restart(self) -> None:
+        assert self._bag is not None
+        self._source = self._bag.raw_messages(self._connections)
+        self._next = next(self._source, None)
+        self._wall0 = None
+        self._target = self._start_ns - self.step_ns
+
+    def _fail(self, message: str) -> None:
+        self.error = message
+        self.get_logger().error(f"bag_replay: {message}")
+        self.health.set_error(message)
+        self._close()
+        self.finished = True
+        self.done = self.exit_on_end
+
+    def _close(self) -> None:
+        bag, self._bag = self._bag, None
+        self._source = None
+        if bag is not None:
+            bag.close()
+
+    # -- playback --------------------------------------------------------------------------------
+
+    def _tick(self) -> None:
+        if self.finished or self._bag is None:
+            return
+        now = self.get_clock().now().nanoseconds
+        if self.rate > 0:
+            if self._wall0 is None:
+                self._wall0 = now - round((max(self._target, self._start_ns) - self._start_ns)
+                                           / self.rate)
+            target = self._start_ns + round((now - self._wall0) * self.rate)
+        else:
+            target = self._target + self.step_ns
+            if self._next is not None and self._next[1] > target:
+                target = self._next[1]
+        target = max(target, self._target)
+        batch: list[tuple[Any, int, bytes]] = []
+        while self._next is not None and self._next[1] <= target:
+            if len(batch) == self.max_burst:
+                target = self._next[1] - 1  # the clock waits for what is still to send
+                break
+            batch.append(self._next)
+            try:
+                self._next = next(self._source) if self._source is not None else None
+            except StopIteration:
+                self._next = None
+            except DataLossError as err:
+                self.health.reject("bag", "DataLossError", str(err))
+                self._next = None
+        self._target = target
+        if self.publish_clock:  # the clock leads, as with ros2 bag play
+            self._clock_pub.publish(self._clock_cls(clock=convert.time_msg(target,
+                                                                           self.get_message)))
+        for item in batch:
+            self._send(*item)
+        if self._next is None and target >= self._end_ns + self.tail_ns:
+            self._end_of_bag()
+
+    def _send(self, conn: Any, t_ns: int, raw: bytes) -> None:
+        pub = self.publishers_.get(conn.topic)
+        if pub is None:
+            return
+        if self.backend == "rclpy":
+            pub.publish(bytes(raw))
+        else:
+            assert self._bag is not None
+            try:
+                msg = self._bag.deserialize(raw, conn.msgtype)
+            except DataLossError as err:
+                self.health.reject(conn.topic, "undecodable", f"log time {t_ns}: {err}")
+                return
+            pub.publish(msg)
+        self.played[conn.topic] += 1
+
+    def _end_of_bag(self) -> None:
+        total = sum(self.played.values())
+        if self.loop:
+            self.loops += 1
+            self.get_logger().info(f"{self.bag_path}: loop {self.loops} done, starting over")
+            self._restart()
+            return
+        self.get_logger().info(f"{self.bag_path}: finished, {total} messages played")
+        self.finished = True
+        self.timer.cancel()
+        self._close()
+        self.done = self.exit_on_end
+
+    def _report(self) -> list[tuple[str, object]]:
+        out: list[tuple[str, object]] = [("bag", self.bag_path), ("loops", self.loops),
+                                         ("finished", self.finished)]
+        out += [(f"played {t}", n) for t, n in sorted(self.played.items())]
+        return out
+
+    def destroy_node(self) -> Any:
+        """Close the bag, then destroy the node."""
+        self._close()
+        return super().destroy_node()
+
+
+def main(args: list[str] | None = None) -> None:
+    """``ros2 run ikt_ros bag_replay --ros-args -p bag_path:=BAG``."""
+    from ikt_ros.runtime.rclpy_host import spin
+
+    spin(BagReplay, args)

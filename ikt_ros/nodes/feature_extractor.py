@@ -1,0 +1,249 @@
+"""feature_extractor: sensor streams -> trials -> ``ikt_ros_msgs/TrialFeatures``.
+
+Subscribes to the robot profile's topics (``robot_profile`` parameter: a profile name such as
+``ur5`` or a YAML path):
+
+==================  ========================================  ===============================
+joint_states        sensor_msgs/JointState (effort)           sensor data QoS
+wrench              geometry_msgs/WrenchStamped               sensor data QoS
+audio               audio_common_msgs/AudioDataStamped        sensor data QoS
+audio_info          audio_common_msgs/AudioInfo               reliable, transient local
+events              ikt_ros_msgs/BehaviorEvent                reliable, transient local
+==================  ========================================  ===============================
+
+Messages become records (:mod:`ikt_ros.io.convert`, :class:`~ikt_ros.io.audio.PcmDecoder`) and go
+to a streaming :class:`~ikt_ros.segmentation.Segmenter`; when a trial ends its features are
+extracted (:func:`~ikt_ros.features.extractor.extract_trial`) and published on
+``features_topic`` (stamp = the trial's END). A timer moves the segmenter on when the streams go
+quiet (sensor time estimated as the newest stamp plus the node-clock time since it arrived, so a
+skew between the robot's and this machine's clocks does no harm).
+
+Bad input never stops the node: a malformed message is counted per topic and cause and logged
+(rate limited); a WrenchStamped with NaN/Inf force is dropped (``nonfinite``); audio before a
+valid AudioInfo is dropped (``no_audio_info``); a rejected AudioInfo (e.g. mp3) leaves the
+previous format in force. A BehaviorEvent stamped ``time_jump_s`` before the newest stamp seen
+(a looping replay) resets the segmenter. Counts are published on ``/diagnostics``.
+
+Parameters: ``robot_profile`` (ur5), ``features_topic`` (/ikt/trial_features), ``modalities``
+("audio,effort,force"), ``reorder_window_s`` (0.5), ``max_gap_s`` (0.1), ``advance_period_s``
+(0.1), ``sensor_queue_depth`` (50), ``audio_info_durability`` / ``events_durability``
+("transient_local" or "volatile"), ``time_jump_s`` (5.0), ``diagnostics_period_s`` (1.0).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from ikt_ros.config import RobotProfile, load_profile
+from ikt_ros.errors import ConfigError
+from ikt_ros.features.extractor import extract_trial
+from ikt_ros.io import convert
+from ikt_ros.io.audio import PcmDecoder
+from ikt_ros.records import MODALITIES, BehaviorEventRecord, EventPhase, Trial
+from ikt_ros.runtime.health import NodeHealth
+from ikt_ros.runtime.interfaces import trial_features_msg
+from ikt_ros.runtime.node import NodeBase
+from ikt_ros.runtime.qos import durability, reliable, sensor_data
+from ikt_ros.segmentation import Segmenter, StreamItem
+
+__all__ = ["FeatureExtractor", "main"]
+
+_NS = 1_000_000_000
+
+
+def parse_modalities(text: str) -> tuple[str, ...]:
+    """``"audio,effort"`` -> ``("audio", "effort")``; :class:`ConfigError` for unknown names."""
+    names = tuple(m.strip() for m in text.split(",") if m.strip())
+    unknown = sorted(set(names) - set(MODALITIES))
+    if unknown or not names:
+        raise ConfigError(f"modalities {text!r}: expected a comma-separated subset of "
+                          f"{', '.join(MODALITIES)}")
+    return names
+
+
+class FeatureExtractor(NodeBase):
+    """Cuts the robot's sensor streams into trials and publishes their features."""
+
+    NODE_NAME = "feature_extractor"
+
+    def __init__(self, node_name: str = NODE_NAME, **kwargs: Any) -> None:
+        super().__init__(node_name, **kwargs)
+        param = self._declare
+        self.profile: RobotProfile = load_profile(param("robot_profile", "ur5"))
+        self.modalities = parse_modalities(param("modalities", ",".join(MODALITIES)))
+        features_topic = param("features_topic", "/ikt/trial_features")
+        window = param("reorder_window_s", 0.5)
+        max_gap = param("max_gap_s", 0.1)
+        advance = param("advance_period_s", 0.1)
+        depth = param("sensor_queue_depth", 50)
+        info_qos = durability(param("audio_info_durability", "transient_local"), 1)
+        event_qos = durability(param("events_durability", "transient_local"), 10)
+        self.time_jump_ns = round(param("time_jump_s", 5.0) * _NS)
+        period = param("diagnostics_period_s", 1.0)
+
+        self.segmenter = Segmenter.from_profile(self.profile, reorder_window_s=window,
+                                                max_gap_s=max_gap)
+        self.joints = convert.JointStateConverter(self.profile.joints)
+        self.decoder: PcmDecoder | None = None
+        self.config_hash = self.profile.features.config_hash()
+        self._newest_ns: int | None = None
+        self._newest_at_ns = 0
+
+        self.health = NodeHealth(self, hardware_id=self.profile.name, period_s=period)
+        self.health.sources.append(self._report)
+        self._features_cls = self.get_message("ikt_ros_msgs/msg/TrialFeatures")
+        self.publisher = self.create_publisher(self._features_cls, features_topic, reliable(10))
+        topics = self.profile.topics
+        subscriptions = [
+            ("sensor_msgs/msg/JointState", topics.joint_states, self._on_joint_state,
+             sensor_data(depth)),
+            ("geometry_msgs/msg/WrenchStamped", topics.wrench, self._on_wrench,
+             sensor_data(depth)),
+            ("audio_common_msgs/msg/AudioDataStamped", topics.audio, self._on_audio,
+             sensor_data(depth)),
+            ("audio_common_msgs/msg/AudioInfo", topics.audio_info, self._on_audio_info,
+             info_qos),
+            ("ikt_ros_msgs/msg/BehaviorEvent", topics.events, self._on_event, event_qos),
+        ]
+        self.subscriptions_ = []
+        for msgtype, topic, callback, qos in subscriptions:
+            guarded = self.health.guard(topic, self._bind_topic(callback, topic))
+            self.subscriptions_.append(
+                self.create_subscription(self.get_message(msgtype), topic, guarded, qos))
+        self.timer = self.create_timer(advance, self.health.guard("timer:advance", self._advance))
+        self.add_on_set_parameters_callback(self._on_parameters)
+        self.get_logger().info(
+            f"feature_extractor for {self.profile.name}: {', '.join(self.modalities)} from "
+            f"{topics.joint_states}, {topics.wrench}, {topics.audio}; events on {topics.events}; "
+            f"features on {features_topic}")
+
+    def _declare(self, name: str, default: Any) -> Any:
+        return self.declare_parameter(name, default).value
+
+    @staticmethod
+    def _bind_topic(callback: Any, topic: str) -> Any:
+        def on_message(msg: Any) -> None:
+            callback(msg, topic)
+
+        return on_message
+
+    def _on_parameters(self, params: list[Any]) -> Any:
+        result = self.get_message("rcl_interfaces/msg/SetParametersResult")
+        fixed = [p.name for p in params if p.name != "use_sim_time"]
+        if fixed:
+            return result(successful=False,
+                          reason=f"{', '.join(fixed)}: read at start-up; restart the node")
+        return result(successful=True, reason="")
+
+    # -- callbacks -----------------------------------------------------------------------------
+
+    def _on_joint_state(self, msg: Any, topic: str) -> None:
+        sample = self.joints(msg)
+        if sample is None:  # another publisher's joints (e.g. a gripper): not ours
+            self.health.counters[f"ignored {topic} (no profile joint)"] += 1
+            return
+        self._push(sample)
+
+    def _on_wrench(self, msg: Any, topic: str) -> None:
+        sample = convert.wrench_to_sample(msg)
+        if not np.all(np.isfinite(sample.force)):
+            self.health.reject(topic, "nonfinite",
+                               f"force {sample.force.tolist()} holds NaN/Inf; sample dropped")
+            return
+        self._push(sample)
+
+    def _on_audio_info(self, msg: Any, topic: str) -> None:
+        fmt = convert.audio_format_from_msg(msg)
+        if self.decoder is None:
+            self.decoder = PcmDecoder(fmt)
+        else:
+            self.decoder.set_format(fmt)
+        self.get_logger().info(f"{topic}: {fmt.channels} channel(s) {fmt.sample_format} at "
+                               f"{fmt.rate_hz} Hz")
+
+    def _on_audio(self, msg: Any, topic: str) -> None:
+        if self.decoder is None:
+            self.health.reject(topic, "no_audio_info",
+                               f"no valid AudioInfo received on {self.profile.topics.audio_info}"
+                               " yet; audio dropped")
+            return
+        t_ns, data = convert.audio_payload(msg)
+        frames = self.decoder.decode(data, t_ns)
+        if frames is not None:
+            self._push(frames)
+
+    def _on_event(self, msg: Any, topic: str) -> None:
+        event = convert.behavior_event_to_record(msg)
+        newest = self._newest_ns
+        if (event.phase is EventPhase.START and newest is not None
+                and event.t_ns < newest - self.time_jump_ns):
+            self._time_jump(event, newest)
+        self._push(event)
+
+    def _time_jump(self, event: BehaviorEventRecord, newest: int) -> None:
+        self.get_logger().warning(
+            f"time jumped back {(newest - event.t_ns) / 1e9:.1f} s (a looping replay?): "
+            "segmentation restarts")
+        self.health.counters["time jumps"] += 1
+        self.segmenter.reset()
+        if self.decoder is not None:
+            self.decoder.reset()
+        self._newest_ns = None
+
+    def _advance(self) -> None:
+        if self._newest_ns is None:
+            return
+        now = self.get_clock().now().nanoseconds
+        if self._newest_at_ns <= 0 or now < self._newest_at_ns:
+            self._newest_at_ns = now  # the clock started (or jumped back): measure from here
+            return
+        estimate = self._newest_ns + now - self._newest_at_ns
+        self._publish(self.segmenter.advance_to(estimate))
+
+    # -- trials --------------------------------------------------------------------------------
+
+    def _push(self, item: StreamItem) -> None:
+        t_ns = int(item.t_ns)
+        if self._newest_ns is None or t_ns > self._newest_ns:
+            self._newest_ns = t_ns
+            self._newest_at_ns = self.get_clock().now().nanoseconds
+        self._publish(self.segmenter.push(item))
+
+    def flush(self) -> None:
+        """End of stream (bag end, shutdown): emit what the segmenter still holds."""
+        self._publish(self.segmenter.finish())
+        self._newest_ns = None
+
+    def _publish(self, trials: list[Trial]) -> None:
+        for trial in trials:
+            result = extract_trial(trial, self.profile.features, modalities=self.modalities)
+            for modality, reason in result.skipped.items():
+                self.health.counters[f"skipped {modality}"] += 1
+                self.get_logger().debug(f"trial {trial.behavior}/{trial.trial}: no {modality} "
+                                        f"features ({reason})")
+            if not result.features.features:
+                self.health.counters["trials without features"] += 1
+                continue
+            msg = trial_features_msg(result.features, self.profile.features,
+                                     lookup=self.get_message)
+            self.publisher.publish(msg)
+            self.health.counters["trials published"] += 1
+
+    def _report(self) -> list[tuple[str, object]]:
+        out: list[tuple[str, object]] = [
+            (f"segmentation {k}", v) for k, v in sorted(self.segmenter.report.summary().items())]
+        stats = self.joints.stats
+        out += [(f"joint states missing {j}", n) for j, n in sorted(stats.missing.items())]
+        out += [(f"joint states short {f}", n) for f, n in sorted(stats.short.items())]
+        if stats.nonfinite:
+            out.append(("joint states NaN/Inf values", stats.nonfinite))
+        return out
+
+
+def main(args: list[str] | None = None) -> None:
+    """``ros2 run ikt_ros feature_extractor``."""
+    from ikt_ros.runtime.rclpy_host import spin
+
+    spin(FeatureExtractor, args)

@@ -1,0 +1,227 @@
+"""transfer_node: ``TrialFeatures`` -> ``PropertyPrediction`` with a model bundle; a service.
+
+Loads the bundle named by the ``bundle_path`` parameter (:func:`~ikt_ros.bundle.load_bundle`).
+Setting the parameter at run time (``ros2 param set /transfer_node bundle_path ...``) loads the
+new bundle; a bundle that does not load is refused (the parameter keeps its value, the old
+bundle stays in use, the reason is logged and returned to the caller).
+
+For every message on ``features_topic`` it publishes a ``PropertyPrediction`` on
+``predictions_topic`` whose header stamp is the trial's END stamp (sensor time). A property whose
+probability is below ``confidence_threshold`` is flagged ``low_confidence``. Features the bundle
+cannot take (another feature configuration, an unknown behavior, wrong dimensions) are counted
+and logged per cause; the node goes on.
+
+Service ``predict_properties`` (``ikt_ros_msgs/srv/PredictProperties``; ``/predict_properties``
+in the root namespace): mode GIVEN predicts ``request.features``; LATEST the latest trial
+received; NAMED the latest trial received with ``request.behavior`` and ``request.trial`` (and
+``request.object_label`` when it is not empty; the last ``cache_size`` trials are kept). Any
+problem is answered with ``success=false`` and a human-readable ``message``.
+
+Parameters: ``bundle_path`` (""), ``confidence_threshold`` (0.5), ``features_topic``
+(/ikt/trial_features), ``predictions_topic`` (/ikt/predictions), ``service_name``
+(predict_properties), ``cache_size`` (256), ``diagnostics_period_s`` (1.0).
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+from typing import Any
+
+from ikt_ros.bundle import Bundle, load_bundle
+from ikt_ros.errors import BundleError, ConfigError, IktError, ModelError
+from ikt_ros.records import Context, Prediction, TrialFeatures
+from ikt_ros.runtime.health import NodeHealth
+from ikt_ros.runtime.interfaces import (
+    ReceivedFeatures,
+    prediction_msg,
+    trial_features_from_msg,
+)
+from ikt_ros.runtime.node import NodeBase
+from ikt_ros.runtime.qos import reliable
+
+__all__ = ["GIVEN", "LATEST", "NAMED", "TransferNode", "main"]
+
+GIVEN, LATEST, NAMED = 0, 1, 2
+MODES = {GIVEN: "GIVEN", LATEST: "LATEST", NAMED: "NAMED"}
+
+
+class TransferNode(NodeBase):
+    """Predicts object properties of every trial; answers ``predict_properties``."""
+
+    NODE_NAME = "transfer_node"
+
+    def __init__(self, node_name: str = NODE_NAME, **kwargs: Any) -> None:
+        super().__init__(node_name, **kwargs)
+        param = self._declare
+        bundle_path = param("bundle_path", "")
+        self.threshold = self._check_threshold(param("confidence_threshold", 0.5))
+        features_topic = param("features_topic", "/ikt/trial_features")
+        predictions_topic = param("predictions_topic", "/ikt/predictions")
+        service_name = param("service_name", "predict_properties")
+        self.cache_size = max(1, param("cache_size", 256))
+        period = param("diagnostics_period_s", 1.0)
+
+        self.health = NodeHealth(self, period_s=period)
+        self.health.sources.append(self._report)
+        self.bundle: Bundle | None = None
+        self.latest: ReceivedFeatures | None = None
+        self.cache: OrderedDict[tuple[str, int, str], ReceivedFeatures] = OrderedDict()
+        self._result_cls = self.get_message("rcl_interfaces/msg/SetParametersResult")
+        if bundle_path:
+            try:
+                self._load(bundle_path)
+            except IktError as err:
+                self.get_logger().error(f"bundle_path {bundle_path}: {err}")
+                self.health.set_error(f"no bundle loaded: {err}")
+        else:
+            self.get_logger().warning("no bundle_path set: no predictions until it is set")
+            self.health.set_error("no bundle loaded (set the bundle_path parameter)")
+
+        prediction_cls = self.get_message("ikt_ros_msgs/msg/PropertyPrediction")
+        self.publisher = self.create_publisher(prediction_cls, predictions_topic, reliable(10))
+        self.subscription = self.create_subscription(
+            self.get_message("ikt_ros_msgs/msg/TrialFeatures"), features_topic,
+            self.health.guard(features_topic, self._on_features), reliable(10))
+        self.features_topic = features_topic
+        self.service = self.create_service(
+            self.get_service("ikt_ros_msgs/srv/PredictProperties"), service_name,
+            self.health.guard(f"service:{service_name}", self._on_request))
+        self.add_on_set_parameters_callback(self._on_parameters)
+
+    def _declare(self, name: str, default: Any) -> Any:
+        return self.declare_parameter(name, default).value
+
+    @staticmethod
+    def _check_threshold(value: float) -> float:
+        if not 0.0 <= value <= 1.0:
+            raise ConfigError(f"confidence_threshold {value}: expected a value in [0, 1]")
+        return float(value)
+
+    # -- bundle ----------------------------------------------------------------------------------
+
+    def _load(self, path: str) -> None:
+        bundle = load_bundle(path)
+        self.bundle = bundle
+        self.health.clear_error()
+        self.health.counters["bundle loads"] += 1
+        manifest = bundle.manifest
+        self.get_logger().info(
+            f"bundle {path}: {manifest.get('method')} for {manifest.get('target_robot')}, "
+            f"tasks {', '.join(bundle.tasks)}, {len(bundle.contexts())} contexts")
+
+    def _on_parameters(self, params: list[Any]) -> Any:
+        for p in params:
+            try:
+                if p.name == "bundle_path":
+                    if not p.value:
+                        raise BundleError("an empty bundle_path would unload the bundle")
+                    self._load(str(p.value))
+                elif p.name == "confidence_threshold":
+                    self.threshold = self._check_threshold(float(p.value))
+                elif p.name != "use_sim_time":
+                    raise ConfigError(f"{p.name}: read at start-up; restart the node")
+            except IktError as err:
+                self.get_logger().error(f"refusing {p.name}={p.value!r}: {err}; keeping the "
+                                        "current value")
+                self.health.counters["refused parameter changes"] += 1
+                return self._result_cls(successful=False, reason=str(err))
+        return self._result_cls(successful=True, reason="")
+
+    # -- prediction ------------------------------------------------------------------------------
+
+    def predict(self, received: ReceivedFeatures) -> Prediction:
+        """The prediction of one trial's features; :class:`IktError` when impossible."""
+        bundle = self.bundle
+        if bundle is None:
+            raise BundleError("no bundle loaded (set the bundle_path parameter)")
+        features = received.features
+        if not features.features:
+            raise ModelError(f"trial {features.behavior}/{features.trial}: no features given "
+                             "(ModalityFeatures list is empty)")
+        if not features.behavior:
+            raise ModelError("no behavior given: set TrialFeatures.behavior")
+        estimates = bundle.predict(features.behavior, features.features,
+                                   config_hash=received.config_hash, threshold=self.threshold)
+        if not estimates:
+            raise ModelError(f"behavior {features.behavior!r}: no task of the bundle uses the "
+                             f"modalities given ({', '.join(features.features)})")
+        contexts = tuple(k for k in bundle.contexts(features.behavior)
+                         if Context.parse(k).modality in features.features)
+        return Prediction(robot=features.robot, behavior=features.behavior, trial=features.trial,
+                          object_label=features.object_label, stamp_ns=features.end_ns,
+                          contexts=contexts, properties=estimates)
+
+    def _on_features(self, msg: Any) -> None:
+        received = trial_features_from_msg(msg)
+        f = received.features
+        self.latest = received
+        key = (f.behavior, f.trial, f.object_label)
+        self.cache.pop(key, None)
+        self.cache[key] = received
+        while len(self.cache) > self.cache_size:
+            self.cache.popitem(last=False)
+        prediction = self.predict(received)
+        self.publisher.publish(prediction_msg(prediction, lookup=self.get_message))
+        self.health.counters["predictions published"] += 1
+        if any(e.low_confidence for e in prediction.properties.values()):
+            self.health.counters["low confidence predictions"] += 1
+
+    # -- service ---------------------------------------------------------------------------------
+
+    def _on_request(self, request: Any, response: Any) -> Any:
+        try:
+            received = self._requested(request)
+            prediction = self.predict(received)
+        except IktError as err:
+            response.success = False
+            response.message = str(err)
+            self.health.counters["service requests refused"] += 1
+            return response
+        response.success = True
+        response.message = (f"{MODES[int(request.mode)]}: {prediction.behavior} trial "
+                            f"{prediction.trial} predicted from {', '.join(prediction.contexts)}")
+        response.prediction = prediction_msg(prediction, lookup=self.get_message)
+        self.health.counters["service requests answered"] += 1
+        return response
+
+    def _requested(self, request: Any) -> ReceivedFeatures:
+        mode = int(request.mode)
+        if mode == GIVEN:
+            received = trial_features_from_msg(request.features)
+            if not received.features.behavior and request.behavior:
+                f = received.features
+                record = TrialFeatures(robot=f.robot, behavior=str(request.behavior),
+                                       object_label=f.object_label, trial=f.trial,
+                                       start_ns=f.start_ns, end_ns=f.end_ns, features=f.features)
+                received = ReceivedFeatures(record, received.config_hash, received.methods,
+                                            received.shapes)
+            return received
+        if mode == LATEST:
+            if self.latest is None:
+                raise ModelError(f"no trial received yet on {self.features_topic}")
+            return self.latest
+        if mode == NAMED:
+            behavior, trial, label = str(request.behavior), int(request.trial), \
+                str(request.object_label)
+            for (b, t, o), received in reversed(self.cache.items()):
+                if b == behavior and t == trial and (not label or o == label):
+                    return received
+            known = ", ".join(f"{b}/{t}" + (f"/{o}" if o else "") for b, t, o in self.cache)
+            raise ModelError(f"no trial {behavior}/{trial}" + (f"/{label}" if label else "")
+                             + f" among the last {len(self.cache)} received"
+                             + (f" ({known})" if known and len(self.cache) <= 10 else ""))
+        raise ModelError(f"mode {mode}: expected GIVEN (0), LATEST (1) or NAMED (2)")
+
+    def _report(self) -> list[tuple[str, object]]:
+        bundle = self.bundle
+        if bundle is None:
+            return [("bundle", "none")]
+        return [("bundle", str(bundle.path)), ("bundle target robot",
+                                                bundle.manifest.get("target_robot"))]
+
+
+def main(args: list[str] | None = None) -> None:
+    """``ros2 run ikt_ros transfer_node``."""
+    from ikt_ros.runtime.rclpy_host import spin
+
+    spin(TransferNode, args)

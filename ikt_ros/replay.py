@@ -1,0 +1,319 @@
+"""Offline replay: a bag through bag_replay -> feature_extractor -> transfer_node, in one process.
+
+::
+
+    result = replay("run1/", "bundle/", "ur5", out="predictions.jsonl", mcap="replay.mcap")
+    print(result.summary())
+    result.predictions          # [records.Prediction], one per completed trial, in bag order
+
+    pipe = pipeline("run1/", "bundle/")     # the same, step by step: pipe.run(), then e.g.
+    pipe.host.call_service("/predict_properties", request)
+
+The three nodes are the ROS nodes themselves, run by an :class:`~ikt_ros.runtime.OfflineHost`
+on the bag's clock (``use_sim_time`` for the consumers, ``/clock`` from bag_replay, ``rate`` 0
+by default: as fast as possible). A recorder node collects every ``PropertyPrediction``
+(``out``: one JSON line each, see :func:`~ikt_ros.runtime.interfaces.prediction_to_dict`), the
+``TrialFeatures`` and ``PropertyPrediction`` messages (``mcap``: a bare ``.mcap`` file when the
+name ends so, else a rosbag2 folder; viewable in Foxglove) and the nodes' ``/diagnostics``.
+
+Parameters: the ``params`` file (``ros__parameters`` per node, as for ``ros2 run``), then
+``parameters`` (per node name), then what the arguments fix (bag, bundle, robot, rate, clocks).
+The robot profile defaults to the bundle's target robot.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import tempfile
+import time
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from ikt_ros.catalogue import task_label
+from ikt_ros.errors import BagError, BundleError, ConfigError
+from ikt_ros.io.bags import BagWriter
+from ikt_ros.nodes.bag_replay import BagReplay
+from ikt_ros.nodes.feature_extractor import FeatureExtractor
+from ikt_ros.nodes.transfer_node import TransferNode
+from ikt_ros.records import Prediction
+from ikt_ros.runtime.health import DIAGNOSTICS_TOPIC
+from ikt_ros.runtime.interfaces import prediction_from_msg, prediction_to_dict
+from ikt_ros.runtime.messages import msgtype_of
+from ikt_ros.runtime.node import NodeBase
+from ikt_ros.runtime.offline import OfflineHost
+from ikt_ros.runtime.qos import reliable
+
+__all__ = ["Pipeline", "Recorder", "ReplayResult", "pipeline", "replay"]
+
+PathLike = str | os.PathLike[str]
+
+
+class Recorder(NodeBase):
+    """Offline helper node: keeps (and optionally writes) features, predictions, diagnostics."""
+
+    NODE_NAME = "replay_recorder"
+
+    def __init__(self, node_name: str = NODE_NAME, **kwargs: Any) -> None:
+        super().__init__(node_name, **kwargs)
+        self.features_topic = self.declare_parameter("features_topic", "/ikt/trial_features").value
+        self.predictions_topic = self.declare_parameter("predictions_topic",
+                                                        "/ikt/predictions").value
+        self.features: list[Any] = []
+        self.predictions: list[Any] = []
+        self.diagnostics: dict[str, Any] = {}
+        self.writer: BagWriter | None = None
+        for topic, msgtype, store in (
+            (self.features_topic, "ikt_ros_msgs/msg/TrialFeatures", self.features),
+            (self.predictions_topic, "ikt_ros_msgs/msg/PropertyPrediction", self.predictions),
+        ):
+            self.create_subscription(self.get_message(msgtype), topic,
+                                     self._keeper(topic, store), reliable(1000))
+        self.create_subscription(self.get_message("diagnostic_msgs/msg/DiagnosticArray"),
+                                 DIAGNOSTICS_TOPIC, self._on_diagnostics, reliable(1000))
+
+    def _keeper(self, topic: str, store: list[Any]) -> Any:
+        def keep(msg: Any) -> None:
+            store.append(msg)
+            if self.writer is not None:
+                if topic not in self.writer.topics:
+                    self.writer.add_topic(topic, msgtype_of(msg))
+                stamp = msg.header.stamp
+                self.writer.write(topic, int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec),
+                                  msg)
+
+        return keep
+
+    def _on_diagnostics(self, msg: Any) -> None:
+        for status in msg.status:
+            self.diagnostics[str(status.name)] = status
+
+
+@dataclass
+class ReplayResult:
+    """What a replay produced; :meth:`summary` prints it."""
+
+    bag: Path
+    bundle: Path
+    robot: str
+    predictions: list[Prediction]
+    trials: int
+    features: int
+    accuracy: dict[str, float]
+    labeled: dict[str, int]
+    rejected: dict[str, dict[str, int]]
+    segmentation: dict[str, int]
+    played: dict[str, int]
+    dropped: dict[str, int]
+    elapsed_s: float
+    out: Path | None = None
+    mcap: Path | None = None
+    diagnostics: dict[str, dict[str, str]] = field(default_factory=dict)
+
+    def summary(self) -> str:
+        """A few lines for the terminal."""
+        lines = [f"replay {self.bag}: {self.trials} trials, {self.features} feature messages, "
+                 f"{len(self.predictions)} predictions (robot {self.robot}, bundle "
+                 f"{self.bundle}), {sum(self.played.values())} messages in {self.elapsed_s:.1f} s"]
+        if self.accuracy:
+            lines.append("  accuracy: " + ", ".join(
+                f"{task} {acc:.3f} ({self.labeled[task]} labeled)"
+                for task, acc in self.accuracy.items()))
+        elif self.predictions:
+            lines.append("  accuracy: no catalogue labels in the bag")
+        if self.rejected:
+            lines.append("  rejected messages:")
+            for topic, causes in self.rejected.items():
+                lines.append(f"    {topic}: " + ", ".join(f"{c} {n}" for c, n in causes.items()))
+        else:
+            lines.append("  rejected messages: none")
+        if self.dropped:
+            lines.append("  dropped from full queues: " + ", ".join(
+                f"{k} {n}" for k, n in self.dropped.items()))
+        if not self.trials:
+            lines.append(f"  no trial completed; segmentation: {self.segmentation or 'nothing'}")
+        for label, path in (("predictions", self.out), ("mcap", self.mcap)):
+            if path is not None:
+                lines.append(f"  wrote {label}: {path}")
+        return "\n".join(lines)
+
+
+def _accuracy(predictions: list[Prediction]) -> tuple[dict[str, float], dict[str, int]]:
+    correct: Counter[str] = Counter()
+    labeled: Counter[str] = Counter()
+    for pred in predictions:
+        if not pred.object_label:
+            continue
+        for task, est in pred.properties.items():
+            try:
+                truth = task_label(pred.object_label, task)
+            except ConfigError:  # not a catalogue name, or not a catalogue task
+                continue
+            labeled[task] += 1
+            correct[task] += int(est.label == truth)
+    return ({t: correct[t] / labeled[t] for t in sorted(labeled)}, dict(sorted(labeled.items())))
+
+
+def _merge_rejected(*healths: Any) -> dict[str, dict[str, int]]:
+    merged: dict[str, Counter[str]] = {}
+    for health in healths:
+        for topic, causes in health.rejected.items():
+            merged.setdefault(topic, Counter()).update(causes)
+    return {t: dict(sorted(c.items())) for t, c in sorted(merged.items())}
+
+
+def _open_mcap(path: Path) -> tuple[BagWriter, Path]:
+    """A writer for ``path``: a temporary rosbag2 folder when a bare .mcap file is wanted."""
+    if path.exists():
+        raise BagError(f"{path}: exists already; not overwriting")
+    if path.suffix == ".mcap":
+        path.parent.mkdir(parents=True, exist_ok=True)
+        folder = Path(tempfile.mkdtemp(prefix=f".{path.stem}.", dir=path.parent)) / "bag"
+        writer = BagWriter(folder, "mcap")
+    else:
+        writer = BagWriter(path, "mcap")
+    writer.open()
+    return writer, path
+
+
+def _finish_mcap(writer: BagWriter, path: Path) -> None:
+    writer.close()
+    if writer.path == path:
+        return
+    (inner,) = writer.path.glob("*.mcap")
+    shutil.move(str(inner), path)
+    shutil.rmtree(writer.path.parent, ignore_errors=True)
+
+
+@dataclass
+class Pipeline:
+    """The offline host and its four nodes, built by :func:`pipeline` (not yet run)."""
+
+    host: OfflineHost
+    player: BagReplay
+    extractor: FeatureExtractor
+    transfer: TransferNode
+    recorder: Recorder
+
+    def run(self) -> None:
+        """Play the whole bag, then flush the nodes and collect their final diagnostics."""
+        self.host.run()
+        self.host.flush()
+        for node in (self.player, self.extractor, self.transfer):
+            node.health.publish()
+        self.host.spin_until_idle()
+
+    def predictions(self) -> list[Prediction]:
+        """The predictions published so far, in order."""
+        return [prediction_from_msg(m) for m in self.recorder.predictions]
+
+
+def pipeline(
+    bag: PathLike,
+    bundle: PathLike,
+    profile: str | None = None,
+    *,
+    params: PathLike | None = None,
+    parameters: dict[str, dict[str, Any]] | None = None,
+    rate: float = 0.0,
+) -> Pipeline:
+    """The replay pipeline of :func:`replay`, ready to :meth:`~Pipeline.run`.
+
+    Keep the host to call ``host.call_service("/predict_properties", ...)`` or
+    ``host.set_parameters(...)`` before or after the run. Raises like :func:`replay`.
+    """
+    robot = profile or _bundle_robot(Path(bundle))
+    overrides: dict[str, dict[str, Any]] = {k: dict(v) for k, v in (parameters or {}).items()}
+    fixed = {
+        "bag_replay": {"bag_path": str(bag), "rate": float(rate), "loop": False,
+                       "exit_on_end": True, "use_sim_time": False},
+        "feature_extractor": {"robot_profile": robot, "use_sim_time": True},
+        "transfer_node": {"bundle_path": str(bundle), "use_sim_time": True},
+    }
+    for name, values in fixed.items():
+        overrides.setdefault(name, {}).update(values)
+    host = OfflineHost(params_files=[params] if params else [], parameters=overrides)
+    transfer = host.add_node(TransferNode)
+    if transfer.bundle is None:
+        raise BundleError(transfer.health.error.removeprefix("no bundle loaded: "))
+    extractor = host.add_node(FeatureExtractor)
+    recorder = host.add_node(Recorder, parameters={
+        "features_topic": extractor.get_parameter("features_topic").value,
+        "predictions_topic": transfer.get_parameter("predictions_topic").value,
+        "use_sim_time": True,
+    })
+    player = host.add_node(BagReplay)
+    if player.error:
+        raise BagError(player.error)
+    return Pipeline(host, player, extractor, transfer, recorder)
+
+
+def replay(
+    bag: PathLike,
+    bundle: PathLike,
+    profile: str | None = None,
+    *,
+    out: PathLike | None = None,
+    mcap: PathLike | None = None,
+    params: PathLike | None = None,
+    parameters: dict[str, dict[str, Any]] | None = None,
+    rate: float = 0.0,
+) -> ReplayResult:
+    """Replay ``bag`` through the three nodes with ``bundle``; see the module docstring.
+
+    Raises :class:`BagError` / :class:`BundleError` / :class:`ConfigError` when the bag, the
+    bundle, the profile or a parameter is unusable (before anything is played).
+    """
+    started = time.perf_counter()
+    mcap_path = Path(mcap) if mcap is not None else None
+    if mcap_path is not None and mcap_path.exists():
+        raise BagError(f"{mcap_path}: exists already; not overwriting")
+    pipe = pipeline(bag, bundle, profile, params=params, parameters=parameters, rate=rate)
+    recorder = pipe.recorder
+    if mcap_path is not None:
+        recorder.writer, mcap_path = _open_mcap(mcap_path)
+    try:
+        pipe.run()
+    finally:
+        if recorder.writer is not None and mcap_path is not None:
+            _finish_mcap(recorder.writer, mcap_path)
+            recorder.writer = None
+    predictions = pipe.predictions()
+    out_path = Path(out) if out is not None else None
+    if out_path is not None:
+        out_path.parent.mkdir(parents=True, exist_ok=True)
+        with out_path.open("w", encoding="utf-8") as handle:
+            for pred in predictions:
+                handle.write(json.dumps(prediction_to_dict(pred)) + "\n")
+    accuracy, labeled = _accuracy(predictions)
+    extractor, player = pipe.extractor, pipe.player
+    report = extractor.segmenter.report
+    result = ReplayResult(
+        bag=Path(bag), bundle=Path(bundle), robot=extractor.profile.name,
+        predictions=predictions, trials=report.count("emitted"),
+        features=len(recorder.features), accuracy=accuracy, labeled=labeled,
+        rejected=_merge_rejected(player.health, extractor.health, pipe.transfer.health),
+        segmentation=report.summary(), played=dict(sorted(player.played.items())),
+        dropped={f"{t} ({n})": c for (t, n), c in sorted(pipe.host.dropped.items())},
+        elapsed_s=time.perf_counter() - started, out=out_path, mcap=mcap_path,
+        diagnostics={name: {kv.key: kv.value for kv in status.values}
+                     for name, status in sorted(recorder.diagnostics.items())},
+    )
+    pipe.host.shutdown()
+    return result
+
+
+def _bundle_robot(bundle: Path) -> str:
+    """The target robot named in a bundle's manifest (the default profile)."""
+    try:
+        manifest = json.loads((bundle / "manifest.json").read_text(encoding="utf-8"))
+        robot = manifest["target_robot"]
+    except (OSError, ValueError, KeyError, TypeError) as err:
+        raise BundleError(f"{bundle}: cannot read the target robot from its manifest ({err}); "
+                          "give the robot profile") from err
+    if not isinstance(robot, str) or not robot:
+        raise BundleError(f"{bundle}: the manifest names no target robot; give the profile")
+    return robot
