@@ -40,8 +40,9 @@ from ikt_ros.records import Context, F64Array
 TRANSFER_METHODS: tuple[str, ...] = ("baseline", "kema", "edn")
 
 KEMA_PRESETS: dict[str, dict[str, Any]] = {
-    "paper": {"standardize": False, "max_components": 100},
-    "scaled": {"standardize": True, "max_components": 10},
+    "paper": {"standardize": False, "max_components": 100, "latent_scaling": "domain"},
+    "scaled": {"standardize": True, "max_components": 10, "latent_scaling": "domain"},
+    "joint": {"standardize": True, "max_components": 10, "latent_scaling": "joint"},
 }
 """KEMA configurations: ``paper`` is METHOD.md's (raw features, up to 100 components);
 ``scaled`` (the default) standardises each domain's features with its training statistics and
@@ -198,43 +199,67 @@ def train_transfer(
 
 
 class ScaledKEMA:
-    """KEMA on features standardised per domain with that domain's training statistics.
+    """KEMA with optional input standardisation and joint latent z-scoring.
 
-    Raw features mix units within a domain (force x/y/z, joints with different loads), so the
-    RBF distance would follow the largest-range channels; standardising first makes every
-    channel count. ``transform(X, domain)`` applies the same scaling. Stored as KEMA's arrays
-    plus ``in_mean_<d>`` / ``in_scale_<d>``.
+    ``scalers[d]`` standardises domain ``d``'s raw features with its training statistics
+    before the kernel (raw features mix units within a domain: force x/y/z, joints with
+    different loads, so the RBF distance would follow the largest-range channels).
+    ``latent`` = ``(mean, std)`` re-scales every domain's latent rows with statistics pooled
+    over all domains' training rows instead of KEMA's per-domain z-scoring, which shifts a
+    domain whose training objects have another class balance (a target that explored one
+    object per class against a source that explored all) away from the other domains.
+    Stored as KEMA's arrays plus ``in_mean_<d>``, ``in_scale_<d>``, ``latent_mean``,
+    ``latent_std``.
     """
 
-    def __init__(self, kema: Any, scalers: list[ScalerState]) -> None:
+    def __init__(self, kema: Any, scalers: list[ScalerState],
+                 latent: tuple[F64Array, F64Array] | None = None) -> None:
         self.kema = kema
         self.scalers = scalers
+        self.latent = latent
+
+    def raw_latent(self, X: npt.ArrayLike, domain: int) -> F64Array:
+        """``K_d(X_d, x) E_d`` before any z-scoring ``(n, n_components)``."""
+        x = self.scalers[domain].transform(np.asarray(X, dtype=np.float64))
+        z = np.asarray(self.kema.transform(x, domain=domain), dtype=np.float64)
+        return z * self.kema.std_[domain] + self.kema.mean_[domain]  # type: ignore[no-any-return]
 
     def transform(self, X: npt.ArrayLike, domain: int) -> F64Array:
-        x = self.scalers[domain].transform(np.asarray(X, dtype=np.float64))
-        return np.asarray(self.kema.transform(x, domain=domain), dtype=np.float64)
+        """Latent rows of domain ``domain`` ``(n, n_components)``, scaled as configured."""
+        if self.latent is None:
+            x = self.scalers[domain].transform(np.asarray(X, dtype=np.float64))
+            return np.asarray(self.kema.transform(x, domain=domain), dtype=np.float64)
+        mean, std = self.latent
+        return (self.raw_latent(X, domain) - mean) / std  # type: ignore[no-any-return]
 
     def to_arrays(self) -> dict[str, npt.NDArray[Any]]:
+        """KEMA's arrays plus the input scalers and the joint latent statistics."""
         out: dict[str, npt.NDArray[Any]] = dict(self.kema.to_arrays())
         for d, scaler in enumerate(self.scalers):
             out[f"in_mean_{d}"] = scaler.mean
             out[f"in_scale_{d}"] = scaler.scale
+        if self.latent is not None:
+            out["latent_mean"], out["latent_std"] = self.latent
         return out
 
     @classmethod
     def from_arrays(cls, arrays: Mapping[str, npt.NDArray[Any]]) -> ScaledKEMA:
+        """Inverse of :meth:`to_arrays`."""
         from ikt_ros.projection.kema import KEMA
 
-        kema = KEMA.from_arrays({k: v for k, v in arrays.items() if not k.startswith("in_")})
-        n = int(arrays["n_domains"])
+        extra = ("in_", "latent_")
+        kema = KEMA.from_arrays({k: v for k, v in arrays.items() if not k.startswith(extra)})
         scalers = []
-        for d in range(n):
+        for d in range(int(arrays["n_domains"])):
             if f"in_mean_{d}" in arrays:
                 scalers.append(ScalerState(mean=arrays[f"in_mean_{d}"],
                                            scale=arrays[f"in_scale_{d}"]))
             else:
                 scalers.append(ScalerState.identity(kema.n_features_in_[d]))
-        return cls(kema, scalers)
+        latent = None
+        if "latent_mean" in arrays:
+            latent = (arrays["latent_mean"], arrays["latent_std"])
+        return cls(kema, scalers, latent)
 
 
 def _fit_kema(
@@ -245,6 +270,7 @@ def _fit_kema(
     params = {**KEMA_PRESETS[options.kema_preset], **options.kema_params}
     params.setdefault("random_state", options.seed)
     standardize = bool(params.pop("standardize"))
+    joint_latent = params.pop("latent_scaling") == "joint"
     kema = ScaledKEMA(KEMA(**params), [
         ScalerState.fit(s_rows.X) if standardize else ScalerState.identity(s_rows.X.shape[1]),
         ScalerState.fit(t_rows.X) if standardize else ScalerState.identity(t_rows.X.shape[1]),
@@ -254,6 +280,11 @@ def _fit_kema(
         _correspondence_labels(t_rows, options.correspondence, options.task),
     ]
     kema.kema.fit([kema.scalers[0].transform(s_rows.X), kema.scalers[1].transform(t_rows.X)], ys)
+    if joint_latent:
+        raw = np.vstack([kema.raw_latent(s_rows.X, 0), kema.raw_latent(t_rows.X, 1)])
+        std = raw.std(axis=0)
+        std[std < 1e-12] = 1.0
+        kema.latent = (raw.mean(axis=0), std)
     Z = np.vstack([kema.transform(s_rows.X, domain=0), kema.transform(t_rows.X, domain=1)])
     y = np.concatenate([s_rows.y, t_rows.y])
     groups = np.concatenate([s_rows.groups, t_rows.groups])

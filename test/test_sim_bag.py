@@ -170,7 +170,8 @@ def test_extracted_bag_features_match_the_in_memory_trials(tmp_path: Path, stora
         expected = extract_features(segment.to_trial(), profile.features).features
         for modality, vector in expected.items():
             block = dataset.block("baxter", Context(segment.behavior, modality))
+            label, trial = segment.object_label, segment.trial
             row = [r for r in range(block.X.shape[0])
-                   if block.objects[r] == segment.object_label and block.trials[r] == segment.trial]
+                   if block.objects[r] == label and block.trials[r] == trial]
             assert len(row) == 1
             np.testing.assert_allclose(block.X[row[0]], vector, rtol=1e-6, atol=1e-6)

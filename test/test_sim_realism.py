@@ -19,7 +19,7 @@ import pytest
 from ikt_ros.catalogue import task_labels
 from ikt_ros.config import load_profile
 from ikt_ros.features.extractor import extract_features
-from ikt_ros.records import BEHAVIORS, MODALITIES
+from ikt_ros.records import BEHAVIORS
 from ikt_ros.sim.session import select_objects, simulate
 
 sklearn = pytest.importorskip("sklearn")
@@ -90,7 +90,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(f"{'context':16s} {'weight':>7s} {'content':>8s}")
     for key, accs in report.items():
         print(f"{key:16s} {accs['weight']:7.2f} {accs['content']:8.2f}")
-    _ = MODALITIES
     return 0
 
 

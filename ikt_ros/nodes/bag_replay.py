@@ -106,7 +106,9 @@ class BagReplay(NodeBase):
     def _on_parameters(self, params: list[Any]) -> Any:
         result = self.get_message("rcl_interfaces/msg/SetParametersResult")
         for p in params:
-            if p.name == "rate" and float(p.value) >= 0:
+            if p.name == "rate":
+                if float(p.value) < 0:
+                    return result(successful=False, reason="rate must be >= 0")
                 self.rate = float(p.value)
                 self._wall0 = None  # re-anchor the pacing at the current position
             elif p.name != "use_sim_time":

@@ -9,8 +9,10 @@ subscriptions (turned into ``QoSProfile``). Everything else is rclpy's.
 
 from __future__ import annotations
 
+import sys
 from typing import Any
 
+from ikt_ros.errors import IktError
 from ikt_ros.runtime.messages import get_message, get_service
 from ikt_ros.runtime.node import bind
 from ikt_ros.runtime.qos import QosSpec
@@ -81,6 +83,10 @@ def spin(definition: type[Any], args: list[str] | None = None) -> None:
             executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except IktError as err:  # a bad parameter, profile or bundle at start-up: no traceback
+        name = getattr(definition, "NODE_NAME", definition.__name__)
+        print(f"{name}: error: {err}", file=sys.stderr)
+        raise SystemExit(err.exit_code) from None
     finally:
         if node is not None:
             node.destroy_node()

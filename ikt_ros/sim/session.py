@@ -17,6 +17,7 @@ Public API::
 
 from __future__ import annotations
 
+from collections import Counter
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -134,7 +135,7 @@ def check_objects(objects: Sequence[str]) -> tuple[str, ...]:
         raise ConfigError("no objects to simulate")
     for name in objects:
         parse_object(name)
-    dupes = sorted({n for n in objects if list(objects).count(n) > 1})
+    dupes = sorted(name for name, count in Counter(objects).items() if count > 1)
     if dupes:
         raise ConfigError(f"object(s) listed twice: {', '.join(dupes)}")
     return tuple(objects)

@@ -1,0 +1,159 @@
+"""The rclpy glue against a stand-in rclpy (the real one cannot be installed here).
+
+The stand-in's ``Node`` is an offline node that insists on rclpy-style ``QoSProfile`` arguments,
+and ``rosidl_runtime_py.utilities`` hands out the offline classes. That checks what the glue
+itself does: the class binding (definition, extras, Node), QosSpec -> QoSProfile, the lookups
+through rosidl, raw (CDR bytes) publishing by bag_replay, the spin loop ending when the node is
+done, clean shutdown, and start-up errors as one line with the error's exit code. Whether real
+rclpy behaves like the stand-in is what the ros2 GitHub workflow is for.
+"""
+
+from __future__ import annotations
+
+import enum
+import sys
+import types
+from collections.abc import Callable
+from typing import Any
+
+import pytest
+import test_nodes_support as support
+
+from ikt_ros.io.bags import BagReader
+from ikt_ros.nodes.bag_replay import BagReplay
+from ikt_ros.nodes.feature_extractor import FeatureExtractor
+from ikt_ros.runtime import messages, rclpy_host
+from ikt_ros.runtime.offline import OfflineHost
+from ikt_ros.runtime.offline_node import OfflineNode
+from ikt_ros.runtime.qos import QosSpec, latched, sensor_data
+from ikt_ros.runtime.rclpy_host import spin, to_qos_profile
+
+
+class ReliabilityPolicy(enum.Enum):
+    RELIABLE = 1
+    BEST_EFFORT = 2
+
+
+class DurabilityPolicy(enum.Enum):
+    TRANSIENT_LOCAL = 1
+    VOLATILE = 2
+
+
+class HistoryPolicy(enum.Enum):
+    KEEP_LAST = 1
+
+
+class QoSProfile:
+    def __init__(self, *, history: Any, depth: int, reliability: Any, durability: Any) -> None:
+        self.history, self.depth = history, depth
+        self.reliability, self.durability = reliability, durability
+
+    def spec(self) -> QosSpec:
+        return QosSpec(depth=self.depth, reliable=self.reliability is ReliabilityPolicy.RELIABLE,
+                       transient_local=self.durability is DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+class FakeRclpy:
+    """The modules ``rclpy``, ``rclpy.node``, ``rclpy.qos``, ``rclpy.executors``, rosidl."""
+
+    def __init__(self, host: OfflineHost) -> None:
+        self.host = host
+        self.calls: list[str] = []
+        fake = self
+
+        class Node(OfflineNode):
+            def __init__(self, node_name: str) -> None:
+                super().__init__(node_name, host=fake.host,
+                                 parameters=fake.host.node_parameters.get(node_name, {}))
+
+            def create_publisher(self, msg_type: Any, topic: str, qos_profile: Any) -> Any:
+                assert isinstance(qos_profile, QoSProfile)
+                return super().create_publisher(msg_type, topic, qos_profile.spec())
+
+            def create_subscription(self, msg_type: Any, topic: str, callback: Any,
+                                    qos_profile: Any) -> Any:
+                assert isinstance(qos_profile, QoSProfile)
+                return super().create_subscription(msg_type, topic, callback,
+                                                   qos_profile.spec())
+
+            def destroy_node(self) -> None:
+                fake.calls.append("destroy_node")
+                super().destroy_node()
+
+        class Executor:
+            def add_node(self, node: Any) -> None:
+                fake.calls.append("add_node")
+
+            def spin_once(self, timeout_sec: float) -> None:
+                if not fake.host.spin_once():
+                    fake.host._fire_wall_timers()
+
+        self.modules = {
+            "rclpy": types.SimpleNamespace(
+                init=lambda args=None: self.calls.append(f"init {args}"),
+                ok=lambda: True,
+                try_shutdown=lambda: self.calls.append("try_shutdown")),
+            "rclpy.node": types.SimpleNamespace(Node=Node),
+            "rclpy.qos": types.SimpleNamespace(
+                QoSProfile=QoSProfile, ReliabilityPolicy=ReliabilityPolicy,
+                DurabilityPolicy=DurabilityPolicy, HistoryPolicy=HistoryPolicy),
+            "rclpy.executors": types.SimpleNamespace(
+                SingleThreadedExecutor=Executor, ExternalShutdownException=RuntimeError),
+            "rosidl_runtime_py": types.SimpleNamespace(),
+            "rosidl_runtime_py.utilities": types.SimpleNamespace(
+                get_message=lambda name: messages.get_message(name, "offline"),
+                get_service=lambda name: messages.get_service(name, "offline")),
+        }
+        self.modules["rosidl_runtime_py"].utilities = self.modules["rosidl_runtime_py.utilities"]
+        self.modules["rclpy"].node = self.modules["rclpy.node"]
+
+
+@pytest.fixture
+def fake(monkeypatch: pytest.MonkeyPatch) -> Callable[[OfflineHost], FakeRclpy]:
+    """Installs the stand-in modules for one test; call it with the host to use."""
+
+    def install(host: OfflineHost) -> FakeRclpy:
+        stub = FakeRclpy(host)
+        for name, module in stub.modules.items():
+            monkeypatch.setitem(sys.modules, name, module)
+        return stub
+
+    return install
+
+
+def test_qos_profiles(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setitem(sys.modules, "rclpy.qos", types.SimpleNamespace(
+        QoSProfile=QoSProfile, ReliabilityPolicy=ReliabilityPolicy,
+        DurabilityPolicy=DurabilityPolicy, HistoryPolicy=HistoryPolicy))
+    sensor = to_qos_profile(sensor_data(7))
+    assert (sensor.depth, sensor.reliability, sensor.durability) == (
+        7, ReliabilityPolicy.BEST_EFFORT, DurabilityPolicy.VOLATILE)
+    assert to_qos_profile(latched(1)).durability is DurabilityPolicy.TRANSIENT_LOCAL
+    assert to_qos_profile(10) == 10  # rclpy's own forms pass through
+
+
+def test_bag_replay_spins_until_done(fake: Any, tmp_path_factory: pytest.TempPathFactory
+                                     ) -> None:
+    bag = support.sim_bag(tmp_path_factory.getbasetemp())
+    host = OfflineHost(parameters={"bag_replay": {"bag_path": str(bag), "rate": 0.0}})
+    stub = fake(host)
+    spin(BagReplay, ["--ros-args"])
+    node_cls = rclpy_host.node_class(BagReplay)
+    assert node_cls.__mro__[1:4] == (BagReplay, BagReplay.__mro__[1], rclpy_host.RclpyExtras)
+    assert stub.calls[:2] == ["init ['--ros-args']", "add_node"]
+    assert stub.calls[-2:] == ["destroy_node", "try_shutdown"]
+    with BagReader(bag) as reader:
+        counts = {t: i.count for t, i in reader.topics.items()}
+    assert host.published["/clock"] > 0
+    assert {t: host.published[t] for t in counts} == counts  # raw CDR bytes, every message
+
+
+def test_start_up_errors_exit_with_one_line(fake: Any, capsys: pytest.CaptureFixture[str]
+                                            ) -> None:
+    host = OfflineHost(parameters={"feature_extractor": {"robot_profile": "no-such-robot"}})
+    stub = fake(host)
+    with pytest.raises(SystemExit) as exit_info:
+        spin(FeatureExtractor)
+    assert exit_info.value.code == 2  # ConfigError
+    assert "feature_extractor: error: robot profile 'no-such-robot'" in capsys.readouterr().err
+    assert stub.calls[-1] == "try_shutdown"
