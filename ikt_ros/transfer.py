@@ -230,7 +230,7 @@ class ScaledKEMA:
             x = self.scalers[domain].transform(np.asarray(X, dtype=np.float64))
             return np.asarray(self.kema.transform(x, domain=domain), dtype=np.float64)
         mean, std = self.latent
-        return (self.raw_latent(X, domain) - mean) / std  # type: ignore[no-any-return]
+        return (self.raw_latent(X, domain) - mean) / std
 
     def to_arrays(self) -> dict[str, npt.NDArray[Any]]:
         """KEMA's arrays plus the input scalers and the joint latent statistics."""

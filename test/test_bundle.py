@@ -90,7 +90,7 @@ def test_truncated_file_is_refused(bundle_dir: Path, tmp_path: Path) -> None:
     shutil.copytree(bundle_dir, copy)
     arrays = copy / "arrays.npz"
     arrays.write_bytes(arrays.read_bytes()[:1000])
-    with pytest.raises(BundleError, match="arrays.npz"):
+    with pytest.raises(BundleError, match=r"arrays\.npz"):
         load_bundle(copy)
 
 
@@ -102,7 +102,7 @@ def test_wrong_format_version_is_refused(bundle_dir: Path, tmp_path: Path) -> No
     (copy / "manifest.json").write_text(json.dumps(manifest))
     with pytest.raises(BundleError, match="format version 2"):
         load_bundle(copy)
-    with pytest.raises(BundleError, match="no manifest.json"):
+    with pytest.raises(BundleError, match=r"no manifest\.json"):
         load_bundle(tmp_path)
 
 

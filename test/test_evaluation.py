@@ -63,7 +63,7 @@ def test_parallel_run_gives_the_same_numbers(target: FeatureDataset) -> None:
 
 def test_counts_beyond_the_training_objects_are_refused(target: FeatureDataset) -> None:
     folds = make_folds(target.objects("tgt"), "weight", n_folds=1, seed=0)
-    with pytest.raises(EvaluationError, match="outside 1..76"):
+    with pytest.raises(EvaluationError, match=r"outside 1\.\.76"):
         run_property_protocol(_setup(target), ["baseline"], folds, [80], progress=False)
     with pytest.raises(EvaluationError, match="need --source"):
         run_property_protocol(_setup(target), ["kema"], folds, [4], progress=False)

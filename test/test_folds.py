@@ -41,5 +41,5 @@ def test_folds_file_round_trip_and_validation(tmp_path: Path) -> None:
     with pytest.raises(EvaluationError, match="in train and test"):
         load_folds(tmp_path / "overlap.json", objects)
     (tmp_path / "garbage.json").write_text("{")
-    with pytest.raises(EvaluationError, match="garbage.json"):
+    with pytest.raises(EvaluationError, match=r"garbage\.json"):
         load_folds(tmp_path / "garbage.json", objects)

@@ -205,12 +205,13 @@ def test_names_resolve_as_in_ros() -> None:
 def test_delivery_in_order_with_parameters(tmp_path: Path, caplog: pytest.LogCaptureFixture
                                            ) -> None:
     path = tmp_path / "p.yaml"
-    path.write_text("/**:\n  ros__parameters:\n    greeting: hi\n    typo_param: 1\n",
-                    encoding="utf-8")
+    path.write_text("/**:\n  ros__parameters:\n    greeting: hi\n    only_some_nodes: 1\n"
+                    "talker:\n  ros__parameters:\n    typo_param: 1\n", encoding="utf-8")
     host = OfflineHost(params_files=[path], parameters={"talker": {"rate": 3.0}})
     with caplog.at_level(logging.WARNING):
         talker = host.add_node(Talker)
-    assert "typo_param" in caplog.text
+    assert "typo_param" in caplog.text  # named for this node: worth a warning
+    assert "only_some_nodes" not in caplog.text  # wildcards may carry others' parameters
     listener = host.add_node(Listener)
     assert (talker.greeting, talker.rate) == ("hi", 3.0)
     for word in ("a", "b", "c"):

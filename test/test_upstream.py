@@ -51,7 +51,7 @@ def test_hostile_pickle_is_refused_and_executes_nothing(tmp_path: Path) -> None:
 def test_garbage_is_a_clear_dataset_error(tmp_path: Path, payload: bytes) -> None:
     path = tmp_path / "bad.bin"
     path.write_bytes(payload)
-    with pytest.raises(DatasetError, match="bad.bin"):
+    with pytest.raises(DatasetError, match=r"bad\.bin"):
         safe_load_pickle(path)
 
 

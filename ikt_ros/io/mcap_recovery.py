@@ -52,7 +52,7 @@ class McapStream:
         with self.path.open("rb") as handle:
             try:
                 yield from StreamReader(handle, record_size_limit=2**31).records
-            except Exception:  # EndOfFile, struct.error, ...: the truncated tail ends the file.
+            except Exception:  # noqa: BLE001 - EndOfFile, struct.error, ...: the truncated tail ends the file.
                 return
 
     def _scan(self) -> None:

@@ -92,7 +92,7 @@ def schema_dirs() -> list[Path]:
 
         dirs.append(Path(get_package_share_directory("ikt_ros")) / "msg_schemas")
         dirs.append(Path(get_package_share_directory(MSG_PACKAGE)))
-    except Exception:  # ament is optional; any failure means "not installed".
+    except Exception:  # noqa: BLE001 - ament is optional; any failure means "not installed"
         pass
     return dirs
 
@@ -271,7 +271,7 @@ def bag_typestore(key: DefinitionKey, is2: bool) -> tuple[Typestore, tuple[str, 
                 types.update(parse_msgdef(text, msgtype))
             else:
                 types.update(parse_idl(text))
-        except Exception as err:  # TypesysError and parser failures on a damaged definition
+        except Exception as err:  # noqa: BLE001 - TypesysError and parser failures alike
             reason = str(err).strip().rstrip(".") or type(err).__name__
             warnings.append(f"type {msgtype}: the embedded definition does not parse "
                             f"({reason}); using the built-in one")

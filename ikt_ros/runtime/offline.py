@@ -126,7 +126,7 @@ class OfflineHost:
                           else bind(node_class, OfflineNode))
         node = cls(**kwargs)
         assert isinstance(node, OfflineNode)
-        unknown = sorted(set(node.overrides) - set(node.declared_parameters()))
+        unknown = sorted(node.named_overrides - set(node.declared_parameters()))
         if unknown:
             node.get_logger().warning(f"parameters not declared by {node.get_name()} (ignored; "
                                       f"a typo?): {', '.join(unknown)}")

@@ -231,9 +231,12 @@ class OfflineNode:
         self._clock = Clock(self)
         self._params: dict[str, Any] = {}
         self._callbacks: list[ParametersCallback] = []
-        self.overrides: dict[str, Any] = parameters_for(self.get_fully_qualified_name(),
-                                                        host.param_entries)
+        fqn = self.get_fully_qualified_name()
+        self.overrides: dict[str, Any] = parameters_for(fqn, host.param_entries)
         self.overrides.update(parameters or {})
+        named = [e for e in host.param_entries if "*" not in e.pattern]
+        self.named_overrides = set(parameters_for(fqn, named)) | set(parameters or {})
+        """Override names given for this node by name (not by a wildcard entry)."""
         self.use_sim_time = False
         self.use_sim_time = bool(self.declare_parameter("use_sim_time", False).value)
         host.register_node(self)
