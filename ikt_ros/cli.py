@@ -25,6 +25,7 @@ COMMANDS: tuple[str, ...] = (
     "train",
     "inspect",
     "replay",
+    "demo",
 )
 """Modules under ``ikt_ros.commands`` that provide a sub-command, in ``--help`` order."""
 

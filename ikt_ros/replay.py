@@ -202,9 +202,15 @@ class Pipeline:
         """Play the whole bag, then flush the nodes and collect their final diagnostics."""
         self.host.run()
         self.host.flush()
+        self.diagnostics()
+
+    def diagnostics(self) -> dict[str, dict[str, str]]:
+        """Publish every node's ``/diagnostics`` now; ``{status name: {key: value}}``."""
         for node in (self.player, self.extractor, self.transfer):
             node.health.publish()
         self.host.spin_until_idle()
+        return {name: {kv.key: kv.value for kv in status.values}
+                for name, status in sorted(self.recorder.diagnostics.items())}
 
     def predictions(self) -> list[Prediction]:
         """The predictions published so far, in order."""

@@ -156,12 +156,16 @@ def train_transfer(
     source_robot: str | None = None,
     source_objects: Sequence[str] = (),
     target_trials: Sequence[int] | None = None,
+    projection_cache: dict[tuple[Any, ...], Any] | None = None,
 ) -> TransferModel:
     """Train the target model of ``options.method`` for every ``(source, target)`` context pair.
 
     ``target_objects``: the objects the target robot explored (its training objects);
     ``source_objects``: the source robot's objects that may be used (transfer methods only);
     ``target_trials``: restrict the target's trials (identity protocol).
+    ``projection_cache``: pass the same dict when training several tasks on the same data.
+    With object correspondence the projection (KEMA or EDN) does not depend on the task, so it
+    is fitted once per context pair and reused; only the recognisers are trained per task.
     """
     rng = np.random.default_rng(options.seed)
     needs_source = options.method != "baseline"
@@ -181,12 +185,21 @@ def train_transfer(
         assert source is not None and source_robot is not None
         s_rows = labeled_rows(source, source_robot, s_ctx, source_objects, options.task)
         s_rows = _augmented(s_rows, options.augment, options.task, rng)
+        key: tuple[Any, ...] | None = None
+        if projection_cache is not None and options.correspondence == "object":
+            key = (options.method, s_ctx, t_ctx, tuple(target_objects), tuple(source_objects),
+                   options.augment, options.seed, options.kema_preset, options.edn_epochs,
+                   tuple(sorted(options.kema_params.items())),
+                   tuple(sorted((k, str(v)) for k, v in options.edn_params.items())))
+        cached = projection_cache.get(key) if projection_cache is not None and key else None
         if options.method == "kema":
-            projection, ctx_data = _fit_kema(options, s_rows, t_rows)
+            projection, ctx_data = _fit_kema(options, s_rows, t_rows, cached)
             projections[t_ctx.key] = projection
         else:
-            generator, ctx_data = _fit_edn(options, s_rows, t_rows)
-            generators[t_ctx.key] = generator
+            projection, ctx_data = _fit_edn(options, s_rows, t_rows, cached)
+            generators[t_ctx.key] = projection
+        if projection_cache is not None and key is not None:
+            projection_cache[key] = projection
         data[t_ctx.key] = ctx_data
     recognizer = CombinedRecognizer(kind=options.classifier, seed=options.seed).fit(data)
     return TransferModel(
@@ -263,9 +276,14 @@ class ScaledKEMA:
 
 
 def _fit_kema(
-    options: TransferOptions, s_rows: LabeledRows, t_rows: LabeledRows
+    options: TransferOptions, s_rows: LabeledRows, t_rows: LabeledRows, fitted: Any = None
 ) -> tuple[Any, ContextData]:
     from ikt_ros.projection.kema import KEMA
+
+    if fitted is not None:
+        Z = np.vstack([fitted.transform(s_rows.X, domain=0), fitted.transform(t_rows.X, domain=1)])
+        return fitted, ContextData(Z, np.concatenate([s_rows.y, t_rows.y]),
+                                   np.concatenate([s_rows.groups, t_rows.groups]))
 
     params = {**KEMA_PRESETS[options.kema_preset], **options.kema_params}
     params.setdefault("random_state", options.seed)
@@ -292,7 +310,7 @@ def _fit_kema(
 
 
 def _fit_edn(
-    options: TransferOptions, s_rows: LabeledRows, t_rows: LabeledRows
+    options: TransferOptions, s_rows: LabeledRows, t_rows: LabeledRows, fitted: Any = None
 ) -> tuple[Any, ContextData]:
     from ikt_ros.projection.edn import EDN, set_torch_threads
 
@@ -302,13 +320,15 @@ def _fit_edn(
     params.setdefault("epochs", options.edn_epochs)
     params.setdefault("seed", options.seed)
     params.setdefault("device", options.device)
-    edn = EDN(**params)
-    edn.fit(
-        s_rows.X,
-        _correspondence_labels(s_rows, options.correspondence, options.task),
-        t_rows.X,
-        _correspondence_labels(t_rows, options.correspondence, options.task),
-    )
+    edn = fitted
+    if edn is None:
+        edn = EDN(**params)
+        edn.fit(
+            s_rows.X,
+            _correspondence_labels(s_rows, options.correspondence, options.task),
+            t_rows.X,
+            _correspondence_labels(t_rows, options.correspondence, options.task),
+        )
     generated = np.asarray(edn.transform(s_rows.X), dtype=np.float64)
     X = np.vstack([t_rows.X, generated])
     y = np.concatenate([t_rows.y, s_rows.y])

@@ -122,6 +122,7 @@ def test_malformed_messages_are_counted_and_the_pipeline_goes_on(
 def test_service_answers_after_a_replay(bag: Path, bundle_dir: Path) -> None:
     pipe = pipeline(bag, bundle_dir, "ur5")
     pipe.run()
+    assert pipe.diagnostics()["ikt_ros: feature_extractor"]["trials published"] == "12"
     srv = messages.get_service(SERVICE, "offline")
     latest = messages.new_message(srv.Request)
     latest.mode = LATEST

@@ -167,7 +167,7 @@ def test_drop_releases_the_load_mid_trial(robot: str) -> None:
         after = trial.force[int(0.65 * n) :, 2].mean()
         changes[name] = abs(before - after)
         if "150g" in name:
-            weight = object_physics(name, seed=1).mass_kg * 9.81
+            weight = object_physics(name).mass_kg * 9.81
             assert changes[name] == pytest.approx(weight, rel=0.3)
             # The load vanishes between 40 % and 60 % of the trial, in force and in effort.
             assert 0.4 < _change_point(trial.force[:, 2]) / n < 0.6
@@ -217,6 +217,12 @@ def test_objects_are_the_same_on_both_robots() -> None:
     for name in ("red-rice-100g", "blue-empty-22g"):
         assert object_physics(name, 3) == object_physics(name, 3)
         assert object_physics(name, 3) != object_physics(name, 4)
+    # The session seed draws trials, not objects: the same object in sessions of two seeds.
+    a = simulate_trials("ur5", ["red-rice-100g"], ["hold"], trials=1, seed=1)[0]
+    b = simulate_trials("ur5", ["red-rice-100g"], ["hold"], trials=1, seed=2)[0]
+    c = simulate_trials("ur5", ["red-rice-100g"], ["hold"], trials=1, seed=1, world_seed=5)[0]
+    assert not np.array_equal(a.effort, b.effort)
+    assert not np.array_equal(a.effort, c.effort)
     empty = object_physics("blue-empty-22g")
     assert empty.content is None and empty.content_kg == 0.0
     assert 0.020 < empty.mass_kg < 0.024

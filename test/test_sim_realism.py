@@ -68,13 +68,17 @@ def realism_report(
 
 
 @pytest.mark.slow
-def test_weight_above_chance_on_informative_contexts() -> None:
-    report = realism_report("ur5", 24, ["hold", "shake"], trials=3, seed=1)
-    assert report["hold-effort"]["weight"] > 0.45  # chance 0.25 (balanced subset: ~0.26)
+@pytest.mark.parametrize("robot", ["ur5", "baxter"])
+def test_recognition_is_above_chance_but_not_perfect(robot: str) -> None:
+    """38 objects (2 per content-weight pair) x 3 trials; chance: weight ~0.32, content ~0.16."""
+    report = realism_report(robot, 38, ["hold", "shake"], trials=3, seed=1)
+    assert report["hold-effort"]["weight"] > 0.55
     assert report["hold-force"]["weight"] > 0.40
-    assert report["shake-audio"]["content"] > 0.45  # chance ~0.14
+    assert report["shake-audio"]["content"] > 0.40
+    assert report["hold-audio"]["content"] < 0.30  # nothing rattles while holding still
+    assert report["hold-effort"]["content"] < 0.30  # contents are not weighed
     for key, accs in report.items():
-        assert accs["weight"] < 1.0 or accs["content"] < 1.0, key
+        assert max(accs.values()) < 0.97, key
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -57,6 +57,13 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
         help=f"behaviors to perform (default: all of {' '.join(BEHAVIORS)})",
     )
     p.add_argument("--seed", type=int, default=0, help="random seed (same seed, same bag)")
+    p.add_argument(
+        "--world-seed",
+        type=int,
+        default=0,
+        help="seed of the objects' physical variation; keep it equal across robots and sessions "
+        "so they explore the same objects (default 0)",
+    )
     p.add_argument("--storage", default="mcap", help="bag storage: mcap (default) or sqlite3")
     p.add_argument(
         "--no-compress",
@@ -98,7 +105,9 @@ def run(args: argparse.Namespace) -> int:
         summary = write_bag(
             output,
             robot.profile,
-            simulate(robot, objects, behaviors, args.trials, args.seed),
+            simulate(
+                robot, objects, behaviors, args.trials, args.seed, world_seed=args.world_seed
+            ),
             storage=args.storage,
             compress=not args.no_compress,
             on_segment=advance,

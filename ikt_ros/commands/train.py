@@ -96,6 +96,7 @@ def run(args: argparse.Namespace) -> int:
                                      tasks[0], args.seed)
     source_objects = source.objects(source_robot) if source and source_robot else []
     models = {}
+    cache: dict[tuple[Any, ...], Any] = {}
     for task in tasks:
         options = TransferOptions(
             method=args.method, task=task, correspondence=args.correspondence,
@@ -107,6 +108,7 @@ def run(args: argparse.Namespace) -> int:
         models[task] = train_transfer(
             options, target, target_robot, objects, pairs,
             source=source, source_robot=source_robot, source_objects=source_objects,
+            projection_cache=cache,
         )
     bundle = build_bundle(
         models, target_robot=target_robot, target_config=target.feature_config(target_robot),

@@ -9,8 +9,9 @@ the wall when the relative acceleration exceeds ``threshold`` (m/s^2); the hit r
 ``rate * (m_c / 0.1 kg)^0.8`` per (m/s^2) above it, each hit ringing the content's impulse
 response (modes and a noise band, see :class:`ContentModel`).
 
-Per object, a seeded draw (the same on every robot, so both robots see the same objects) adds
-small differences: the container's mass, the exact fill, the contents' resonance and timbre.
+Per object, a draw keyed by the object's name and a world seed (not the robot, not the session
+seed, so every robot and session sees the same objects) adds small differences: the container's
+mass, the exact fill, the contents' resonance and timbre.
 """
 
 from __future__ import annotations
@@ -110,13 +111,14 @@ def object_key(name: str) -> int:
     return zlib.crc32(name.encode("utf-8"))
 
 
-def object_physics(name: str, seed: int = 0) -> ObjectPhysics:
+def object_physics(name: str, world_seed: int = 0) -> ObjectPhysics:
     """The physical model of catalogue object ``name`` (ConfigError for a malformed name).
 
-    Deterministic in ``(name, seed)`` and independent of the robot.
+    Deterministic in ``(name, world_seed)``: independent of the robot and of the session seed,
+    so every session of the same world explores the very same objects.
     """
     info = parse_object(name)
-    rng = np.random.default_rng([seed, object_key(name), 7])
+    rng = np.random.default_rng([world_seed, object_key(name), 7])
     container = 0.022 + rng.normal(0.0, 0.0006)
     mass = info.mass_g / 1000.0 + rng.normal(0.0, 0.0015)
     if info.content == EMPTY_CONTENT:

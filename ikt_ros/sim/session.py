@@ -210,12 +210,16 @@ def simulate(
     *,
     start_ns: int = DEFAULT_START_NS,
     gap_s: float = DEFAULT_GAP_S,
+    world_seed: int = 0,
 ) -> Iterator[SimSegment]:
     """Simulate a session; yields segments in time order (object, trial, behavior).
 
-    Deterministic in its arguments; a given (robot, object, behavior, trial, seed) trial does not
-    depend on which other objects or behaviors are simulated (only its gap's target pose does).
-    Raises ConfigError on bad arguments before simulating anything.
+    ``seed`` draws the trials (pose, speed, noise, ...); ``world_seed`` the objects themselves
+    (:func:`~ikt_ros.sim.objects.object_physics`), so sessions with different seeds, on either
+    robot, explore the same physical objects. Deterministic in its arguments; a given (robot,
+    object, behavior, trial, seed) trial does not depend on which other objects or behaviors are
+    simulated (only its gap's target pose does). Raises ConfigError on bad arguments before
+    simulating anything.
     """
     model = _as_robot(robot)
     names = check_objects(objects)
@@ -230,7 +234,7 @@ def simulate(
 
     def plans() -> Iterator[tuple[ObjectPhysics, TrialPlan]]:
         for name in names:
-            obj = object_physics(name, seed)
+            obj = object_physics(name, world_seed)
             for trial in range(trials):
                 for behavior in chosen:
                     yield obj, plan_trial(model, obj, behavior, trial, seed)
@@ -255,9 +259,12 @@ def simulate_trials(
     behaviors: Sequence[str] = BEHAVIORS,
     trials: int = 5,
     seed: int = 0,
+    *,
+    world_seed: int = 0,
 ) -> list[Trial]:
     """Simulate a session in memory and cut it into :class:`~ikt_ros.records.Trial` records."""
-    return [s.to_trial() for s in simulate(robot, objects, behaviors, trials, seed)]
+    segments = simulate(robot, objects, behaviors, trials, seed, world_seed=world_seed)
+    return [s.to_trial() for s in segments]
 
 
 def _balanced_order(seed: int) -> list[str]:

@@ -1,0 +1,43 @@
+"""``ikt demo``: the README's main job on the embedded synthetic two-robot world."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+
+def add_parser(sub: Any) -> argparse.ArgumentParser:
+    """Register the sub-command."""
+    p: argparse.ArgumentParser = sub.add_parser(
+        "demo",
+        help="simulate Baxter + UR5, extract, train baseline/KEMA/EDN, replay novel objects",
+        description="End to end on simulated robots: a Baxter source that explored every "
+        "object, a UR5 target that explored a few; bundles are trained and a UR5 session on "
+        "novel objects is replayed through the ROS nodes (offline host). Prints the accuracy "
+        "table and writes a report folder.",
+    )
+    p.add_argument("--quick", action="store_true",
+                   help="4 behaviors, 3 trials, about 40 source objects (about 2 minutes)")
+    p.add_argument("--out", default=None, metavar="DIR",
+                   help="report folder (default out/demo-<time>)")
+    p.add_argument("--target-objects", type=int, default=None, metavar="N",
+                   help="objects the UR5 target explored (default 10, quick 8)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--no-progress", action="store_true")
+    return p
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the demo and print the table."""
+    from ikt_ros.demo import default_out, run_demo
+
+    out = Path(args.out) if args.out else default_out()
+    result = run_demo(out, quick=args.quick, seed=args.seed, n_target=args.target_objects,
+                      progress=not args.no_progress)
+    print()
+    print(f"Accuracy on {len(result.plan.novel_objects)} novel objects "
+          f"(UR5 target explored {len(result.plan.target_objects)}; per trial):")
+    print(result.table())
+    print(f"\nreport: {out / 'report.md'} ({result.timings_s['total']:.0f} s in all)")
+    return 0
