@@ -83,7 +83,7 @@ def make_plan(quick: bool, seed: int = 0, n_target: int | None = None) -> DemoPl
         # two objects per content-weight pair, always including the novel ones
         source = sorted(set(novel) | {v[0] if v[0] not in novel else v[1]
                                       for v in by_pair.values()} | set(target))
-        return DemoPlan(("pick", "hold", "shake", "drop"), tuple(source), target, tuple(novel),
+        return DemoPlan(("hold", "shake", "drop"), tuple(source), target, tuple(novel),
                         trials=3, novel_trials=2, edn_epochs=300, augment=2, seed=seed)
     return DemoPlan(BEHAVIORS, tuple(names), target, tuple(novel), trials=5, novel_trials=2,
                     edn_epochs=1000, augment=5, seed=seed)

@@ -18,7 +18,7 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
         "table and writes a report folder.",
     )
     p.add_argument("--quick", action="store_true",
-                   help="4 behaviors, 3 trials, about 40 source objects (about 2 minutes)")
+                   help="3 behaviors, 3 trials, about 40 source objects (about 2 minutes)")
     p.add_argument("--out", default=None, metavar="DIR",
                    help="report folder (default out/demo-<time>)")
     p.add_argument("--target-objects", type=int, default=None, metavar="N",

@@ -1,0 +1,40 @@
+"""``ikt demo --quick`` end to end: simulate, extract, train, replay through the nodes, report."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from ikt_ros.cli import main
+from ikt_ros.demo import make_plan
+
+pytestmark = pytest.mark.slow
+
+
+def test_plans_keep_novel_objects_away_from_the_target() -> None:
+    for quick in (True, False):
+        plan = make_plan(quick, seed=3)
+        assert not set(plan.target_objects) & set(plan.novel_objects)
+        assert set(plan.novel_objects) <= set(plan.source_objects)
+        assert len(plan.novel_objects) == 19
+
+
+def test_quick_demo_runs_end_to_end(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "demo"
+    assert main(["demo", "--quick", "--out", str(out), "--no-progress"]) == 0
+    printed = capsys.readouterr().out
+    assert "property" in printed and "kema" in printed and "edn" in printed
+    results = json.loads((out / "results.json").read_text())
+    plan = results["plan"]
+    expected = len(plan["novel_objects"]) * plan["novel_trials"] * len(plan["behaviors"])
+    for method in ("baseline", "kema", "edn"):
+        # one prediction per completed trial of the novel session, for every bundle
+        assert results["predictions"][method] == expected
+        for task, chance in (("weight", 0.25), ("content", 1 / 7)):
+            assert results["accuracy"][method][task] > chance
+        lines = (out / "predictions" / f"{method}.jsonl").read_text().splitlines()
+        assert len(lines) == expected
+    assert (out / "report.md").read_text().startswith("# ikt demo report")
+    assert (out / "accuracy.png").stat().st_size > 5_000
