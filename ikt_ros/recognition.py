@@ -4,7 +4,8 @@ Two classifier configurations share one harness:
 
 ``default``
     Features standardised with training statistics; RBF SVM (``C=1``, ``gamma=1/D`` on unit
-    variance features); probabilities calibrated by temperature scaling of the SVM's
+    variance features, class weights balanced so a class explored with more objects does not
+    win every vote); probabilities calibrated by temperature scaling of the SVM's
     one-vs-rest scores, fitted on out-of-fold scores of a cross-validation grouped by object;
     context weight = that same out-of-fold accuracy (never resubstitution, never test data).
 ``upstream``
@@ -34,6 +35,7 @@ from ikt_ros.records import F64Array
 from ikt_ros.svm import SvmState, ovo_decision, ovr_scores
 
 CLASSIFIERS: tuple[str, ...] = ("default", "upstream")
+
 StrArray = npt.NDArray[np.str_]
 
 
@@ -123,10 +125,17 @@ class ContextClassifier:
             self.temperature_ = 1.0
             self.weight_ = 0.0
         else:
+            # Score only rows whose class was among the fold's training rows: a held-out object
+            # of a class no other training object has can never be right, and counting it would
+            # make the weights noise while a class has a single object.
             valid = np.isfinite(oof[np.arange(len(y)), y])
-            self.cv_accuracy_ = float(np.mean(np.argmax(oof, axis=1) == y))
-            self.temperature_ = _fit_temperature(oof[valid], y[valid])
-            self.weight_ = self.cv_accuracy_
+            if np.any(valid):
+                self.cv_accuracy_ = float(np.mean(np.argmax(oof[valid], axis=1) == y[valid]))
+                self.temperature_ = _fit_temperature(oof[valid], y[valid])
+            else:
+                self.cv_accuracy_ = float("nan")
+                self.temperature_ = 1.0
+            self.weight_ = 0.0 if np.isnan(self.cv_accuracy_) else self.cv_accuracy_
         self.train_accuracy_ = float(np.mean(self.predict_index(x) == y))
 
     def _fit_upstream(self, x: F64Array, y: npt.NDArray[np.intp]) -> None:
@@ -213,7 +222,12 @@ class ContextClassifier:
 def _fit_svm(x: F64Array, y: npt.NDArray[np.intp], C: float, gamma: str) -> SvmState | None:
     if len(np.unique(y)) < 2:
         return None
-    return SvmState.from_svc(SVC(kernel="rbf", C=C, gamma=gamma).fit(x, y))
+    # The default configuration balances class weights: a target that explored two objects of
+    # one class and one of every other would otherwise vote for that class everywhere.
+    class_weight = "balanced" if gamma == "scale" else None
+    return SvmState.from_svc(
+        SVC(kernel="rbf", C=C, gamma=gamma, class_weight=class_weight).fit(x, y)
+    )
 
 
 def _grouped_oof_scores(
@@ -253,7 +267,9 @@ def _grouped_oof_scores(
         scaler = ScalerState.fit(x[train])
         remap = np.searchsorted(present, y[train])
         svm = SvmState.from_svc(
-            SVC(kernel="rbf", C=C, gamma="scale").fit(scaler.transform(x[train]), remap)
+            SVC(kernel="rbf", C=C, gamma="scale", class_weight="balanced").fit(
+                scaler.transform(x[train]), remap
+            )
         )
         oof[np.ix_(test, present)] = ovr_scores(svm, scaler.transform(x[test]))
     return oof
