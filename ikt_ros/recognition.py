@@ -4,8 +4,9 @@ Two classifier configurations share one harness:
 
 ``default``
     Features standardised with training statistics; RBF SVM (``C=1``, ``gamma=1/D`` on unit
-    variance features, class weights balanced so a class explored with more objects does not
-    win every vote); probabilities calibrated by temperature scaling of the SVM's
+    variance features; ``balanced=True`` weighs classes inversely to their row counts, so a
+    target that explored two objects of one class and one of every other does not vote for
+    that class everywhere); probabilities calibrated by temperature scaling of the SVM's
     one-vs-rest scores, fitted on out-of-fold scores of a cross-validation grouped by object;
     context weight = that same out-of-fold accuracy (never resubstitution, never test data).
 ``upstream``
@@ -79,6 +80,7 @@ class ContextClassifier:
     C: float = 1.0
     n_splits: int = 5
     seed: int = 0
+    balanced: bool = True
     classes_: tuple[str, ...] = ()
     scaler_: ScalerState | None = None
     svm_: SvmState | None = None
@@ -117,9 +119,11 @@ class ContextClassifier:
 
     def _fit_default(self, x: F64Array, y: npt.NDArray[np.intp], groups: StrArray) -> None:
         n_classes = len(self.classes_)
-        oof = _grouped_oof_scores(x, y, groups, n_classes, self.C, self.n_splits, self.seed)
+        weight = "balanced" if self.balanced else None
+        oof = _grouped_oof_scores(x, y, groups, n_classes, self.C, self.n_splits, self.seed,
+                                  weight)
         self.scaler_ = ScalerState.fit(x)
-        self.svm_ = _fit_svm(self.scaler_.transform(x), y, self.C, "scale")
+        self.svm_ = _fit_svm(self.scaler_.transform(x), y, self.C, "scale", weight)
         if oof is None:
             self.cv_accuracy_ = float("nan")
             self.temperature_ = 1.0
@@ -219,12 +223,10 @@ class ContextClassifier:
         return self.svm_
 
 
-def _fit_svm(x: F64Array, y: npt.NDArray[np.intp], C: float, gamma: str) -> SvmState | None:
+def _fit_svm(x: F64Array, y: npt.NDArray[np.intp], C: float, gamma: str,
+             class_weight: str | None = None) -> SvmState | None:
     if len(np.unique(y)) < 2:
         return None
-    # The default configuration balances class weights: a target that explored two objects of
-    # one class and one of every other would otherwise vote for that class everywhere.
-    class_weight = "balanced" if gamma == "scale" else None
     return SvmState.from_svc(
         SVC(kernel="rbf", C=C, gamma=gamma, class_weight=class_weight).fit(x, y)
     )
@@ -238,6 +240,7 @@ def _grouped_oof_scores(
     C: float,
     n_splits: int,
     seed: int,
+    class_weight: str | None = None,
 ) -> F64Array | None:
     """Out-of-fold one-vs-rest scores ``(n, n_classes)`` from a CV grouped by object.
 
@@ -267,7 +270,7 @@ def _grouped_oof_scores(
         scaler = ScalerState.fit(x[train])
         remap = np.searchsorted(present, y[train])
         svm = SvmState.from_svc(
-            SVC(kernel="rbf", C=C, gamma="scale", class_weight="balanced").fit(
+            SVC(kernel="rbf", C=C, gamma="scale", class_weight=class_weight).fit(
                 scaler.transform(x[train]), remap
             )
         )
@@ -320,6 +323,7 @@ class CombinedRecognizer:
     C: float = 1.0
     n_splits: int = 5
     seed: int = 0
+    balanced: bool = True
     classifiers_: dict[str, ContextClassifier] = field(default_factory=dict)
     classes_: tuple[str, ...] = ()
     weights_: dict[str, float] = field(default_factory=dict)
@@ -329,7 +333,8 @@ class CombinedRecognizer:
         if not data:
             raise ModelError("recognizer fit: no contexts given")
         self.classifiers_ = {
-            key: ContextClassifier(self.kind, self.C, self.n_splits, self.seed).fit(
+            key: ContextClassifier(self.kind, self.C, self.n_splits, self.seed,
+                                   self.balanced).fit(
                 d.X, d.y, d.groups
             )
             for key, d in data.items()

@@ -201,7 +201,11 @@ def train_transfer(
         if projection_cache is not None and key is not None:
             projection_cache[key] = projection
         data[t_ctx.key] = ctx_data
-    recognizer = CombinedRecognizer(kind=options.classifier, seed=options.seed).fit(data)
+    # Class balancing helps a target-only recogniser trained on a few, unevenly drawn objects;
+    # the transfer recognisers learn mostly from the source's rows of every object, where it
+    # cost 3-7 points on the real UR5 pairs (docs/results.md), so they keep natural weights.
+    recognizer = CombinedRecognizer(kind=options.classifier, seed=options.seed,
+                                    balanced=options.method == "baseline").fit(data)
     return TransferModel(
         options=options,
         pairs={t.key: s.key for s, t in pairs},
