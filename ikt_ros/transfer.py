@@ -47,7 +47,7 @@ KEMA_PRESETS: dict[str, dict[str, Any]] = {
 """KEMA configurations: ``paper`` is METHOD.md's (raw features, up to 100 components);
 ``scaled`` (the default) standardises each domain's features with its training statistics and
 keeps the 10 components with the smallest eigenvalues. On the real UR5 cross-context pairs
-``scaled`` gains 3-6 points over ``paper`` at 4-20 target objects (docs/results.md)."""
+``scaled`` gains 2-8 points over ``paper`` at 4-20 target objects (docs/results.md)."""
 
 
 @dataclass(frozen=True)
