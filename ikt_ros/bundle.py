@@ -44,6 +44,7 @@ from ikt_ros.recognition import CombinedRecognizer, ContextClassifier, ScalerSta
 from ikt_ros.records import Context, F64Array, PropertyEstimate
 from ikt_ros.svm import SvmState
 from ikt_ros.transfer import TransferModel, TransferOptions
+from ikt_ros.versioned import read_versioned_json
 
 BUNDLE_FORMAT = "ikt_ros.bundle"
 BUNDLE_VERSION = 1
@@ -312,19 +313,11 @@ def load_bundle(path: str | os.PathLike[str]) -> Bundle:
     """Read and verify a bundle folder (see the module docstring for the checks)."""
     folder = Path(path)
     manifest_path = folder / MANIFEST
-    if not manifest_path.is_file():
-        raise BundleError(f"{folder}: not a model bundle (no {MANIFEST})")
-    try:
-        manifest = json.loads(manifest_path.read_text(encoding="utf-8"))
-    except (OSError, ValueError) as err:
-        raise BundleError(f"{manifest_path}: unreadable manifest ({err})") from err
-    if not isinstance(manifest, dict) or manifest.get("format") != BUNDLE_FORMAT:
-        raise BundleError(f"{manifest_path}: not an {BUNDLE_FORMAT} manifest")
-    if manifest.get("format_version") != BUNDLE_VERSION:
-        raise BundleError(
-            f"{manifest_path}: bundle format version {manifest.get('format_version')!r}, this "
-            f"ikt_ros reads version {BUNDLE_VERSION}; retrain with 'ikt train'"
-        )
+    manifest = read_versioned_json(
+        manifest_path, fmt=BUNDLE_FORMAT, version_key="format_version", version=BUNDLE_VERSION,
+        error=BundleError, kind="bundle", missing=f"{folder}: not a model bundle (no {MANIFEST})",
+        upgrade="; retrain with 'ikt train'",
+    )
     files = manifest.get("files")
     if not isinstance(files, dict) or ARRAYS not in files:
         raise BundleError(f"{manifest_path}: manifest lists no {ARRAYS}")

@@ -32,6 +32,7 @@ import numpy.typing as npt
 from ikt_ros.config import FeatureConfig
 from ikt_ros.errors import DatasetError
 from ikt_ros.records import Context, F64Array
+from ikt_ros.versioned import read_versioned_json
 
 DATASET_FORMAT = "ikt_ros.dataset"
 DATASET_VERSION = 1
@@ -252,22 +253,12 @@ class FeatureDataset:
         """Read a dataset folder, verifying format, version and checksum."""
         folder = Path(path)
         index_path = folder / INDEX_FILE
-        if not index_path.is_file():
-            raise DatasetError(
-                f"{folder}: not a feature dataset (no {INDEX_FILE}); create one with "
-                "'ikt import-upstream' or 'ikt extract'"
-            )
-        try:
-            index = json.loads(index_path.read_text(encoding="utf-8"))
-        except (OSError, ValueError) as err:
-            raise DatasetError(f"{index_path}: unreadable index ({err})") from err
-        if not isinstance(index, dict) or index.get("format") != DATASET_FORMAT:
-            raise DatasetError(f"{index_path}: not an {DATASET_FORMAT} index")
-        if index.get("version") != DATASET_VERSION:
-            raise DatasetError(
-                f"{index_path}: dataset format version {index.get('version')!r}, this ikt_ros "
-                f"reads version {DATASET_VERSION}"
-            )
+        index = read_versioned_json(
+            index_path, fmt=DATASET_FORMAT, version_key="version", version=DATASET_VERSION,
+            error=DatasetError, kind="dataset",
+            missing=f"{folder}: not a feature dataset (no {INDEX_FILE}); create one with "
+            "'ikt import-upstream' or 'ikt extract'",
+        )
         arrays_path = folder / ARRAYS_FILE
         try:
             payload = arrays_path.read_bytes()

@@ -269,11 +269,8 @@ def _grouped_oof_scores(
             continue
         scaler = ScalerState.fit(x[train])
         remap = np.searchsorted(present, y[train])
-        svm = SvmState.from_svc(
-            SVC(kernel="rbf", C=C, gamma="scale", class_weight=class_weight).fit(
-                scaler.transform(x[train]), remap
-            )
-        )
+        svm = _fit_svm(scaler.transform(x[train]), remap, C, "scale", class_weight)
+        assert svm is not None  # two or more classes are present
         oof[np.ix_(test, present)] = ovr_scores(svm, scaler.transform(x[test]))
     return oof
 
