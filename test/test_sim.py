@@ -205,6 +205,35 @@ def test_shake_audio_depends_on_contents(robot: str) -> None:
         [np.std(r.astype(float)) for r in rices])
 
 
+@pytest.mark.parametrize("robot", ROBOTS)
+def test_shake_is_scripted_same_cycles_every_trial(robot: str) -> None:
+    """The shake frequency follows the trial's speed factor: the temporal bins see the same
+    phase of the shake in every trial (the content's slosh survives the bin means)."""
+    model = sim_robot(robot)
+    obj = object_physics("green-marbles-100g")
+    plans = [plan_trial(model, obj, "shake", trial, seed) for trial in range(6) for seed in (0, 1)]
+    cycles = np.array([p.shake_hz * p.duration_s for p in plans])
+    assert len({p.duration_s for p in plans}) > 1  # the speed factor varies ...
+    assert np.ptp(cycles) / cycles.mean() < 0.03  # ... the number of cycles hardly does
+    assert abs(cycles.mean() / (model.shake_hz * NOMINAL_DURATION_S["shake"]) - 1.0) < 0.01
+
+
+def test_moved_contents_are_heard_held_ones_are_not() -> None:
+    """Picking makes contents settle audibly; a still, held object's contents are silent."""
+    names = ["red-nutsandbolts-150g", "red-empty-22g"]
+    trials = simulate_trials("ur5", names, ["pick", "hold"], trials=3, seed=0)
+
+    def high_band(label: str, behavior: str) -> float:
+        return float(np.mean([_band_levels(t.audio)[9:12].mean() for t in trials
+                              if t.object_label == label and t.behavior == behavior]))
+
+    # Picking makes the filled object louder than holding it, by more than it does the empty one
+    # (the motors' and room's share of the difference is the same for both).
+    filled = high_band(names[0], "pick") - high_band(names[0], "hold")
+    empty = high_band(names[1], "pick") - high_band(names[1], "hold")
+    assert filled - empty > 3.0, (filled, empty)
+
+
 def test_drop_impact_loudness_follows_mass() -> None:
     names = ["white-pasta-50g", "white-pasta-150g"]
     trials = simulate_trials("ur5", names, ["drop"], trials=3, seed=0)

@@ -71,12 +71,14 @@ def realism_report(
 @pytest.mark.parametrize("robot", ["ur5", "baxter"])
 def test_recognition_is_above_chance_but_not_perfect(robot: str) -> None:
     """38 objects (2 per content-weight pair) x 3 trials; chance: weight ~0.32, content ~0.16."""
-    report = realism_report(robot, 38, ["hold", "shake"], trials=3, seed=1)
+    report = realism_report(robot, 38, ["pick", "hold", "shake"], trials=3, seed=1)
     assert report["hold-effort"]["weight"] > 0.55
     assert report["hold-force"]["weight"] > 0.40
     assert report["shake-audio"]["content"] > 0.40
     assert report["hold-audio"]["content"] < 0.30  # nothing rattles while holding still
     assert report["hold-effort"]["content"] < 0.30  # contents are not weighed
+    # Moved, contents settle audibly: picking tells more about them than holding still.
+    assert report["pick-audio"]["content"] > report["hold-audio"]["content"] + 0.05
     for key, accs in report.items():
         assert max(accs.values()) < 0.97, key
 

@@ -88,6 +88,9 @@ def hit_kernel(
     return np.asarray(out / peak, dtype=float)
 
 
+SHIFT_RATE = 12.0
+"""Settling hits per second per m/s^2 of container acceleration (for 100 g of contents)."""
+
 N_KERNELS = 3
 """Hits of one trial ring one of this many slightly different impulse responses."""
 
@@ -167,9 +170,12 @@ def _room(amp: float, n: int, fs: float, rng: np.random.Generator) -> F32Array:
 def _resample_drivers(
     drivers: SoundDrivers, drivers_t_s: F64Array, n: int, fs: float
 ) -> F32Array:
-    """Linear interpolation of the five drivers to ``n`` audio samples: ``(5, n)`` float32."""
+    """Linear interpolation of the six drivers to ``n`` audio samples: ``(6, n)`` float32."""
     stacked = np.stack(
-        [drivers.speed, drivers.load, drivers.rattle, drivers.scrape, drivers.gripper]
+        [
+            drivers.speed, drivers.load, drivers.rattle, drivers.shift, drivers.scrape,
+            drivers.gripper,
+        ]
     )
     n_t = drivers_t_s.size
     ratio = n // n_t if n_t else 0
@@ -203,7 +209,9 @@ def synthesise(
     """
     sound = robot.sound
     t = np.arange(n_samples) / fs
-    speed, load, rattle, scrape, gripper = _resample_drivers(drivers, drivers_t_s, n_samples, fs)
+    speed, load, rattle, shift, scrape, gripper = _resample_drivers(
+        drivers, drivers_t_s, n_samples, fs
+    )
     two_pi = 2.0 * np.pi
 
     # Motor hum and gear whine follow the joint speed (phases wrapped, then float32).
@@ -242,6 +250,10 @@ def synthesise(
         hit_level += np.float32(level) * np.sqrt(
             np.clip(rattle / np.float32(4.0 * content.threshold), 0.2, 2.0)
         )
+        # Moved gently (picked, lowered, pushed), the contents settle and creak: sparse, soft
+        # hits at a rate following the container's acceleration, with no threshold (their
+        # loudness is the quietest rattle's).
+        hit_rate += np.float32(SHIFT_RATE * mass_factor) * shift
     if events.release_s is not None:
         height = fall_height_m(robot, obj)
         t_imp = events.release_s + fall_time_s(height)

@@ -9,7 +9,9 @@ of samples). Motions between workspace poses follow the minimum-jerk profile
   (load fraction 0, a slight squeeze-lift of 4 % at the end);
 - pick: ``grasp`` -> ``up``, the load is taken over during the first 7 % of the trial;
 - hold: static at ``up`` with the full load;
-- shake: ``up`` plus ``A(t) sin(2 pi f t)`` along the robot's shake direction, ``f`` ~ 3 Hz;
+- shake: ``up`` plus ``A(t) sin(2 pi f t)`` along the robot's shake direction; the shake is a
+  scripted motion, so ``f`` is the robot's (Baxter 2.7 Hz, UR5 3.1 Hz) scaled with the trial's
+  speed factor (the same number of cycles in every trial) and jittered by 0.5 %;
 - lower: ``up`` -> ``grasp``, the table takes the load at touchdown;
 - drop: static at ``up``; the gripper opens near mid-trial and the load vanishes within 30 ms;
   the object lands ``sqrt(2 h / g)`` later;
@@ -162,7 +164,10 @@ def plan_trial(
         grip_start=g0,
         grip_end=g1,
         grip_offset_m=float(rng.normal(0.0, 0.004)),
-        shake_hz=float(rng.uniform(2.8, 3.3)),
+        shake_hz=float(
+            robot.shake_hz * NOMINAL_DURATION_S["shake"] / (quanta * TIME_QUANTUM_S)
+            * rng.normal(1.0, 0.005)
+        ),
         shake_scale=float(rng.uniform(0.88, 1.12)),
         release_frac=float(rng.uniform(0.42, 0.52)),
         friction_scale=float(rng.uniform(0.85, 1.15)),
@@ -170,7 +175,7 @@ def plan_trial(
         effort_drift=rng.normal(0.0, 1.0, n_j) * sensors.effort_drift,
         force_drift=rng.normal(0.0, sensors.force_drift, 3),
         audio_gain=float(10.0 ** (rng.normal(0.0, 1.0) / 20.0)),
-        rattle_gain=float(rng.lognormal(0.0, 0.5)),
+        rattle_gain=float(rng.lognormal(0.0, 0.7)),
         noise_key=(*key, 13),
     )
 

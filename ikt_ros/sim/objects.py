@@ -135,7 +135,7 @@ def object_physics(name: str, world_seed: int = 0) -> ObjectPhysics:
         content_kg=float(max(mass - container, 0.0)),
         content=content,
         height_m=0.12,
-        timbre=float(np.exp(rng.normal(0.0, 0.10))),
+        timbre=float(np.exp(rng.normal(0.0, 0.20))),
         resonance=float(np.exp(rng.normal(0.0, 0.08))),
         friction=float(np.clip(rng.normal(0.38, 0.03), 0.2, 0.6)),
     )

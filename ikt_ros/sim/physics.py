@@ -57,13 +57,15 @@ class SoundDrivers:
     """What makes sound, at the joint rate (``(T,)`` each).
 
     ``speed`` summed joint speed (rad/s), ``load`` summed absolute motor torque (N m),
-    ``rattle`` relative content acceleration (m/s^2) while the contents are moved, ``scrape``
+    ``rattle`` relative content acceleration (m/s^2) while the contents are moved, ``shift``
+    the container's acceleration (m/s^2) while it is moved (contents settle and creak), ``scrape``
     sliding speed of a pushed object (m/s), ``gripper`` gripper speed (closure per s).
     """
 
     speed: F64Array
     load: F64Array
     rattle: F64Array
+    shift: F64Array
     scrape: F64Array
     gripper: F64Array
 
@@ -172,6 +174,8 @@ def haptics(
         speed=speed.sum(axis=1),
         load=np.abs(tau).sum(axis=1),
         rattle=np.linalg.norm(rel_acc, axis=1) * moving,
+        # A pushed object also shakes with the stick-slip of sliding (about 15 m/s^2 per m/s).
+        shift=np.linalg.norm(tool_acc, axis=1) * moving + 15.0 * np.abs(v_par) * motion.push,
         scrape=np.abs(v_par) * motion.push,
         gripper=np.abs(np.gradient(motion.grip, dt)),
     )

@@ -122,6 +122,7 @@ class SimRobot:
     gripper_mass: float
     wrench_frame: str
     pose_jitter: float
+    shake_hz: float
 
     @property
     def name(self) -> str:
@@ -276,6 +277,7 @@ def _baxter(profile: RobotProfile) -> SimRobot:
         gripper_mass=0.55,
         wrench_frame="left_gripper",
         pose_jitter=0.005,
+        shake_hz=2.7,
     )
 
 
@@ -355,6 +357,7 @@ def _ur5(profile: RobotProfile) -> SimRobot:
         gripper_mass=0.9,
         wrench_frame="tool0",
         pose_jitter=0.003,
+        shake_hz=3.1,
     )
 
 
