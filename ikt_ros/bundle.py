@@ -39,7 +39,7 @@ import numpy.typing as npt
 
 from ikt_ros import __version__
 from ikt_ros.config import FeatureConfig
-from ikt_ros.errors import BundleError, ModelError
+from ikt_ros.errors import BundleError, IktError, ModelError
 from ikt_ros.recognition import CombinedRecognizer, ContextClassifier, ScalerState
 from ikt_ros.records import Context, F64Array, PropertyEstimate
 from ikt_ros.svm import SvmState
@@ -323,7 +323,7 @@ def load_bundle(path: str | os.PathLike[str]) -> Bundle:
         raise BundleError(f"{manifest_path}: manifest lists no {ARRAYS}")
     payloads: dict[str, bytes] = {}
     for name, digest in files.items():
-        if "/" in name or name.startswith("."):
+        if not name or "/" in name or "\\" in name or "\0" in name or name.startswith("."):
             raise BundleError(f"{manifest_path}: invalid file name {name!r}")
         try:
             data = (folder / name).read_bytes()
@@ -341,7 +341,9 @@ def load_bundle(path: str | os.PathLike[str]) -> Bundle:
         models = {task: _model_from(manifest, task, arrays) for task in manifest["tasks"]}
     except BundleError:
         raise
-    except (KeyError, TypeError, ValueError, ModelError) as err:
+    except (KeyError, TypeError, ValueError, AttributeError, IndexError, IktError) as err:
+        # a manifest whose fields have the wrong shape (a list for a mapping, ...) or arrays
+        # that do not fit it: the bundle is inconsistent, whatever the exact failure.
         raise BundleError(f"{folder}: inconsistent bundle ({err!r})") from err
     return Bundle(manifest=manifest, models=models, path=folder)
 

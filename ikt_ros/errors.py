@@ -40,7 +40,12 @@ class BagError(IktError):
 
 
 class DataLossError(BagError):
-    """A bag was read only in part (truncated or corrupt); the message counts what was lost."""
+    """A bag is damaged (truncated or corrupt): it cannot be read whole.
+
+    Raised when reading without recovery (the message says what is damaged and how to go on);
+    with ``recover=True`` the intact part is read and the losses are counted instead, and the
+    ``ikt`` commands still exit with this code (a partial result is not a complete one).
+    """
 
     exit_code = 6
 

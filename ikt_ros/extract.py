@@ -31,6 +31,9 @@ Rules (everything skipped is counted in the :class:`~ikt_ros.extract_report.Extr
 - With a trial table and several bags, every bag gets every row; a row without any sample in a
   bag is simply not in that bag, and only rows with data in no bag are skipped (``no sensor
   data``).
+- A damaged bag raises :class:`DataLossError`; with ``recover=True`` its intact part is
+  extracted and every damaged place is listed in ``summary.data_loss`` with the messages it
+  cost (``ikt extract --recover`` then exits 6: the dataset is written but incomplete).
 - The same (behavior, object, trial) twice -- within a bag or across bags -- raises
   :class:`DatasetError` naming both bags (``on_duplicate="error"``, the default), or keeps the
   first and counts the later one as ``duplicate`` (``on_duplicate="keep-first"``).
@@ -61,6 +64,7 @@ from ikt_ros.segmentation import (
     OutcomeKind,
     Segmenter,
     StreamItem,
+    flat_modalities,
     merge_by_stamp,
     segment_stream,
 )
@@ -73,6 +77,9 @@ OnDuplicate = Literal["error", "keep-first"]
 
 DEFAULT_REORDER_WINDOW_S = 1.0
 """How far out of stamp order records may be in a bag (log time vs header stamp latency)."""
+
+TIME_JUMP_S = 5.0
+"""A START this far behind the newest stamp means the clock jumped back: segmentation restarts."""
 
 _MISSING = "missing from trial"  # extract_trial's reason for a modality without samples
 
@@ -146,6 +153,9 @@ class _Collector:
                 self.summary.modalities.add(f"{modality}: no samples in trial", where)
             else:
                 self.summary.feature_errors.add(modality, reason)
+        for modality in flat_modalities(trial):
+            if modality in features:
+                summary.flat_lined.add(modality, where)
         for modality, vector in features.items():
             rows = self.rows[Context(trial.behavior, modality)]
             rows.X.append(vector)
@@ -215,6 +225,7 @@ def extract_bags(
     reorder_window_s: float = DEFAULT_REORDER_WINDOW_S,
     max_trial_s: float | None = None,
     progress: ProgressBar | None = None,
+    recover: bool = False,
 ) -> tuple[FeatureDataset, ExtractionSummary]:
     """Extract the feature dataset of ``profile``'s robot from ``paths`` (module docstring).
 
@@ -228,9 +239,11 @@ def extract_bags(
     :param reorder_window_s: how far out of stamp order records may arrive (s).
     :param max_trial_s: longest accepted trial (s); default ``profile.max_trial_s``.
     :param progress: a tqdm-like bar, reset to the total message count and advanced as read.
+    :param recover: read damaged bags with the recovering readers (losses in the summary).
     :returns: the dataset (possibly without any block) and the summary.
     :raises BagError: a bag that cannot be read or lacks a required topic (checked for every bag
-        before any is extracted); ``SegmentationError`` for a bad trial table; ``DatasetError`` for
+        before any is extracted); ``DataLossError`` (a ``BagError``) for a damaged bag unless
+        ``recover``; ``SegmentationError`` for a bad trial table; ``DatasetError`` for
         a duplicate trial (``on_duplicate="error"``); ``ConfigError`` for bad arguments.
     """
     if on_duplicate not in ("error", "keep-first"):
@@ -245,14 +258,18 @@ def extract_bags(
     summary = ExtractionSummary(robot=profile.name)
     plans = []
     for path in bag_paths:  # Check every bag before reading any: fail in seconds, not hours.
-        with BagReader(path) as bag:
+        with BagReader(path, recover=recover) as bag:
             plans.append(plan_bag(bag, wanted, explicit, with_table=with_table))
+            summary.data_loss += [f"{path}: {loss}" for loss in bag.losses]
+            summary.lost_messages += bag.lost_messages
     if progress is not None:
         progress.reset(total=sum(p.messages for p in plans))
     collector = _Collector(profile, summary, on_duplicate, with_table)
     for plan in plans:
         for note in plan.notes:
             summary.note(note)
+        for topic, msgtype, n, why in plan.skipped:
+            summary.failed_messages.add(f"{topic} ({msgtype})", why, n=n)
         bag_started = time.perf_counter()
         name = str(plan.path)
         if progress is not None:
@@ -260,10 +277,11 @@ def extract_bags(
         segmenter = Segmenter.from_profile(
             profile, max_trial_s=max_trial_s, reorder_window_s=reorder_window_s,
             on_outcome=_segmentation_hook(summary, name),
+            time_jump_s=max(TIME_JUMP_S, 2 * reorder_window_s),
         )
         collector.absent = {m for k, m in MODALITY_OF.items() if k not in plan.topics}
         result = BagResult(path=name, format=plan.format, topics=dict(plan.topics))
-        with BagReader(plan.path) as bag:
+        with BagReader(plan.path, recover=recover) as bag:
             stream = RecordStream(bag, plan, profile, summary,
                                   progress.update if progress is not None else None)
             items: Iterable[StreamItem] = stream
@@ -274,6 +292,10 @@ def extract_bags(
                 collector.add(trial, name)
             result.messages = stream.messages
         report = segmenter.report
+        if report.time_jumps:
+            summary.note(f"{name}: the stamps jumped back {report.time_jumps} time(s) (a looping "
+                         "replay was recorded?): segmentation restarted at each jump; a trial "
+                         "open at a jump is counted as reset")
         for kind in ("late_samples", "bad_samples", "outside_samples", "gap_trials"):
             counter = getattr(report, kind)
             summary.samples.update({f"{kind}.{m}": n for m, n in counter.items() if n})

@@ -16,6 +16,10 @@
   (a force-only bag gives force rows only, by design);
 - ``feature_errors``: per modality, trials whose present data could not be turned into features;
 - ``failed_messages``: per topic, messages that could not be deserialised or converted;
+- ``flat_lined``: per modality, kept trials whose sensor was constant (flat-lined or dead;
+  its features are kept, so this is a warning, not a problem);
+- ``data_loss``: with ``recover=True``, every damaged place of a bag and the messages it cost
+  (``lost_messages`` in all); the dataset then holds what the intact part gave;
 - ``notes``: everything else worth knowing (assumed audio format, events ignored because a trial
   table was given, topics absent from a bag, joint-name mismatches).
 """
@@ -93,6 +97,9 @@ class ExtractionSummary:
     unrecorded: Counter[str] = field(default_factory=Counter)
     feature_errors: Tally = field(default_factory=Tally)
     failed_messages: Tally = field(default_factory=Tally)
+    flat_lined: Tally = field(default_factory=Tally)
+    data_loss: list[str] = field(default_factory=list)
+    lost_messages: int = 0
     notes: list[str] = field(default_factory=list)
     elapsed_s: float = 0.0
 
@@ -115,7 +122,7 @@ class ExtractionSummary:
     def problems(self) -> bool:
         """True when anything was skipped, discarded, dropped or failed (notes do not count)."""
         return bool(self.skipped or self.segmentation or self.modalities or self.feature_errors
-                    or self.failed_messages or self.lost_samples())
+                    or self.failed_messages or self.lost_samples() or self.data_loss)
 
     def note(self, text: str) -> None:
         """Add a note (each distinct text once)."""
@@ -140,11 +147,16 @@ class ExtractionSummary:
              self.modalities),
             ("feature errors (trial kept for its other modalities)", self.feature_errors),
             ("messages that failed to convert", self.failed_messages),
+            ("trials with a flat-lined (constant) sensor, features kept", self.flat_lined),
         ]
         for title, tally in sections:
             if tally:
                 out.append(f"warning: {title}: {tally.total()}")
                 out.extend(f"  {line}" for line in tally.describe())
+        if self.data_loss:
+            out.append(f"warning: data lost in damaged bags: about {self.lost_messages} messages "
+                       f"in {len(self.data_loss)} damaged place(s); the rest was extracted")
+            out.extend(f"  {line}" for line in self.data_loss)
         lost = self.lost_samples()
         if lost:
             out.append(f"warning: samples dropped by segmentation: {sum(lost.values())}")
@@ -177,6 +189,9 @@ class ExtractionSummary:
             "unrecorded": dict(sorted(self.unrecorded.items())),
             "feature_errors": self.feature_errors.to_dict(),
             "failed_messages": self.failed_messages.to_dict(),
+            "flat_lined": self.flat_lined.to_dict(),
+            "data_loss": list(self.data_loss),
+            "lost_messages": self.lost_messages,
             "notes": list(self.notes),
             "problems": self.problems,
         }

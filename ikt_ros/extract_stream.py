@@ -19,6 +19,9 @@ stream off) and :func:`plan_bag` checks one bag against them, before anything is
 - a topic named explicitly (an override) must be in the bag, with the right type;
 - a profile topic absent from the bag is only a note (its modality will be missing);
 - at least one sensor stream (joint_states, wrench, audio) must be present;
+- a topic recorded with two types (say JointState and another message): only the accepted
+  type is read and the messages of the other are counted as skipped (``failed_messages``,
+  naming both types); a topic with no accepted type raises :class:`BagError` naming them all;
 - the events topic must be present and non-empty unless a trial table gives the events; with a
   trial table the bag's events are not read (a note says how many were ignored).
 
@@ -36,15 +39,22 @@ order -- until it arrives, then decoded with it. If none arrives within
 :data:`AUDIO_INFO_WAIT_S` of stamp time (or the bag has no ``AudioInfo`` at all), the profile
 default is assumed with a note: mono S16LE at ``profile.rates_hz["audio"]`` (else the feature
 sample rate). A later ``AudioInfo`` with another format switches the decoder.
+
+Checks that cost nothing and catch silent garbage (each a note naming the topic): wrench samples
+holding NaN/Inf (counted; they are ignored in the bin means, as are NaN efforts), and audio whose
+stamps advance at another pace than its sample count at the declared rate implies (more than
+:data:`AUDIO_RATE_TOLERANCE` off: a wrong ``AudioInfo.sample_rate`` or sample format).
 """
 
 from __future__ import annotations
 
 from collections import deque
 from collections.abc import Callable, Iterator, Mapping
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from ikt_ros.config import RobotProfile, TopicConfig
 from ikt_ros.errors import BagError, ConfigError, DataLossError, MessageError
@@ -91,6 +101,10 @@ MSG_TYPES: dict[str, tuple[str, ...]] = {
 AUDIO_INFO_WAIT_S = 2.0
 """How long (stamp time) audio is held back waiting for the first ``AudioInfo``."""
 
+AUDIO_RATE_TOLERANCE = 0.2
+"""Audio whose samples per second of stamp time differ more than this from its declared rate
+is reported (a note)."""
+
 _HOLD_MAX = 20_000  # records held back at most while waiting for AudioInfo
 _PROGRESS_EVERY = 2000
 
@@ -127,6 +141,10 @@ class BagPlan:
     topics: Mapping[str, str]
     counts: Mapping[str, int]
     notes: tuple[str, ...] = ()
+    types: Mapping[str, tuple[str, ...]] = field(default_factory=dict)
+    """Per stream key, the types read from its topic (others recorded on it are skipped)."""
+    skipped: tuple[tuple[str, str, int, str], ...] = ()
+    """``(topic, type, messages, why)`` of messages that will not be read."""
 
     @property
     def messages(self) -> int:
@@ -153,7 +171,9 @@ def plan_bag(
     available = bag.topics
     chosen: dict[str, str] = {}
     counts: dict[str, int] = {}
+    types: dict[str, tuple[str, ...]] = {}
     notes: list[str] = []
+    skipped: list[tuple[str, str, int, str]] = []
 
     def fail(what: str) -> BagError:
         return BagError(f"{bag.path}: {what} (the bag's topics: {_listing(available)})")
@@ -178,19 +198,30 @@ def plan_bag(
                 notes.append(f"{bag.path}: no topic {name} ({key}): no {MODALITY_OF[key]} "
                              "features")
             continue
-        if info.msgtype not in MSG_TYPES[key]:
-            raise fail(f"topic {info.topic} ({key}) has type {info.msgtype}, expected "
+        recorded = info.types or ((info.msgtype, info.count),)
+        accepted = tuple(t for t, _ in recorded if t in MSG_TYPES[key])
+        if not accepted:
+            have = " and ".join(t for t, _ in recorded)
+            raise fail(f"topic {info.topic} ({key}) has type {have}, expected "
                        f"{' or '.join(MSG_TYPES[key])}")
-        if not info.known:
+        if not all(bag.is_known(t) for t in accepted):
             raise fail(f"topic {info.topic}: type {info.msgtype} has no definition in the bag")
-        if key == "events" and info.count == 0:
+        count = sum(n for t, n in recorded if t in accepted)
+        for other, n in recorded:
+            if other not in accepted:
+                why = (f"topic {info.topic} was recorded with {len(recorded)} types ("
+                       f"{', '.join(t for t, _ in recorded)}): only {' and '.join(accepted)} "
+                       f"is read; {n} messages of {other} skipped")
+                skipped.append((info.topic, other, n, why))
+                notes.append(f"{bag.path}: {why}")
+        if key == "events" and count == 0:
             raise fail(f"no behavior events: topic {info.topic} is empty; give a trial table")
-        chosen[key], counts[key] = info.topic, info.count
+        chosen[key], counts[key], types[key] = info.topic, count, accepted
     if not any(counts.get(k) for k in MODALITY_OF):
         wanted = ", ".join(f"{topics.get(k) or '(off)'} ({k})" for k in MODALITY_OF)
         raise fail(f"none of the sensor topics {wanted} has messages; name them with "
                    "--joint-states-topic, --wrench-topic or --audio-topic")
-    return BagPlan(bag.path, bag.format, chosen, counts, tuple(notes))
+    return BagPlan(bag.path, bag.format, chosen, counts, tuple(notes), types, tuple(skipped))
 
 
 class RecordStream:
@@ -220,10 +251,14 @@ class RecordStream:
         self._held_since: int | None = None
         self._keys = {topic: key for key, topic in plan.topics.items()}
         self._stamped_note = False
+        self._wrench_nonfinite = 0
+        self._audio_clock: tuple[int, int, int, int] | None = None  # first, last t; frames; Hz
+        self._audio_last = 0
 
     def __iter__(self) -> Iterator[StreamItem]:
         bag, plan = self.bag, self.plan
-        conns = bag.select(plan.topics.values())
+        conns = [c for c in bag.select(plan.topics.values())
+                 if c.msgtype in plan.types.get(self._keys[c.topic], (c.msgtype,))]
         handlers: dict[int, tuple[str, str, Callable[[int, Any], Iterator[StreamItem]]]] = {}
         for conn in conns:
             key = self._keys[conn.topic]
@@ -253,6 +288,7 @@ class RecordStream:
         if self._held:
             yield from self._give_up_waiting("none arrived before the end of the bag")
         self._joint_notes()
+        self._stream_notes()
 
     # -- per stream --------------------------------------------------------------------------
 
@@ -262,7 +298,10 @@ class RecordStream:
             yield sample
 
     def _on_wrench(self, t_log: int, msg: Any) -> Iterator[StreamItem]:
-        yield wrench_to_sample(msg)
+        sample = wrench_to_sample(msg)
+        if not np.all(np.isfinite(sample.force)):
+            self._wrench_nonfinite += 1
+        yield sample
 
     def _on_events(self, t_log: int, msg: Any) -> Iterator[StreamItem]:
         yield behavior_event_to_record(msg)
@@ -306,6 +345,7 @@ class RecordStream:
         assert self._decoder is not None
         frames = self._decoder.decode(data, t_ns)
         if frames is not None:
+            self._clock_audio(t_ns, len(frames.samples), int(frames.rate_hz))
             yield frames
 
     # -- audio before AudioInfo --------------------------------------------------------------
@@ -349,7 +389,34 @@ class RecordStream:
                 self.summary.failed_messages.add(self.plan.topics["audio"], str(err))
                 continue
             if frames is not None:
+                self._clock_audio(t_ns, len(frames.samples), int(frames.rate_hz))
                 yield frames
+
+    def _clock_audio(self, t_ns: int, frames: int, rate: int) -> None:
+        """Count decoded frames against the stamps (frames before the last chunk)."""
+        clock = self._audio_clock
+        if clock is None or clock[3] != rate or t_ns < clock[1]:
+            self._audio_clock = (t_ns, t_ns, 0, rate)
+            self._audio_last = frames
+            return
+        self._audio_clock = (clock[0], t_ns, clock[2] + self._audio_last, rate)
+        self._audio_last = frames
+
+    def _stream_notes(self) -> None:
+        topics = self.plan.topics
+        if self._wrench_nonfinite:
+            self.summary.note(f"{self.bag.path}: {topics['wrench']}: {self._wrench_nonfinite} "
+                              "samples hold NaN/Inf force values (ignored in the bin means)")
+        clock = self._audio_clock
+        if clock is None or clock[1] - clock[0] < 1_000_000_000:
+            return
+        first, last, frames, rate = clock
+        measured = frames * 1e9 / (last - first)
+        if abs(measured / rate - 1) > AUDIO_RATE_TOLERANCE:
+            self.summary.note(
+                f"{self.bag.path}: {topics['audio']}: the stamps advance {measured:.0f} samples "
+                f"per second, the audio format says {rate} Hz: a wrong AudioInfo sample rate or "
+                "sample format? (the audio features are likely wrong)")
 
     def _joint_notes(self) -> None:
         stats = self.joints.stats

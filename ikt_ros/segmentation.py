@@ -30,7 +30,10 @@ or :meth:`~Segmenter.finish`).
 Memory. Samples are buffered only while a trial is open (plus the reorder heap, which holds about
 ``reorder_window_s`` of records, and the last audio chunk(s), which may straddle the next START).
 A trial open longer than ``max_trial_s`` is closed and discarded, so no buffer outgrows
-``max_trial_s`` of data, and after a trial is emitted its buffers are released.
+``max_trial_s`` of data, and after a trial is emitted its buffers are released. Two hard caps
+hold even for a flood of records: an open trial holding more than ``max_trial_mb`` of samples is
+discarded (``oversized``), and the reorder heap holds at most ``max_pending`` records (beyond
+that the oldest is processed at once; a record that then arrives behind it counts as late).
 
 Outcomes. Every trial-level decision is an :class:`Outcome` (``report.counts``, the last
 ``log_size`` in ``report.recent``, and ``on_outcome`` if given):
@@ -48,13 +51,21 @@ Outcomes. Every trial-level decision is an :class:`Outcome` (``report.counts``, 
 ``zero_length``       END at the START stamp: discarded.
 ``overlong``          no END within ``max_trial_s`` of START: closed and discarded (a never
                       ending stream therefore costs at most ``max_trial_s`` of buffer).
+``oversized``         the open trial holds more than ``max_trial_mb`` of samples: discarded.
 ``unfinished``        the stream ended (:meth:`~Segmenter.finish`) with a trial open.
-``reset``             :meth:`~Segmenter.reset` (e.g. a clock jump) with a trial open.
+``reset``             :meth:`~Segmenter.reset` with a trial open, or a clock jump (below).
 ``end_without_start`` END (``abort_without_start``: ABORT) with no trial open: ignored.
 ``stale_end``         END/ABORT of the trial that was just discarded (e.g. after ``overlong``).
 ``foreign_robot``     an event naming another robot: ignored.
 ``late_event``        an event older than the reorder window allows: ignored.
 ===================== =====================================================================
+
+Clock jumps. With ``time_jump_s`` set, a START stamped more than ``time_jump_s`` before the
+newest stamp seen means the clock jumped back (a looping replay, a restarted simulator): the
+segmenter first finishes what its reorder heap holds (trials that ended before the jump are
+still emitted), discards an open trial as ``reset``, counts ``report.time_jumps`` and starts
+afresh with that START. Without it (the default) such a START is a ``late_event``. Only a START
+triggers this: a single sensor with a skewed clock must not tear down trials.
 
 Audio. :class:`AudioFrames` are downmixed to mono (mean over channels) on arrival and kept as
 chunks stamped with their first sample. A trial's audio is the chunks laid on one timeline by
@@ -95,6 +106,7 @@ __all__ = [
     "SegmentationReport",
     "Segmenter",
     "StreamItem",
+    "flat_modalities",
     "merge_by_stamp",
     "segment_stream",
 ]
@@ -114,6 +126,7 @@ class OutcomeKind(str, enum.Enum):
     ABORTED = "aborted"
     ZERO_LENGTH = "zero_length"
     OVERLONG = "overlong"
+    OVERSIZED = "oversized"
     UNFINISHED = "unfinished"
     RESET = "reset"
     END_WITHOUT_START = "end_without_start"
@@ -146,7 +159,8 @@ class SegmentationReport:
     ``counts``: outcomes by kind; ``recent``: the last outcomes (bounded); ``late_samples``,
     ``bad_samples``, ``outside_samples``: samples per modality dropped as too late, malformed
     (wrong shape or audio rate), or outside every trial; ``missing_modalities`` / ``gap_trials``:
-    emitted trials lacking a modality / having a gap in it.
+    emitted trials lacking a modality / having a gap in it; ``time_jumps``: restarts after the
+    clock jumped back.
     """
 
     log_size: int = 1000
@@ -157,6 +171,7 @@ class SegmentationReport:
     outside_samples: Counter[str] = field(default_factory=Counter)
     missing_modalities: Counter[str] = field(default_factory=Counter)
     gap_trials: Counter[str] = field(default_factory=Counter)
+    time_jumps: int = 0
 
     def __post_init__(self) -> None:
         self.recent = deque(maxlen=self.log_size)
@@ -168,6 +183,8 @@ class SegmentationReport:
     def summary(self) -> dict[str, int]:
         """Flat, JSON-ready counts: ``<kind>`` and ``<counter>.<modality>`` keys, non-zero only."""
         out = {kind.value: n for kind, n in self.counts.items() if n}
+        if self.time_jumps:
+            out["time_jumps"] = self.time_jumps
         for name in ("late_samples", "bad_samples", "outside_samples", "missing_modalities",
                      "gap_trials"):
             counter: Counter[str] = getattr(self, name)
@@ -198,6 +215,7 @@ class _Open:
     force_t: list[int] = field(default_factory=list)
     force: list[npt.NDArray[np.float64]] = field(default_factory=list)
     audio: list[_Chunk] = field(default_factory=list)
+    nbytes: int = 0
 
     def size(self) -> int:
         return len(self.effort) + len(self.force) + len(self.audio)
@@ -229,6 +247,10 @@ class Segmenter:
     :param max_gap_s: stretches without samples longer than this are reported in ``Trial.gaps``.
     :param log_size: how many recent outcomes ``report.recent`` keeps.
     :param on_outcome: called with every :class:`Outcome` as it happens.
+    :param time_jump_s: a START this far behind the newest stamp restarts the segmenter (a
+        clock jump; ``None``: off). Must exceed ``reorder_window_s``.
+    :param max_trial_mb: an open trial holding more samples than this (MB) is ``oversized``.
+    :param max_pending: most records the reorder heap holds.
     """
 
     def __init__(
@@ -241,6 +263,9 @@ class Segmenter:
         max_gap_s: float = 0.1,
         log_size: int = 1000,
         on_outcome: Callable[[Outcome], None] | None = None,
+        time_jump_s: float | None = None,
+        max_trial_mb: float = 256.0,
+        max_pending: int = 100_000,
     ) -> None:
         if isinstance(n_joints, bool) or not isinstance(n_joints, int) or n_joints <= 0:
             raise ConfigError(f"segmenter: n_joints must be a positive integer, got {n_joints!r}")
@@ -254,6 +279,10 @@ class Segmenter:
             raise ConfigError(f"segmenter: max_gap_s must be > 0 and finite, got {max_gap_s!r}")
         if log_size < 0:
             raise ConfigError(f"segmenter: log_size must be >= 0, got {log_size!r}")
+        if time_jump_s is not None and not (math.isfinite(time_jump_s)
+                                            and time_jump_s > reorder_window_s):
+            raise ConfigError(f"segmenter: time_jump_s must be finite and > reorder_window_s "
+                              f"({reorder_window_s!r}), got {time_jump_s!r}")
         self.robot = robot
         self.n_joints = n_joints
         self.max_trial_s = float(max_trial_s)
@@ -264,6 +293,15 @@ class Segmenter:
         self._max_trial_ns = round(self.max_trial_s * _NS)
         self._window_ns = round(self.reorder_window_s * _NS)
         self._max_gap_ns = round(self.max_gap_s * _NS)
+        self._jump_ns = round(time_jump_s * _NS) if time_jump_s is not None else None
+        if not (max_trial_mb > 0 and math.isfinite(max_trial_mb)):
+            raise ConfigError(f"segmenter: max_trial_mb must be > 0, got {max_trial_mb!r}")
+        if isinstance(max_pending, bool) or not isinstance(max_pending, int) or max_pending < 1:
+            raise ConfigError(f"segmenter: max_pending must be a positive integer, got "
+                              f"{max_pending!r}")
+        self.max_trial_mb = float(max_trial_mb)
+        self.max_pending = max_pending
+        self._max_bytes = round(self.max_trial_mb * 1e6)
         self._heap: list[tuple[int, int, int, StreamItem | _Chunk]] = []
         self._seq = 0
         self._watermark: int | None = None
@@ -282,6 +320,7 @@ class Segmenter:
         max_gap_s: float = 0.1,
         log_size: int = 1000,
         on_outcome: Callable[[Outcome], None] | None = None,
+        time_jump_s: float | None = None,
     ) -> Segmenter:
         """A segmenter for ``profile``: its name, joint count and ``max_trial_s`` (unless set)."""
         return cls(
@@ -292,6 +331,7 @@ class Segmenter:
             max_gap_s=max_gap_s,
             log_size=log_size,
             on_outcome=on_outcome,
+            time_jump_s=time_jump_s,
         )
 
     # -- state, for callers and tests ---------------------------------------------------------
@@ -321,21 +361,30 @@ class Segmenter:
     def push(self, item: StreamItem) -> list[Trial]:
         """Feed one record (any order within the reorder window); returns the finished trials."""
         t = int(item.t_ns)
+        done: list[Trial] = []
+        if (self._jump_ns is not None and self._watermark is not None
+                and isinstance(item, BehaviorEventRecord) and item.phase is EventPhase.START
+                and t < self._watermark - self._jump_ns):
+            done = self._time_jump(t)
         if self._core_ns is not None and t < self._core_ns:
             self._late(item, t)
-            return []
+            return done
         entry: StreamItem | _Chunk
         if isinstance(item, BehaviorEventRecord):
             entry, rank = item, 0
         else:
             checked = self._check_sample(item)
             if checked is None:
-                return []
+                return done
             entry, rank = checked, 1
         heapq.heappush(self._heap, (t, rank, self._seq, entry))
         self._seq += 1
         self._watermark = t if self._watermark is None else max(self._watermark, t)
-        return self._release(self._watermark - self._window_ns)
+        done += self._release(self._watermark - self._window_ns)
+        while len(self._heap) > self.max_pending:  # a flood: process the oldest now
+            t_old, _, _, oldest = heapq.heappop(self._heap)
+            self._process(t_old, oldest, done)
+        return done
 
     def advance_to(self, now_ns: int) -> list[Trial]:
         """Declare that no record older than ``now_ns - reorder_window`` will come (a timer tick).
@@ -374,6 +423,18 @@ class Segmenter:
         self._open = None
         self._discarded = None
         self._audio_tail.clear()
+
+    def _time_jump(self, t: int) -> list[Trial]:
+        """The clock jumped back to ``t``: finish the past, discard an open trial, restart."""
+        assert self._watermark is not None
+        back_s = (self._watermark - t) / _NS
+        trials = self._release(None)
+        if self._open is not None:
+            self._discard(OutcomeKind.RESET, self._core_ns or t,
+                          f"the clock jumped back {back_s:.3f} s (a looping replay?)")
+        self._clear()
+        self.report.time_jumps += 1
+        return trials
 
     def _late(self, item: StreamItem, t: int) -> None:
         if isinstance(item, BehaviorEventRecord):
@@ -442,14 +503,20 @@ class Segmenter:
                 tail.append(item)
             else:
                 opened.audio.append(item)
+                opened.nbytes += item.samples.nbytes + 64
         elif opened is None:
             self.report.outside_samples[_modality(item)] += 1
         elif isinstance(item, JointSample):
             opened.effort_t.append(t)
             opened.effort.append(np.asarray(item.effort, dtype=np.float64))
+            opened.nbytes += 8 * (self.n_joints + 1)
         elif isinstance(item, WrenchSample):
             opened.force_t.append(t)
             opened.force.append(np.asarray(item.force, dtype=np.float64))
+            opened.nbytes += 32
+        if opened is not None and opened.nbytes > self._max_bytes:
+            self._discard(OutcomeKind.OVERSIZED, t,
+                          f"more than max_trial_mb={self.max_trial_mb:g} MB of samples")
 
     def _on_event(self, t: int, event: BehaviorEventRecord) -> Trial | None:
         if event.robot and self.robot and event.robot != self.robot:
@@ -631,3 +698,22 @@ def segment_stream(items: Iterable[StreamItem], segmenter: Segmenter) -> Iterato
     for item in items:
         yield from segmenter.push(item)
     yield from segmenter.finish()
+
+
+def flat_modalities(trial: Trial) -> tuple[str, ...]:
+    """Modalities of ``trial`` whose every channel is constant (a flat-lined or dead sensor).
+
+    Features are still computed from them (a constant signal is data), but callers count them:
+    an all-zero force sensor usually means a disconnected one. Needs two samples at least.
+    """
+    out = []
+    for modality, values in (("audio", trial.audio), ("effort", trial.effort),
+                             ("force", trial.force)):
+        data = np.asarray(values, dtype=np.float64)
+        if data.shape[0] < 2:
+            continue
+        finite = data[np.isfinite(data).all(axis=-1)] if data.ndim == 2 else data[
+            np.isfinite(data)]
+        if finite.shape[0] >= 2 and np.all(np.ptp(finite, axis=0) == 0):
+            out.append(modality)
+    return tuple(out)

@@ -59,6 +59,9 @@ class TrialTableRow:
     trial: int
 
 
+_MAX_S = Decimal(2**63 - 1) / _NS  # int64 nanoseconds: the year 2262
+
+
 def _seconds_to_ns(text: str, column: str, where: str) -> int:
     try:
         value = Decimal(text.strip())
@@ -68,6 +71,9 @@ def _seconds_to_ns(text: str, column: str, where: str) -> int:
         raise SegmentationError(f"{where}: {column} {text!r} is not a finite number")
     if value < 0:
         raise SegmentationError(f"{where}: {column} {text!r} is negative")
+    if value > _MAX_S:
+        raise SegmentationError(f"{where}: {column} {text!r} is beyond the int64 nanosecond "
+                                "range of ROS time")
     return int((value * _NS).to_integral_value())
 
 

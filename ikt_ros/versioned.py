@@ -30,7 +30,7 @@ def read_versioned_json(
         raise error(missing)
     try:
         data = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError) as err:
+    except (OSError, ValueError, RecursionError) as err:  # RecursionError: absurd nesting
         raise error(f"{path}: unreadable {path.stem} ({err})") from err
     if not isinstance(data, dict) or data.get("format") != fmt:
         raise error(f"{path}: not an {fmt} {path.stem}")

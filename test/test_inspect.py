@@ -144,11 +144,12 @@ def test_truncated_mcap_exit_code_and_recover(tmp_path: Path, ikt: Any) -> None:
     code, _, err = ikt(str(cut))
     assert code == 6 and "truncated" in err
     code, out, _ = ikt(str(cut), "--recover", "--json")
-    assert code == 1
+    assert code == 6  # read in part: the exit status says data was lost
     report = json.loads(out)
-    assert report["recovered"] is True
+    assert report["recovered"] is True and report["data_lost"] is True
     assert 0 < report["topics"][0]["count"] < 400
-    assert any("truncated" in p for p in report["problems"])
+    assert report["lost_messages"] > 0
+    assert any("cut off" in p and "messages lost" in p for p in report["problems"])
 
 
 @pytest.mark.real_data

@@ -3,8 +3,11 @@
 Exit status: 0 when at least one trial was extracted and the dataset written (anything skipped
 is printed as a warning); :data:`NOTHING_EXTRACTED_EXIT` (1) when no trial was extracted (nothing
 is written); with ``--strict`` also 1 when anything was skipped or failed (the dataset is still
-written). Errors exit with their :class:`~ikt_ros.errors.IktError` code: 2 bad option or profile,
-3 duplicate trial, 5 / 6 unreadable or truncated bag, 8 bad trial table.
+written). ``--recover`` reads damaged bags in part: the dataset is written from their intact
+part, every damaged place is printed with the messages it cost, and the exit status is 6 (data
+lost). Errors exit with their :class:`~ikt_ros.errors.IktError` code: 2 bad option or profile,
+3 duplicate trial, 5 unreadable bag or missing topic, 6 damaged bag (without ``--recover``), 8
+bad trial table.
 """
 
 from __future__ import annotations
@@ -16,7 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from ikt_ros.config import load_profile
-from ikt_ros.errors import ConfigError
+from ikt_ros.errors import ConfigError, DataLossError
 from ikt_ros.extract import DEFAULT_REORDER_WINDOW_S, extract_bags
 from ikt_ros.extract_stream import STREAM_KEYS
 
@@ -61,6 +64,9 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     p.add_argument("--overwrite", action="store_true", help="replace an existing dataset")
     p.add_argument("--strict", action="store_true",
                    help=f"exit {NOTHING_EXTRACTED_EXIT} when anything was skipped or failed")
+    p.add_argument("--recover", action="store_true",
+                   help="extract the intact part of damaged bags (truncated / corrupt MCAP or "
+                        "sqlite3, ROS 1 bag with a damaged index); exit 6 if data was lost")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
@@ -105,7 +111,7 @@ def run(args: argparse.Namespace) -> int:
         dataset, summary = extract_bags(
             args.bags, profile, trial_table=args.trials, topics=topics,
             on_duplicate=args.on_duplicate, reorder_window_s=args.reorder_window,
-            max_trial_s=args.max_trial_s, progress=bar,
+            max_trial_s=args.max_trial_s, progress=bar, recover=args.recover,
         )
     written = summary.extracted > 0
     if written:
@@ -117,6 +123,10 @@ def run(args: argparse.Namespace) -> int:
     else:
         print("\n".join(summary.lines()))
         print(f"wrote {output}" if written else f"no trial extracted: {output} not written")
-    if not written or (args.strict and summary.problems):
+    if not written:
+        return NOTHING_EXTRACTED_EXIT
+    if summary.data_loss:
+        return DataLossError.exit_code
+    if args.strict and summary.problems:
         return NOTHING_EXTRACTED_EXIT
     return 0

@@ -1,7 +1,9 @@
 """``ikt inspect BAG``: topics, types, counts, rates, duration and problems of a bag.
 
-Exit status: 0 when the bag is healthy, 1 when problems were found (they are listed), and the
-:class:`~ikt_ros.errors.BagError` codes (5, 6 for a truncated file) when it cannot be read.
+Exit status: 0 when the bag is healthy, 1 when problems were found (they are listed), 6
+(:class:`~ikt_ros.errors.DataLossError`) when the bag is damaged -- without ``--recover`` it is
+not read; with ``--recover`` its intact part is reported and every damaged place is listed with
+the messages it cost -- and 5 (:class:`~ikt_ros.errors.BagError`) when it cannot be read at all.
 """
 
 from __future__ import annotations
@@ -11,6 +13,7 @@ import json
 from typing import Any
 
 from ikt_ros.config import load_profile
+from ikt_ros.errors import DataLossError
 from ikt_ros.io.inspect import format_report, inspect_bag
 
 PROBLEMS_EXIT = 1
@@ -37,7 +40,8 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     )
     parser.add_argument(
         "--recover", action="store_true",
-        help="read the complete records of a truncated MCAP file instead of failing",
+        help="read what is intact in a damaged bag (truncated or corrupt MCAP / sqlite3, ROS 1 "
+        "bag with a damaged index) and list what was lost (exit 6 if anything was)",
     )
     return parser
 
@@ -51,4 +55,6 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps(report.to_dict(), indent=2))
     else:
         print(format_report(report))
+    if report.data_lost:
+        return DataLossError.exit_code
     return 0 if report.healthy else PROBLEMS_EXIT

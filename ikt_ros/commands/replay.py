@@ -1,11 +1,18 @@
-"""``ikt replay``: a bag through the ROS nodes, offline, with a model bundle."""
+"""``ikt replay``: a bag through the ROS nodes, offline, with a model bundle.
+
+Exit status 0; 6 (:class:`~ikt_ros.errors.DataLossError`) when ``--recover`` played a damaged
+bag in part (the damaged places are printed); the error codes of the README otherwise.
+"""
 
 from __future__ import annotations
 
 import argparse
 from typing import Any
 
-from ikt_ros.errors import ConfigError
+from ikt_ros.errors import ConfigError, DataLossError
+
+LOST_KEY = "lost messages (damaged bag)"
+"""The bag_replay diagnostics key that counts what a damaged bag cost."""
 
 
 def add_parser(sub: Any) -> argparse.ArgumentParser:
@@ -30,6 +37,8 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
                         "config/ur5_nodes.yaml")
     p.add_argument("--rate", type=float, default=0.0,
                    help="playback rate (0: as fast as possible, the default)")
+    p.add_argument("--recover", action="store_true",
+                   help="play the intact part of a damaged bag (exit 6 if data was lost)")
     return p
 
 
@@ -39,7 +48,14 @@ def run(args: argparse.Namespace) -> int:
 
     if args.rate < 0:
         raise ConfigError(f"--rate {args.rate}: expected >= 0")
+    parameters = {"bag_replay": {"recover": True}} if args.recover else None
     result = replay(args.bag, args.bundle, args.robot, out=args.out, mcap=args.mcap,
-                    params=args.params, rate=args.rate)
+                    params=args.params, rate=args.rate, parameters=parameters)
     print(result.summary())
+    lost = max((int(values.get(LOST_KEY, 0)) for values in result.diagnostics.values()),
+               default=0)
+    if lost:
+        print(f"warning: the bag is damaged: about {lost} messages lost; the rest was played "
+              "(the damaged places are in the log)")
+        return DataLossError.exit_code
     return 0

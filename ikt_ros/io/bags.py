@@ -12,7 +12,8 @@ a definition -- see :func:`ikt_ros.io.schemas.bag_typestore`)::
         ...
 
 - The format is told from the file's first bytes, not its name (a renamed file still reads).
-  A rosbag2 directory whose ``metadata.yaml`` is missing is read from the storage files in it.
+  A rosbag2 directory whose ``metadata.yaml`` is missing is read from the storage files in it,
+  in split order (``run_2`` before ``run_10``), with a warning.
 - Messages come in log-time order (``t_ns`` = the time the recorder logged the message, integer
   ns; header stamps are in ``msg.header.stamp``). A rosbag2 directory split into several files is
   read file after file, as the recorder wrote them.
@@ -25,8 +26,15 @@ a definition -- see :func:`ikt_ros.io.schemas.bag_typestore`)::
 - Everything that cannot be read raises :class:`BagError` naming the file and the reason; damage
   met part-way raises :class:`DataLossError` saying how many messages were read. With
   ``on_error="skip"`` undecodable messages are counted in :attr:`BagReader.undecodable` instead.
-- A truncated MCAP file (recording killed, no footer) raises :class:`DataLossError`; with
-  ``BagReader(path, recover=True)`` its complete records are read with the ``mcap`` library.
+- A damaged file -- a truncated MCAP (recording killed, no footer), an MCAP chunk that does not
+  decompress, a ROS 1 bag without a readable index, a truncated or corrupt sqlite3 file --
+  raises :class:`DataLossError` saying so. ``BagReader(path, recover=True)`` reads every storage
+  file with the recovering readers instead (:mod:`ikt_ros.io.recovery`: the intact chunks and
+  rows, in log-time order) and lists each damaged place with the messages it cost in
+  :attr:`BagReader.losses` (:attr:`BagReader.lost_messages` in all).
+- A topic recorded with two types has both in ``TopicInfo.types``; messages keep their own
+  type. Empty embedded definitions fall back to the built-in type (a warning), and ROS 1
+  definitions that use the legacy ``roslib/Header`` read as ``std_msgs/Header``.
 
 Writing: :class:`BagWriter` and :func:`write_bag` live in :mod:`ikt_ros.io.bag_writer` and are
 re-exported here::
@@ -40,6 +48,7 @@ re-exported here::
 from __future__ import annotations
 
 import heapq
+import re
 import tempfile
 from collections import Counter
 from collections.abc import Iterable, Iterator, Sequence
@@ -56,7 +65,10 @@ from rosbags.rosbag2 import Reader as Reader2
 from ikt_ros.errors import BagError, DataLossError, IktError
 from ikt_ros.io import schemas
 from ikt_ros.io.bag_writer import QOS_PRESETS, BagWriter, PathLike, Storage, write_bag
-from ikt_ros.io.mcap_recovery import McapStream
+from ikt_ros.io.db3_recovery import Db3Recovery
+from ikt_ros.io.mcap_recovery import McapRecovery
+from ikt_ros.io.recovery import RecoveredFile
+from ikt_ros.io.ros1_recovery import Ros1Recovery
 
 if TYPE_CHECKING:
     from rosbags.typesys.store import Typestore
@@ -93,12 +105,17 @@ class BagMessage(NamedTuple):
 
 @dataclass(frozen=True)
 class TopicInfo:
-    """A topic of a bag: its type, how many messages it holds, and whether the type is known."""
+    """A topic of a bag: its type, how many messages it holds, and whether the type is known.
+
+    ``types``: ``(type, count)`` per type recorded on the topic, in the order first seen; more
+    than one when a topic was recorded with two types (``msgtype`` is then the first).
+    """
 
     topic: str
     msgtype: str
     count: int
     known: bool
+    types: tuple[tuple[str, int], ...] = ()
 
 
 def detect_format(path: Path) -> str:
@@ -138,14 +155,18 @@ class BagReader:
         self.format = ""
         """``'rosbag2-mcap'``, ``'rosbag2-sqlite3'``, ``'mcap'``, ``'db3'`` or ``'rosbag1'``."""
         self.recovered = False
-        """True when a truncated MCAP file was read with ``recover=True``."""
+        """True when the bag was read with the recovering readers (``recover=True``)."""
+        self.losses: list[str] = []
+        """One line per damaged place found with ``recover=True``: where, why, messages lost."""
+        self.lost_messages = 0
+        """Messages lost (exact counts plus estimates) in the damaged places."""
         self.undecodable: Counter[str] = Counter()
         """Messages per topic that could not be deserialised (``on_error="skip"``)."""
         self._stack: ExitStack | None = None
         self._readers: list[Reader1 | Reader2] = []
         self.warnings: list[str] = []
         """Non-fatal findings, e.g. a type hash that differs from its embedded definition."""
-        self._stream: McapStream | None = None
+        self._recovered: list[RecoveredFile] = []
         self._conns: list[Connection] = []
         self._store: Typestore = schemas.typestore()
         self._is2 = True
@@ -169,6 +190,13 @@ class BagReader:
         self._stack = ExitStack()
         try:
             self._open()
+        except IktError:
+            self.close()
+            raise
+        except Exception as err:  # a damaged file that trips a parser in an unforeseen way
+            self.close()
+            raise BagError(f"{self.path}: cannot read the bag: {_reason(err)} "
+                           f"({type(err).__name__})") from err
         except BaseException:
             self.close()
             raise
@@ -181,9 +209,12 @@ class BagReader:
             paths, kind = self._directory_files()
         else:
             self.format = kind
-            if self.path.suffix != _SUFFIX[kind]:
-                paths = [self._alias(self.path, _SUFFIX[kind])]
         self._is2 = kind != "rosbag1"
+        if self.recover:
+            self._open_recovering(paths, kind)
+            return
+        if kind != "rosbag2" and paths[0].suffix != _SUFFIX[kind]:
+            paths = [self._alias(p, _SUFFIX[kind]) for p in paths]
         try:
             for path in paths:
                 reader: Reader1 | Reader2 = Reader2(path) if self._is2 else Reader1(path)
@@ -191,33 +222,64 @@ class BagReader:
                 self._stack.callback(reader.close)
                 self._readers.append(reader)
         except Exception as err:  # rosbags raises many kinds on damaged files.
-            reason = _reason(err)
-            if kind == "mcap" and "end magic" in reason:
-                if not self.recover:
-                    raise DataLossError(
-                        f"{self.path}: the MCAP file is truncated (no footer; was the recording "
-                        "interrupted?); read what it holds with recover=True "
-                        "(ikt inspect --recover)"
-                    ) from err
-                self._stream = McapStream(paths[0], self.path)
-                self._conns = self._stream.connections
-                self.recovered = True
-                self._load_types()
-                return
-            if "not indexed" in reason:
-                reason += " (run `rosbag reindex` on it)"
-            raise BagError(f"{self.path}: cannot read {self.format} bag: {reason}") from err
+            raise self._open_error(kind, err) from err
         self._conns = [c for r in self._readers for c in r.connections]
         self._load_types()
+
+    def _open_error(self, kind: str, err: Exception) -> BagError:
+        """The error for a file rosbags cannot open: damage (DataLossError) or not."""
+        reason = _reason(err)
+        recover = "read what is intact with recover=True (ikt inspect / extract --recover)"
+        if "mcap" in self.format and "end magic" in reason:
+            return DataLossError(f"{self.path}: the MCAP file is truncated (no footer; was the "
+                                 f"recording interrupted?); {recover}")
+        if "not indexed" in reason or "index looks damaged" in reason:
+            return DataLossError(f"{self.path}: the ROS 1 bag's index is missing or damaged "
+                                 f"({reason}); run `rosbag reindex` on it, or {recover}")
+        if kind != "rosbag1" and ("malformed" in reason or "not a database" in reason):
+            return DataLossError(f"{self.path}: the sqlite3 file is damaged ({reason}: "
+                                 f"truncated or corrupt); {recover}")
+        return BagError(f"{self.path}: cannot read {self.format} bag: {reason}")
+
+    def _open_recovering(self, paths: list[Path], kind: str) -> None:
+        """Read every storage file with the recovering readers (module ``recovery``)."""
+        assert self._stack is not None
+        if kind == "rosbag2":
+            paths = self._storage_files()
+            if not paths:
+                raise BagError(f"{self.path}: no .mcap or .db3 file to recover")
+            kind = detect_format(paths[0])
+        readers = {"mcap": McapRecovery, "db3": Db3Recovery, "rosbag1": Ros1Recovery}
+        several = len(paths) > 1
+        for path in paths:
+            if detect_format(path) != kind:
+                raise BagError(f"{self.path}: mixed storage files ({paths[0].name}, {path.name})")
+            source = readers[kind](path, path)
+            self._stack.callback(source.close)
+            self._recovered.append(source)
+            prefix = f"{path.name}: " if several else ""
+            self.losses += [prefix + loss.describe() for loss in source.losses]
+            self.lost_messages += source.lost
+        self.recovered = True
+        self._conns = [c for r in self._recovered for c in r.connections]
+        self._load_types()
+        for source in self._recovered:
+            prefix = f"{source.path.name}: " if several else ""
+            self.warnings += [prefix + n for n in source.notes]
 
     def _load_types(self) -> None:
         key = tuple(sorted({(c.msgtype, c.msgdef.format.name, c.msgdef.data, c.digest)
                             for c in self._conns}))
         self._store, warnings = schemas.bag_typestore(key, self._is2)
-        self.warnings = list(warnings)
+        self.warnings.extend(warnings)
+
+    def _storage_files(self) -> list[Path]:
+        """The directory's .mcap / .db3 files in split order (``bag_2`` before ``bag_10``)."""
+        return sorted((p for p in self.path.iterdir() if p.suffix in (".mcap", ".db3")),
+                      key=_split_order)
 
     def _directory_files(self) -> tuple[list[Path], str]:
-        files = sorted(p for p in self.path.iterdir() if p.suffix in (".mcap", ".db3"))
+        files = self._storage_files()
         storage = "mcap" if any(p.suffix == ".mcap" for p in files) else "sqlite3"
         if (self.path / "metadata.yaml").is_file():
             self.format = f"rosbag2-{storage}"
@@ -228,6 +290,10 @@ class BagReader:
         if len(kinds) != 1:
             raise BagError(f"{self.path}: no metadata.yaml and mixed storage files")
         self.format = f"rosbag2-{storage}"
+        if len(files) > 1:
+            self.warnings.append(f"no metadata.yaml: read the {len(files)} storage files in "
+                                 f"split order ({', '.join(p.name for p in files)}); "
+                                 "`ros2 bag reindex` restores the metadata")
         return files, kinds.pop()
 
     def _alias(self, path: Path, suffix: str) -> Path:
@@ -242,7 +308,7 @@ class BagReader:
         """Close the bag (idempotent)."""
         stack, self._stack = self._stack, None
         self._readers = []
-        self._stream = None
+        self._recovered = []
         if stack is not None:
             stack.close()
 
@@ -256,16 +322,18 @@ class BagReader:
     def topics(self) -> dict[str, TopicInfo]:
         """Every topic in the bag, sorted by name (counts summed over connections)."""
         self._check_open()
-        out: dict[str, TopicInfo] = {}
+        counts: dict[str, dict[str, int]] = {}
+        known: dict[str, bool] = {}
         for conn in sorted(self._conns, key=lambda c: c.topic):
-            known = conn.msgtype in self._store.fielddefs
-            if (have := out.get(conn.topic)) is not None:
-                known = have.known and known
-                out[conn.topic] = TopicInfo(conn.topic, have.msgtype, have.count + conn.msgcount,
-                                            known)
-            else:
-                out[conn.topic] = TopicInfo(conn.topic, conn.msgtype, conn.msgcount, known)
-        return out
+            per_type = counts.setdefault(conn.topic, {})
+            per_type[conn.msgtype] = per_type.get(conn.msgtype, 0) + conn.msgcount
+            known[conn.topic] = (known.get(conn.topic, True)
+                                 and conn.msgtype in self._store.fielddefs)
+        return {
+            topic: TopicInfo(topic, next(iter(per_type)), sum(per_type.values()), known[topic],
+                             tuple(per_type.items()))
+            for topic, per_type in counts.items()
+        }
 
     @property
     def message_count(self) -> int:
@@ -277,8 +345,9 @@ class BagReader:
     def start_ns(self) -> int | None:
         """Log time of the first message (int ns), ``None`` for an empty bag."""
         self._check_open()
-        if self._stream is not None:
-            return self._stream.start_ns
+        if self.recovered:
+            starts = [r.start_ns for r in self._recovered if r.start_ns is not None]
+            return min(starts) if starts else None
         if not self.message_count:
             return None
         return min(r.start_time for r in self._readers if r.message_count)
@@ -287,8 +356,9 @@ class BagReader:
     def end_ns(self) -> int | None:
         """Log time of the last message (int ns), ``None`` for an empty bag."""
         self._check_open()
-        if self._stream is not None:
-            return self._stream.end_ns
+        if self.recovered:
+            ends = [r.end_ns for r in self._recovered if r.end_ns is not None]
+            return max(ends) if ends else None
         if not self.message_count:
             return None
         # rosbags readers report the time just after the last message.
@@ -362,12 +432,7 @@ class BagReader:
         self._check_open()
         if not connections:
             return
-        if self._stream is not None:
-            source: Iterator[tuple[Connection, int, bytes]] = self._stream.messages(
-                connections, start_ns, stop_ns
-            )
-        else:
-            source = self._merged(connections, start_ns, stop_ns)
+        source = self._merged(connections, start_ns, stop_ns)
         count = 0
         while True:
             try:
@@ -379,7 +444,8 @@ class BagReader:
             except Exception as err:  # rosbags raises many kinds on damaged files.
                 raise DataLossError(
                     f"{self.path}: read {count} of {sum(c.msgcount for c in connections)} "
-                    f"messages, then: {_reason(err)}"
+                    f"messages, then: {_reason(err)}; read what is intact with recover=True "
+                    "(ikt inspect / extract --recover)"
                 ) from err
             count += 1
             yield item
@@ -389,11 +455,15 @@ class BagReader:
     ) -> Iterator[tuple[Connection, int, bytes]]:
         """Messages of every storage file, merged by log time."""
         wanted = {id(c) for c in connections}
-        sources = []
+        sources: list[Iterator[tuple[Connection, int, bytes]]] = []
         for reader in self._readers:
             mine = [c for c in reader.connections if id(c) in wanted]
             if mine:
                 sources.append(reader.messages(connections=mine, start=start, stop=stop))
+        for recovered in self._recovered:
+            mine = [c for c in recovered.connections if id(c) in wanted]
+            if mine:
+                sources.append(recovered.messages(mine, start, stop))
         if len(sources) == 1:
             return sources[0]
         return heapq.merge(*sources, key=lambda item: item[1])
@@ -415,3 +485,11 @@ def read_messages(
 def _reason(err: BaseException) -> str:
     text = str(err).strip() or type(err).__name__
     return text.rstrip(".")
+
+
+def _split_order(path: Path) -> tuple[str, int, str]:
+    """Sort key of rosbag2 split files: ``run_0``, ``run_1``, ..., ``run_10``."""
+    match = re.fullmatch(r"(.*?)(\d+)", path.stem)
+    if match is None:
+        return (path.stem, -1, path.suffix)
+    return (match.group(1), int(match.group(2)), path.suffix)

@@ -13,10 +13,18 @@ last log time, longest gap. Problems reported (each a one-line string):
 - messages that do not deserialise; fewer messages read than the bag's index promises;
 - header stamps that go backwards (count), or that are all zero (an unstamped publisher);
 - gaps longer than ``gap_factor`` (default 5) times the median period;
-- an ``AudioInfo`` that is not PCM (it could not be decoded later);
+- an ``AudioInfo`` that is not PCM (it could not be decoded later), and audio whose stamps
+  advance at another pace than its byte count at the ``AudioInfo`` rate and format implies
+  (more than 20 % off: a wrong sample rate or sample format);
 - with a robot ``profile``: its topics missing from the bag, and joint state / wrench rates more
   than ``rate_tolerance`` (default 20 %) away from its nominal ``rates_hz``;
-- a truncated MCAP file read with ``recover=True``; damage met part-way through the read.
+- a topic recorded with more than one type (each type and its count);
+- damage met part-way through the read (without ``recover``); with ``recover=True`` every
+  damaged place the recovering readers found, with the messages it cost
+  (:attr:`BagReport.losses`, and :attr:`BagReport.data_lost`).
+
+With a robot ``profile``, a topic of unknown type that the profile does not need is a warning,
+not a problem: extraction never reads it.
 """
 
 from __future__ import annotations
@@ -31,9 +39,10 @@ from ikt_ros.config import RobotProfile
 from ikt_ros.errors import DataLossError, MessageError
 from ikt_ros.io.audio import check_format
 from ikt_ros.io.bags import BagReader, PathLike
-from ikt_ros.io.convert import audio_format_from_msg, stamp_to_ns
+from ikt_ros.io.convert import audio_format_from_msg, audio_payload, stamp_to_ns
 
 AUDIO_INFO_TYPE = "audio_common_msgs/msg/AudioInfo"
+AUDIO_TYPES = ("audio_common_msgs/msg/AudioDataStamped",)
 
 
 @dataclass
@@ -72,6 +81,9 @@ class BagReport:
     end_ns: int | None
     duration_s: float
     recovered: bool = False
+    losses: list[str] = field(default_factory=list)
+    """Damaged places found with ``recover=True``: where, why, how many messages were lost."""
+    lost_messages: int = 0
     topics: list[TopicReport] = field(default_factory=list)
     problems: list[str] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
@@ -82,10 +94,16 @@ class BagReport:
         """True when neither the bag nor any topic has a problem."""
         return not self.problems
 
+    @property
+    def data_lost(self) -> bool:
+        """True when messages were lost to damage (``recover=True`` found damaged places)."""
+        return bool(self.losses)
+
     def to_dict(self) -> dict[str, Any]:
-        """JSON-ready form (adds ``healthy``)."""
+        """JSON-ready form (adds ``healthy`` and ``data_lost``)."""
         data = asdict(self)
         data["healthy"] = self.healthy
+        data["data_lost"] = self.data_lost
         return data
 
 
@@ -97,6 +115,7 @@ class _Collector:
         self.stamps = array.array("q")
         self.audio_info: Any = None
         self.bad_stamps = 0
+        self.audio_bytes = array.array("q")
 
 
 def inspect_bag(
@@ -118,10 +137,11 @@ def inspect_bag(
             end_ns=bag.end_ns,
             duration_s=_duration(bag.start_ns, bag.end_ns),
             recovered=bag.recovered,
+            losses=list(bag.losses),
+            lost_messages=bag.lost_messages,
             warnings=list(bag.warnings),
         )
-        if bag.recovered:
-            report.problems.append("truncated MCAP file: read the complete records only")
+        report.problems.extend(f"data lost: {loss}" for loss in bag.losses)
         collectors = {topic: _Collector() for topic in topics}
         read = 0
         try:
@@ -144,15 +164,22 @@ def inspect_bag(
                         col.bad_stamps += 1
                 if conn.msgtype == AUDIO_INFO_TYPE:
                     col.audio_info = msg
+                elif conn.msgtype in AUDIO_TYPES and stamp is not None:
+                    col.audio_bytes.append(len(audio_payload(msg)[1]))
         except DataLossError as err:
             report.problems.append(f"damaged: {err}")
         for topic, info in topics.items():
             entry = TopicReport(topic, info.msgtype, info.count, info.known)
             entry.undecodable = bag.undecodable[topic]
+            if len(info.types) > 1:
+                listed = ", ".join(f"{t} ({n})" for t, n in info.types)
+                entry.problems.append(f"recorded with {len(info.types)} types: {listed}")
             _summarise(entry, collectors[topic], gap_factor)
             report.topics.append(entry)
+        _check_audio_rate(report, collectors, rate_tolerance)
         if profile is not None:
             _check_profile(report, profile, rate_tolerance)
+            _unneeded_unknown(report, profile)
         report.problems.extend(f"{t.topic}: {p}" for t in report.topics for p in t.problems)
         if not topics:
             report.problems.append("the bag holds no topics")
@@ -237,6 +264,47 @@ def _check_profile(report: BagReport, profile: RobotProfile, tolerance: float) -
             )
 
 
+def _check_audio_rate(report: BagReport, collectors: dict[str, _Collector],
+                      tolerance: float) -> None:
+    """Samples per second of stamp time against the (single) AudioInfo's rate."""
+    infos = [c.audio_info for c in collectors.values() if c.audio_info is not None]
+    if len(infos) != 1:
+        return
+    try:
+        fmt = audio_format_from_msg(infos[0])
+        spec = check_format(fmt)
+    except MessageError:
+        return  # reported on the AudioInfo topic
+    frame = spec.width * fmt.channels
+    for entry in report.topics:
+        col = collectors[entry.topic]
+        n = len(col.audio_bytes)
+        if n < 2 or n != len(col.stamps):
+            continue
+        span = col.stamps[-1] - col.stamps[0]
+        if span < 1_000_000_000:
+            continue
+        measured = (sum(col.audio_bytes) - col.audio_bytes[-1]) / frame * 1e9 / span
+        if abs(measured / fmt.rate_hz - 1) > tolerance:
+            entry.problems.append(
+                f"the stamps advance {measured:.0f} samples per second, AudioInfo says "
+                f"{fmt.rate_hz} Hz {fmt.sample_format} x {fmt.channels}: a wrong sample rate or "
+                "format?")
+
+
+def _unneeded_unknown(report: BagReport, profile: RobotProfile) -> None:
+    """Unknown types on topics the profile does not read: a warning, not a problem."""
+    needed = {str(t).lstrip("/") for t in vars(profile.topics).values() if t}
+    for entry in report.topics:
+        if entry.known or entry.topic.lstrip("/") in needed:
+            continue
+        unknown = f"unknown message type {entry.msgtype}: messages not decoded"
+        if unknown in entry.problems:
+            entry.problems.remove(unknown)
+            report.warnings.append(f"{entry.topic}: unknown message type {entry.msgtype}, not "
+                                   f"needed by robot {profile.name}: skipped")
+
+
 def format_report(report: BagReport) -> str:
     """A human-readable table of ``report`` with its problems, ending in a verdict line."""
     lines = [
@@ -258,4 +326,7 @@ def format_report(report: BagReport) -> str:
         lines.extend(f"  - {p}" for p in report.problems)
     else:
         lines.append("healthy: no problems found")
+    if report.data_lost:
+        lines.append(f"data lost: about {report.lost_messages} messages in "
+                     f"{len(report.losses)} damaged place(s); the rest was read")
     return "\n".join(lines)

@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import functools
 import os
+import re
 import sys
 from collections.abc import Iterable
 from pathlib import Path
@@ -266,8 +267,15 @@ def bag_typestore(key: DefinitionKey, is2: bool) -> tuple[Typestore, tuple[str, 
     for msgtype, fmt, text, digest in key:
         if fmt == MessageDefinitionFormat.NONE.name or msgtype in types:
             continue
+        if not text.strip():
+            note = f"type {msgtype}: the bag holds an empty definition; using the built-in one"
+            if note not in warnings:
+                warnings.append(note)
+            continue
         try:
             if fmt == MessageDefinitionFormat.MSG.name:
+                if not is2:
+                    text = legacy_headers(text)
                 types.update(parse_msgdef(text, msgtype))
             else:
                 types.update(parse_idl(text))
@@ -287,6 +295,27 @@ def bag_typestore(key: DefinitionKey, is2: bool) -> tuple[Typestore, tuple[str, 
     default = typestore() if is2 else ros1_typestore()
     complete_types(store, (k[0] for k in key), default)
     return store, tuple(warnings)
+
+
+_ROSLIB_HEADER = re.compile(r"(?m)^(\s*)roslib/Header(\s)|^MSG: roslib/Header\s*$")
+
+
+def legacy_headers(text: str) -> str:
+    """A ROS 1 definition with the pre-Groovy ``roslib/Header`` renamed ``std_msgs/Header``.
+
+    Old bags (ROS Electric and before, and tools that copied their definitions) name the
+    header type ``roslib/Header``; its layout is that of ``std_msgs/Header`` (seq, stamp,
+    frame_id), so the messages decode the same and ``msg.header`` has the usual type.
+    """
+    if "roslib/Header" not in text:
+        return text
+
+    def rename(match: re.Match[str]) -> str:
+        if match.group(0).startswith("MSG:"):
+            return "MSG: std_msgs/Header"
+        return f"{match.group(1)}std_msgs/Header{match.group(2)}"
+
+    return _ROSLIB_HEADER.sub(rename, text)
 
 
 def parse_idl(text: str) -> Typesdict:

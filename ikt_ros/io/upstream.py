@@ -2,7 +2,10 @@
 
 The upstream files are pickles. They are opened only through :class:`RestrictedUnpickler`, which
 resolves the handful of globals a numpy array needs and nothing else; any other global (the way a
-hostile pickle runs code) raises :class:`UnsafePickleError` before anything is called.
+hostile pickle runs code) raises :class:`UnsafePickleError` before anything is called. Before
+that, the opcodes are checked (:func:`check_opcodes`): a damaged or hostile file can otherwise
+make the C unpickler allocate gigabytes for one memo index (a denial of service, found by
+test_fuzz.py); such a file is a :class:`DatasetError`.
 
 Format (METHOD.md, "The real data we have"): ``dataset[behavior][modality][object_index]`` is a
 float array ``(1, trials, D)``; ``object_index`` is the position of the name in
@@ -13,6 +16,8 @@ from __future__ import annotations
 
 import io
 import pickle
+import pickletools
+import warnings
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -59,6 +64,39 @@ class RestrictedUnpickler(pickle.Unpickler):
             ) from None
 
 
+_MEMO_SLACK = 1024
+"""How far ahead of the memo entries stored so far a memo index may point (a pickler writes
+them in order: 0, 1, 2, ...)."""
+
+
+def check_opcodes(payload: bytes, where: str) -> None:
+    """Walk the opcodes of ``payload`` without running them; :class:`DatasetError` if unsound.
+
+    Refuses what no pickler writes and what would make unpickling allocate without bound: a memo
+    index far beyond the entries stored so far. Unknown or cut-off opcodes are refused too.
+    """
+    stored = 0
+    try:
+        with warnings.catch_warnings():  # a damaged STRING opcode warns of bad escapes
+            warnings.simplefilter("ignore", DeprecationWarning)
+            ops = list(pickletools.genops(payload))
+        for opcode, arg, pos in ops:
+            if opcode.name == "MEMOIZE":
+                stored += 1
+            elif opcode.name in ("PUT", "BINPUT", "LONG_BINPUT"):
+                index = int(arg) if isinstance(arg, (int, str)) else 0
+                if index > stored + _MEMO_SLACK:
+                    raise DatasetError(f"{where}: not a readable pickle (memo index {index} at "
+                                       f"byte {pos}, {stored} entries stored: damaged or "
+                                       "hostile)")
+                stored = max(stored, index + 1)
+    except DatasetError:
+        raise
+    except Exception as err:  # ValueError and friends: a damaged file
+        raise DatasetError(f"{where}: not a readable pickle ({type(err).__name__}: {err})") \
+            from err
+
+
 def safe_load_pickle(path: str | Path) -> Any:
     """Load a pickle of plain data through :class:`RestrictedUnpickler`."""
     p = Path(path)
@@ -66,6 +104,7 @@ def safe_load_pickle(path: str | Path) -> Any:
         payload = p.read_bytes()
     except OSError as err:
         raise DatasetError(f"{p}: cannot read ({err.strerror})") from err
+    check_opcodes(payload, str(p))
     try:
         return RestrictedUnpickler(io.BytesIO(payload), str(p)).load()
     except UnsafePickleError:

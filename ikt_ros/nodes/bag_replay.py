@@ -20,7 +20,14 @@ QoS: reliable, depth ``queue_depth``; transient local (latched) for topics recor
 connect. Parameters: ``bag_path``, ``rate`` (1.0), ``loop`` (false), ``topics`` ("" = all,
 else comma-separated), ``publish_clock`` (true), ``tick_s`` (0.01), ``step_s`` (0.05),
 ``max_burst`` (1000), ``tail_s`` (1.0), ``exit_on_end`` (true), ``queue_depth`` (100),
-``diagnostics_period_s`` (1.0).
+``recover`` (false), ``diagnostics_period_s`` (1.0).
+
+Bad bags: a topic of unknown type is not played, and a topic recorded with two types plays
+only the type of its first connection; both are logged and counted (``skipped <topic> ...`` on
+``/diagnostics``). A damaged bag fails to open (the node reports the error) unless ``recover``
+is true: then its intact part is played and ``lost messages (damaged bag)`` counts what the
+damage cost (each damaged place is logged). Damage met while playing is counted as rejected
+``bag DataLossError`` and playback ends there.
 """
 
 from __future__ import annotations
@@ -74,6 +81,7 @@ class BagReplay(NodeBase):
         self.tail_ns = max(0, round(param("tail_s", 1.0) * _NS))
         self.exit_on_end = bool(param("exit_on_end", True))
         self.queue_depth = max(1, param("queue_depth", 100))
+        self.recover = bool(param("recover", False))
         period = param("diagnostics_period_s", 1.0)
 
         self.health = NodeHealth(self, period_s=period)
@@ -92,12 +100,16 @@ class BagReplay(NodeBase):
         self._target = 0
         self._clock_cls = self.get_message("rosgraph_msgs/msg/Clock")
         self._clock_pub = self.create_publisher(self._clock_cls, "/clock", reliable(10))
-        self.add_on_set_parameters_callback(self._on_parameters)
+        self.add_on_set_parameters_callback(self.health.guard_parameters(self._on_parameters))
+        self.failure: IktError | None = None
+        """The error that stopped the node at start-up (its class gives the exit code)."""
         try:
             self._open(wanted)
         except IktError as err:
+            self.failure = err
             self._fail(str(err))
             return
+        self._send_guarded = self.health.guard("playback", self._send)
         self.timer = self.create_timer(tick_s, self.health.guard("timer:playback", self._tick))
 
     def _declare(self, name: str, default: Any) -> Any:
@@ -121,9 +133,14 @@ class BagReplay(NodeBase):
     def _open(self, wanted: list[str]) -> None:
         if not self.bag_path:
             raise BagError("no bag_path set")
-        bag = BagReader(self.bag_path)
+        bag = BagReader(self.bag_path, recover=self.recover)
         bag.open()
         self._bag = bag
+        for loss in bag.losses:
+            self.get_logger().warning(f"{self.bag_path}: data lost: {loss}")
+        if bag.losses:
+            self.health.counters["lost messages (damaged bag)"] += bag.lost_messages
+            self.health.counters["damaged places in the bag"] += len(bag.losses)
         if self.backend == "rclpy" and bag.format == "rosbag1":
             raise BagError(f"{self.bag_path}: ROS 1 bags can be replayed offline only (ikt "
                            "replay); convert it with rosbags-convert for ROS 2")
@@ -131,9 +148,21 @@ class BagReplay(NodeBase):
         missing = [t for t in wanted if t.lstrip("/") not in {k.lstrip("/") for k in infos}]
         if missing:
             self.get_logger().warning(f"{self.bag_path}: no topic {', '.join(missing)} in the bag")
+        first_type: dict[str, str] = {}
         for conn in bag.select(wanted or None):
             if not bag.is_known(conn.msgtype):
-                self.get_logger().warning(f"{conn.topic}: unknown type {conn.msgtype}; skipped")
+                self.get_logger().warning(f"{conn.topic}: unknown type {conn.msgtype}; "
+                                          f"{conn.msgcount} messages skipped")
+                self.health.counters[f"skipped {conn.topic} (unknown type {conn.msgtype})"] += \
+                    conn.msgcount
+                continue
+            kept = first_type.setdefault(conn.topic, conn.msgtype)
+            if conn.msgtype != kept:
+                self.get_logger().warning(
+                    f"{conn.topic}: recorded with two types, {kept} and {conn.msgtype}; playing "
+                    f"{kept} only, {conn.msgcount} messages of {conn.msgtype} skipped")
+                self.health.counters[f"skipped {conn.topic} (second type {conn.msgtype})"] += \
+                    conn.msgcount
                 continue
             if conn.topic not in self.publishers_:
                 try:
@@ -213,8 +242,8 @@ class BagReplay(NodeBase):
         if self.publish_clock:  # the clock leads, as with ros2 bag play
             self._clock_pub.publish(self._clock_cls(clock=convert.time_msg(target,
                                                                            self.get_message)))
-        for item in batch:
-            self._send(*item)
+        for item in batch:  # one failing message must not cost the rest of the batch
+            self._send_guarded(*item)
         if self._next is None and target >= self._end_ns + self.tail_ns:
             self._end_of_bag()
 

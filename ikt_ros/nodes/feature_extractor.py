@@ -22,7 +22,9 @@ Bad input never stops the node: a malformed message is counted per topic and cau
 (rate limited); a WrenchStamped with NaN/Inf force is dropped (``nonfinite``); audio before a
 valid AudioInfo is dropped (``no_audio_info``); a rejected AudioInfo (e.g. mp3) leaves the
 previous format in force. A BehaviorEvent stamped ``time_jump_s`` before the newest stamp seen
-(a looping replay) resets the segmenter. Counts are published on ``/diagnostics``.
+(a looping replay) resets the segmenter. A trial whose sensor is constant (flat-lined) is
+still published and counted. Counts are published on ``/diagnostics``, with the messages the
+offline host dropped from a full subscription queue.
 
 Parameters: ``robot_profile`` (ur5), ``features_topic`` (/ikt/trial_features), ``modalities``
 ("audio,effort,force"), ``reorder_window_s`` (0.5), ``max_gap_s`` (0.1), ``advance_period_s``
@@ -41,12 +43,12 @@ from ikt_ros.errors import ConfigError
 from ikt_ros.features.extractor import extract_trial
 from ikt_ros.io import convert
 from ikt_ros.io.audio import PcmDecoder
-from ikt_ros.records import MODALITIES, BehaviorEventRecord, EventPhase, Trial
+from ikt_ros.records import MODALITIES, BehaviorEventRecord, Trial
 from ikt_ros.runtime.health import NodeHealth
 from ikt_ros.runtime.interfaces import trial_features_msg
 from ikt_ros.runtime.node import NodeBase
 from ikt_ros.runtime.qos import durability, reliable, sensor_data
-from ikt_ros.segmentation import Segmenter, StreamItem
+from ikt_ros.segmentation import Segmenter, StreamItem, flat_modalities
 
 __all__ = ["FeatureExtractor", "main"]
 
@@ -84,7 +86,8 @@ class FeatureExtractor(NodeBase):
         period = param("diagnostics_period_s", 1.0)
 
         self.segmenter = Segmenter.from_profile(self.profile, reorder_window_s=window,
-                                                max_gap_s=max_gap)
+                                                max_gap_s=max_gap,
+                                                time_jump_s=self.time_jump_ns / _NS)
         self.joints = convert.JointStateConverter(self.profile.joints)
         self.decoder: PcmDecoder | None = None
         self.config_hash = self.profile.features.config_hash()
@@ -113,7 +116,7 @@ class FeatureExtractor(NodeBase):
             self.subscriptions_.append(
                 self.create_subscription(self.get_message(msgtype), topic, guarded, qos))
         self.timer = self.create_timer(advance, self.health.guard("timer:advance", self._advance))
-        self.add_on_set_parameters_callback(self._on_parameters)
+        self.add_on_set_parameters_callback(self.health.guard_parameters(self._on_parameters))
         self.get_logger().info(
             f"feature_extractor for {self.profile.name}: {', '.join(self.modalities)} from "
             f"{topics.joint_states}, {topics.wrench}, {topics.audio}; events on {topics.events}; "
@@ -177,20 +180,20 @@ class FeatureExtractor(NodeBase):
     def _on_event(self, msg: Any, topic: str) -> None:
         event = convert.behavior_event_to_record(msg)
         newest = self._newest_ns
-        if (event.phase is EventPhase.START and newest is not None
-                and event.t_ns < newest - self.time_jump_ns):
+        jumps = self.segmenter.report.time_jumps
+        self._push(event)  # the segmenter detects a clock jump (time_jump_s) and restarts
+        if self.segmenter.report.time_jumps != jumps:
             self._time_jump(event, newest)
-        self._push(event)
 
-    def _time_jump(self, event: BehaviorEventRecord, newest: int) -> None:
+    def _time_jump(self, event: BehaviorEventRecord, newest: int | None) -> None:
+        back = (newest - event.t_ns) / 1e9 if newest is not None else 0.0
         self.get_logger().warning(
-            f"time jumped back {(newest - event.t_ns) / 1e9:.1f} s (a looping replay?): "
-            "segmentation restarts")
+            f"time jumped back {back:.1f} s (a looping replay?): segmentation restarts")
         self.health.counters["time jumps"] += 1
-        self.segmenter.reset()
         if self.decoder is not None:
             self.decoder.reset()
-        self._newest_ns = None
+        self._newest_ns = event.t_ns
+        self._newest_at_ns = self.get_clock().now().nanoseconds
 
     def _advance(self) -> None:
         if self._newest_ns is None:
@@ -226,6 +229,9 @@ class FeatureExtractor(NodeBase):
             if not result.features.features:
                 self.health.counters["trials without features"] += 1
                 continue
+            for modality in flat_modalities(trial):
+                if modality in result.features.features:
+                    self.health.counters[f"flat-lined {modality} (constant in a trial)"] += 1
             msg = trial_features_msg(result.features, self.profile.features,
                                      lookup=self.get_message)
             self.publisher.publish(msg)

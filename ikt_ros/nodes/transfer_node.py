@@ -86,7 +86,7 @@ class TransferNode(NodeBase):
         self.service = self.create_service(
             self.get_service("ikt_ros_msgs/srv/PredictProperties"), service_name,
             self.health.guard(f"service:{service_name}", self._on_request))
-        self.add_on_set_parameters_callback(self._on_parameters)
+        self.add_on_set_parameters_callback(self.health.guard_parameters(self._on_parameters))
 
     def _declare(self, name: str, default: Any) -> Any:
         return self.declare_parameter(name, default).value

@@ -11,13 +11,17 @@ ikt_ros nodes is wrapped by :meth:`NodeHealth.guard`::
   is counted under ``(topic, cause)`` with the error class as cause (``MessageError``) and logged
   as a warning; any other exception is a bug in ikt_ros: counted as ``internal:<Type>`` and
   logged as an error with its traceback. Either way the callback returns and the node goes on.
+- parameter callbacks are wrapped by :meth:`NodeHealth.guard_parameters`: an exception refuses
+  the change (``successful=False`` with the error) and is counted under ``parameters``.
 - logging is rate limited per ``(topic, cause)``: the first occurrence is logged, then at most one
   line per ``log_interval_s`` (wall time) saying how many were suppressed in between.
 - :meth:`NodeHealth.publish` sends one ``diagnostic_msgs/DiagnosticArray`` on ``/diagnostics``:
   a status named after the node whose level is ERROR while an error is set (:meth:`set_error`),
-  WARN when messages were rejected since the previous report, else OK, with key/value pairs
-  ``received <topic>``, ``rejected <topic> <cause>``, the node's counters and whatever the
-  node's ``sources`` add. Offline, call it any time ("on demand"); it returns the message.
+  WARN when messages were rejected (or, offline, dropped from a full subscription queue) since
+  the previous report, else OK, with key/value pairs ``received <topic>``, ``rejected <topic>
+  <cause>``, ``dropped <topic> (queue full)`` (offline host only: rclpy does not report drops),
+  the node's counters and whatever the node's ``sources`` add. Offline, call it any time ("on
+  demand"); it returns the message.
 """
 
 from __future__ import annotations
@@ -80,6 +84,7 @@ class NodeHealth:
         self.reports = 0
         self._limit = _RateLimit(log_interval_s)
         self._reported_rejections = 0
+        self._reported_drops = 0
         self._array = node.get_message("diagnostic_msgs/msg/DiagnosticArray")
         self._status = node.get_message("diagnostic_msgs/msg/DiagnosticStatus")
         self._key_value = node.get_message("diagnostic_msgs/msg/KeyValue")
@@ -121,6 +126,28 @@ class NodeHealth:
         guarded.__doc__ = callback.__doc__
         return guarded  # type: ignore[return-value]
 
+    def guard_parameters(self, callback: F) -> F:
+        """A parameter callback wrapped: an exception refuses the change (counted, logged).
+
+        The node keeps its current values; the caller gets ``successful=False`` and the error.
+        Counted under ``parameters``.
+        """
+        result_cls = self.node.get_message("rcl_interfaces/msg/SetParametersResult")
+
+        def guarded(params: Any) -> Any:
+            try:
+                return callback(params)
+            except IktError as err:
+                self.reject("parameters", type(err).__name__, str(err))
+                failure: Exception = err
+            except Exception as err:  # noqa: BLE001 - a bug: refuse the change, keep running
+                self._internal("parameters", err)
+                failure = err
+            return result_cls(successful=False, reason=f"{type(failure).__name__}: {failure}")
+
+        guarded.__name__ = getattr(callback, "__name__", "guarded")
+        return guarded  # type: ignore[return-value]
+
     def reject(self, topic: str, cause: str, message: str) -> None:
         """Count a refused message under ``(topic, cause)`` and log it (rate limited)."""
         self.rejected.setdefault(topic, Counter())[cause] += 1
@@ -156,11 +183,17 @@ class NodeHealth:
         """``{topic: {cause: count}}``, sorted."""
         return {t: dict(sorted(c.items())) for t, c in sorted(self.rejected.items())}
 
+    def dropped(self) -> dict[str, int]:
+        """Messages dropped from the node's full subscription queues, by topic (offline)."""
+        drops = getattr(self.node, "queue_drops", None)
+        return dict(drops()) if callable(drops) else {}
+
     def values(self) -> list[tuple[str, str]]:
         """The key/value pairs of the report."""
         out = [(f"received {t}", str(n)) for t, n in sorted(self.received.items())]
         for topic, causes in sorted(self.rejected.items()):
             out += [(f"rejected {topic} {c}", str(n)) for c, n in sorted(causes.items())]
+        out += [(f"dropped {t} (queue full)", str(n)) for t, n in sorted(self.dropped().items())]
         out += [(k, str(v)) for k, v in sorted(self.counters.items())]
         for source in self.sources:
             out += [(str(k), str(v)) for k, v in source()]
@@ -171,11 +204,16 @@ class NodeHealth:
         total = self.total_rejected()
         new = total - self._reported_rejections
         self._reported_rejections = total
+        drops = sum(self.dropped().values())
+        new_drops = drops - self._reported_drops
+        self._reported_drops = drops
         cls = self._status
         if self.error:
             level, message = cls.ERROR, self.error
-        elif new:
-            level, message = cls.WARN, f"{new} messages rejected since the last report"
+        elif new or new_drops:
+            parts = [f"{new} messages rejected"] if new else []
+            parts += [f"{new_drops} dropped from full queues"] if new_drops else []
+            level, message = cls.WARN, f"{' and '.join(parts)} since the last report"
         else:
             level, message = cls.OK, f"ok ({total} messages rejected in total)"
         pairs = [self._key_value(key=k, value=v) for k, v in self.values()]

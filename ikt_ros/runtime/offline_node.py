@@ -370,6 +370,16 @@ class OfflineNode:
         """The node's clock (simulated when ``use_sim_time``)."""
         return self._clock
 
+    def queue_drops(self) -> dict[str, int]:
+        """Messages pushed out of this node's full subscription queues, by topic.
+
+        Offline only (rclpy does not tell); :class:`~ikt_ros.runtime.health.NodeHealth` reports
+        them on ``/diagnostics``.
+        """
+        name = self.get_name()
+        return {topic: n for (topic, node), n in sorted(self.host.dropped.items())
+                if node == name and n}
+
     def destroy_node(self) -> None:
         """Remove the node, its endpoints and timers from the host."""
         self.host.unregister_node(self)
