@@ -233,6 +233,27 @@ def test_writer_refuses_misuse(tmp_path: Path) -> None:
     assert len(list(read_messages(tmp_path / "ok"))) == 1
 
 
+def test_writer_compresses_mcap_chunks(tmp_path: Path) -> None:
+    """zstd chunks read back the same messages in less space; sqlite3 refuses compression."""
+    sizes = {}
+    for compression in ("none", "zstd"):
+        path = tmp_path / compression
+        with BagWriter(path, compression=compression) as writer:  # type: ignore[arg-type]
+            writer.add_topic("/wrench", "geometry_msgs/msg/WrenchStamped")
+            for i in range(2000):
+                force = np.array([0.0, 0.0, -9.81 + 0.001 * (i % 7)])
+                writer.write("/wrench", T0 + i * 10_000_000,
+                             convert.wrench_msg(WrenchSample(T0 + i * 10_000_000, force,
+                                                             np.zeros(3))))
+        sizes[compression] = sum(f.stat().st_size for f in path.glob("*.mcap"))
+        assert len(list(read_messages(path))) == 2000
+    assert sizes["zstd"] < 0.5 * sizes["none"]
+    with pytest.raises(BagError, match="needs storage 'mcap'"):
+        BagWriter(tmp_path / "db", "sqlite3", compression="zstd")
+    with pytest.raises(BagError, match="'lzma'"):
+        BagWriter(tmp_path / "x", compression="lzma")  # type: ignore[arg-type]
+
+
 def test_writer_removes_partial_bag_on_error(tmp_path: Path) -> None:
     with pytest.raises(RuntimeError), BagWriter(tmp_path / "bag") as writer:
         writer.add_topic("/wrench", "geometry_msgs/msg/WrenchStamped")

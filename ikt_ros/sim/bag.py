@@ -23,11 +23,11 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
 
 from ikt_ros.config import RobotProfile
 from ikt_ros.errors import BagError
 from ikt_ros.io import convert, schemas
+from ikt_ros.io.bag_writer import Compression
 from ikt_ros.io.bags import BagWriter, Storage
 from ikt_ros.records import AudioFormat
 from ikt_ros.sim.session import SimSegment
@@ -60,38 +60,14 @@ class BagSummary:
         return (self.stop_ns - self.start_ns) / 1e9
 
 
-class _ZstdMcapBagWriter(BagWriter):
-    """:class:`~ikt_ros.io.bags.BagWriter` whose MCAP chunks are zstd-compressed.
-
-    Chunk compression is storage-side (``metadata.yaml`` records no compression; every MCAP
-    reader decompresses chunks itself) and shrinks a simulated session about 2.3 times.
-    ``BagWriter`` has no compression option yet, so this overrides its ``open``; it should move
-    into :mod:`ikt_ros.io.bags` as a ``compression`` argument.
-    """
-
-    def open(self) -> None:
-        """Create the bag directory with zstd chunk compression; BagError if ``path`` exists."""
-        if self.path.exists():
-            raise BagError(f"{self.path}: exists already; not overwriting")
-        try:
-            writer = Writer(self.path, version=Writer.VERSION_LATEST,
-                            storage_plugin=StoragePlugin.MCAP)
-            writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
-            writer.open()
-        except Exception as err:  # WriterError, OSError
-            raise BagError(f"{self.path}: cannot create bag: {err}") from err
-        self._writer = writer
-
-
 def open_bag(path: str | Path, storage: Storage = "mcap", *, compress: bool = True) -> BagWriter:
     """A :class:`BagWriter` for ``path``; MCAP chunks are zstd-compressed when ``compress``.
 
     sqlite3 bags are never compressed (rosbag2's sqlite3 storage has only per-message or
     whole-file compression, both poor or awkward for small messages).
     """
-    if storage == "mcap" and compress:
-        return _ZstdMcapBagWriter(path, storage)
-    return BagWriter(path, storage)
+    compression: Compression = "zstd" if storage == "mcap" and compress else "none"
+    return BagWriter(path, storage, compression=compression)
 
 
 def audio_format(rate_hz: int) -> AudioFormat:
