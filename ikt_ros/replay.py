@@ -252,6 +252,8 @@ def pipeline(
         "use_sim_time": True,
     })
     player = host.add_node(BagReplay)
+    if player.failure is not None:
+        raise player.failure  # its class gives the exit code (a damaged bag: data lost, 6)
     if player.error:
         raise BagError(player.error)
     return Pipeline(host, player, extractor, transfer, recorder)

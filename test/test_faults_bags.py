@@ -457,3 +457,5 @@ def test_damaged_bag_replays_its_intact_part_with_recover(
     bundle = support.synthetic_bundle(tmp_path_factory.getbasetemp())
     assert _ikt("replay", "--bag", cut, "--bundle", bundle, "--recover") == 6
     assert "the bag is damaged" in capsys.readouterr().out
+    assert _ikt("replay", "--bag", cut, "--bundle", bundle) == 6  # refused: data would be lost
+    assert "truncated" in capsys.readouterr().err
