@@ -45,6 +45,8 @@ setup(
             "colcon-common-extensions",
             "colcon-ros",
         ],
+        # Optional: run the evaluation sweep on a Dask cluster (ikt evaluate --backend dask).
+        "dask": ["dask[distributed]>=2024.1"],
     },
     zip_safe=True,
     maintainer="ikt_ros maintainers",

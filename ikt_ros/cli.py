@@ -26,6 +26,7 @@ COMMANDS: tuple[str, ...] = (
     "inspect",
     "replay",
     "demo",
+    "bench",
 )
 """Modules under ``ikt_ros.commands`` that provide a sub-command, in ``--help`` order."""
 

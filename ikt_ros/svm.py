@@ -5,14 +5,24 @@ that define its decision function (support vectors, dual coefficients, intercept
 it with numpy. :func:`ovr_scores` reproduces ``SVC.decision_function`` with
 ``decision_function_shape='ovr'`` (one-vs-one votes plus a confidence term bounded in
 (-1/3, 1/3)), so ``argmax`` agrees with ``SVC.predict``.
+
+Both are vectorised over the class pairs (no Python loop per pair): the one-vs-one decision
+values are one product of the kernel with a ``(n_sv, n_pairs)`` coefficient matrix, the votes
+and confidences products with ``(n_pairs, n_classes)`` pair -> class incidence matrices. They
+are built once per :class:`SvmState` (cached on it): dense up to :data:`DENSE_MAX_CLASSES`
+classes, sparse above (``(n_classes - 1) * n_sv`` and ``2 * n_pairs`` non-zeros), so a
+many-class SVM (object identity) costs no more than a loop over its pairs would. Predicting one
+trial (3 contexts x 2 tasks) took 1.3 ms with that loop and 0.5 ms so (BENCHMARKS.md).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 import numpy.typing as npt
+import scipy.sparse as sp
 from sklearn.svm import SVC
 
 from ikt_ros.errors import ModelError
@@ -50,6 +60,12 @@ class SvmState:
         """Number of classes the SVM separates."""
         return int(self.n_support.shape[0])
 
+    @cached_property
+    def _pair_matrices(self) -> _PairMatrices:
+        # Built on first use; cached_property writes to the instance dict, which a frozen
+        # dataclass allows (equality and the bundle only look at the fields).
+        return _build_pairs(self)
+
 
 def ovo_decision(state: SvmState, X: F64Array) -> F64Array:
     """One-vs-one decision values ``(n, n_pairs)``; pair ``(i, j)`` > 0 votes for class ``i``.
@@ -61,20 +77,8 @@ def ovo_decision(state: SvmState, X: F64Array) -> F64Array:
     sq -= 2.0 * (X @ sv.T)
     np.maximum(sq, 0.0, out=sq)
     K = np.exp(-state.gamma * sq)  # (n, n_sv)
-    starts = np.concatenate([[0], np.cumsum(state.n_support)])
-    n_classes = state.n_classes
-    out = np.empty((X.shape[0], n_classes * (n_classes - 1) // 2))
-    p = 0
-    for i in range(n_classes):
-        si = slice(starts[i], starts[i + 1])
-        for j in range(i + 1, n_classes):
-            sj = slice(starts[j], starts[j + 1])
-            out[:, p] = (
-                K[:, si] @ state.dual_coef[j - 1, si]
-                + K[:, sj] @ state.dual_coef[i, sj]
-                + state.intercept[p]
-            )
-            p += 1
+    out = _pairs(state).coef.times(K)  # (n, n_pairs)
+    out += state.intercept
     return out
 
 
@@ -93,17 +97,95 @@ def ovr_scores(state: SvmState, X: npt.ArrayLike) -> F64Array:
         # scikit-learn negates the public dual coefficients and intercept of a binary SVC, so
         # there a positive value votes for the second class.
         dec = -dec
-    votes = np.zeros((x.shape[0], n_classes))
-    confidence = np.zeros((x.shape[0], n_classes))
-    p = 0
-    for i in range(n_classes):
-        for j in range(i + 1, n_classes):
-            d = dec[:, p]
-            votes[:, i] += d > 0
-            votes[:, j] += d <= 0
-            confidence[:, i] += d
-            confidence[:, j] -= d
-            p += 1
+    pairs = _pairs(state)
+    # Pair (i, j) votes for i when its value is > 0, else for j; its confidence counts +d for i
+    # and -d for j.
+    win = (dec > 0).astype(np.float64)
+    votes = pairs.first.times(win) + pairs.second.times(1.0 - win)
+    confidence = pairs.sign.times(dec)
     # Bound the confidence so it only breaks ties between vote counts.
     scaled = confidence / (3.0 * (np.abs(confidence) + 1.0))
     return votes + scaled
+
+
+DENSE_MAX_CLASSES = 10
+"""Up to this many classes the pair matrices are dense (a BLAS product is fastest there)."""
+
+
+@dataclass(frozen=True)
+class _Right:
+    """A matrix ``M`` ``(a, b)`` to multiply rows by: ``times(X (n, a)) = X @ M`` ``(n, b)``.
+
+    Kept dense, or sparse as ``M'`` in CSR (``(M' X')'``: scipy multiplies CSR by a dense
+    matrix without a Python loop).
+    """
+
+    dense: F64Array | None
+    sparse_t: sp.csr_array | None
+
+    @classmethod
+    def build(cls, M: sp.csr_array, dense: bool) -> _Right:
+        """From a sparse ``M``."""
+        return cls(M.toarray(), None) if dense else cls(None, sp.csr_array(M.T))
+
+    def times(self, X: F64Array) -> F64Array:
+        """``X @ M``."""
+        if self.dense is not None:
+            product: F64Array = X @ self.dense
+            return product
+        assert self.sparse_t is not None
+        out: F64Array = np.asarray(self.sparse_t @ X.T, dtype=np.float64).T
+        return out
+
+
+@dataclass(frozen=True)
+class _PairMatrices:
+    """Matrices of an SVM's class pairs ``p = (i, j)``, ``i < j``, in libsvm's order.
+
+    ``coef`` ``(n_sv, n_pairs)``: column ``p`` holds ``dual_coef[j - 1]`` on class ``i``'s
+    support vectors and ``dual_coef[i]`` on class ``j``'s, zero elsewhere; ``first`` /
+    ``second`` ``(n_pairs, n_classes)``: 1 where class ``i`` / ``j`` of pair ``p`` is that
+    class; ``sign = first - second``.
+    """
+
+    coef: _Right
+    first: _Right
+    second: _Right
+    sign: _Right
+
+
+def _pairs(state: SvmState) -> _PairMatrices:
+    """The :class:`_PairMatrices` of ``state``, built on first use and kept on it."""
+    return state._pair_matrices
+
+
+def _build_pairs(state: SvmState) -> _PairMatrices:
+    """Build the :class:`_PairMatrices` of ``state``."""
+    starts = np.concatenate([[0], np.cumsum(state.n_support)])
+    n_classes = state.n_classes
+    rows, cols, vals, first, second = [], [], [], [], []
+    p = 0
+    for i in range(n_classes):
+        si = np.arange(starts[i], starts[i + 1])
+        for j in range(i + 1, n_classes):
+            sj = np.arange(starts[j], starts[j + 1])
+            rows += [si, sj]
+            cols.append(np.full(si.size + sj.size, p))
+            vals += [state.dual_coef[j - 1, si], state.dual_coef[i, sj]]
+            first.append(i)
+            second.append(j)
+            p += 1
+    n_sv = state.support_vectors.shape[0]
+    dense = n_classes <= DENSE_MAX_CLASSES
+    coef = sp.csr_array((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                        shape=(n_sv, p))
+    index = np.arange(p)
+    ones = np.ones(p)
+    to_first = sp.csr_array((ones, (index, np.asarray(first))), shape=(p, n_classes))
+    to_second = sp.csr_array((ones, (index, np.asarray(second))), shape=(p, n_classes))
+    return _PairMatrices(
+        coef=_Right.build(coef, dense),
+        first=_Right.build(to_first, dense),
+        second=_Right.build(to_second, dense),
+        sign=_Right.build(sp.csr_array(to_first - to_second), dense),
+    )

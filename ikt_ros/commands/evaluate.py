@@ -61,9 +61,13 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     p.add_argument("--edn-epochs", type=int, default=1000)
     p.add_argument("--device", default="cpu", help="torch device for EDN: cpu, cuda or auto")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--jobs", type=int, default=None, help="parallel workers (default: all cores)")
+    p.add_argument("--jobs", type=int, default=None,
+                   help="parallel workers (default: all cores; with dask all worker threads)")
     p.add_argument("--backend", default="loky",
                    help="joblib backend: loky, threading, sequential, dask, ray, ...")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="Dask scheduler for --backend dask, e.g. tcp://host:8786 (default: "
+                   "$IKT_DASK_SCHEDULER, else $DASK_SCHEDULER_ADDRESS, else a local cluster)")
     p.add_argument("--json", required=True, metavar="OUT.json", help="report to write")
     p.add_argument("--plot", default=None, metavar="OUT.png", help="figure to write")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -73,6 +77,7 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
 def run(args: argparse.Namespace) -> int:
     """Load data, build folds, run the protocol, write JSON (+ plot), print a summary table."""
     from ikt_ros.dataset import FeatureDataset
+    from ikt_ros.evaluation.backends import backend_session
     from ikt_ros.evaluation.folds import load_folds, make_folds
     from ikt_ros.evaluation.identity import IDENTITY_COUNTS, run_identity_protocol
     from ikt_ros.evaluation.plots import plot_report
@@ -90,34 +95,36 @@ def run(args: argparse.Namespace) -> int:
         source_robot = args.source_robot or source.single_robot()
     pairs = resolve_pairs(target, target_robot, source, source_robot,
                           args.source_context, args.target_context)
-    jobs = args.jobs or default_jobs()
+    # dask: -1 = every thread of the cluster's workers, not this machine's core count
+    jobs = args.jobs or (-1 if args.backend == "dask" else default_jobs())
     reports = []
     methods = tuple(args.methods)
     correspondences = args.correspondence if any(m != "baseline" for m in methods) else ["object"]
-    for correspondence in correspondences:
-        setup = EvalSetup(
-            target=target, target_robot=target_robot, task=args.task, pairs=pairs,
-            classifier=args.classifier, augment=args.augment, seed=args.seed,
-            source=source, source_robot=source_robot, correspondence=correspondence,
-            source_sees_test_objects=args.source_sees_test_objects,
-            edn_epochs=args.edn_epochs, device=args.device,
-            torch_threads=1 if jobs > 1 else 0, kema_preset=args.kema_preset,
-        )
-        if args.protocol == "property":
-            if args.task == "object":
-                raise ConfigError("the property protocol needs --task weight or content")
-            objects = target.objects(target_robot)
-            folds = (load_folds(args.folds, objects) if args.folds
-                     else make_folds(objects, args.task, n_folds=args.repeats, seed=args.seed))
-            counts = args.counts or list(PROPERTY_COUNTS[args.task])
-            report = run_property_protocol(setup, methods, folds, counts, jobs=jobs,
-                                           backend=args.backend, progress=not args.quiet)
-        else:
-            counts = args.counts or list(IDENTITY_COUNTS)
-            report = run_identity_protocol(setup, methods, counts, repeats=args.repeats,
-                                           jobs=jobs, backend=args.backend,
-                                           progress=not args.quiet)
-        reports.append(report)
+    with backend_session(args.backend, args.scheduler):
+        for correspondence in correspondences:
+            setup = EvalSetup(
+                target=target, target_robot=target_robot, task=args.task, pairs=pairs,
+                classifier=args.classifier, augment=args.augment, seed=args.seed,
+                source=source, source_robot=source_robot, correspondence=correspondence,
+                source_sees_test_objects=args.source_sees_test_objects,
+                edn_epochs=args.edn_epochs, device=args.device,
+                torch_threads=1 if jobs != 1 else 0, kema_preset=args.kema_preset,
+            )
+            if args.protocol == "property":
+                if args.task == "object":
+                    raise ConfigError("the property protocol needs --task weight or content")
+                objects = target.objects(target_robot)
+                folds = (load_folds(args.folds, objects) if args.folds else
+                         make_folds(objects, args.task, n_folds=args.repeats, seed=args.seed))
+                counts = args.counts or list(PROPERTY_COUNTS[args.task])
+                report = run_property_protocol(setup, methods, folds, counts, jobs=jobs,
+                                               backend=args.backend, progress=not args.quiet)
+            else:
+                counts = args.counts or list(IDENTITY_COUNTS)
+                report = run_identity_protocol(setup, methods, counts, repeats=args.repeats,
+                                               jobs=jobs, backend=args.backend,
+                                               progress=not args.quiet)
+            reports.append(report)
     document = reports[0] if len(reports) == 1 else {
         "task": args.task, "protocol": args.protocol, "kema": args.kema_preset,
         "by_correspondence": {r["correspondence"]: r for r in reports},
