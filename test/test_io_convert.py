@@ -99,6 +99,24 @@ def test_nan_and_inf_become_nan() -> None:
     assert conv.stats.nonfinite == 3
 
 
+def test_profile_order_fast_path_matches_the_general_path() -> None:
+    """Names in the profile's order skip the gather: same values, own buffers, same counts."""
+    effort = np.array([0.5, np.inf, -1.25])
+    fast = convert.JointStateConverter(PROFILE)
+    general = convert.JointStateConverter(PROFILE, aliases={"pan": "shoulder_pan_joint"})
+    for names in (list(PROFILE), ["pan", *PROFILE[1:]]):
+        conv = fast if names == list(PROFILE) else general
+        msg = joint_state(names, effort)
+        sample = conv(msg)
+        assert sample is not None
+        np.testing.assert_array_equal(sample.effort, [0.5, np.nan, -1.25])
+        msg.effort[0] = 99.0  # the sample does not alias the message's buffer
+        assert sample.effort[0] == 0.5
+        assert conv.stats.nonfinite == 1
+    short = fast(joint_state(list(PROFILE), [1.0]))  # shorter arrays leave the fast path
+    assert short is not None and np.isnan(short.effort[1:]).all()
+
+
 def test_malformed_joint_states() -> None:
     conv = convert.JointStateConverter(PROFILE)
     with pytest.raises(MessageError, match=r"JointState\.effort: 4 values for 3 names"):

@@ -158,6 +158,7 @@ class JointStateConverter:
         self._src = np.zeros(0, dtype=np.intp)
         self._dst = np.zeros(0, dtype=np.intp)
         self._missing: tuple[str, ...] = ()
+        self._in_order = False
 
     def _map(self, names: tuple[str, ...]) -> None:
         if not all(isinstance(n, str) for n in names):
@@ -176,6 +177,9 @@ class JointStateConverter:
         present = set(dst)
         self._missing = tuple(j for i, j in enumerate(self.joints) if i not in present)
         self._names = names
+        # The common case: exactly the profile's joints, in its order (no gather needed).
+        self._in_order = len(names) == len(self.joints) and dst == list(range(len(self.joints))) \
+            and src == dst
 
     def __call__(self, msg: Any) -> JointSample | None:
         """Convert one message; ``None`` when it holds none of the profile's joints."""
@@ -197,6 +201,13 @@ class JointStateConverter:
         values = _float_array(_field(msg, name, "JointState"), f"JointState.{name}")
         if values.size > n_names:
             raise MessageError(f"JointState.{name}: {values.size} values for {n_names} names")
+        if self._in_order and values.size == n_names:
+            out: F64Array = values.copy()  # the message buffer is not ours to keep
+            bad = ~np.isfinite(out)
+            if bad.any():
+                self.stats.nonfinite += int(bad.sum())
+                out[bad] = np.nan
+            return out
         src, dst = self._src, self._dst
         if values.size < n_names:  # ROS allows empty arrays; shorter ones are tolerated too.
             keep = src < values.size

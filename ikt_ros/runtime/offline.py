@@ -97,6 +97,8 @@ class OfflineHost:
         self._tokens: deque[tuple[int, Subscription | None, Any]] = deque()
         self._seq = 0
         self._refused: set[tuple[int, int]] = set()
+        self._verdicts: dict[tuple[int, int], tuple[Publisher, Subscription, bool]] = {}
+        """Whether a (publisher, subscription) pair connects: types and QoS never change."""
         self.dropped: Counter[tuple[str, str]] = Counter()
         """Messages pushed out of a full subscription queue, by (topic, node name)."""
         self.published: Counter[str] = Counter()
@@ -189,6 +191,15 @@ class OfflineHost:
 
     def _connects(self, pub: Publisher, sub: Subscription) -> bool:
         key = (id(pub), id(sub))
+        known = self._verdicts.get(key)
+        if known is not None:
+            return known[2]
+        verdict = self._check_connection(pub, sub, key)
+        # The pair is kept alive with its verdict, so its ids cannot be reused by other objects.
+        self._verdicts[key] = (pub, sub, verdict)
+        return verdict
+
+    def _check_connection(self, pub: Publisher, sub: Subscription, key: tuple[int, int]) -> bool:
         if pub.msgtype and sub.msgtype and pub.msgtype != sub.msgtype:
             reason: str | None = f"type {pub.msgtype} published, {sub.msgtype} subscribed"
         else:

@@ -231,7 +231,8 @@ class OfflineNode:
         self._clock = Clock(self)
         self._params: dict[str, Any] = {}
         self._callbacks: list[ParametersCallback] = []
-        fqn = self.get_fully_qualified_name()
+        self._fqn = resolve_name(self._name, self._namespace, self._name)
+        fqn = self._fqn
         self.overrides: dict[str, Any] = parameters_for(fqn, host.param_entries)
         self.overrides.update(parameters or {})
         named = [e for e in host.param_entries if "*" not in e.pattern]
@@ -252,8 +253,8 @@ class OfflineNode:
         return self._namespace
 
     def get_fully_qualified_name(self) -> str:
-        """``/<namespace>/<name>``."""
-        return resolve_name(self._name, self._namespace, self._name)
+        """``/<namespace>/<name>`` (fixed at construction; asked on every delivery)."""
+        return self._fqn
 
     def resolve(self, name: str) -> str:
         """A topic or service name of this node made absolute."""
