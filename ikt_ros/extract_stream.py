@@ -241,7 +241,7 @@ class RecordStream:
     ) -> None:
         self.bag, self.plan, self.profile, self.summary = bag, plan, profile, summary
         self.progress = progress
-        self.joints = JointStateConverter(profile.joints)
+        self.joints = JointStateConverter(profile.joints, fields=("effort",))
         self.messages = 0
         """Messages read so far."""
         self._decoder: PcmDecoder | None = None

@@ -117,6 +117,18 @@ def test_profile_order_fast_path_matches_the_general_path() -> None:
     assert short is not None and np.isnan(short.effort[1:]).all()
 
 
+def test_fields_not_asked_for_are_not_converted() -> None:
+    conv = convert.JointStateConverter(PROFILE, fields=("effort",))
+    sample = conv(joint_state(list(PROFILE), [1.0, 2.0, 3.0], position=[np.inf, 0.0, 0.0]))
+    assert sample is not None
+    np.testing.assert_array_equal(sample.effort, [1.0, 2.0, 3.0])
+    assert np.isnan(sample.position).all() and np.isnan(sample.velocity).all()
+    assert not sample.position.flags.writeable  # shared: nobody may fill it in
+    assert conv.stats.nonfinite == 0  # the position's Inf was never looked at
+    with pytest.raises(MessageError, match="fields"):
+        convert.JointStateConverter(PROFILE, fields=("torque",))
+
+
 def test_malformed_joint_states() -> None:
     conv = convert.JointStateConverter(PROFILE)
     with pytest.raises(MessageError, match=r"JointState\.effort: 4 values for 3 names"):

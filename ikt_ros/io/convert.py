@@ -10,7 +10,7 @@ Message -> record::
 
     stamp_to_ns(stamp) -> int                     # builtin_interfaces/Time -> int ns
     header_ns(msg) -> int                         # msg.header.stamp -> int ns
-    JointStateConverter(joints, aliases=None)     # conv(msg) -> JointSample | None; conv.stats
+    JointStateConverter(joints, aliases=None, fields=...)  # conv(msg) -> JointSample | None
     joint_state_to_sample(msg, joints) -> JointSample
     wrench_to_sample(msg) -> WrenchSample
     audio_format_from_msg(info) -> AudioFormat
@@ -144,13 +144,24 @@ class JointStateConverter:
 
     ``joints``: profile joint names (feature order, length ``J``); ``aliases``: message joint name
     -> profile joint name. The name -> index mapping is cached per distinct ``name`` list, so a
-    steady stream costs three numpy gathers per message. See the module docstring for the rules.
+    steady stream costs one numpy gather per converted field and message. ``fields``: which of
+    position, velocity, effort to convert; the others are all NaN in every sample (one shared,
+    read-only array: the feature pipeline reads effort only, and skipping the other two is a
+    tenth of a replay's time). See the module docstring for the rules.
     """
 
-    def __init__(self, joints: Sequence[str], aliases: Mapping[str, str] | None = None) -> None:
+    def __init__(self, joints: Sequence[str], aliases: Mapping[str, str] | None = None, *,
+                 fields: Sequence[str] = _JOINT_FIELDS) -> None:
         self.joints = tuple(joints)
         if len(set(self.joints)) != len(self.joints):
             raise MessageError(f"joint names must be unique, got {list(self.joints)}")
+        unknown = [f for f in fields if f not in _JOINT_FIELDS]
+        if unknown or not fields:
+            raise MessageError(f"JointState fields {list(fields)}: expected some of "
+                               f"{', '.join(_JOINT_FIELDS)}")
+        self.fields = frozenset(fields)
+        self._unconverted = np.full(len(self.joints), np.nan)
+        self._unconverted.flags.writeable = False
         self.aliases = dict(aliases or {})
         self.stats = JointStats()
         self._index = {name: i for i, name in enumerate(self.joints)}
@@ -194,7 +205,8 @@ class JointStateConverter:
             return None
         for joint in self._missing:
             stats.missing[joint] += 1
-        arrays = [self._gather(msg, name, len(names)) for name in _JOINT_FIELDS]
+        arrays = [self._gather(msg, name, len(names)) if name in self.fields
+                  else self._unconverted for name in _JOINT_FIELDS]
         return JointSample(t_ns=t_ns, position=arrays[0], velocity=arrays[1], effort=arrays[2])
 
     def _gather(self, msg: Any, name: str, n_names: int) -> F64Array:

@@ -88,7 +88,7 @@ class FeatureExtractor(NodeBase):
         self.segmenter = Segmenter.from_profile(self.profile, reorder_window_s=window,
                                                 max_gap_s=max_gap,
                                                 time_jump_s=self.time_jump_ns / _NS)
-        self.joints = convert.JointStateConverter(self.profile.joints)
+        self.joints = convert.JointStateConverter(self.profile.joints, fields=("effort",))
         self.decoder: PcmDecoder | None = None
         self.config_hash = self.profile.features.config_hash()
         self._newest_ns: int | None = None
