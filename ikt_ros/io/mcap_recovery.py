@@ -39,7 +39,17 @@ from rosbags.interfaces import (
 )
 
 from ikt_ros.errors import BagError
-from ikt_ros.io.recovery import ChunkRef, Loss, Raw, RecoveredFile, estimate, merge_chunks
+from ikt_ros.io.recovery import (
+    ChunkRef,
+    Damaged,
+    Loss,
+    Raw,
+    RecoveredFile,
+    decompress,
+    estimate,
+    merge_chunks,
+    reason,
+)
 
 __all__ = ["McapRecovery"]
 
@@ -50,10 +60,6 @@ _SCHEMA, _CHANNEL, _MESSAGE, _CHUNK, _MESSAGE_INDEX = 0x03, 0x04, 0x05, 0x06, 0x
 _FOOTER, _STATISTICS, _DATA_END = 0x02, 0x0B, 0x0F
 _KNOWN = set(range(0x01, 0x10))
 _CHUNK_HEAD = struct.Struct("<QQQI")  # message start, end, uncompressed size, CRC
-
-
-class _Damaged(Exception):
-    """A chunk or record that cannot be decoded (the reason is the message)."""
 
 
 @dataclass
@@ -73,30 +79,8 @@ def _stream(data: bytes) -> Any:
     return ReadDataStream(BytesIO(data))
 
 
-def _decompress(compression: str, data: bytes, size: int, partial: bool) -> bytes:
-    """The chunk's records; ``partial``: what a cut-off stream decompresses to."""
-    try:
-        if compression == "":
-            return data
-        if compression == "zstd":
-            import zstandard
-
-            if partial:
-                return bytes(zstandard.ZstdDecompressor().decompressobj().decompress(data))
-            return bytes(zstandard.ZstdDecompressor().decompress(data, max_output_size=size))
-        if compression == "lz4":
-            import lz4.frame
-
-            if partial:
-                return bytes(lz4.frame.LZ4FrameDecompressor().decompress(data))
-            return bytes(lz4.frame.decompress(data))
-    except Exception as err:
-        raise _Damaged(f"failed to decompress ({_reason(err)})") from err
-    raise _Damaged(f"uses unsupported compression {compression!r}")
-
-
 def _parse_chunk(body: bytes, partial: bool) -> tuple[int, bytes]:
-    """A chunk record's (uncompressed size, decompressed records); ``_Damaged`` if it fails."""
+    """A chunk record's (uncompressed size, decompressed records); ``Damaged`` if it fails."""
     head = _CHUNK_HEAD.size
     try:
         _, _, size, crc = _CHUNK_HEAD.unpack_from(body, 0)
@@ -104,17 +88,17 @@ def _parse_chunk(body: bytes, partial: bool) -> tuple[int, bytes]:
         compression = body[head + 4: head + 4 + n].decode()
         (length,) = struct.unpack_from("<Q", body, head + 4 + n)
     except (struct.error, UnicodeDecodeError) as err:
-        raise _Damaged("has an unreadable header") from err
+        raise Damaged("has an unreadable header") from err
     start = head + 12 + n
     data = body[start: start + length]
     if not partial and len(data) != length:
-        raise _Damaged("is shorter than its header says")
-    records = _decompress(compression, data, size, partial)
+        raise Damaged("is shorter than its header says")
+    records = decompress(compression, data, partial=partial, size=size)
     if not partial:
         if len(records) != size:
-            raise _Damaged(f"decompressed to {len(records)} bytes, expected {size}")
+            raise Damaged(f"decompressed to {len(records)} bytes, expected {size}")
         if crc and zlib.crc32(records) != crc:
-            raise _Damaged("failed its CRC check (corrupt data)")
+            raise Damaged("failed its CRC check (corrupt data)")
     return size, records
 
 
@@ -125,12 +109,12 @@ def _records(data: bytes, partial: bool) -> Iterator[tuple[int, bytes]]:
         if pos + 9 > len(data):
             if partial:
                 return
-            raise _Damaged(f"holds a cut-off record at byte {pos}")
+            raise Damaged(f"holds a cut-off record at byte {pos}")
         opcode, length = struct.unpack_from("<BQ", data, pos)
         if pos + 9 + length > len(data):
             if partial:
                 return
-            raise _Damaged(f"holds a record longer than the chunk at byte {pos}")
+            raise Damaged(f"holds a record longer than the chunk at byte {pos}")
         yield opcode, data[pos + 9: pos + 9 + length]
         pos += 9 + length
 
@@ -248,7 +232,7 @@ class McapRecovery(RecoveredFile):
                 self._channels[channel.id] = (channel.topic, channel.schema_id,
                                               channel.message_encoding)
         except Exception as err:  # noqa: BLE001 - EndOfFile, struct / unicode errors
-            self.notes.append(f"an unreadable schema or channel record ({_reason(err)})")
+            self.notes.append(f"an unreadable schema or channel record ({reason(err)})")
 
     @staticmethod
     def _read_statistics(body: bytes) -> Any:
@@ -269,7 +253,7 @@ class McapRecovery(RecoveredFile):
         try:
             state.uncompressed, data = _parse_chunk(body, partial=False)
             self._add_messages(state, data, partial=False)
-        except _Damaged as err:
+        except Damaged as err:
             state.failed = str(err)
             state.read.clear()
         return state
@@ -282,7 +266,7 @@ class McapRecovery(RecoveredFile):
         try:
             state.uncompressed, data = _parse_chunk(handle.read(), partial=True)
             self._add_messages(state, data, partial=True)
-        except _Damaged:
+        except Damaged:
             state.read.clear()
             state.parsed = 0
         return state
@@ -294,7 +278,7 @@ class McapRecovery(RecoveredFile):
             state.parsed += 9 + len(body)
             if opcode == _MESSAGE:
                 if len(body) < 22:
-                    raise _Damaged("holds a message record shorter than its header")
+                    raise Damaged("holds a message record shorter than its header")
                 channel, _, log_time = struct.unpack_from("<HIQ", body, 0)
                 state.read[channel] += 1
                 times.append(log_time)
@@ -417,7 +401,7 @@ class McapRecovery(RecoveredFile):
                     body = handle.read() if partial else handle.read(length)
                     try:
                         _, data = _parse_chunk(body, partial)
-                    except _Damaged as err:
+                    except Damaged as err:
                         raise BagError(f"{self.shown}: chunk at offset {offset} changed while "
                                        f"reading: {err}") from err
                     bodies = _records(data, partial)
@@ -429,7 +413,3 @@ class McapRecovery(RecoveredFile):
                         yield self._by_channel[channel], int(log_time), rec[22:]
 
             yield from merge_chunks(self._chunks, load, start, stop)
-
-
-def _reason(err: BaseException) -> str:
-    return str(err).strip().rstrip(".") or type(err).__name__

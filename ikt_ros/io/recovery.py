@@ -149,3 +149,45 @@ class RecoveredFile:
     ) -> Iterator[Raw]:
         """``(connection, log t_ns, raw bytes)`` of ``connections`` in ``[start, stop)``."""
         raise NotImplementedError
+
+
+class Damaged(Exception):
+    """A record or chunk that cannot be decoded (the reason is the message)."""
+
+
+def reason(err: BaseException) -> str:
+    """An exception's message as one clause (no trailing full stop; the class name if empty)."""
+    return str(err).strip().rstrip(".") or type(err).__name__
+
+
+def decompress(compression: str, data: bytes, *, partial: bool, size: int | None = None) -> bytes:
+    """A chunk's payload decompressed: ``""``/``none``, ``zstd``, ``lz4`` (frames) or ``bz2``.
+
+    ``partial``: ``data`` is cut off; return what its stream decompresses to so far.
+    ``size``: the expected size (zstd frames without a content size need it). Raises
+    :class:`Damaged` when the data do not decompress or the compression is unknown.
+    """
+    try:
+        if compression in ("", "none"):
+            return data
+        if compression == "zstd":
+            import zstandard
+
+            if partial:
+                return bytes(zstandard.ZstdDecompressor().decompressobj().decompress(data))
+            if size is None:
+                return bytes(zstandard.ZstdDecompressor().decompress(data))
+            return bytes(zstandard.ZstdDecompressor().decompress(data, max_output_size=size))
+        if compression == "lz4":
+            import lz4.frame
+
+            if partial:
+                return bytes(lz4.frame.LZ4FrameDecompressor().decompress(data))
+            return bytes(lz4.frame.decompress(data))
+        if compression == "bz2":
+            import bz2
+
+            return bz2.BZ2Decompressor().decompress(data) if partial else bz2.decompress(data)
+    except Exception as err:
+        raise Damaged(f"failed to decompress ({reason(err)})") from err
+    raise Damaged(f"uses unsupported compression {compression!r}")

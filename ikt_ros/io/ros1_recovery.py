@@ -17,7 +17,6 @@ Used by :class:`ikt_ros.io.bags.BagReader` with ``recover=True``; not meant to b
 
 from __future__ import annotations
 
-import bz2
 import contextlib
 import struct
 from collections import Counter
@@ -34,7 +33,17 @@ from rosbags.interfaces import (
 )
 
 from ikt_ros.errors import BagError
-from ikt_ros.io.recovery import ChunkRef, Loss, Raw, RecoveredFile, estimate, merge_chunks
+from ikt_ros.io.recovery import (
+    ChunkRef,
+    Damaged,
+    Loss,
+    Raw,
+    RecoveredFile,
+    decompress,
+    estimate,
+    merge_chunks,
+    reason,
+)
 
 __all__ = ["Ros1Recovery"]
 
@@ -43,24 +52,20 @@ _MSG_DATA, _BAG_HEADER, _INDEX_DATA, _CHUNK, _CONNECTION = 2, 3, 4, 5, 7
 _CUT_CHUNK = "the chunk is cut off"
 
 
-class _Damaged(Exception):
-    """A record or chunk that cannot be decoded (the reason is the message)."""
-
-
 def _fields(raw: bytes) -> dict[str, bytes]:
     """A record header: ``len u32, name=value`` fields."""
     out: dict[str, bytes] = {}
     pos = 0
     while pos < len(raw):
         if pos + 4 > len(raw):
-            raise _Damaged("a header field is cut off")
+            raise Damaged("a header field is cut off")
         (size,) = struct.unpack_from("<I", raw, pos)
         pos += 4
         if pos + size > len(raw):
-            raise _Damaged("a header field is longer than its header")
+            raise Damaged("a header field is longer than its header")
         name, sep, value = raw[pos: pos + size].partition(b"=")
         if not sep:
-            raise _Damaged("a header field has no '='")
+            raise Damaged("a header field has no '='")
         out[name.decode("utf-8", "replace")] = value
         pos += size
     return out
@@ -70,7 +75,7 @@ def _uint(fields: dict[str, bytes], name: str, fmt: str) -> int:
     try:
         (value,) = struct.unpack(fmt, fields[name])
     except (KeyError, struct.error) as err:
-        raise _Damaged(f"field {name!r} is missing or malformed") from err
+        raise Damaged(f"field {name!r} is missing or malformed") from err
     return int(value)
 
 
@@ -78,7 +83,7 @@ def _time(fields: dict[str, bytes]) -> int:
     try:
         sec, nsec = struct.unpack("<II", fields["time"])
     except (KeyError, struct.error) as err:
-        raise _Damaged("field 'time' is missing or malformed") from err
+        raise Damaged("field 'time' is missing or malformed") from err
     return int(sec) * 1_000_000_000 + int(nsec)
 
 
@@ -92,32 +97,15 @@ def _records(data: bytes, partial: bool) -> Iterator[tuple[dict[str, bytes], byt
         except struct.error as err:
             if partial:
                 return
-            raise _Damaged(f"a record at byte {pos} is cut off") from err
+            raise Damaged(f"a record at byte {pos} is cut off") from err
         end = pos + 8 + hlen + dlen
         if end > len(data):
             if partial:
                 return
-            raise _Damaged(f"a record at byte {pos} is longer than the chunk")
+            raise Damaged(f"a record at byte {pos} is longer than the chunk")
         fields = _fields(data[pos + 4: pos + 4 + hlen])
         yield fields, data[pos + 8 + hlen: end], end - pos
         pos = end
-
-
-def _decompress(compression: str, data: bytes, partial: bool) -> bytes:
-    try:
-        if compression == "none":
-            return data
-        if compression == "bz2":
-            return bz2.BZ2Decompressor().decompress(data) if partial else bz2.decompress(data)
-        if compression == "lz4":
-            import lz4.frame
-
-            if partial:
-                return bytes(lz4.frame.LZ4FrameDecompressor().decompress(data))
-            return bytes(lz4.frame.decompress(data))
-    except Exception as err:
-        raise _Damaged(f"failed to decompress ({_reason(err)})") from err
-    raise _Damaged(f"uses unsupported compression {compression!r}")
 
 
 @dataclass
@@ -157,7 +145,7 @@ class Ros1Recovery(RecoveredFile):
                 try:
                     fields, data, end = self._record(handle, offset)
                     op = _uint(fields, "op", "<B")
-                except _Damaged as err:
+                except Damaged as err:
                     if first:
                         raise BagError(f"{self.shown}: the bag header is unreadable ({err})") \
                             from err
@@ -185,7 +173,7 @@ class Ros1Recovery(RecoveredFile):
                 elif op == _CHUNK:
                     states.append(self._chunk(offset, fields, data, partial=False))
                 elif op == _INDEX_DATA and states:
-                    with contextlib.suppress(_Damaged):
+                    with contextlib.suppress(Damaged):
                         states[-1].indexed[_uint(fields, "conn", "<I")] += \
                             _uint(fields, "count", "<I")
                 elif op == _CONNECTION:
@@ -195,20 +183,20 @@ class Ros1Recovery(RecoveredFile):
         self._make_connections()
 
     def _record(self, handle: BinaryIO, offset: int) -> tuple[dict[str, bytes], bytes, int]:
-        """The record at ``offset``: (fields, data, end offset); ``_Damaged`` if unreadable."""
+        """The record at ``offset``: (fields, data, end offset); ``Damaged`` if unreadable."""
         head = handle.read(4)
         if len(head) < 4:
-            raise _Damaged("the record is cut off")
+            raise Damaged("the record is cut off")
         (hlen,) = struct.unpack("<I", head)
         if offset + 8 + hlen > self._size:
-            raise _Damaged("the record is cut off")
+            raise Damaged("the record is cut off")
         fields = _fields(handle.read(hlen))
         (dlen,) = struct.unpack("<I", handle.read(4))
         end = offset + 8 + hlen + dlen
         if end > self._size:
             if fields.get("op") == bytes([_CHUNK]):
-                raise _Damaged(_CUT_CHUNK)
-            raise _Damaged("the record is cut off")
+                raise Damaged(_CUT_CHUNK)
+            raise Damaged("the record is cut off")
         return fields, handle.read(dlen), end
 
     def _connection(self, fields: dict[str, bytes], data: bytes) -> None:
@@ -223,20 +211,20 @@ class Ros1Recovery(RecoveredFile):
                 info["callerid"].decode() if "callerid" in info else None,
                 int(latching) if latching.isdigit() else None,
             ))
-        except (KeyError, UnicodeDecodeError, _Damaged) as err:
-            self.notes.append(f"an unreadable connection record ({_reason(err)})")
+        except (KeyError, UnicodeDecodeError, Damaged) as err:
+            self.notes.append(f"an unreadable connection record ({reason(err)})")
 
     def _chunk(self, offset: int, fields: dict[str, bytes], data: bytes,
                partial: bool) -> _ChunkState:
         state = _ChunkState(offset, partial=partial)
         try:
             state.size = _uint(fields, "size", "<I")
-            content = _decompress(fields.get("compression", b"?").decode("utf-8", "replace"),
-                                  data, partial)
+            content = decompress(fields.get("compression", b"?").decode("utf-8", "replace"),
+                                 data, partial=partial)
             if not partial and len(content) != state.size:
-                raise _Damaged(f"decompressed to {len(content)} bytes, expected {state.size}")
+                raise Damaged(f"decompressed to {len(content)} bytes, expected {state.size}")
             self._add(state, content, partial)
-        except _Damaged as err:
+        except Damaged as err:
             state.failed = str(err)
             state.read.clear()
         if partial and not state.failed:
@@ -250,7 +238,7 @@ class Ros1Recovery(RecoveredFile):
             (hlen,) = struct.unpack_from("<I", raw, 0)
             fields = _fields(raw[4: 4 + hlen])
             data = raw[8 + hlen:]
-        except (struct.error, _Damaged):
+        except (struct.error, Damaged):
             return _ChunkState(offset, partial=True, failed="is cut off: the recording was "
                                "interrupted")
         return self._chunk(offset, fields, data, partial=True)
@@ -332,19 +320,15 @@ class Ros1Recovery(RecoveredFile):
                         fields, data = _fields(raw[4: 4 + hlen]), raw[8 + hlen:]
                     else:
                         fields, data, _ = self._record(handle, offset)
-                    content = _decompress(fields["compression"].decode(), data, partial)
+                    content = decompress(fields["compression"].decode(), data, partial=partial)
                     for rec, payload, _ in _records(content, partial):
                         if _uint(rec, "op", "<B") != _MSG_DATA:
                             continue
                         conn = _uint(rec, "conn", "<I")
                         if conn in wanted:
                             yield self._by_id[conn], _time(rec), payload
-                except (_Damaged, KeyError, struct.error) as err:
+                except (Damaged, KeyError, struct.error) as err:
                     raise BagError(f"{self.shown}: chunk at offset {offset} changed while "
-                                   f"reading: {_reason(err)}") from err
+                                   f"reading: {reason(err)}") from err
 
             yield from merge_chunks(self._chunks, load, start, stop)
-
-
-def _reason(err: BaseException) -> str:
-    return str(err).strip().rstrip(".") or type(err).__name__
