@@ -47,13 +47,10 @@ def event(t_ns: int, obj: str, trial: int, phase: EventPhase, behavior: str = "s
                                trial=trial, phase=phase)
 
 
-def session(spans: list[tuple[int, int, str, int]], *, audio: bool = False,
-            events: bool = True, seed: int = 0) -> list[Msg]:
-    """Messages covering ``spans`` in log-time order (stamps = log times)."""
-    rng = np.random.default_rng(seed)
-    end = max(s[1] for s in spans) + NS // 2
+def haptic_messages(end_ns: int, rng: np.random.Generator, rate_hz: int = RATE) -> list[Msg]:
+    """UR5 joint states (sine efforts plus noise) and wrenches (ramps) from T0 to ``end_ns``."""
     msgs: list[Msg] = []
-    for k, t in enumerate(range(T0, end, NS // RATE)):
+    for k, t in enumerate(range(T0, end_ns, NS // rate_hz)):
         effort = np.sin(np.arange(len(JOINTS)) + k / 7.0) + 0.01 * rng.standard_normal(len(JOINTS))
         js = JointSample(t_ns=t, position=np.zeros(len(JOINTS)), velocity=np.zeros(len(JOINTS)),
                          effort=effort)
@@ -62,6 +59,14 @@ def session(spans: list[tuple[int, int, str, int]], *, audio: bool = False,
         ws = WrenchSample(t_ns=t, force=np.array([k / 50.0, 1.0, -9.8 + np.cos(k / 5)]),
                           torque=np.zeros(3))
         msgs.append(("/wrench", "geometry_msgs/msg/WrenchStamped", t, convert.wrench_msg(ws)))
+    return msgs
+
+
+def session(spans: list[tuple[int, int, str, int]], *, audio: bool = False,
+            events: bool = True, seed: int = 0) -> list[Msg]:
+    """Messages covering ``spans`` in log-time order (stamps = log times)."""
+    end = max(s[1] for s in spans) + NS // 2
+    msgs = haptic_messages(end, np.random.default_rng(seed))
     if audio:
         from ikt_ros.records import AudioFormat
 

@@ -9,6 +9,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from faults_support import haptic_messages
 from rosbags.rosbag2 import StoragePlugin, Writer
 
 from ikt_ros import cli
@@ -25,7 +26,6 @@ from ikt_ros.records import (
     Context,
     EventPhase,
     JointSample,
-    WrenchSample,
 )
 
 NS = 1_000_000_000
@@ -137,17 +137,7 @@ def _session(trials: list[tuple[int, int, str, int]], *, channels: int = 1,
              info_delay_ns: int = 0, with_info: bool = True, events: bool = True) -> list[Msg]:
     """Messages of a short session covering ``trials`` (sine effort, ramps, a tone)."""
     t_end = max(t[1] for t in trials) + NS // 2
-    msgs: list[Msg] = []
-    rng = np.random.default_rng(0)
-    for k, t in enumerate(range(T0, t_end, NS // RATE)):
-        effort = np.sin(np.arange(len(JOINTS)) + k / 7.0) + 0.01 * rng.standard_normal(len(JOINTS))
-        js = JointSample(t_ns=t, position=np.zeros(len(JOINTS)), velocity=np.zeros(len(JOINTS)),
-                         effort=effort)
-        msgs.append(("/joint_states", "sensor_msgs/msg/JointState", t,
-                     convert.joint_state_msg(js, JOINTS)))
-        ws = WrenchSample(t_ns=t, force=np.array([k / 50.0, 1.0, -9.8 + np.cos(k / 5)]),
-                          torque=np.zeros(3))
-        msgs.append(("/wrench", "geometry_msgs/msg/WrenchStamped", t, convert.wrench_msg(ws)))
+    msgs: list[Msg] = haptic_messages(t_end, np.random.default_rng(0), RATE)
     chunk_ns = CHUNK * NS // AUDIO_HZ
     for i, t in enumerate(range(T0, t_end, chunk_ns)):
         n = np.arange(i * CHUNK, (i + 1) * CHUNK)
