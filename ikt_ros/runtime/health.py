@@ -107,11 +107,8 @@ class NodeHealth:
                 self.received[topic] += 1
             try:
                 return callback(*args)
-            except IktError as err:
-                self.reject(topic, type(err).__name__, str(err))
-                failure: Exception = err
-            except Exception as err:  # noqa: BLE001 - a bug: keep the node alive, say so
-                self._internal(topic, err)
+            except Exception as err:  # noqa: BLE001 - keep the node alive, say so
+                self._count_failure(topic, err)
                 failure = err
             if len(args) != 2:
                 return None
@@ -137,11 +134,8 @@ class NodeHealth:
         def guarded(params: Any) -> Any:
             try:
                 return callback(params)
-            except IktError as err:
-                self.reject("parameters", type(err).__name__, str(err))
-                failure: Exception = err
-            except Exception as err:  # noqa: BLE001 - a bug: refuse the change, keep running
-                self._internal("parameters", err)
+            except Exception as err:  # noqa: BLE001 - refuse the change, keep running
+                self._count_failure("parameters", err)
                 failure = err
             return result_cls(successful=False, reason=f"{type(failure).__name__}: {failure}")
 
@@ -155,6 +149,13 @@ class NodeHealth:
         if log_now:
             more = f" ({suppressed} more since the last report)" if suppressed else ""
             self.node.get_logger().warning(f"{topic}: rejected ({cause}): {message}{more}")
+
+    def _count_failure(self, topic: str, err: Exception) -> None:
+        """Count ``err``: an ``IktError`` as a rejected input, anything else as a bug."""
+        if isinstance(err, IktError):
+            self.reject(topic, type(err).__name__, str(err))
+        else:
+            self._internal(topic, err)
 
     def _internal(self, topic: str, err: Exception) -> None:
         cause = f"internal:{type(err).__name__}"

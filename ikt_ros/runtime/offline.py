@@ -96,7 +96,6 @@ class OfflineHost:
         self._timers: list[Timer] = []
         self._tokens: deque[tuple[int, Subscription | None, Any]] = deque()
         self._seq = 0
-        self._refused: set[tuple[int, int]] = set()
         self._verdicts: dict[tuple[int, int], tuple[Publisher, Subscription, bool]] = {}
         """Whether a (publisher, subscription) pair connects: types and QoS never change."""
         self.dropped: Counter[tuple[str, str]] = Counter()
@@ -194,23 +193,22 @@ class OfflineHost:
         known = self._verdicts.get(key)
         if known is not None:
             return known[2]
-        verdict = self._check_connection(pub, sub, key)
+        verdict = self._check_connection(pub, sub)
         # The pair is kept alive with its verdict, so its ids cannot be reused by other objects.
         self._verdicts[key] = (pub, sub, verdict)
         return verdict
 
-    def _check_connection(self, pub: Publisher, sub: Subscription, key: tuple[int, int]) -> bool:
+    def _check_connection(self, pub: Publisher, sub: Subscription) -> bool:
+        """Whether the pair connects; one that does not is logged (once: verdicts are cached)."""
         if pub.msgtype and sub.msgtype and pub.msgtype != sub.msgtype:
             reason: str | None = f"type {pub.msgtype} published, {sub.msgtype} subscribed"
         else:
             reason = incompatibility(pub.qos, sub.qos)
         if reason is None:
             return True
-        if key not in self._refused:
-            self._refused.add(key)
-            _log.warning("%s: %s (publisher of %s) and %s (subscriber) do not connect: %s",
-                         pub.topic, pub.node.get_name(), pub.qos.describe(),
-                         sub.node.get_name(), reason)
+        _log.warning("%s: %s (publisher of %s) and %s (subscriber) do not connect: %s",
+                     pub.topic, pub.node.get_name(), pub.qos.describe(), sub.node.get_name(),
+                     reason)
         return False
 
     # -- delivery --------------------------------------------------------------------------------
