@@ -104,3 +104,9 @@ EXIT_CODES: dict[str, int] = {
     )
 }
 """Exit code of the ``ikt`` command for each error class (documented in the README)."""
+
+
+def error_reason(err: BaseException) -> str:
+    """An exception's message as one clause for our own messages: stripped, no final full stop,
+    the class name when the message is empty (``"file is not a database"``)."""
+    return str(err).strip().rstrip(".") or type(err).__name__

@@ -40,17 +40,13 @@ from rosbags.interfaces import (
 )
 from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
 
-from ikt_ros.errors import BagError, MessageError
+from ikt_ros.errors import BagError, MessageError, error_reason
 from ikt_ros.io import schemas
 
 if TYPE_CHECKING:
     from rosbags.typesys.store import Typestore
 
 PathLike = str | os.PathLike[str]
-
-
-def _reason(err: BaseException) -> str:
-    return str(err).strip().rstrip(".") or type(err).__name__
 
 
 _MAX_TIME = QosTime(9223372036, 854775807)  # "infinite", as rosbag2 records it
@@ -135,7 +131,7 @@ class BagWriter:
             self._writer.open()
         except Exception as err:  # WriterError, OSError, sqlite3.Error
             self._writer = None
-            raise BagError(f"{self.path}: cannot create bag: {_reason(err)}") from err
+            raise BagError(f"{self.path}: cannot create bag: {error_reason(err)}") from err
 
     def add_topic(self, topic: str, msgtype: str, qos: str | Sequence[Qos] | None = None) -> None:
         """Declare ``topic`` of ``msgtype``; ``qos``: a :data:`QOS_PRESETS` key or Qos profiles."""
@@ -157,7 +153,7 @@ class BagWriter:
                 topic, msgtype, typestore=self.typestore, offered_qos_profiles=profiles
             )
         except Exception as err:  # WriterError, TypesysError
-            raise BagError(f"{self.path}: topic {topic}: {_reason(err)}") from err
+            raise BagError(f"{self.path}: topic {topic}: {error_reason(err)}") from err
 
     @property
     def topics(self) -> dict[str, str]:
@@ -180,7 +176,7 @@ class BagWriter:
             data = self.typestore.serialize_cdr(msg, conn.msgtype)
         except Exception as err:  # SerdeError, struct.error, AttributeError, ...
             raise MessageError(f"{self.path}: topic {topic}: cannot serialise the "
-                               f"{conn.msgtype} message: {_reason(err)}") from err
+                               f"{conn.msgtype} message: {error_reason(err)}") from err
         writer.write(conn, int(t_ns), data)
         self.counts[topic] += 1
 
@@ -192,7 +188,7 @@ class BagWriter:
         try:
             writer.close()
         except Exception as err:  # WriterError, OSError, sqlite3.Error
-            raise BagError(f"{self.path}: cannot finish bag: {_reason(err)}") from err
+            raise BagError(f"{self.path}: cannot finish bag: {error_reason(err)}") from err
 
     def abort(self) -> None:
         """Give up: close the storage and remove the partial bag directory."""

@@ -62,7 +62,7 @@ from rosbags.interfaces import Connection
 from rosbags.rosbag1 import Reader as Reader1
 from rosbags.rosbag2 import Reader as Reader2
 
-from ikt_ros.errors import BagError, DataLossError, IktError
+from ikt_ros.errors import BagError, DataLossError, IktError, error_reason
 from ikt_ros.io import schemas
 from ikt_ros.io.bag_writer import QOS_PRESETS, BagWriter, PathLike, Storage, write_bag
 from ikt_ros.io.db3_recovery import Db3Recovery
@@ -195,7 +195,7 @@ class BagReader:
             raise
         except Exception as err:  # a damaged file that trips a parser in an unforeseen way
             self.close()
-            raise BagError(f"{self.path}: cannot read the bag: {_reason(err)} "
+            raise BagError(f"{self.path}: cannot read the bag: {error_reason(err)} "
                            f"({type(err).__name__})") from err
         except BaseException:
             self.close()
@@ -228,7 +228,7 @@ class BagReader:
 
     def _open_error(self, kind: str, err: Exception) -> BagError:
         """The error for a file rosbags cannot open: damage (DataLossError) or not."""
-        reason = _reason(err)
+        reason = error_reason(err)
         recover = "read what is intact with recover=True (ikt inspect / extract --recover)"
         if "mcap" in self.format and "end magic" in reason:
             return DataLossError(f"{self.path}: the MCAP file is truncated (no footer; was the "
@@ -419,7 +419,7 @@ class BagReader:
                 return store.deserialize_cdr(raw, msgtype)
             return store.deserialize_ros1(raw, msgtype)
         except Exception as err:  # any failure means a damaged payload.
-            raise DataLossError(f"cannot be decoded as {msgtype}: {_reason(err)}") from err
+            raise DataLossError(f"cannot be decoded as {msgtype}: {error_reason(err)}") from err
 
     def raw_messages(
         self,
@@ -444,7 +444,7 @@ class BagReader:
             except Exception as err:  # rosbags raises many kinds on damaged files.
                 raise DataLossError(
                     f"{self.path}: read {count} of {sum(c.msgcount for c in connections)} "
-                    f"messages, then: {_reason(err)}; read what is intact with recover=True "
+                    f"messages, then: {error_reason(err)}; read what is intact with recover=True "
                     "(ikt inspect / extract --recover)"
                 ) from err
             count += 1
@@ -480,11 +480,6 @@ def read_messages(
     """Open ``path``, yield :class:`BagMessage` s of ``topics`` in log-time order, close."""
     with BagReader(path) as bag:
         yield from bag.messages(topics, start_ns=start_ns, stop_ns=stop_ns, on_error=on_error)
-
-
-def _reason(err: BaseException) -> str:
-    text = str(err).strip() or type(err).__name__
-    return text.rstrip(".")
 
 
 def _split_order(path: Path) -> tuple[str, int, str]:

@@ -38,7 +38,7 @@ from rosbags.interfaces import (
     MessageDefinitionFormat,
 )
 
-from ikt_ros.errors import BagError
+from ikt_ros.errors import BagError, error_reason
 from ikt_ros.io.recovery import (
     ChunkRef,
     Damaged,
@@ -48,7 +48,6 @@ from ikt_ros.io.recovery import (
     decompress,
     estimate,
     merge_chunks,
-    reason,
 )
 
 __all__ = ["McapRecovery"]
@@ -232,7 +231,7 @@ class McapRecovery(RecoveredFile):
                 self._channels[channel.id] = (channel.topic, channel.schema_id,
                                               channel.message_encoding)
         except Exception as err:  # noqa: BLE001 - EndOfFile, struct / unicode errors
-            self.notes.append(f"an unreadable schema or channel record ({reason(err)})")
+            self.notes.append(f"an unreadable schema or channel record ({error_reason(err)})")
 
     @staticmethod
     def _read_statistics(body: bytes) -> Any:

@@ -21,6 +21,8 @@ from typing import Any
 
 from rosbags.interfaces import Connection
 
+from ikt_ros.errors import error_reason
+
 __all__ = ["ChunkRef", "Loss", "RecoveredFile", "estimate", "merge_chunks"]
 
 Raw = tuple[Connection, int, bytes]
@@ -155,11 +157,6 @@ class Damaged(Exception):
     """A record or chunk that cannot be decoded (the reason is the message)."""
 
 
-def reason(err: BaseException) -> str:
-    """An exception's message as one clause (no trailing full stop; the class name if empty)."""
-    return str(err).strip().rstrip(".") or type(err).__name__
-
-
 def decompress(compression: str, data: bytes, *, partial: bool, size: int | None = None) -> bytes:
     """A chunk's payload decompressed: ``""``/``none``, ``zstd``, ``lz4`` (frames) or ``bz2``.
 
@@ -189,5 +186,5 @@ def decompress(compression: str, data: bytes, *, partial: bool, size: int | None
 
             return bz2.BZ2Decompressor().decompress(data) if partial else bz2.decompress(data)
     except Exception as err:
-        raise Damaged(f"failed to decompress ({reason(err)})") from err
+        raise Damaged(f"failed to decompress ({error_reason(err)})") from err
     raise Damaged(f"uses unsupported compression {compression!r}")

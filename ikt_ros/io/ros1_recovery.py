@@ -32,7 +32,7 @@ from rosbags.interfaces import (
     MessageDefinitionFormat,
 )
 
-from ikt_ros.errors import BagError
+from ikt_ros.errors import BagError, error_reason
 from ikt_ros.io.recovery import (
     ChunkRef,
     Damaged,
@@ -42,7 +42,6 @@ from ikt_ros.io.recovery import (
     decompress,
     estimate,
     merge_chunks,
-    reason,
 )
 
 __all__ = ["Ros1Recovery"]
@@ -212,7 +211,7 @@ class Ros1Recovery(RecoveredFile):
                 int(latching) if latching.isdigit() else None,
             ))
         except (KeyError, UnicodeDecodeError, Damaged) as err:
-            self.notes.append(f"an unreadable connection record ({reason(err)})")
+            self.notes.append(f"an unreadable connection record ({error_reason(err)})")
 
     def _chunk(self, offset: int, fields: dict[str, bytes], data: bytes,
                partial: bool) -> _ChunkState:
@@ -329,6 +328,6 @@ class Ros1Recovery(RecoveredFile):
                             yield self._by_id[conn], _time(rec), payload
                 except (Damaged, KeyError, struct.error) as err:
                     raise BagError(f"{self.shown}: chunk at offset {offset} changed while "
-                                   f"reading: {reason(err)}") from err
+                                   f"reading: {error_reason(err)}") from err
 
             yield from merge_chunks(self._chunks, load, start, stop)

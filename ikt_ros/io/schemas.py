@@ -48,7 +48,7 @@ from rosbags.typesys import (
     get_typestore,
 )
 
-from ikt_ros.errors import ConfigError, MessageError
+from ikt_ros.errors import ConfigError, MessageError, error_reason
 
 if TYPE_CHECKING:
     from rosbags.interfaces.typing import Typesdict
@@ -280,9 +280,8 @@ def bag_typestore(key: DefinitionKey, is2: bool) -> tuple[Typestore, tuple[str, 
             else:
                 types.update(parse_idl(text))
         except Exception as err:  # noqa: BLE001 - TypesysError and parser failures alike
-            reason = str(err).strip().rstrip(".") or type(err).__name__
             warnings.append(f"type {msgtype}: the embedded definition does not parse "
-                            f"({reason}); using the built-in one")
+                            f"({error_reason(err)}); using the built-in one")
             continue
         if digest:
             digests[msgtype] = digest
