@@ -213,24 +213,21 @@ class JointStateConverter:
         values = _float_array(_field(msg, name, "JointState"), f"JointState.{name}")
         if values.size > n_names:
             raise MessageError(f"JointState.{name}: {values.size} values for {n_names} names")
-        if self._in_order and values.size == n_names:
-            out: F64Array = values.copy()  # the message buffer is not ours to keep
-            bad = ~np.isfinite(out)
-            if bad.any():
-                self.stats.nonfinite += int(bad.sum())
-                out[bad] = np.nan
-            return out
+        in_order = self._in_order and values.size == n_names
         src, dst = self._src, self._dst
         if values.size < n_names:  # ROS allows empty arrays; shorter ones are tolerated too.
             keep = src < values.size
             if not keep.all():
                 self.stats.short[name] += 1
             src, dst = src[keep], dst[keep]
-        taken = values[src]
+        # Both are copies: the message's buffer is not ours to keep.
+        taken: F64Array = values.copy() if in_order else values[src]
         bad = ~np.isfinite(taken)
         if bad.any():
             self.stats.nonfinite += int(bad.sum())
             taken[bad] = np.nan
+        if in_order:  # already in the profile's order: nothing to scatter
+            return taken
         out = np.full(len(self.joints), np.nan)
         out[dst] = taken
         return out
