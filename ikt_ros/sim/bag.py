@@ -60,16 +60,6 @@ class BagSummary:
         return (self.stop_ns - self.start_ns) / 1e9
 
 
-def open_bag(path: str | Path, storage: Storage = "mcap", *, compress: bool = True) -> BagWriter:
-    """A :class:`BagWriter` for ``path``; MCAP chunks are zstd-compressed when ``compress``.
-
-    sqlite3 bags are never compressed (rosbag2's sqlite3 storage has only per-message or
-    whole-file compression, both poor or awkward for small messages).
-    """
-    compression: Compression = "zstd" if storage == "mcap" and compress else "none"
-    return BagWriter(path, storage, compression=compression)
-
-
 def audio_format(rate_hz: int) -> AudioFormat:
     """The AudioInfo of the simulated microphone: mono S16LE PCM at ``rate_hz``."""
     return AudioFormat(
@@ -182,14 +172,16 @@ def write_bag(
 ) -> BagSummary:
     """Write simulated ``segments`` (in time order) of ``profile``'s robot to a new bag.
 
-    MCAP chunks are zstd-compressed unless ``compress`` is false (see :func:`open_bag`).
+    MCAP chunks are zstd-compressed unless ``compress`` is false (sqlite3 bags never are, see
+    :class:`~ikt_ros.io.bags.BagWriter`).
     ``on_segment`` is called after each segment (e.g. to advance a progress bar). Raises
     :class:`BagError` if ``path`` exists or cannot be written; a partial bag is removed.
     """
     path = Path(path)
     summary = BagSummary(path=path, storage=storage)
     topics = profile.topics
-    with open_bag(path, storage, compress=compress) as bag:
+    compression: Compression = "zstd" if storage == "mcap" and compress else "none"
+    with BagWriter(path, storage, compression=compression) as bag:
         bag.add_topic(topics.joint_states, JOINT_STATE, "sensor_data")
         bag.add_topic(topics.wrench, WRENCH, "sensor_data")
         bag.add_topic(topics.audio_info, AUDIO_INFO, "latched")
