@@ -73,6 +73,9 @@ class BehaviorEventRecord:
     """A robot starts, ends or aborts one behavior on one object.
 
     ``object_label`` may be empty for an unlabeled run; ``trial`` is the trial index (>= 0).
+    ``object_id`` is the object-instance key of the exploration session (what the robot's own
+    code calls the object in front of it, never the ground-truth label); empty on events
+    recorded before the field existed.
     """
 
     t_ns: int
@@ -81,6 +84,7 @@ class BehaviorEventRecord:
     object_label: str
     trial: int
     phase: EventPhase
+    object_id: str = ""
 
 
 @dataclass(frozen=True)

@@ -382,7 +382,7 @@ def test_ros1_bag_written_with_rosbags(tmp_path: Path) -> None:
             writer.write(states, t, store.serialize_ros1(state, state_cls.__msgtype__))
             if i in (2, 7):
                 event = event_cls(header=stamp, robot="ur5", behavior="shake", object_label="",
-                                  trial=0, phase=0 if i == 2 else 1)
+                                  trial=0, phase=0 if i == 2 else 1, object_id="")
                 writer.write(events, t, store.serialize_ros1(event, event_cls.__msgtype__))
     with BagReader(path) as bag:
         assert bag.format == "rosbag1"

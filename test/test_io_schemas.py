@@ -39,7 +39,7 @@ def test_every_msg_file_is_registered() -> None:
 
 def test_field_names_follow_the_msg_files() -> None:
     fields = [f for f, _ in schemas.typestore().fielddefs["ikt_ros_msgs/msg/BehaviorEvent"][1]]
-    assert fields == ["header", "robot", "behavior", "object_label", "trial", "phase"]
+    assert fields == ["header", "robot", "behavior", "object_label", "trial", "phase", "object_id"]
     cls = schemas.msg_class("ikt_ros_msgs/msg/BehaviorEvent")
     assert (cls.START, cls.END, cls.ABORT) == (0, 1, 2)
     info = [f for f, _ in schemas.typestore().fielddefs["audio_common_msgs/msg/AudioInfo"][1]]

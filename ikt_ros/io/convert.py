@@ -410,6 +410,8 @@ def behavior_event_to_record(msg: Any) -> BehaviorEventRecord:
         object_label=str(_field(msg, "object_label", "BehaviorEvent")),
         trial=int(trial),
         phase=phase,
+        # Bags recorded before the field existed decode with their own definition, without it.
+        object_id=str(getattr(msg, "object_id", "") or ""),
     )
 
 
@@ -424,4 +426,5 @@ def behavior_event_msg(
         object_label=record.object_label,
         trial=int(record.trial),
         phase=int(EventPhase(record.phase)),
+        object_id=record.object_id,
     )

@@ -10,3 +10,5 @@ string behavior         # grasp, pick, hold, shake, lower, drop or push
 string object_label     # object name ("color-content-weight"); empty on an unlabeled run
 uint32 trial            # trial index of this behavior on this object
 uint8 phase             # START, END or ABORT
+string object_id        # object-instance key of this exploration session, set by the robot's
+                        # own code (not the ground-truth label); empty: not known
