@@ -27,8 +27,6 @@ import hashlib
 import io
 import json
 import os
-import shutil
-import tempfile
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -40,6 +38,8 @@ import numpy.typing as npt
 from ikt_ros import __version__
 from ikt_ros.config import FeatureConfig
 from ikt_ros.errors import BundleError, IktError, ModelError
+from ikt_ros.io.outputs import BUNDLE as BUNDLE_FOLDER
+from ikt_ros.io.outputs import write_folder
 from ikt_ros.recognition import CombinedRecognizer, ContextClassifier, ScalerState
 from ikt_ros.records import Context, F64Array, PropertyEstimate
 from ikt_ros.svm import SvmState
@@ -211,7 +211,11 @@ class Bundle:
 
     # -- writing ------------------------------------------------------------------------------
     def save(self, path: str | os.PathLike[str]) -> Path:
-        """Write the bundle folder (atomically replaced if it exists)."""
+        """Write the bundle folder whole (:mod:`ikt_ros.io.outputs`).
+
+        An existing ``path`` is replaced only when it is empty or a bundle folder we wrote;
+        anything else raises :class:`~ikt_ros.errors.OutputError` and is left untouched.
+        """
         arrays: dict[str, npt.NDArray[Any]] = {}
         extra_files: dict[str, bytes] = {}
         tasks_meta = self.manifest["tasks"]
@@ -234,19 +238,8 @@ class Bundle:
         files = {ARRAYS: buffer.getvalue(), **extra_files}
         manifest = dict(self.manifest)
         manifest["files"] = {name: _sha256(data) for name, data in sorted(files.items())}
-        target = Path(path)
-        target.parent.mkdir(parents=True, exist_ok=True)
-        tmp = Path(tempfile.mkdtemp(dir=target.parent, prefix=f".{target.name}."))
-        try:
-            for name, data in files.items():
-                (tmp / name).write_bytes(data)
-            (tmp / MANIFEST).write_text(json.dumps(manifest, indent=1) + "\n", encoding="utf-8")
-            if target.exists():
-                shutil.rmtree(target)
-            os.replace(tmp, target)
-        except BaseException:
-            shutil.rmtree(tmp, ignore_errors=True)
-            raise
+        files[MANIFEST] = (json.dumps(manifest, indent=1) + "\n").encode("utf-8")
+        target = write_folder(path, files, BUNDLE_FOLDER)
         self.manifest = manifest
         self.path = target
         return target

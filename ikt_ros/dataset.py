@@ -20,7 +20,6 @@ import hashlib
 import io
 import json
 import os
-import tempfile
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -31,6 +30,8 @@ import numpy.typing as npt
 
 from ikt_ros.config import FeatureConfig
 from ikt_ros.errors import DatasetError
+from ikt_ros.io.outputs import DATASET as DATASET_FOLDER
+from ikt_ros.io.outputs import write_folder
 from ikt_ros.records import Context, F64Array
 from ikt_ros.versioned import read_versioned_json
 
@@ -217,9 +218,11 @@ class FeatureDataset:
 
     # -- files ----------------------------------------------------------------------------
     def save(self, path: str | os.PathLike[str]) -> Path:
-        """Write the dataset folder atomically (index last, so a crash leaves no valid index)."""
-        folder = Path(path)
-        folder.mkdir(parents=True, exist_ok=True)
+        """Write the dataset folder whole (:mod:`ikt_ros.io.outputs`).
+
+        An existing ``path`` is replaced only when it is empty or a dataset folder we wrote;
+        anything else raises :class:`~ikt_ros.errors.OutputError` and is left untouched.
+        """
         arrays: dict[str, npt.NDArray[Any]] = {}
         blocks_meta = []
         for i, ((robot, context), b) in enumerate(sorted(self._blocks.items())):
@@ -244,9 +247,9 @@ class FeatureDataset:
             "blocks": blocks_meta,
             "arrays_sha256": hashlib.sha256(payload).hexdigest(),
         }
-        _atomic_write(folder / ARRAYS_FILE, payload)
-        _atomic_write(folder / INDEX_FILE, (json.dumps(index, indent=1) + "\n").encode())
-        return folder
+        files = {ARRAYS_FILE: payload,
+                 INDEX_FILE: (json.dumps(index, indent=1) + "\n").encode("utf-8")}
+        return write_folder(path, files, DATASET_FOLDER)
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> FeatureDataset:
@@ -300,17 +303,6 @@ def _sorted_block(
     obj.setflags(write=False)
     tri.setflags(write=False)
     return Block(X=x, objects=obj, trials=tri)
-
-
-def _atomic_write(path: Path, payload: bytes) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            handle.write(payload)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def merge(datasets: Iterable[FeatureDataset]) -> FeatureDataset:

@@ -86,6 +86,13 @@ class EvaluationError(IktError):
     exit_code = 12
 
 
+class OutputError(IktError):
+    """An output cannot be written: it exists and is not ours to replace, the folder is
+    read-only or full, or a file is where a folder is expected (or the reverse)."""
+
+    exit_code = 13
+
+
 EXIT_CODES: dict[str, int] = {
     cls.__name__: cls.exit_code
     for cls in (
@@ -101,6 +108,7 @@ EXIT_CODES: dict[str, int] = {
         ModelError,
         BundleError,
         EvaluationError,
+        OutputError,
     )
 }
 """Exit code of the ``ikt`` command for each error class (documented in the README)."""

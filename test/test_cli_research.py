@@ -73,8 +73,12 @@ def test_evaluate_writes_report_and_plot(tmp_path: Path,
     assert png.stat().st_size > 10_000
     assert "A_all" in capsys.readouterr().out
     code = main(["evaluate", "--target", str(tmp_path / "ds"), "--task", "object",
-                 "--json", str(out)])
+                 "--json", str(tmp_path / "object.json")])
     assert code == EXIT_CODES["ConfigError"]
+    # The first run's report is not overwritten without --overwrite.
+    code = main(["evaluate", "--target", str(tmp_path / "ds"), "--task", "content",
+                 "--json", str(out)])
+    assert code == EXIT_CODES["OutputError"]
 
 
 def test_train_writes_a_loadable_bundle(tmp_path: Path) -> None:

@@ -15,7 +15,7 @@ from rosbags.rosbag2 import StoragePlugin, Writer
 from ikt_ros import cli
 from ikt_ros.config import load_profile
 from ikt_ros.dataset import FeatureDataset
-from ikt_ros.errors import BagError, ConfigError, DatasetError
+from ikt_ros.errors import BagError, ConfigError, DatasetError, OutputError
 from ikt_ros.extract import extract_bags
 from ikt_ros.io import convert, schemas
 from ikt_ros.io.bags import read_messages
@@ -106,7 +106,7 @@ def test_cli_writes_dataset(sim_bag: Path, tmp_path: Path, capsys: pytest.Captur
     assert FeatureDataset.load(out).summary()["per_robot"]["ur5"]["objects"] == 4
     # An existing dataset is not overwritten without --overwrite.
     assert cli.main(["extract", str(sim_bag), "--robot", "ur5", "-o", str(out),
-                     "--no-progress"]) == ConfigError.exit_code
+                     "--no-progress"]) == OutputError.exit_code
 
 
 def test_same_bag_twice_is_a_duplicate(sim_bag: Path) -> None:

@@ -70,6 +70,8 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
                    "$IKT_DASK_SCHEDULER, else $DASK_SCHEDULER_ADDRESS, else a local cluster)")
     p.add_argument("--json", required=True, metavar="OUT.json", help="report to write")
     p.add_argument("--plot", default=None, metavar="OUT.png", help="figure to write")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace existing --json / --plot files")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     return p
 
@@ -84,9 +86,13 @@ def run(args: argparse.Namespace) -> int:
     from ikt_ros.evaluation.property import PROPERTY_COUNTS, run_property_protocol
     from ikt_ros.evaluation.runner import default_jobs
     from ikt_ros.evaluation.setup import EvalSetup, resolve_pairs
+    from ikt_ros.io.outputs import claim_file, write_file_atomic
 
     if args.repeats < 1:
         raise ConfigError("--repeats must be >= 1")
+    claim_file(args.json, overwrite=args.overwrite, flag="--json")
+    if args.plot:
+        claim_file(args.plot, overwrite=args.overwrite, flag="--plot")
     target = FeatureDataset.load(args.target)
     target_robot = args.target_robot or target.single_robot()
     source = FeatureDataset.load(args.source) if args.source else None
@@ -131,7 +137,7 @@ def run(args: argparse.Namespace) -> int:
     }
     out = Path(args.json)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(document, indent=1) + "\n", encoding="utf-8")
+    write_file_atomic(out, json.dumps(document, indent=1) + "\n")
     for report in reports:
         print_table(report)
         if args.plot:

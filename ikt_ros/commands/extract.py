@@ -15,13 +15,13 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from pathlib import Path
 from typing import Any
 
 from ikt_ros.config import load_profile
 from ikt_ros.errors import ConfigError, DataLossError
 from ikt_ros.extract import DEFAULT_REORDER_WINDOW_S, extract_bags
 from ikt_ros.extract_stream import STREAM_KEYS
+from ikt_ros.io.outputs import DATASET, claim_folder
 
 NOTHING_EXTRACTED_EXIT = 1
 """Exit status when no trial was extracted (or, with ``--strict``, anything was skipped)."""
@@ -61,7 +61,9 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
                    help="longest accepted trial (default: the profile's max_trial_s)")
     p.add_argument("-o", "--output", required=True, metavar="DATASET",
                    help="dataset folder to write")
-    p.add_argument("--overwrite", action="store_true", help="replace an existing dataset")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace an existing dataset folder written by ikt "
+                   "(never a folder holding anything else)")
     p.add_argument("--strict", action="store_true",
                    help=f"exit {NOTHING_EXTRACTED_EXIT} when anything was skipped or failed")
     p.add_argument("--recover", action="store_true",
@@ -92,16 +94,10 @@ def topic_overrides(args: argparse.Namespace) -> dict[str, str]:
     return out
 
 
-def _check_output(path: Path, overwrite: bool) -> None:
-    if path.exists() and not overwrite and (not path.is_dir() or any(path.iterdir())):
-        raise ConfigError(f"-o {path}: exists already; not overwriting (use --overwrite)")
-
-
 def run(args: argparse.Namespace) -> int:
     """Extract, write the dataset, print the summary; returns the exit status."""
     profile = load_profile(args.robot)
-    output = Path(args.output)
-    _check_output(output, args.overwrite)
+    output = claim_folder(args.output, DATASET, overwrite=args.overwrite)
     topics = topic_overrides(args)
 
     from tqdm import tqdm

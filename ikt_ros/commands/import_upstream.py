@@ -6,6 +6,7 @@ import argparse
 from typing import Any
 
 from ikt_ros.config import load_profile
+from ikt_ros.io.outputs import DATASET, claim_folder
 from ikt_ros.io.upstream import import_upstream
 
 
@@ -27,11 +28,15 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     p.add_argument("--profile", default=None,
                    help="robot profile name or YAML path (default: the --robot name)")
     p.add_argument("-o", "--output", required=True, metavar="OUT", help="dataset folder to write")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace an existing dataset folder written by ikt "
+                   "(never a folder holding anything else)")
     return p
 
 
 def run(args: argparse.Namespace) -> int:
     """Import and save; prints a one-line summary."""
+    claim_folder(args.output, DATASET, overwrite=args.overwrite)
     profile = load_profile(args.profile or args.robot)
     dataset = import_upstream(args.dataset, args.metadata, args.robot, profile.features)
     dataset.save(args.output)

@@ -39,7 +39,11 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     p.add_argument("--edn-epochs", type=int, default=1000)
     p.add_argument("--device", default="cpu")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("-o", "--output", required=True, metavar="BUNDLE")
+    p.add_argument("-o", "--output", required=True, metavar="BUNDLE",
+                   help="bundle folder to write (must not exist, or be empty)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace an existing bundle folder written by ikt "
+                   "(never a folder holding anything else)")
     return p
 
 
@@ -79,11 +83,13 @@ def run(args: argparse.Namespace) -> int:
     from ikt_ros.catalogue import check_task
     from ikt_ros.dataset import FeatureDataset
     from ikt_ros.evaluation.setup import resolve_pairs
+    from ikt_ros.io.outputs import BUNDLE, claim_folder
     from ikt_ros.transfer import TransferOptions, train_transfer
 
     tasks = [check_task(t.strip()) for t in args.task.split(",") if t.strip()]
     if not tasks:
         raise ConfigError("--task: give at least one task")
+    claim_folder(args.output, BUNDLE, overwrite=args.overwrite)
     target = FeatureDataset.load(args.target)
     target_robot = args.target_robot or target.single_robot()
     source = FeatureDataset.load(args.source) if args.source else None
