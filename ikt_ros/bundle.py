@@ -155,19 +155,10 @@ class Bundle:
                 f"{self.manifest.get('target_robot')!r}); re-extract with the bundle's profile"
             )
 
-    def predict(
-        self,
-        behavior: str,
-        features: Mapping[str, npt.ArrayLike],
-        *,
-        config_hash: str = "",
-        threshold: float = 0.0,
-    ) -> dict[str, PropertyEstimate]:
-        """Estimate every task's property from one trial's ``features[modality]`` ``(D,)``.
-
-        Uses every context of ``behavior`` that the bundle knows and the trial has; raises
-        :class:`ModelError` for an unknown behavior, no usable modality or a wrong dimension.
-        """
+    def _trial_rows(self, behavior: str, features: Mapping[str, npt.ArrayLike],
+                    config_hash: str) -> dict[str, F64Array]:
+        """``(1, D)`` rows of every context of ``behavior`` that the bundle knows and the trial
+        has; raises :class:`ModelError` for an unknown behavior or no usable modality."""
         self.check_features(config_hash)
         known = self.contexts(behavior)
         if not known:
@@ -189,15 +180,37 @@ class Bundle:
                 f"behavior {behavior!r}: none of the modalities "
                 f"{', '.join(Context.parse(k).modality for k in known)} given"
             )
+        return Xs
+
+    def _task_rows(self, task: str, Xs: Mapping[str, F64Array]) -> dict[str, F64Array]:
+        """The rows of ``Xs`` that ``task``'s recogniser knows, dimensions checked."""
+        model = self.models[task]
+        keys = {k: v for k, v in Xs.items() if k in model.recognizer.classifiers_}
+        for k, x in keys.items():
+            expected = int(self.manifest["tasks"][task]["contexts"][k]["dim"])
+            if x.shape[1] != expected:
+                raise ModelError(f"{k}: {x.shape[1]} features, the bundle expects {expected}")
+        return keys
+
+    def predict(
+        self,
+        behavior: str,
+        features: Mapping[str, npt.ArrayLike],
+        *,
+        config_hash: str = "",
+        threshold: float = 0.0,
+    ) -> dict[str, PropertyEstimate]:
+        """Estimate every task's property from one trial's ``features[modality]`` ``(D,)``.
+
+        Uses every context of ``behavior`` that the bundle knows and the trial has; raises
+        :class:`ModelError` for an unknown behavior, no usable modality or a wrong dimension.
+        """
+        Xs = self._trial_rows(behavior, features, config_hash)
         out = {}
         for task, model in self.models.items():
-            keys = {k: v for k, v in Xs.items() if k in model.recognizer.classifiers_}
+            keys = self._task_rows(task, Xs)
             if not keys:
                 continue
-            for k, x in keys.items():
-                expected = int(self.manifest["tasks"][task]["contexts"][k]["dim"])
-                if x.shape[1] != expected:
-                    raise ModelError(f"{k}: {x.shape[1]} features, the bundle expects {expected}")
             p = model.predict_proba(keys)[0]
             i = int(np.argmax(p))
             out[task] = PropertyEstimate(
@@ -207,6 +220,22 @@ class Bundle:
                 probabilities=tuple(float(v) for v in p),
                 low_confidence=bool(p[i] < threshold),
             )
+        return out
+
+    def context_probabilities(
+        self, behavior: str, features: Mapping[str, npt.ArrayLike], *, config_hash: str = ""
+    ) -> dict[str, dict[str, F64Array]]:
+        """Per task, per context of ``behavior``: the calibrated ``(n_classes,)`` distribution
+        of one trial, in the task's class order (``models[task].classes``).
+
+        The input of :class:`ikt_ros.belief.TrialEvidence`; same checks as :meth:`predict`.
+        """
+        Xs = self._trial_rows(behavior, features, config_hash)
+        out: dict[str, dict[str, F64Array]] = {}
+        for task, model in self.models.items():
+            keys = self._task_rows(task, Xs)
+            if keys:
+                out[task] = {k: model.context_proba(k, x)[0] for k, x in keys.items()}
         return out
 
     # -- writing ------------------------------------------------------------------------------

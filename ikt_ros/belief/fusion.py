@@ -1,0 +1,119 @@
+"""How the trials' per-context distributions become one posterior per property.
+
+Rule (default): a weighted product of the calibrated per-context probabilities (log-linear
+pooling), tempered::
+
+    log p(c | trials) = (1 / T) * sum_trials sum_contexts w_ctx * log(eps + p_ctx(c)) + const
+
+``w_ctx`` are the per-context weights (grouped-CV evidence of how informative a context is),
+``T`` a temperature fitted so that the fused posterior is calibrated. With one trial of one
+context and ``w = T = 1`` it is that context's own distribution.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ikt_ros.belief.evidence import TrialEvidence
+from ikt_ros.errors import ModelError
+from ikt_ros.records import F64Array
+
+EPS = 1e-6
+"""Floor added to every probability before the log, so a 0 from one context is not a veto."""
+
+
+@dataclass(frozen=True)
+class TaskFusion:
+    """Fusion parameters of one property.
+
+    ``classes``: labels (the bundle's order); ``context_weights``: context key -> weight >= 0
+    (a context not listed gets weight 0, i.e. is ignored); ``temperature`` > 0.
+    """
+
+    classes: tuple[str, ...]
+    context_weights: Mapping[str, float]
+    temperature: float = 1.0
+
+    def __post_init__(self) -> None:
+        if not self.classes:
+            raise ModelError("fusion: a task needs at least one class")
+        if not self.temperature > 0:
+            raise ModelError(f"fusion: temperature must be > 0, got {self.temperature}")
+
+    def log_scores(self, evidence: Sequence[TrialEvidence], task: str) -> F64Array:
+        """Unnormalised log posterior ``(n_classes,)`` of ``task`` from every trial seen."""
+        total = np.zeros(len(self.classes))
+        for trial in evidence:
+            for key, p in trial.probabilities.get(task, {}).items():
+                w = float(self.context_weights.get(key, 0.0))
+                if w > 0:
+                    total += w * np.log(EPS + np.asarray(p, dtype=np.float64))
+        return total / self.temperature
+
+    def posterior(self, evidence: Sequence[TrialEvidence], task: str) -> F64Array:
+        """Normalised posterior ``(n_classes,)``; uniform before any informative trial."""
+        z = self.log_scores(evidence, task)
+        z = z - z.max()
+        p = np.exp(z)
+        return p / p.sum()  # type: ignore[no-any-return]
+
+
+@dataclass(frozen=True)
+class FusionModel:
+    """Fusion parameters of every property a bundle recognises (``tasks[task]``).
+
+    ``statistics``: where the context weights came from (``"target"``: the target's own
+    grouped CV; ``"source"``: borrowed from the source robot), reported in beliefs and bundles.
+    """
+
+    tasks: Mapping[str, TaskFusion]
+    rule: str = "log-linear"
+    statistics: str = "target"
+    meta: Mapping[str, Any] = field(default_factory=dict)
+
+    @classmethod
+    def from_bundle(cls, bundle: Any) -> FusionModel:
+        """The fusion stored in ``bundle.manifest["belief"]``, else one from its context weights.
+
+        The fallback uses the recognisers' normalised combination weights and ``T = 1``.
+        """
+        stored = bundle.manifest.get("belief")
+        if isinstance(stored, dict) and "fusion" in stored:
+            return cls.from_dict(stored["fusion"])
+        tasks = {
+            task: TaskFusion(classes=tuple(model.classes),
+                             context_weights=dict(model.recognizer.weights_))
+            for task, model in bundle.models.items()
+        }
+        return cls(tasks=tasks)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready form (inverse of :meth:`from_dict`)."""
+        return {
+            "rule": self.rule, "statistics": self.statistics, "meta": dict(self.meta),
+            "tasks": {t: {"classes": list(f.classes),
+                          "context_weights": {k: float(w) for k, w in f.context_weights.items()},
+                          "temperature": float(f.temperature)}
+                      for t, f in self.tasks.items()},
+        }
+
+    @classmethod
+    def from_dict(cls, doc: Mapping[str, Any]) -> FusionModel:
+        """Parse :meth:`to_dict` output; :class:`ModelError` if malformed."""
+        try:
+            tasks = {
+                str(t): TaskFusion(classes=tuple(str(c) for c in f["classes"]),
+                                   context_weights={str(k): float(w) for k, w in
+                                                    f["context_weights"].items()},
+                                   temperature=float(f.get("temperature", 1.0)))
+                for t, f in doc["tasks"].items()
+            }
+            return cls(tasks=tasks, rule=str(doc.get("rule", "log-linear")),
+                       statistics=str(doc.get("statistics", "target")),
+                       meta=dict(doc.get("meta") or {}))
+        except (KeyError, TypeError, ValueError, AttributeError) as err:
+            raise ModelError(f"belief fusion: malformed parameters ({err!r})") from err
