@@ -110,6 +110,29 @@ class WrenchSample:
     torque: F64Array
 
 
+@dataclass(frozen=True, eq=False)
+class SampleBlock:
+    """Consecutive samples of one modality, in stamp order (the batch form of the samples above).
+
+    ``modality``: ``"effort"`` (``values`` ``(n, J)``, the profile's joint order, NaN where no
+    value) or ``"force"`` (``values`` ``(n, 3)``, N); ``stamps``: ``(n,)`` int64 ns,
+    non-decreasing; ``t_ns``: the first stamp (for merging by stamp). A segmenter treats a block
+    exactly as its samples pushed one by one.
+    """
+
+    modality: str
+    stamps: npt.NDArray[np.int64]
+    values: F64Array
+
+    @property
+    def t_ns(self) -> int:
+        """Stamp of the first sample (ns)."""
+        return int(self.stamps[0]) if self.stamps.size else 0
+
+    def __len__(self) -> int:
+        return int(self.stamps.size)
+
+
 @dataclass(frozen=True)
 class AudioFrames:
     """Decoded PCM audio: ``samples`` shape ``(n, channels)`` float32 in [-1, 1].

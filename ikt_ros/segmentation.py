@@ -95,6 +95,7 @@ from ikt_ros.records import (
     BehaviorEventRecord,
     EventPhase,
     JointSample,
+    SampleBlock,
     StreamGap,
     Trial,
     WrenchSample,
@@ -111,8 +112,8 @@ __all__ = [
     "segment_stream",
 ]
 
-StreamItem = JointSample | WrenchSample | AudioFrames | BehaviorEventRecord
-"""What a :class:`Segmenter` consumes."""
+StreamItem = JointSample | WrenchSample | AudioFrames | BehaviorEventRecord | SampleBlock
+"""What a :class:`Segmenter` consumes (a :class:`SampleBlock`: its samples, one by one)."""
 
 _NS = 1_000_000_000
 
@@ -216,16 +217,71 @@ class _Open:
     force: list[npt.NDArray[np.float64]] = field(default_factory=list)
     audio: list[_Chunk] = field(default_factory=list)
     nbytes: int = 0
+    blocks: dict[str, list[tuple[npt.NDArray[np.int64], npt.NDArray[np.float64]]]] = field(
+        default_factory=lambda: {"effort": [], "force": []})
+    """Samples added as blocks (:meth:`Segmenter.push`), after the single ones are sealed."""
 
     def size(self) -> int:
-        return len(self.effort) + len(self.force) + len(self.audio)
+        rows = sum(len(t) for parts in self.blocks.values() for t, _ in parts)
+        return len(self.effort) + len(self.force) + len(self.audio) + rows
+
+    def seal(self, modality: str) -> None:
+        """Move the single samples of ``modality`` into a block piece (keeps stamp order)."""
+        stamps, rows = ((self.effort_t, self.effort) if modality == "effort"
+                        else (self.force_t, self.force))
+        if stamps:
+            self.blocks[modality].append((np.asarray(stamps, dtype=np.int64), np.stack(rows)))
+            stamps.clear()
+            rows.clear()
+
+    def series(self, modality: str, width: int) -> tuple[npt.NDArray[np.int64],
+                                                        npt.NDArray[np.float64]]:
+        """All samples of ``modality``: stamps ``(n,)`` and values ``(n, width)``."""
+        self.seal(modality)
+        parts = self.blocks[modality]
+        if not parts:
+            return np.empty(0, dtype=np.int64), np.empty((0, width), dtype=np.float64)
+        return (np.concatenate([t for t, _ in parts]),
+                np.concatenate([v for _, v in parts]).reshape(-1, width))
+
+
+@dataclass
+class _Pending:
+    """A block's samples waiting in the reorder stage: stamps, values, arrival numbers."""
+
+    stamps: npt.NDArray[np.int64]
+    values: npt.NDArray[np.float64]
+    seqs: npt.NDArray[np.int64]
+
+    def before(self, key: tuple[int, int, int] | None) -> int:
+        """How many leading samples sort before heap key ``(t, rank, seq)`` (all if None)."""
+        if key is None:
+            return int(self.stamps.size)
+        t, rank, seq = key
+        k = int(np.searchsorted(self.stamps, t, side="left"))
+        if rank == 1:  # samples at the same stamp that arrived earlier go first
+            equal = int(np.searchsorted(self.stamps, t, side="right"))
+            k += int(np.searchsorted(self.seqs[k:equal], seq, side="left"))
+        return k
 
 
 def _identity(event: BehaviorEventRecord) -> tuple[str, str, int]:
     return (event.behavior, event.object_label, int(event.trial))
 
 
+_NO_VALUES = np.full(0, np.nan)
+
+
+def _single(modality: str, t_ns: int, row: npt.NDArray[np.float64]) -> JointSample | WrenchSample:
+    """One sample of a block as the record the per-sample path takes."""
+    if modality == "effort":
+        return JointSample(t_ns=t_ns, position=_NO_VALUES, velocity=_NO_VALUES, effort=row)
+    return WrenchSample(t_ns=t_ns, force=row, torque=_NO_VALUES)
+
+
 def _modality(item: StreamItem) -> str:
+    if isinstance(item, SampleBlock):
+        return item.modality
     if isinstance(item, JointSample):
         return "effort"
     if isinstance(item, WrenchSample):
@@ -309,6 +365,8 @@ class Segmenter:
         self._open: _Open | None = None
         self._discarded: tuple[str, str, int] | None = None
         self._audio_tail: deque[_Chunk] = deque()
+        self._blocks: dict[str, deque[_Pending]] = {"effort": deque(), "force": deque()}
+        self._block_rows = 0
 
     @classmethod
     def from_profile(
@@ -343,8 +401,8 @@ class Segmenter:
 
     @property
     def pending(self) -> int:
-        """Records waiting in the reorder heap."""
-        return len(self._heap)
+        """Records waiting in the reorder heap (samples of blocks included)."""
+        return len(self._heap) + self._block_rows
 
     @property
     def buffered(self) -> int:
@@ -360,6 +418,8 @@ class Segmenter:
 
     def push(self, item: StreamItem) -> list[Trial]:
         """Feed one record (any order within the reorder window); returns the finished trials."""
+        if isinstance(item, SampleBlock):
+            return self._push_block(item)
         t = int(item.t_ns)
         done: list[Trial] = []
         if (self._jump_ns is not None and self._watermark is not None
@@ -381,10 +441,19 @@ class Segmenter:
         self._seq += 1
         self._watermark = t if self._watermark is None else max(self._watermark, t)
         done += self._release(self._watermark - self._window_ns)
-        while len(self._heap) > self.max_pending:  # a flood: process the oldest now
-            t_old, _, _, oldest = heapq.heappop(self._heap)
-            self._process(t_old, oldest, done)
+        while self.pending > self.max_pending:  # a flood: process the oldest now
+            self._process_oldest(done)
         return done
+
+    def _process_oldest(self, done: list[Trial]) -> None:
+        """Process the oldest pending record, in the heap or in a block."""
+        heads = [(int(q[0].stamps[0]), 1, int(q[0].seqs[0])) for q in self._blocks.values() if q]
+        oldest = min(heads) if heads else None
+        if oldest is not None and (not self._heap or oldest < self._heap[0][:3]):
+            self._flush_blocks((oldest[0], 1, oldest[2] + 1), done)
+            return
+        t_old, _, _, item = heapq.heappop(self._heap)
+        self._process(t_old, item, done)
 
     def advance_to(self, now_ns: int) -> list[Trial]:
         """Declare that no record older than ``now_ns - reorder_window`` will come (a timer tick).
@@ -417,6 +486,9 @@ class Segmenter:
     # -- internals ------------------------------------------------------------------------------
 
     def _clear(self) -> None:
+        for queue in self._blocks.values():
+            queue.clear()
+        self._block_rows = 0
         self._heap.clear()
         self._watermark = None
         self._core_ns = None
@@ -443,6 +515,104 @@ class Segmenter:
             self._outcome(OutcomeKind.LATE_EVENT, t, item, None, reason)
         else:
             self.report.late_samples[_modality(item)] += 1
+
+    # -- blocks: the same decisions as pushing their samples one by one ---------------------------
+
+    def _push_block(self, block: SampleBlock) -> list[Trial]:
+        stamps = np.asarray(block.stamps, dtype=np.int64)
+        values = np.asarray(block.values, dtype=np.float64)
+        modality = block.modality
+        width = self.n_joints if modality == "effort" else 3
+        n = int(stamps.size)
+        if modality not in self._blocks or values.shape != (n, width):
+            self.report.bad_samples[modality] += n
+            return []
+        if n == 0:
+            return []
+        queue = self._blocks[modality]
+        if (np.any(np.diff(stamps) < 0) or (queue and stamps[0] < queue[-1].stamps[-1])
+                or self.pending + n > self.max_pending):
+            return self._push_singly(modality, stamps, values)  # exact, per sample
+        if self._core_ns is not None and stamps[0] < self._core_ns:
+            late = int(np.searchsorted(stamps, self._core_ns, side="left"))
+            self.report.late_samples[modality] += late
+            stamps, values = stamps[late:], values[late:]
+            n -= late
+            if n == 0:
+                return []
+        seqs = np.arange(self._seq, self._seq + n, dtype=np.int64)
+        self._seq += n
+        queue.append(_Pending(stamps, values, seqs))
+        self._block_rows += n
+        newest = int(stamps[-1])
+        self._watermark = newest if self._watermark is None else max(self._watermark, newest)
+        return self._release(self._watermark - self._window_ns)
+
+    def _push_singly(self, modality: str, stamps: npt.NDArray[np.int64],
+                     values: npt.NDArray[np.float64]) -> list[Trial]:
+        done: list[Trial] = []
+        for t, row in zip(stamps.tolist(), values, strict=True):
+            done += self.push(_single(modality, t, row))
+        return done
+
+    def _take(self, modality: str, key: tuple[int, int, int] | None) -> list[_Pending]:
+        """Remove and return the pending samples of ``modality`` that sort before ``key``."""
+        queue = self._blocks[modality]
+        taken: list[_Pending] = []
+        while queue:
+            head = queue[0]
+            k = head.before(key)
+            if k == 0:
+                break
+            if k == head.stamps.size:
+                taken.append(queue.popleft())
+                continue
+            taken.append(_Pending(head.stamps[:k], head.values[:k], head.seqs[:k]))
+            queue[0] = _Pending(head.stamps[k:], head.values[k:], head.seqs[k:])
+            break
+        self._block_rows -= sum(int(p.stamps.size) for p in taken)
+        return taken
+
+    def _flush_blocks(self, key: tuple[int, int, int] | None, trials: list[Trial]) -> None:
+        """Process the block samples that sort before heap key ``key`` (None: all of them)."""
+        taken = {m: self._take(m, key) for m in self._blocks}
+        parts = [(m, p) for m, ps in taken.items() for p in ps]
+        if not parts:
+            return
+        last = max(int(p.stamps[-1]) for _, p in parts)
+        opened = self._open
+        if opened is None:
+            for m, p in parts:
+                self.report.outside_samples[m] += int(p.stamps.size)
+            self._core_ns = last
+            return
+        cut = opened.start.t_ns + self._max_trial_ns
+        inside = [(m, p, int(np.searchsorted(p.stamps, cut, side="right"))) for m, p in parts]
+        added = sum(k * (8 * (self.n_joints + 1) if m == "effort" else 32) for m, _, k in inside)
+        if opened.nbytes + added > self._max_bytes:  # the cap falls inside: decide per sample
+            self._process_singly(parts, trials)
+            return
+        first_after: int | None = None
+        for m, p, k in inside:
+            if k:
+                opened.seal(m)
+                opened.blocks[m].append((p.stamps[:k], p.values[:k]))
+            if k < p.stamps.size:
+                first_after = int(p.stamps[k]) if first_after is None else min(
+                    first_after, int(p.stamps[k]))
+        opened.nbytes += added
+        if first_after is not None:  # as _process: the first sample past max_trial_s closes it
+            self._core_ns = first_after
+            self._check_overlong(first_after)
+            for m, p, k in inside:
+                self.report.outside_samples[m] += int(p.stamps.size) - k
+        self._core_ns = last
+
+    def _process_singly(self, parts: list[tuple[str, _Pending]], trials: list[Trial]) -> None:
+        rows = sorted((int(t), int(q), m, p.values[i]) for m, p in parts
+                      for i, (t, q) in enumerate(zip(p.stamps, p.seqs, strict=True)))
+        for t, _, m, row in rows:
+            self._process(t, _single(m, t, row), trials)
 
     def _check_sample(self, item: StreamItem) -> StreamItem | _Chunk | None:
         """Validate a sample's shape; audio becomes a mono :class:`_Chunk`. ``None``: dropped."""
@@ -473,8 +643,12 @@ class Segmenter:
         if limit is not None and self._window_ns == 0:
             limit += 1
         while heap and (limit is None or heap[0][0] < limit):
+            if self._block_rows:  # block samples ordered before the heap's first record
+                self._flush_blocks(heap[0][:3], trials)
             t, _, _, item = heapq.heappop(heap)
             self._process(t, item, trials)
+        if self._block_rows:
+            self._flush_blocks(None if limit is None else (limit, 0, 0), trials)
         if limit is not None:
             self._check_overlong(limit)
         return trials
@@ -600,11 +774,8 @@ class Segmenter:
         opened = self._open
         assert opened is not None
         start = opened.start.t_ns
-        effort_t = np.asarray(opened.effort_t, dtype=np.int64)
-        force_t = np.asarray(opened.force_t, dtype=np.int64)
-        effort = (np.stack(opened.effort) if opened.effort
-                  else np.empty((0, self.n_joints), dtype=np.float64))
-        force = np.stack(opened.force) if opened.force else np.empty((0, 3), dtype=np.float64)
+        effort_t, effort = opened.series("effort", self.n_joints)
+        force_t, force = opened.series("force", 3)
         audio, rate, audio_t, audio_gaps = self._cut_audio(opened.audio, start, end)
         gaps = (*self._gaps("effort", effort_t, start, end),
                 *self._gaps("force", force_t, start, end), *audio_gaps)
