@@ -54,6 +54,7 @@ import numpy as np
 from ikt_ros.config import RobotProfile
 from ikt_ros.dataset import FeatureDataset
 from ikt_ros.errors import ConfigError, DatasetError
+from ikt_ros.extract_batch import BatchRecordStream
 from ikt_ros.extract_report import BagResult, ExtractionSummary
 from ikt_ros.extract_stream import MODALITY_OF, RecordStream, plan_bag, resolve_topics
 from ikt_ros.features.extractor import extract_trial
@@ -226,6 +227,7 @@ def extract_bags(
     max_trial_s: float | None = None,
     progress: ProgressBar | None = None,
     recover: bool = False,
+    batch: bool = True,
 ) -> tuple[FeatureDataset, ExtractionSummary]:
     """Extract the feature dataset of ``profile``'s robot from ``paths`` (module docstring).
 
@@ -240,6 +242,8 @@ def extract_bags(
     :param max_trial_s: longest accepted trial (s); default ``profile.max_trial_s``.
     :param progress: a tqdm-like bar, reset to the total message count and advanced as read.
     :param recover: read damaged bags with the recovering readers (losses in the summary).
+    :param batch: decode joint states and wrenches in runs (:mod:`ikt_ros.extract_batch`, the
+        same dataset); False: message by message.
     :returns: the dataset (possibly without any block) and the summary.
     :raises BagError: a bag that cannot be read or lacks a required topic (checked for every bag
         before any is extracted); ``DataLossError`` (a ``BagError``) for a damaged bag unless
@@ -282,8 +286,12 @@ def extract_bags(
         collector.absent = {m for k, m in MODALITY_OF.items() if k not in plan.topics}
         result = BagResult(path=name, format=plan.format, topics=dict(plan.topics))
         with BagReader(plan.path, recover=recover) as bag:
-            stream = RecordStream(bag, plan, profile, summary,
-                                  progress.update if progress is not None else None)
+            # Batches reach the segmenter up to span_s out of order: keep that inside the window.
+            batched = batch and reorder_window_s > 0
+            stream = (BatchRecordStream if batched else RecordStream)(
+                bag, plan, profile, summary, progress.update if progress is not None else None)
+            if isinstance(stream, BatchRecordStream):
+                stream.span_s = min(stream.span_s, reorder_window_s / 4)
             items: Iterable[StreamItem] = stream
             if events is not None:
                 items = merge_by_stamp(events, stream)

@@ -78,6 +78,7 @@ than the trial's first chunk are dropped (``report.bad_samples['audio']``).
 
 from __future__ import annotations
 
+import bisect
 import enum
 import heapq
 import math
@@ -251,18 +252,28 @@ class _Pending:
 
     stamps: npt.NDArray[np.int64]
     values: npt.NDArray[np.float64]
-    seqs: npt.NDArray[np.int64]
+    seq0: int  # sample i arrived as record number seq0 + i
+    times: list[int] = field(default_factory=list)  # stamps as ints (bisect beats numpy here)
+
+    def __post_init__(self) -> None:
+        if not self.times:
+            self.times = self.stamps.tolist()
 
     def before(self, key: tuple[int, int, int] | None) -> int:
         """How many leading samples sort before heap key ``(t, rank, seq)`` (all if None)."""
         if key is None:
-            return int(self.stamps.size)
+            return len(self.times)
         t, rank, seq = key
-        k = int(np.searchsorted(self.stamps, t, side="left"))
+        k = bisect.bisect_left(self.times, t)
         if rank == 1:  # samples at the same stamp that arrived earlier go first
-            equal = int(np.searchsorted(self.stamps, t, side="right"))
-            k += int(np.searchsorted(self.seqs[k:equal], seq, side="left"))
+            equal = bisect.bisect_right(self.times, t, lo=k)
+            k += min(max(seq - (self.seq0 + k), 0), equal - k)
         return k
+
+    def split(self, k: int) -> tuple[_Pending, _Pending]:
+        """The first ``k`` samples and the rest."""
+        return (_Pending(self.stamps[:k], self.values[:k], self.seq0, self.times[:k]),
+                _Pending(self.stamps[k:], self.values[k:], self.seq0 + k, self.times[k:]))
 
 
 def _identity(event: BehaviorEventRecord) -> tuple[str, str, int]:
@@ -447,7 +458,7 @@ class Segmenter:
 
     def _process_oldest(self, done: list[Trial]) -> None:
         """Process the oldest pending record, in the heap or in a block."""
-        heads = [(int(q[0].stamps[0]), 1, int(q[0].seqs[0])) for q in self._blocks.values() if q]
+        heads = [(q[0].times[0], 1, q[0].seq0) for q in self._blocks.values() if q]
         oldest = min(heads) if heads else None
         if oldest is not None and (not self._heap or oldest < self._heap[0][:3]):
             self._flush_blocks((oldest[0], 1, oldest[2] + 1), done)
@@ -530,7 +541,7 @@ class Segmenter:
         if n == 0:
             return []
         queue = self._blocks[modality]
-        if (np.any(np.diff(stamps) < 0) or (queue and stamps[0] < queue[-1].stamps[-1])
+        if (np.any(np.diff(stamps) < 0) or (queue and stamps[0] < queue[-1].times[-1])
                 or self.pending + n > self.max_pending):
             return self._push_singly(modality, stamps, values)  # exact, per sample
         if self._core_ns is not None and stamps[0] < self._core_ns:
@@ -540,9 +551,8 @@ class Segmenter:
             n -= late
             if n == 0:
                 return []
-        seqs = np.arange(self._seq, self._seq + n, dtype=np.int64)
+        queue.append(_Pending(stamps, values, self._seq))
         self._seq += n
-        queue.append(_Pending(stamps, values, seqs))
         self._block_rows += n
         newest = int(stamps[-1])
         self._watermark = newest if self._watermark is None else max(self._watermark, newest)
@@ -567,19 +577,22 @@ class Segmenter:
             if k == head.stamps.size:
                 taken.append(queue.popleft())
                 continue
-            taken.append(_Pending(head.stamps[:k], head.values[:k], head.seqs[:k]))
-            queue[0] = _Pending(head.stamps[k:], head.values[k:], head.seqs[k:])
+            first, queue[0] = head.split(k)
+            taken.append(first)
             break
-        self._block_rows -= sum(int(p.stamps.size) for p in taken)
+        self._block_rows -= sum(len(p.times) for p in taken)
         return taken
 
     def _flush_blocks(self, key: tuple[int, int, int] | None, trials: list[Trial]) -> None:
         """Process the block samples that sort before heap key ``key`` (None: all of them)."""
+        if key is not None and all(not q or q[0].times[0] > key[0]
+                                   for q in self._blocks.values()):
+            return  # the common case between two heap records: nothing to do
         taken = {m: self._take(m, key) for m in self._blocks}
         parts = [(m, p) for m, ps in taken.items() for p in ps]
         if not parts:
             return
-        last = max(int(p.stamps[-1]) for _, p in parts)
+        last = max(p.times[-1] for _, p in parts)
         opened = self._open
         if opened is None:
             for m, p in parts:
@@ -587,7 +600,7 @@ class Segmenter:
             self._core_ns = last
             return
         cut = opened.start.t_ns + self._max_trial_ns
-        inside = [(m, p, int(np.searchsorted(p.stamps, cut, side="right"))) for m, p in parts]
+        inside = [(m, p, bisect.bisect_right(p.times, cut)) for m, p in parts]
         added = sum(k * (8 * (self.n_joints + 1) if m == "effort" else 32) for m, _, k in inside)
         if opened.nbytes + added > self._max_bytes:  # the cap falls inside: decide per sample
             self._process_singly(parts, trials)
@@ -609,9 +622,9 @@ class Segmenter:
         self._core_ns = last
 
     def _process_singly(self, parts: list[tuple[str, _Pending]], trials: list[Trial]) -> None:
-        rows = sorted((int(t), int(q), m, p.values[i]) for m, p in parts
-                      for i, (t, q) in enumerate(zip(p.stamps, p.seqs, strict=True)))
-        for t, _, m, row in rows:
+        rows = sorted((t, p.seq0 + i, m, p.values[i]) for m, p in parts
+                      for i, t in enumerate(p.times))
+        for t, _, m, row in rows:  # (stamp, arrival) keys are unique: rows never compare
             self._process(t, _single(m, t, row), trials)
 
     def _check_sample(self, item: StreamItem) -> StreamItem | _Chunk | None:

@@ -1,4 +1,4 @@
-"""Batch CDR decoding (ikt_ros/io/batch_decode.py) equals rosbags' deserialiser, message by message."""
+"""Batch CDR decoding (ikt_ros/io/batch_decode.py) equals rosbags' deserialiser per message."""
 
 from __future__ import annotations
 
@@ -194,7 +194,7 @@ def test_standard_layout_only() -> None:
     for msgtype in BATCH_TYPES:
         assert standard_layout(STORE, msgtype)
     assert not standard_layout(STORE, "std_msgs/msg/String")
-    from rosbags.typesys import get_types_from_msg, get_typestore, Stores
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
     custom = get_typestore(Stores.EMPTY)
     custom.register(get_types_from_msg("float64[] effort\nstring[] name", JOINT_STATE))

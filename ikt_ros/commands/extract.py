@@ -69,6 +69,9 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     p.add_argument("--recover", action="store_true",
                    help="extract the intact part of damaged bags (truncated / corrupt MCAP or "
                         "sqlite3, ROS 1 bag with a damaged index); exit 6 if data was lost")
+    p.add_argument("--no-batch", action="store_true",
+                   help="decode and convert message by message (the slower path, same dataset; "
+                        "kept for comparison)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
@@ -108,6 +111,7 @@ def run(args: argparse.Namespace) -> int:
             args.bags, profile, trial_table=args.trials, topics=topics,
             on_duplicate=args.on_duplicate, reorder_window_s=args.reorder_window,
             max_trial_s=args.max_trial_s, progress=bar, recover=args.recover,
+            batch=not args.no_batch,
         )
     written = summary.extracted > 0
     if written:

@@ -408,6 +408,16 @@ class BagReader:
         self._check_open()
         return msgtype in self._store.fielddefs
 
+    def batch_decodable(self, msgtype: str) -> bool:
+        """Whether messages of ``msgtype`` can go through :mod:`ikt_ros.io.batch_decode`.
+
+        CDR bags only (not ROS 1), and only when the bag defines the type as the standard one.
+        """
+        self._check_open()
+        from ikt_ros.io.batch_decode import standard_layout
+
+        return self._is2 and standard_layout(self._store, msgtype)
+
     def deserialize(self, raw: bytes | memoryview, msgtype: str) -> Any:
         """One serialised message (CDR; ROS 1 for ``.bag``) -> message object.
 

@@ -160,7 +160,7 @@ def standard_layout(store: Typestore, msgtype: str) -> bool:
 
     try:
         return bool(store.hash_rihs01(msgtype) == schemas.typestore().hash_rihs01(msgtype))
-    except Exception:  # an incomplete embedded definition: not ours to batch
+    except Exception:  # noqa: BLE001 - an incomplete embedded definition: not ours to batch
         return False
 
 

@@ -233,6 +233,55 @@ class JointStateConverter:
         return out
 
 
+def convert_joint_block(
+    conv: JointStateConverter, names: Sequence[str], values: Mapping[str, F64Array]
+) -> dict[str, F64Array] | None:
+    """``n`` messages of one layout at once: what ``conv`` gives for each, stacked.
+
+    ``values``: per field, ``(n, k)`` as in the messages (``k`` values for ``len(names)``
+    names). Returns per field ``(n, J)`` in the profile's order, or ``None`` when the messages
+    hold none of the profile's joints; the statistics count every message, as ``n`` calls of
+    ``conv`` would. Raises :class:`MessageError` (before counting anything) where ``conv`` would
+    raise for each message: repeated names, an array longer than ``names``.
+    """
+    names = tuple(names)
+    if names != conv._names:
+        conv._map(names)
+    n = next(iter(values.values())).shape[0] if values else 0
+    for name in conv.fields:
+        if values[name].shape[1] > len(names):
+            raise MessageError(f"JointState.{name}: {values[name].shape[1]} values for "
+                               f"{len(names)} names")
+    stats = conv.stats
+    stats.messages += n
+    if conv._src.size == 0:
+        stats.foreign += n
+        return None
+    for joint in conv._missing:
+        stats.missing[joint] += n
+    out: dict[str, F64Array] = {}
+    for name in _JOINT_FIELDS:
+        if name not in conv.fields:
+            out[name] = np.broadcast_to(conv._unconverted, (n, len(conv.joints)))
+            continue
+        block = values[name]
+        src, dst = conv._src, conv._dst
+        if block.shape[1] < len(names):
+            keep = src < block.shape[1]
+            if not keep.all():
+                stats.short[name] += n
+            src, dst = src[keep], dst[keep]
+        taken = block[:, src]
+        bad = ~np.isfinite(taken)
+        if bad.any():
+            stats.nonfinite += int(bad.sum())
+            taken[bad] = np.nan
+        result = np.full((n, len(conv.joints)), np.nan)
+        result[:, dst] = taken
+        out[name] = result
+    return out
+
+
 def _float_array(values: Any, where: str) -> F64Array:
     try:
         return np.asarray(values, dtype=np.float64).reshape(-1)
