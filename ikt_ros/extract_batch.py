@@ -27,7 +27,7 @@ import numpy as np
 
 from ikt_ros.errors import DataLossError, MessageError
 from ikt_ros.extract_stream import _PROGRESS_EVERY, AUDIO_INFO_WAIT_S, RecordStream
-from ikt_ros.io.batch_decode import JointStateBlock, Single, WrenchBlock, decode_run
+from ikt_ros.io.batch_decode import AudioBlock, JointStateBlock, Single, WrenchBlock, decode_run
 from ikt_ros.io.convert import NS_PER_S, convert_joint_block
 from ikt_ros.records import SampleBlock
 from ikt_ros.segmentation import StreamItem
@@ -53,6 +53,9 @@ class BatchRecordStream(RecordStream):
                     for c in conns}
         batched = {id(c) for c in conns
                    if self._keys[c.topic] in BATCHED and bag.batch_decodable(c.msgtype)}
+        audio = {id(c) for c in conns
+                 if self._keys[c.topic] == "audio" and bag.batch_decodable(c.msgtype)}
+        self._templates: dict[int, list[Any]] = {}
         runs: dict[int, list[bytes]] = {}
         run_start: int | None = None
         queued = 0
@@ -73,7 +76,10 @@ class BatchRecordStream(RecordStream):
                     yield from self._out(self._flush(runs, handlers))
                     runs, run_start, queued = {}, None, 0
                 continue
-            yield from self._out(self._single(handlers[id(conn)], t_log, raw))
+            if id(conn) in audio:
+                yield from self._out(self._audio(handlers[id(conn)], id(conn), t_log, raw))
+            else:
+                yield from self._out(self._single(handlers[id(conn)], t_log, raw))
             if self._held and self._held_since is not None and self._held_limit(t_log):
                 yield from self._give_up_waiting("none arrived within "
                                                  f"{AUDIO_INFO_WAIT_S:g} s of the first audio")
@@ -102,12 +108,27 @@ class BatchRecordStream(RecordStream):
         except (DataLossError, MessageError) as err:
             self.summary.failed_messages.add(topic, str(err))
 
+    def _audio(self, handler: tuple[str, str, Any], key: int, t_log: int,
+               raw: bytes | memoryview) -> Iterator[StreamItem]:
+        """One audio message, decoded without rosbags where it can be; in order, as before."""
+        blocks = decode_run(handler[1], [raw], self._templates.setdefault(key, []))
+        block = blocks[0]
+        if not isinstance(block, AudioBlock) or (
+                block.stamped and not 0 <= int(block.nanosec[0]) < NS_PER_S):
+            yield from self._single(handler, t_log, raw)
+            return
+        t_ns = int(block.t_ns[0]) if block.stamped else None
+        try:
+            yield from list(self._on_audio_payload(t_log, t_ns, block.data[0].tobytes()))
+        except (DataLossError, MessageError) as err:
+            self.summary.failed_messages.add(handler[0], str(err))
+
     def _flush(self, runs: dict[int, list[bytes]],
                handlers: dict[int, tuple[str, str, Any]]) -> Iterator[StreamItem]:
         for key, raws in runs.items():
             msgtype = handlers[key][1]
             at = 0  # (the joint-state and wrench handlers do not read the log time: 0 below)
-            for block in decode_run(msgtype, raws):
+            for block in decode_run(msgtype, raws, self._templates.setdefault(key, [])):
                 if isinstance(block, Single):
                     at += 1
                     yield from self._single(handlers[key], 0, block.raw)

@@ -327,6 +327,11 @@ class RecordStream:
 
     def _on_audio(self, t_log: int, msg: Any) -> Iterator[StreamItem]:
         t_ns, data = audio_payload(msg)
+        return self._on_audio_payload(t_log, t_ns, data)
+
+    def _on_audio_payload(self, t_log: int, t_ns: int | None,
+                          data: bytes) -> Iterator[StreamItem]:
+        """One audio message's stamp (None: unstamped) and PCM bytes."""
         if t_ns is None:
             t_ns = t_log
             if not self._stamped_note:

@@ -456,6 +456,21 @@ class Segmenter:
             self._process_oldest(done)
         return done
 
+    def _may_defer(self, item: StreamItem | _Chunk) -> bool:
+        """Whether block samples sorted before ``item`` may be processed after it, same result.
+
+        True for an audio chunk that can neither close the open trial (``overlong``,
+        ``oversized``) nor meet it in another order: audio and sample buffers are separate.
+        """
+        if not isinstance(item, _Chunk):
+            return False
+        opened = self._open
+        if opened is None:
+            return True
+        pending_bytes = self._block_rows * 8 * (self.n_joints + 1)
+        return (item.t_ns - opened.start.t_ns <= self._max_trial_ns
+                and opened.nbytes + item.samples.nbytes + 64 + pending_bytes <= self._max_bytes)
+
     def _process_oldest(self, done: list[Trial]) -> None:
         """Process the oldest pending record, in the heap or in a block."""
         heads = [(q[0].times[0], 1, q[0].seq0) for q in self._blocks.values() if q]
@@ -597,7 +612,7 @@ class Segmenter:
         if opened is None:
             for m, p in parts:
                 self.report.outside_samples[m] += int(p.stamps.size)
-            self._core_ns = last
+            self._core_ns = max(last, self._core_ns or last)  # a deferred chunk may be newer
             return
         cut = opened.start.t_ns + self._max_trial_ns
         inside = [(m, p, bisect.bisect_right(p.times, cut)) for m, p in parts]
@@ -619,7 +634,7 @@ class Segmenter:
             self._check_overlong(first_after)
             for m, p, k in inside:
                 self.report.outside_samples[m] += int(p.stamps.size) - k
-        self._core_ns = last
+        self._core_ns = max(last, self._core_ns or last)
 
     def _process_singly(self, parts: list[tuple[str, _Pending]], trials: list[Trial]) -> None:
         rows = sorted((t, p.seq0 + i, m, p.values[i]) for m, p in parts
@@ -656,8 +671,8 @@ class Segmenter:
         if limit is not None and self._window_ns == 0:
             limit += 1
         while heap and (limit is None or heap[0][0] < limit):
-            if self._block_rows:  # block samples ordered before the heap's first record
-                self._flush_blocks(heap[0][:3], trials)
+            if self._block_rows and not self._may_defer(heap[0][3]):
+                self._flush_blocks(heap[0][:3], trials)  # block samples sorted before it
             t, _, _, item = heapq.heappop(heap)
             self._process(t, item, trials)
         if self._block_rows:

@@ -302,18 +302,22 @@ def _template(msgtype: str, raw: bytes) -> _Template:
 # -- decoding ------------------------------------------------------------------------------------
 
 
-def decode_run(msgtype: str, raws: Sequence[bytes | memoryview]) -> list[Block | Single]:
+def decode_run(msgtype: str, raws: Sequence[bytes | memoryview],
+               templates: list[Any] | None = None) -> list[Block | Single]:
     """Decode consecutive raw CDR messages of one connection (module docstring).
 
     :param msgtype: the connection's type; a type not in :data:`BATCH_TYPES` gives one
         :class:`Single` per message.
     :param raws: the serialised messages (CDR with its 4-byte encapsulation header).
+    :param templates: layouts seen so far, kept by the caller between runs of the same
+        connection (an empty list to start; updated in place). Saves parsing the first message
+        of every run.
     :returns: blocks and singles covering ``raws`` in order.
     """
     if msgtype not in BATCH_TYPES:
         return [Single(r) for r in raws]
     out: list[Block | Single] = []
-    templates: list[_Template] = []
+    templates = [] if templates is None else templates
     members: list[bytes] = []
     current: _Template | None = None
     for item in raws:

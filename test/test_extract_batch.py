@@ -1,0 +1,83 @@
+"""ikt extract's batch path gives the dataset and summary of the per-message path."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from test_extract import JOINTS, NS, T0, UR5, _session, _trials, _write
+
+from ikt_ros import cli
+from ikt_ros.extract import extract_bags
+from ikt_ros.io import convert
+from ikt_ros.records import JointSample, WrenchSample
+
+
+def both(paths: list[Path], **kwargs: Any) -> tuple[Any, Any]:
+    """Extract with and without the batch path; assert the results are identical."""
+    results = []
+    for batch in (False, True):
+        dataset, summary = extract_bags(paths, UR5, batch=batch, **kwargs)
+        doc = summary.to_dict()
+        doc.pop("elapsed_s")
+        for bag in doc["bags"]:
+            bag.pop("seconds")
+        results.append((dataset, doc))
+    (old, old_doc), (new, new_doc) = results
+    assert new_doc == old_doc
+    assert old.contexts("ur5") == new.contexts("ur5")
+    for context in old.contexts("ur5"):
+        a, b = old.block("ur5", context), new.block("ur5", context)
+        np.testing.assert_array_equal(a.X, b.X)
+        assert list(a.objects) == list(b.objects)
+    return old, old_doc
+
+
+def js(t_ns: int, names: list[str], effort: list[float], position: list[float] | None = None
+       ) -> Any:
+    msg = convert.joint_state_msg(JointSample(t_ns=t_ns, position=np.zeros(len(names)),
+                                              velocity=np.zeros(len(names)),
+                                              effort=np.zeros(len(names))), names)
+    msg.effort = np.asarray(effort, dtype=np.float64)
+    msg.position = np.asarray(position if position is not None else [], dtype=np.float64)
+    msg.velocity = np.zeros(0)
+    return msg
+
+
+def test_odd_messages_same_as_per_message(tmp_path: Path) -> None:
+    msgs = _session(_trials(3))
+    t = T0 + NS
+    odd = [
+        js(t + 1, list(JOINTS), [1.0] * (len(JOINTS) + 2)),            # longer than names
+        js(t + 2, [*JOINTS, JOINTS[0]], [1.0] * (len(JOINTS) + 1)),  # repeated name
+        js(t + 3, ["gripper"], [0.5]),                                  # foreign joints
+        js(t + 4, list(JOINTS[:3]), [np.nan, np.inf, 2.0]),            # missing, non-finite
+        js(t + 5, list(reversed(JOINTS)), [3.0, 2.0]),                  # reordered, short
+        js(t + 6, list(JOINTS), []),                                    # empty effort
+    ]
+    msgs += [("/joint_states", "sensor_msgs/msg/JointState", m.header.stamp.sec * NS
+              + m.header.stamp.nanosec, m) for m in odd]
+    bad_stamp = js(t + 7, list(JOINTS), [1.0] * len(JOINTS))
+    bad_stamp.header.stamp.nanosec = 2_000_000_000                    # out of range
+    msgs.append(("/joint_states", "sensor_msgs/msg/JointState", t + 7, bad_stamp))
+    msgs.append(("/wrench", "geometry_msgs/msg/WrenchStamped", t + 8, b"\x00\x01\x00"))
+    wrench = convert.wrench_msg(WrenchSample(t_ns=t + 9, force=np.zeros(3), torque=np.zeros(3)))
+    wrench.wrench.force.x = float("inf")
+    msgs.append(("/wrench", "geometry_msgs/msg/WrenchStamped", t + 9, wrench))
+    for storage in ("mcap", "sqlite3"):
+        _, doc = both([_write(tmp_path / storage, msgs, storage)])
+        assert doc["extracted"] == 3
+        failed = {k: v["count"] for k, v in doc["failed_messages"].items()}
+        assert failed == {"/joint_states": 3, "/wrench": 1}
+        assert any("NaN/Inf" in note for note in doc["notes"])
+
+
+@pytest.mark.parametrize("window", [0.05, 1.0])
+def test_simulated_session_same_as_per_message(tmp_path: Path, window: float) -> None:
+    bag = tmp_path / "sim"
+    assert cli.main(["simulate", "--robot", "ur5", "--objects", "3", "--trials", "1",
+                     "--behaviors", "shake", "drop", "-o", str(bag), "--no-progress"]) == 0
+    _, doc = both([bag], reorder_window_s=window)
+    assert doc["extracted"] == 6
