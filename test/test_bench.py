@@ -23,6 +23,8 @@ KEYS = (
     "kema_fit_s_n20000_approx", "kema_speedup_vs_dense_eig", "peak_rss_mb_1min_stream",
     "peak_rss_mb_1h_stream", "peak_rss_ratio_long_vs_1min", "edn_ms_per_epoch_cpu",
     "edn_fit_s_1000_epochs_cpu", "sweep_parallel_speedup", "extract_speedup_vs_naive",
+    "bare_decode_speed_x_realtime", "replay_vs_bare_decode_ratio", "extract_speed_x_realtime",
+    "extract_no_batch_speed_x_realtime", "extract_vs_bare_decode_ratio", "extract_batch_speedup",
 )
 
 
@@ -60,6 +62,9 @@ def test_relationships(report: dict[str, Any]) -> None:
     assert report["details"]["sweep"]["results_identical"] is True
     replay = report["details"]["replay"]
     assert replay["predictions"] == replay["session"]["trials"] > 0
+    assert replay["extracted_trials"] == replay["session"]["trials"]
+    assert report["replay_vs_bare_decode_ratio"] == pytest.approx(
+        report["bare_decode_speed_x_realtime"] / report["replay_speed_x_realtime"], rel=0.05)
     memory = report["details"]["memory"]
     assert memory["long"]["records"] > 5 * memory["short"]["records"]
     edn = report["details"]["edn"]["cpu"]["fit_s"]
@@ -84,7 +89,7 @@ def test_machine_date_and_targets(report: dict[str, Any]) -> None:
 
 
 def test_check_fails_on_a_missed_target(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
-    fake = {"predict_latency_ms_p99": 9.0, "replay_speed_x_realtime": 150.0}
+    fake = {"predict_latency_ms_p99": 9.0, "replay_speed_x_realtime": 350.0}
 
     def run_bench(**_: Any) -> dict[str, Any]:
         report: dict[str, Any] = {"quick": True, "measurements": ["latency"], "elapsed_s": 1.0,

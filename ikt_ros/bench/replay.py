@@ -1,16 +1,26 @@
-"""Offline replay speed: a simulated UR5 session through bag_replay -> extractor -> transfer.
+"""Offline replay and extraction speed of a simulated UR5 session, against bare rosbags decoding.
 
 The session (:func:`ikt_ros.sim.session.simulate`, written as an MCAP bag by
-:func:`ikt_ros.sim.bag.write_bag`) is replayed with :func:`ikt_ros.replay.replay` and the KEMA
-bundle of the workspace, single-threaded. Speed = the bag's sensor-time duration / the wall time
-of the whole :func:`~ikt_ros.replay.replay` call (opening the bag and loading the bundle
-included). The first replay of a process also pays one-off imports; it is reported separately
-and the median of the following runs is the result.
+:func:`ikt_ros.sim.bag.write_bag`) is, in turn and in the same process, single-threaded:
+
+- *bare decode*: opened with :class:`~ikt_ros.io.bags.BagReader` and every message read and
+  deserialised by rosbags (the reference: what any Python consumer of the bag pays);
+- *replay*: :func:`ikt_ros.replay.replay` with the KEMA bundle (bag_replay -> feature_extractor
+  -> transfer_node in the offline host; opening the bag and loading the bundle included);
+- *extract*: :func:`ikt_ros.extract.extract_bags`, batch path and (``extract_no_batch``) the
+  per-message path.
+
+Each is run ``1 + runs`` times, interleaved, the first round (one-off imports) reported
+separately; the results are medians of the others. Speed = the bag's sensor-time duration /
+wall time; ``*_vs_bare_decode_ratio`` = wall time / bare decode wall time (medians of the same
+rounds, so both saw the same machine load); CPU times (``*_cpu_s``) are in ``details``.
 """
 
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -19,9 +29,27 @@ from ikt_ros.bench.common import one_core
 from ikt_ros.bench.data import Workspace
 
 
+def bare_decode(bag: Path) -> int:
+    """Read and deserialise every message of ``bag`` with rosbags; returns the count."""
+    from ikt_ros.io.bags import BagReader
+
+    count = 0
+    with BagReader(bag) as reader:
+        for _ in reader.messages():
+            count += 1
+    return count
+
+
+def _timed(fn: Callable[[], Any]) -> tuple[float, float, Any]:
+    wall, cpu = time.perf_counter(), time.process_time()
+    result = fn()
+    return time.perf_counter() - wall, time.process_time() - cpu, result
+
+
 def measure(workspace: Workspace) -> dict[str, Any]:
-    """``replay_speed_x_realtime`` and the session's size; see the module docstring."""
+    """``replay_speed_x_realtime``, the bare decode reference, extraction; module docstring."""
     from ikt_ros.config import load_profile
+    from ikt_ros.extract import extract_bags
     from ikt_ros.replay import replay
     from ikt_ros.sim.bag import write_bag
     from ikt_ros.sim.session import select_objects, simulate
@@ -30,31 +58,63 @@ def measure(workspace: Workspace) -> dict[str, Any]:
     objects = select_objects(4 if quick else 10, workspace.seed + 3)
     trials = 2
     bag = workspace.root / "replay-session"
-    summary = write_bag(bag, load_profile("ur5"),
+    profile = load_profile("ur5")
+    summary = write_bag(bag, profile,
                         simulate("ur5", objects, workspace.behaviors, trials, workspace.seed))
     bundle = workspace.bundle("kema")
     runs = 2 if quick else 3
-    times = []
-    result = None
+    jobs: dict[str, Callable[[], Any]] = {
+        "bare_decode": lambda: bare_decode(bag),
+        "replay": lambda: replay(bag, bundle, "ur5"),
+        "extract": lambda: extract_bags([bag], profile)[1].extracted,
+        "extract_no_batch": lambda: extract_bags([bag], profile, batch=False)[1].extracted,
+    }
+    wall: dict[str, list[float]] = {k: [] for k in jobs}
+    cpu: dict[str, list[float]] = {k: [] for k in jobs}
+    results: dict[str, Any] = {}
     with one_core():
         for _ in range(1 + runs):
-            start = time.perf_counter()
-            result = replay(bag, bundle, "ur5")
-            times.append(time.perf_counter() - start)
-    assert result is not None
-    median = float(np.median(times[1:]))
-    messages = sum(result.played.values())
+            for name, job in jobs.items():
+                w, c, results[name] = _timed(job)
+                wall[name].append(w)
+                cpu[name].append(c)
+    med = {k: float(np.median(v[1:])) for k, v in wall.items()}
+    med_cpu = {k: float(np.median(v[1:])) for k, v in cpu.items()}
+    duration = summary.duration_s
+    played = results["replay"]
+    messages = sum(played.played.values())
+    assert results["bare_decode"] == messages, (results["bare_decode"], messages)
+    assert results["extract"] == results["extract_no_batch"]
+
+    def speed(name: str) -> float:
+        return round(duration / med[name], 1)
+
     return {
-        "replay_speed_x_realtime": round(summary.duration_s / median, 1),
+        "replay_speed_x_realtime": speed("replay"),
+        "bare_decode_speed_x_realtime": speed("bare_decode"),
+        "replay_vs_bare_decode_ratio": round(med["replay"] / med["bare_decode"], 2),
+        "extract_speed_x_realtime": speed("extract"),
+        "extract_no_batch_speed_x_realtime": speed("extract_no_batch"),
+        "extract_vs_bare_decode_ratio": round(med["extract"] / med["bare_decode"], 2),
+        "extract_batch_speedup": round(med["extract_no_batch"] / med["extract"], 2),
         "details": {
             "session": {"robot": "ur5", "objects": len(objects),
                         "behaviors": list(workspace.behaviors), "trials_per_object": trials,
-                        "trials": summary.trials, "duration_s": round(summary.duration_s, 1),
+                        "trials": summary.trials, "duration_s": round(duration, 1),
                         "messages": messages},
-            "predictions": len(result.predictions),
-            "wall_s": [round(t, 3) for t in times],
-            "first_run_speed_x_realtime": round(summary.duration_s / times[0], 1),
-            "messages_per_s": round(messages / median),
+            "predictions": len(played.predictions),
+            "extracted_trials": results["extract"],
+            "wall_s": {k: [round(t, 3) for t in v] for k, v in wall.items()},
+            "cpu_s": {k: [round(t, 3) for t in v] for k, v in cpu.items()},
+            "median_cpu_s": {k: round(v, 3) for k, v in med_cpu.items()},
+            "cpu_ratios": {
+                "replay_vs_bare_decode": round(med_cpu["replay"] / med_cpu["bare_decode"], 2),
+                "extract_vs_bare_decode": round(med_cpu["extract"] / med_cpu["bare_decode"], 2),
+                "extract_batch_speedup": round(med_cpu["extract_no_batch"] / med_cpu["extract"],
+                                               2),
+            },
+            "first_run_speed_x_realtime": round(duration / wall["replay"][0], 1),
+            "messages_per_s": round(messages / med["replay"]),
             "bundle": "kema",
             "threads": 1,
         },

@@ -52,7 +52,10 @@ class Target:
 TARGETS: tuple[Target, ...] = (
     Target("predict_latency_ms_p99", "<=", 5.0, "ms", "predict one trial, one core"),
     Target("extract_latency_ms_p99", "<=", 20.0, "ms", "extract one trial, one core"),
-    Target("replay_speed_x_realtime", ">=", 100.0, "x", "replay a simulated session"),
+    Target("replay_speed_x_realtime", ">=", 300.0, "x", "replay a simulated session"),
+    Target("replay_vs_bare_decode_ratio", "<=", 1.5, "x",
+           "replay wall time / bare rosbags decode of the same bag"),
+    Target("extract_batch_speedup", ">=", 3.0, "x", "ikt extract, batch vs per-message path"),
     Target("kema_fit_s_n1900", "<=", 3.0, "s", "KEMA exact fit, n = 1,900"),
     Target("kema_fit_s_n20000_approx", "<=", 60.0, "s", "KEMA Nystroem fit, n = 20,000"),
     Target("kema_approx_accuracy_drop_points", "<=", 2.0, "points",

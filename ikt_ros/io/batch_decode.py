@@ -38,6 +38,7 @@ Nothing here interprets the values: stamps are returned as ``sec`` / ``nanosec``
 
 from __future__ import annotations
 
+import dataclasses
 import struct
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -96,6 +97,18 @@ class _Stamps:
     def n(self) -> int:
         """Messages in the block."""
         return int(self.sec.size)
+
+    def __len__(self) -> int:
+        return int(self.sec.size)
+
+    def rows(self, start: int, stop: int) -> Any:
+        """Messages ``start`` to ``stop - 1`` as a block of the same kind (views, no copies)."""
+        changes: dict[str, Any] = {"sec": self.sec[start:stop],
+                                   "nanosec": self.nanosec[start:stop]}
+        for name in ("position", "velocity", "effort", "force", "torque", "data"):
+            if hasattr(self, name):
+                changes[name] = getattr(self, name)[start:stop]
+        return dataclasses.replace(self, **changes)
 
     @property
     def t_ns(self) -> I64:

@@ -20,7 +20,9 @@ QoS: reliable, depth ``queue_depth``; transient local (latched) for topics recor
 connect. Parameters: ``bag_path``, ``rate`` (1.0), ``loop`` (false), ``topics`` ("" = all,
 else comma-separated), ``publish_clock`` (true), ``tick_s`` (0.01), ``step_s`` (0.05),
 ``max_burst`` (1000), ``tail_s`` (1.0), ``exit_on_end`` (true), ``queue_depth`` (100),
-``recover`` (false), ``diagnostics_period_s`` (1.0).
+``recover`` (false), ``diagnostics_period_s`` (1.0), ``batch`` (true; offline only: decode
+joint states, wrenches and audio a chunk ahead and hand runs of them to subscribers that take
+batches, see :meth:`~ikt_ros.runtime.OfflineHost.route_batch`; false: message by message).
 
 Bad bags: a topic of unknown type is not played, and a topic recorded with two types plays
 only the type of its first connection; both are logged and counted (``skipped <topic> ...`` on
@@ -46,6 +48,19 @@ from ikt_ros.runtime.qos import QosSpec, latched, reliable
 __all__ = ["BagReplay", "main"]
 
 _NS = 1_000_000_000
+_LOOKAHEAD = 2048
+"""Messages decoded ahead at a time offline (``batch``)."""
+
+
+class _Row:
+    """A message decoded ahead: row ``index`` of a batch-decoded ``block``, and its bytes."""
+
+    __slots__ = ("block", "index", "raw")
+
+    def __init__(self, block: Any, index: int, raw: bytes) -> None:
+        self.block, self.index, self.raw = block, index, raw
+
+
 LATCHED_TYPES = {"audio_common_msgs/msg/AudioInfo": 1, "ikt_ros_msgs/msg/BehaviorEvent": 10}
 """Message types always published transient local, with their history depth."""
 
@@ -82,6 +97,7 @@ class BagReplay(NodeBase):
         self.exit_on_end = bool(param("exit_on_end", True))
         self.queue_depth = max(1, param("queue_depth", 100))
         self.recover = bool(param("recover", False))
+        self.batch = bool(param("batch", True))
         period = param("diagnostics_period_s", 1.0)
 
         self.health = NodeHealth(self, period_s=period)
@@ -101,6 +117,8 @@ class BagReplay(NodeBase):
         self._clock_cls = self.get_message("rosgraph_msgs/msg/Clock")
         self._clock_pub = self.create_publisher(self._clock_cls, "/clock", reliable(10))
         self.add_on_set_parameters_callback(self.health.guard_parameters(self._on_parameters))
+        self._decodable: dict[int, bool] = {}
+        self._templates: dict[int, list[Any]] = {}
         self.failure: IktError | None = None
         """The error that stopped the node at start-up (its class gives the exit code)."""
         try:
@@ -110,6 +128,7 @@ class BagReplay(NodeBase):
             self._fail(str(err))
             return
         self._send_guarded = self.health.guard("playback", self._send)
+        self._publish_rows_guarded = self.health.guard("playback", self._publish_rows)
         self.timer = self.create_timer(tick_s, self.health.guard("timer:playback", self._tick))
 
     def _declare(self, name: str, default: Any) -> Any:
@@ -191,6 +210,8 @@ class BagReplay(NodeBase):
     def _restart(self) -> None:
         assert self._bag is not None
         self._source = self._bag.raw_messages(self._connections)
+        if self.backend != "rclpy" and self.batch:
+            self._source = self._lookahead(self._source)
         self._next = next(self._source, None)
         self._wall0 = None
         self._target = self._start_ns - self.step_ns
@@ -242,12 +263,17 @@ class BagReplay(NodeBase):
         if self.publish_clock:  # the clock leads, as with ros2 bag play
             self._clock_pub.publish(self._clock_cls(clock=convert.time_msg(target,
                                                                            self.get_message)))
-        for item in batch:  # one failing message must not cost the rest of the batch
-            self._send_guarded(*item)
+        if self.backend == "rclpy":
+            for item in batch:  # one failing message must not cost the rest of the batch
+                self._send_guarded(*item)
+        else:
+            self._send_offline(batch)
         if self._next is None and target >= self._end_ns + self.tail_ns:
             self._end_of_bag()
 
-    def _send(self, conn: Any, t_ns: int, raw: bytes) -> None:
+    def _send(self, conn: Any, t_ns: int, raw: Any) -> None:
+        if isinstance(raw, _Row):  # decoded ahead, but its subscribers take single messages
+            raw = raw.raw
         pub = self.publishers_.get(conn.topic)
         if pub is None:
             return
@@ -262,6 +288,78 @@ class BagReplay(NodeBase):
                 return
             pub.publish(msg)
         self.played[conn.topic] += 1
+
+    # -- offline batches (issue 16): runs of one connection decoded at once ----------------------
+
+    def _send_offline(self, items: list[tuple[Any, int, Any]]) -> None:
+        """Publish one tick's messages; messages decoded ahead (:meth:`_lookahead`) of topics
+        whose subscribers all take batches go as one batch per decoded block (each topic in
+        stamp order); the others message by message, in log-time order."""
+        spans: dict[int, tuple[Any, Any, int, int]] = {}
+        for conn, t_ns, raw in items:
+            if isinstance(raw, _Row) and self._batchable(conn):
+                span = spans.get(id(raw.block))
+                spans[id(raw.block)] = ((conn, raw.block, raw.index, raw.index + 1) if span is None
+                                        else (conn, raw.block, span[2], raw.index + 1))
+            else:
+                self._send_guarded(conn, t_ns, raw)
+        for conn, block, start, stop in spans.values():
+            self._publish_rows_guarded(conn, block, start, stop)
+
+    def _publish_rows(self, conn: Any, block: Any, start: int, stop: int) -> None:
+        part = block if (start, stop) == (0, block.n) else block.rows(start, stop)
+        self.publishers_[conn.topic].publish_batch(part)
+        self.played[conn.topic] += stop - start
+
+    def _lookahead(self, source: Iterator[tuple[Any, int, bytes]]
+                   ) -> Iterator[tuple[Any, int, Any]]:
+        """``source`` with the batch-decodable messages decoded a chunk at a time: those come
+        as :class:`_Row` (block, index, raw); the others unchanged."""
+        from ikt_ros.io.batch_decode import Single, decode_run
+
+        while True:
+            chunk: list[tuple[Any, int, Any]] = []
+            failure: Exception | None = None
+            try:
+                for item in source:
+                    chunk.append(item)
+                    if len(chunk) >= _LOOKAHEAD:
+                        break
+            except DataLossError as err:  # hand on what came before the damage first
+                failure = err
+            runs: dict[int, list[int]] = {}
+            for i, (conn, _, _) in enumerate(chunk):
+                if self._decodable_type(conn):
+                    runs.setdefault(id(conn), []).append(i)
+            for key, where in runs.items():
+                conn = chunk[where[0]][0]
+                at = 0
+                for block in decode_run(conn.msgtype, [chunk[i][2] for i in where],
+                                        self._templates.setdefault(key, [])):
+                    if isinstance(block, Single):
+                        at += 1
+                        continue
+                    for r in range(block.n):
+                        i = where[at + r]
+                        chunk[i] = (conn, chunk[i][1], _Row(block, r, chunk[i][2]))
+                    at += block.n
+            yield from chunk
+            if failure is not None:
+                raise failure
+            if len(chunk) < _LOOKAHEAD:
+                return
+
+    def _decodable_type(self, conn: Any) -> bool:
+        known = self._decodable.get(id(conn))
+        if known is None:
+            known = self._decodable[id(conn)] = (self._bag is not None
+                                                 and self._bag.batch_decodable(conn.msgtype))
+        return known
+
+    def _batchable(self, conn: Any) -> bool:
+        pub = self.publishers_.get(conn.topic)
+        host = getattr(self, "host", None)
+        return pub is not None and host is not None and bool(host.accepts_batches(pub))
 
     def _end_of_bag(self) -> None:
         total = sum(self.played.values())

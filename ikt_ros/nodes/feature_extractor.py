@@ -39,11 +39,11 @@ from typing import Any
 import numpy as np
 
 from ikt_ros.config import RobotProfile, load_profile
-from ikt_ros.errors import ConfigError
+from ikt_ros.errors import ConfigError, IktError, MessageError
 from ikt_ros.features.extractor import extract_trial
 from ikt_ros.io import convert
 from ikt_ros.io.audio import PcmDecoder
-from ikt_ros.records import MODALITIES, BehaviorEventRecord, Trial
+from ikt_ros.records import MODALITIES, BehaviorEventRecord, SampleBlock, Trial
 from ikt_ros.runtime.health import NodeHealth
 from ikt_ros.runtime.interfaces import trial_features_msg
 from ikt_ros.runtime.node import NodeBase
@@ -53,6 +53,13 @@ from ikt_ros.segmentation import Segmenter, StreamItem, flat_modalities
 __all__ = ["FeatureExtractor", "main"]
 
 _NS = 1_000_000_000
+
+
+class _Stamp:
+    """``builtin_interfaces/Time`` fields, to convert a block's rejected stamp the usual way."""
+
+    def __init__(self, sec: int, nanosec: int) -> None:
+        self.sec, self.nanosec = sec, nanosec
 
 
 def parse_modalities(text: str) -> tuple[str, ...]:
@@ -111,10 +118,16 @@ class FeatureExtractor(NodeBase):
             ("ikt_ros_msgs/msg/BehaviorEvent", topics.events, self._on_event, event_qos),
         ]
         self.subscriptions_ = []
+        batch_callbacks = {topics.joint_states: self._on_joint_block,
+                           topics.wrench: self._on_wrench_block,
+                           topics.audio: self._on_audio_block}
         for msgtype, topic, callback, qos in subscriptions:
             guarded = self.health.guard(topic, self._bind_topic(callback, topic))
-            self.subscriptions_.append(
-                self.create_subscription(self.get_message(msgtype), topic, guarded, qos))
+            sub = self.create_subscription(self.get_message(msgtype), topic, guarded, qos)
+            self.subscriptions_.append(sub)
+            accept = getattr(sub, "accept_batches", None)  # offline host only
+            if accept is not None and topic in batch_callbacks:
+                accept(self.health.guard(topic, self._bind_topic(batch_callbacks[topic], topic)))
         self.timer = self.create_timer(advance, self.health.guard("timer:advance", self._advance))
         self.add_on_set_parameters_callback(self.health.guard_parameters(self._on_parameters))
         self.get_logger().info(
@@ -205,10 +218,70 @@ class FeatureExtractor(NodeBase):
         estimate = self._newest_ns + now - self._newest_at_ns
         self._publish(self.segmenter.advance_to(estimate))
 
+    # -- batches (offline host): the callbacks above applied to a block at once -------------------
+
+    def _stamps_ok(self, block: Any, topic: str, where: str) -> Any:
+        """Rows whose header stamp converts; the others are rejected as the callbacks would."""
+        self.health.received[topic] += block.n - 1  # the guard counted the block once
+        ok = (block.nanosec >= 0) & (block.nanosec < _NS)
+        for i in np.flatnonzero(~ok).tolist():
+            try:
+                convert.stamp_to_ns(_Stamp(int(block.sec[i]), int(block.nanosec[i])),
+                                    f"{where}.header.stamp")
+            except MessageError as err:
+                self.health.reject(topic, type(err).__name__, str(err))
+        return ok
+
+    def _on_joint_block(self, block: Any, topic: str) -> None:
+        ok = self._stamps_ok(block, topic, "JointState")
+        values = {"position": block.position[ok], "velocity": block.velocity[ok],
+                  "effort": block.effort[ok]}
+        n = int(ok.sum())
+        try:
+            arrays = convert.convert_joint_block(self.joints, block.names, values)
+        except MessageError as err:
+            for _ in range(n):
+                self.health.reject(topic, type(err).__name__, str(err))
+            return
+        if arrays is None:
+            self.health.counters[f"ignored {topic} (no profile joint)"] += n
+            return
+        if n:
+            self._push(SampleBlock("effort", block.t_ns[ok], arrays["effort"]))
+
+    def _on_wrench_block(self, block: Any, topic: str) -> None:
+        ok = self._stamps_ok(block, topic, "WrenchStamped")
+        force = block.force.copy()
+        force[~np.isfinite(force)] = np.nan
+        finite = np.isfinite(force).all(axis=1)
+        for i in np.flatnonzero(ok & ~finite).tolist():
+            self.health.reject(topic, "nonfinite",
+                               f"force {force[i].tolist()} holds NaN/Inf; sample dropped")
+        keep = ok & finite
+        if keep.any():
+            self._push(SampleBlock("force", block.t_ns[keep], force[keep]))
+
+    def _on_audio_block(self, block: Any, topic: str) -> None:
+        ok = self._stamps_ok(block, topic, "AudioDataStamped")
+        stamps = block.t_ns.tolist()
+        for i in np.flatnonzero(ok).tolist():
+            if self.decoder is None:
+                self.health.reject(topic, "no_audio_info",
+                                   f"no valid AudioInfo received on "
+                                   f"{self.profile.topics.audio_info} yet; audio dropped")
+                continue
+            try:
+                frames = self.decoder.decode(block.data[i].tobytes(), stamps[i])
+            except IktError as err:
+                self.health.reject(topic, type(err).__name__, str(err))
+                continue
+            if frames is not None:
+                self._push(frames)
+
     # -- trials --------------------------------------------------------------------------------
 
     def _push(self, item: StreamItem) -> None:
-        t_ns = int(item.t_ns)
+        t_ns = int(item.stamps[-1]) if isinstance(item, SampleBlock) else int(item.t_ns)
         if self._newest_ns is None or t_ns > self._newest_ns:
             self._newest_ns = t_ns
             self._newest_at_ns = self.get_clock().now().nanoseconds

@@ -64,6 +64,15 @@ _log = logging.getLogger("ikt_ros.runtime.offline")
 N = TypeVar("N")
 
 
+class _Batch:
+    """A queued batch (keeps batches apart from messages in a subscription's queue)."""
+
+    __slots__ = ("batch",)
+
+    def __init__(self, batch: Any) -> None:
+        self.batch = batch
+
+
 class OfflineHost:
     """Runs nodes in-process; see the module docstring.
 
@@ -223,10 +232,32 @@ class OfflineHost:
             self._seq += 1
             self._tokens.append((self._seq, None, msg))
 
+    # Batches (additive; issue 16): a player that decoded several messages of one publisher at
+    # once hands them over as one delivery to subscriptions that all accept batches.
+
+    def accepts_batches(self, pub: Publisher) -> bool:
+        """Whether every subscription ``pub`` reaches takes batches (volatile publishers only)."""
+        return not pub.qos.transient_local and all(
+            s.batch_callback is not None for s in self._subs.get(pub.topic, [])
+            if self._connects(pub, s))
+
+    def route_batch(self, pub: Publisher, batch: Any) -> None:
+        """Queue ``batch`` (``len(batch)`` messages, stamp order) as one delivery per subscription.
+
+        A batch takes one place in a subscription's queue; pushed out, it counts ``len(batch)``
+        dropped messages.
+        """
+        self.published[pub.topic] += len(batch)
+        for sub in self._subs.get(pub.topic, []):
+            if self._connects(pub, sub):
+                self._enqueue(sub, _Batch(batch))
+
     def _enqueue(self, sub: Subscription, msg: Any) -> None:
         self._seq += 1
         if len(sub.queue) == sub.queue.maxlen:
-            self.dropped[(sub.topic, sub.node.get_name())] += 1
+            old = sub.queue[0][1] if sub.queue else None
+            self.dropped[(sub.topic, sub.node.get_name())] += (
+                len(old.batch) if isinstance(old, _Batch) else 1)
         sub.queue.append((self._seq, msg))
         self._tokens.append((self._seq, sub, None))
 
@@ -246,6 +277,11 @@ class OfflineHost:
             _, msg = sub.queue.popleft()
             if sub.node.get_fully_qualified_name() not in self.nodes:
                 continue
+            if isinstance(msg, _Batch):
+                assert sub.batch_callback is not None
+                self.delivered += len(msg.batch)
+                sub.batch_callback(msg.batch)
+                return True
             self.delivered += 1
             sub.callback(msg)
             return True

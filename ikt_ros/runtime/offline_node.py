@@ -148,6 +148,11 @@ class Publisher:
             self.history.append(msg)
         self.node.host.route(self, msg)
 
+    def publish_batch(self, batch: Any) -> None:
+        """Offline only: send ``len(batch)`` messages as one delivery (see
+        :meth:`OfflineHost.route_batch`); only when :meth:`OfflineHost.accepts_batches`."""
+        self.node.host.route_batch(self, batch)
+
     def get_subscription_count(self) -> int:
         """Subscriptions this publisher reaches."""
         return self.node.host.subscription_count(self)
@@ -163,10 +168,18 @@ class Subscription:
     callback: Callable[[Any], None]
     qos: QosSpec
     queue: deque[tuple[int, Any]] = field(default_factory=deque)
+    batch_callback: Callable[[Any], None] | None = None
+    """Offline only: takes a batch of messages at once (:meth:`accept_batches`)."""
 
     def __post_init__(self) -> None:
         self.msgtype = messages.msgtype_of(self.msg_type)
         self.queue = deque(maxlen=self.qos.depth)
+
+    def accept_batches(self, callback: Callable[[Any], None]) -> None:
+        """Offline only (rclpy subscriptions have no such method): ``callback(batch)`` takes
+        several messages of this topic at once, in stamp order, with the same effect as
+        ``callback`` on each. A player may then deliver batches (``OfflineHost.route_batch``)."""
+        self.batch_callback = callback
 
 
 @dataclass(eq=False)
