@@ -18,6 +18,9 @@ delivered one at a time in publish order, so a replay that publishes in stamp or
 delivered in stamp order. Each subscription holds at most its QoS ``depth`` undelivered messages;
 a newer one pushes out the oldest, which is counted in :attr:`OfflineHost.dropped`. A
 transient-local publisher's last ``depth`` messages reach subscriptions created later.
+Offline only, a player may hand several messages of one publisher to subscriptions that all
+accept batches (:meth:`OfflineHost.accepts_batches`, :meth:`OfflineHost.route_batch`): one
+delivery, the messages in stamp order, the same effect as delivering them one by one.
 
 Clocks. The simulated clock (``use_sim_time`` nodes) is set by ``rosgraph_msgs/Clock`` messages
 on ``/clock`` when they are delivered; timers of sim-time nodes that fall due then fire, once
