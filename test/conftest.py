@@ -80,3 +80,22 @@ def synthetic_dataset(
 def toy_dataset() -> FeatureDataset:
     """95 objects x 5 trials, two behaviors x three modalities."""
     return synthetic_dataset()
+
+
+if os.environ.get("IKT_VERIFY_BATCH_DECODE"):
+    # Opt-in (issue 16): every CDR bag any test opens is checked message by message, batch
+    # decoder against rosbags (test_batch_decode.verify_open). `IKT_VERIFY_BATCH_DECODE=1 pytest`.
+
+    @pytest.fixture(autouse=True)
+    def _verify_batch_decode(monkeypatch: pytest.MonkeyPatch) -> None:
+        from test_batch_decode import verify_open
+
+        from ikt_ros.io import bags
+
+        original = bags.BagReader.open
+
+        def open_and_verify(self: bags.BagReader) -> None:
+            original(self)
+            verify_open(self)
+
+        monkeypatch.setattr(bags.BagReader, "open", open_and_verify)

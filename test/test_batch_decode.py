@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import contextlib
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
 
+from ikt_ros.errors import DataLossError
 from ikt_ros.io import convert, schemas
 from ikt_ros.io.bags import BagReader
 from ikt_ros.io.batch_decode import (
@@ -201,19 +203,43 @@ def test_standard_layout_only() -> None:
     assert not standard_layout(custom, JOINT_STATE)
 
 
-def verify_bag(path: Path) -> int:
-    """Check every batch-type message of the bag at ``path``; returns how many were checked."""
+VERIFIED = {"bags": 0, "messages": 0}
+"""What :func:`verify_open` checked in this session (IKT_VERIFY_BATCH_DECODE, conftest.py)."""
+
+
+def verify_open(bag: BagReader) -> int:
+    """Check every batch-type message of an open bag; returns how many were checked.
+
+    Messages rosbags cannot deserialise are skipped (they fall back by construction), and a
+    damaged bag is checked as far as it reads.
+    """
     checked = 0
-    with BagReader(path) as bag:
-        if bag.format == "rosbag1":
-            return 0
-        for conn in bag.select():
-            if conn.msgtype not in BATCH_TYPES or not standard_layout(bag._store, conn.msgtype):
+    for conn in bag.select():
+        if conn.msgtype not in BATCH_TYPES or not bag.batch_decodable(conn.msgtype):
+            continue
+        raws: list[bytes] = []
+        with contextlib.suppress(DataLossError):  # a damaged bag: what reads before the damage
+            for _, _, raw in bag.raw_messages([conn]):
+                raws.append(bytes(raw))
+        good = []
+        for raw in raws:
+            try:
+                STORE.deserialize_cdr(raw, conn.msgtype)
+            except Exception:  # noqa: BLE001 - rosbags refuses it: so must the batch path
+                assert decode_run(conn.msgtype, [raw]) == [Single(raw)]
                 continue
-            raws = [bytes(raw) for _, _, raw in bag.raw_messages([conn])]
-            assert_same(raws, conn.msgtype)
-            checked += len(raws)
+            good.append(raw)
+        assert_same(good, conn.msgtype)
+        checked += len(good)
+    VERIFIED["bags"] += 1
+    VERIFIED["messages"] += checked
     return checked
+
+
+def verify_bag(path: Path) -> int:
+    """:func:`verify_open` on the bag at ``path``."""
+    with BagReader(path) as bag:
+        return verify_open(bag)
 
 
 def test_simulated_session_bags(tmp_path: Path) -> None:
