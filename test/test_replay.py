@@ -178,3 +178,19 @@ def test_errors_before_playing(bag: Path, bundle_dir: Path, tmp_path: Path) -> N
     taken.write_bytes(b"")
     with pytest.raises(BagError, match="exists already"):
         replay(bag, bundle_dir, "ur5", mcap=taken)
+
+
+def test_batch_delivery_equals_message_by_message(bad_bag: Path, bundle_dir: Path) -> None:
+    """bag_replay's batches (issue 16) and its per-message path: same predictions, counts."""
+    batched = replay(bad_bag, bundle_dir)
+    single = replay(bad_bag, bundle_dir, parameters={"bag_replay": {"batch": False}})
+    assert batched.played == single.played and batched.rejected == single.rejected
+    assert batched.dropped == single.dropped == {}
+    assert [p.stamp_ns for p in batched.predictions] == [p.stamp_ns for p in single.predictions]
+    for got, want in zip(batched.predictions, single.predictions, strict=True):
+        for task, est in got.properties.items():
+            assert est.probabilities == pytest.approx(want.properties[task].probabilities)
+    a = batched.diagnostics["ikt_ros: feature_extractor"]
+    b = single.diagnostics["ikt_ros: feature_extractor"]
+    assert {k: v for k, v in a.items() if "received" in k or "rejected" in k} == {
+        k: v for k, v in b.items() if "received" in k or "rejected" in k}
