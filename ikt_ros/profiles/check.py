@@ -198,6 +198,7 @@ def _check_audio(profile: RobotProfile, survey: BagSurvey, result: CheckResult) 
     if nominal and not math.isclose(nominal, fmt.rate_hz):
         result.notes.append(f"rates_hz.audio {nominal:g} Hz, but the AudioInfo on {info_topic} "
                             f"says {fmt.rate_hz} Hz (the AudioInfo is used)")
-    if fmt.rate_hz != profile.features.audio.sample_rate_hz:
-        result.notes.append(f"features.audio.sample_rate_hz {profile.features.audio.sample_rate_hz}"
-                            f": audio at {fmt.rate_hz} Hz is resampled before its features")
+    feature_rate = profile.features.audio.sample_rate_hz
+    if fmt.rate_hz != feature_rate:
+        result.notes.append(f"features.audio.sample_rate_hz {feature_rate}: audio at "
+                            f"{fmt.rate_hz} Hz is resampled before its features")

@@ -20,7 +20,7 @@ one topic.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -159,11 +159,11 @@ def _read_details(path: Path, survey: BagSurvey, recover: bool) -> None:
 
 
 def _add_joint_state(topic: TopicSurvey, msg: object) -> None:
-    names: Iterable[object] = getattr(msg, "name", None)
-    effort = list(getattr(msg, "effort", None) if getattr(msg, "effort", None) is not None
-                  else ())
+    names = getattr(msg, "name", None)
+    raw = getattr(msg, "effort", None)
     if names is None:
         return
+    effort = [] if raw is None else list(raw)
     for i, name in enumerate(names):
         value = float(effort[i]) if i < len(effort) else None
         topic.joints.setdefault(str(name), JointEffort()).add(value)
