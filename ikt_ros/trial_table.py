@@ -8,6 +8,9 @@ order) and one row per trial::
     # comment lines and blank lines are skipped
     1700000020.0,1700000023.5,drop,,1
 
+An optional ``object_id`` column carries the object-instance key of the exploration session
+(what ``BehaviorEvent.object_id`` carries; ``ikt_ros.rig`` writes it).
+
 ``start_s`` / ``end_s`` are header-stamp seconds of the bag's clock (parsed as decimals, so
 nanoseconds are exact), ``object`` may be empty (an unlabeled run), ``trial`` is an integer >= 0.
 Every problem raises :class:`SegmentationError` naming the file and line: a missing or unknown
@@ -34,6 +37,7 @@ from ikt_ros.records import BEHAVIORS, BehaviorEventRecord, EventPhase
 
 __all__ = [
     "COLUMNS",
+    "OPTIONAL_COLUMNS",
     "TrialTableRow",
     "load_trial_events",
     "parse_trial_table",
@@ -42,7 +46,10 @@ __all__ = [
 ]
 
 COLUMNS: tuple[str, ...] = ("start_s", "end_s", "behavior", "object", "trial")
-"""The columns a trial table must have (exactly these)."""
+"""The columns a trial table must have."""
+
+OPTIONAL_COLUMNS: tuple[str, ...] = ("object_id",)
+"""Columns a trial table may have besides :data:`COLUMNS`."""
 
 _NS = Decimal(1_000_000_000)
 
@@ -57,6 +64,7 @@ class TrialTableRow:
     behavior: str
     object_label: str
     trial: int
+    object_id: str = ""
 
 
 _MAX_S = Decimal(2**63 - 1) / _NS  # int64 nanoseconds: the year 2262
@@ -99,7 +107,8 @@ def _parse_row(
         raise SegmentationError(f"{where}: trial {text!r} is not an integer") from err
     if trial < 0:
         raise SegmentationError(f"{where}: trial {trial} must be >= 0")
-    return TrialTableRow(line, start, end, behavior, fields["object"].strip(), trial)
+    return TrialTableRow(line, start, end, behavior, fields["object"].strip(), trial,
+                         fields.get("object_id", "").strip())
 
 
 def parse_trial_table(
@@ -127,7 +136,7 @@ def parse_trial_table(
         if header is None:
             header = [name.strip() for name in fields]
             missing = [c for c in COLUMNS if c not in header]
-            unknown = [c for c in header if c not in COLUMNS]
+            unknown = [c for c in header if c not in COLUMNS + OPTIONAL_COLUMNS]
             duplicated = sorted({c for c in header if header.count(c) > 1})
             if missing or unknown or duplicated:
                 problems = [f"missing column(s) {', '.join(missing)}"] if missing else []
@@ -191,7 +200,7 @@ def trial_table_events(rows: Iterable[TrialTableRow], *, robot: str) -> list[Beh
         for t, phase in ((row.start_ns, EventPhase.START), (row.end_ns, EventPhase.END)):
             record = BehaviorEventRecord(
                 t_ns=t, robot=robot, behavior=row.behavior, object_label=row.object_label,
-                trial=row.trial, phase=phase,
+                trial=row.trial, phase=phase, object_id=row.object_id,
             )
             events.append((t, 0 if phase is EventPhase.END else 1, record))
     events.sort(key=lambda e: (e[0], e[1]))
