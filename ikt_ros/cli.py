@@ -27,6 +27,8 @@ COMMANDS: tuple[str, ...] = (
     "replay",
     "demo",
     "bench",
+    "profile",
+    "record_topics",
 )
 """Modules under ``ikt_ros.commands`` that provide a sub-command, in ``--help`` order."""
 

@@ -130,8 +130,9 @@ def _check_stream(profile: RobotProfile, survey: BagSurvey, key: str,
     if entry is None:
         message = f"topics.{key}: {topic} is in none of the bags; {_candidates(survey, key)}"
         if key in SENSOR_KEYS:
-            result.problems.append(f"{message} (set topics.{key} to it, or to \"\" to turn the "
-                                   "stream off)")
+            fix = (f"set topics.{key} to one of them, or to \"\" to turn the stream off"
+                   if survey.of_type(*expected) else f"set topics.{key}: \"\" to turn it off")
+            result.problems.append(f"{message} ({fix})")
         elif key == "events":
             result.notes.append(f"{message}: extract with --trials TABLE.csv "
                                 "(ikt_ros.rig writes one)")
