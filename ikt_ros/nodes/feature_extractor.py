@@ -112,6 +112,8 @@ class FeatureExtractor(NodeBase):
         ]
         self.subscriptions_ = []
         for msgtype, topic, callback, qos in subscriptions:
+            if not str(topic).strip():  # a stream the profile turns off ("")
+                continue
             guarded = self.health.guard(topic, self._bind_topic(callback, topic))
             self.subscriptions_.append(
                 self.create_subscription(self.get_message(msgtype), topic, guarded, qos))
