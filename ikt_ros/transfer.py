@@ -126,6 +126,33 @@ class TransferModel:
         return labels
 
 
+def context_notes(target: Sequence[Context], source: Sequence[Context]) -> list[str]:
+    """What a transfer between these contexts leaves out, one note per kind.
+
+    Contexts are matched by name (``<behavior>-<modality>``), so a target robot the simulator
+    does not know shares with a source every context both explored. Source behaviors or
+    modalities the target lacks are skipped; target contexts the source lacks are not trained
+    by a transfer method (``--method baseline`` trains them target-only).
+    """
+    t_set, s_set = set(target), set(source)
+    notes = []
+    for kind, attr in (("behavior", "behavior"), ("modality", "modality")):
+        t_names = {getattr(c, attr) for c in t_set}
+        missing = sorted({getattr(c, attr) for c in s_set} - t_names)
+        if missing:
+            notes.append(f"source {kind}(s) {', '.join(missing)} not in the target: skipped")
+    t_names_b, t_names_m = {c.behavior for c in t_set}, {c.modality for c in t_set}
+    rest = sorted(c.key for c in s_set - t_set
+                  if c.behavior in t_names_b and c.modality in t_names_m)
+    if rest:
+        notes.append(f"source context(s) {', '.join(rest)} not in the target: skipped")
+    untrained = sorted(c.key for c in t_set - s_set)
+    if untrained:
+        notes.append(f"target context(s) {', '.join(untrained)} not in the source: not trained "
+                     "(--method baseline trains them from the target alone)")
+    return notes
+
+
 def _augmented(rows: LabeledRows, k: int, task: str, rng: np.random.Generator) -> LabeledRows:
     if k <= 0:
         return rows
