@@ -177,7 +177,8 @@ def _check_rates(profile: RobotProfile, survey: BagSurvey, tolerance: float,
         topic = _topic(profile, key)
         nominal = profile.rates_hz.get(key)
         entry = survey.find(topic) if topic else None
-        if entry is None or entry.rate_hz is None or not nominal:
+        if (entry is None or entry.msgtype not in STREAM_TYPES[key] or entry.rate_hz is None
+                or not nominal):
             continue
         if abs(entry.rate_hz - nominal) > tolerance * nominal:
             result.problems.append(
