@@ -96,6 +96,7 @@ def test_made_up_robot_end_to_end(tmp_path: Path, capsys: pytest.CaptureFixture[
     assert profile.rates_hz["joint_states"] == pytest.approx(62.5, rel=0.01)
     assert profile.rates_hz["wrench"] == pytest.approx(125.0, rel=0.01)
     assert main(["profile", "check", str(profile_path), str(bag)]) == 0
+    assert main(["inspect", str(bag), "--robot", str(profile_path)]) == 0  # off streams: fine
 
     # 2. What to record.
     capsys.readouterr()

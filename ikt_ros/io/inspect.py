@@ -249,6 +249,8 @@ def _check_profile(report: BagReport, profile: RobotProfile, tolerance: float) -
         "events": profile.topics.events,
     }
     for stream, topic in expected.items():
+        if not topic.strip():  # a stream the profile turns off
+            continue
         entry = by_name.get(topic.lstrip("/"))
         if entry is None:
             report.problems.append(f"{topic}: missing ({stream} topic of robot {profile.name})")
