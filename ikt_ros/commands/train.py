@@ -79,7 +79,7 @@ def run(args: argparse.Namespace) -> int:
     from ikt_ros.catalogue import check_task
     from ikt_ros.dataset import FeatureDataset
     from ikt_ros.evaluation.setup import resolve_pairs
-    from ikt_ros.transfer import TransferOptions, context_notes, train_transfer
+    from ikt_ros.transfer import TransferOptions, train_transfer
 
     tasks = [check_task(t.strip()) for t in args.task.split(",") if t.strip()]
     if not tasks:
@@ -92,6 +92,8 @@ def run(args: argparse.Namespace) -> int:
     source_robot = (args.source_robot or source.single_robot()) if source else None
     if source is not None and source_robot and args.method != "baseline" and \
             args.source_context is None:
+        from ikt_ros.transfer import context_notes
+
         for note in context_notes(target.contexts(target_robot), source.contexts(source_robot)):
             print(f"note: {note}")
     pairs = resolve_pairs(target, target_robot, source, source_robot,

@@ -62,8 +62,8 @@ class TrialRunner:
         """Deliver one event; ``reason`` says why an ABORT happened."""
         raise NotImplementedError
 
-    def _record(self, handle: TrialHandle | None, behavior: str, label: str, object_id: str,
-                trial: int, phase: EventPhase) -> BehaviorEventRecord:
+    def _record(self, behavior: str, label: str, object_id: str, trial: int,
+                phase: EventPhase) -> BehaviorEventRecord:
         return BehaviorEventRecord(t_ns=self.now_ns(), robot=self.robot, behavior=behavior,
                                    object_label=label, trial=trial, phase=phase,
                                    object_id=object_id)
@@ -91,8 +91,7 @@ class TrialRunner:
         index = self.completed[key] if trial is None else int(trial)
         if index < 0:
             raise ConfigError(f"trial index {index}: expected >= 0")
-        handle = TrialHandle(self._record(None, behavior, label, object_id, index,
-                                          EventPhase.START))
+        handle = TrialHandle(self._record(behavior, label, object_id, index, EventPhase.START))
         self.emit(handle.start)
         self._open = handle
         try:
@@ -110,7 +109,7 @@ class TrialRunner:
 
     def _finish(self, handle: TrialHandle, phase: EventPhase, reason: str) -> None:
         s = handle.start
-        handle.end = self._record(handle, s.behavior, s.object_label, s.object_id, s.trial, phase)
+        handle.end = self._record(s.behavior, s.object_label, s.object_id, s.trial, phase)
         if phase is EventPhase.ABORT:
             self.aborted += 1
         self.emit(handle.end, reason)
