@@ -21,8 +21,9 @@ from ikt_ros.extract import extract_bags
 from ikt_ros.io import convert
 from ikt_ros.io.bags import BagWriter, read_messages
 from ikt_ros.profiles import check_profile, init_profile
-from ikt_ros.records import AudioFormat, JointSample, WrenchSample
+from ikt_ros.records import AudioFormat, Context, JointSample, WrenchSample
 from ikt_ros.rig import TrialTableWriter, behavior_events
+from ikt_ros.transfer import context_notes
 
 SHARED = Path(os.environ.get("IKT_SHARED", Path(__file__).resolve().parents[2] / "shared"))
 BAGS = SHARED / "bags"
@@ -214,3 +215,31 @@ def test_record_topics(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> No
     line = capsys.readouterr().out.strip().splitlines()[-1]
     assert line.endswith("--topics /gizmo/joints /gizmo/ft /ikt/behavior_events")
     assert main(["record-topics", "--robot", str(profile), "--qos-file", str(qos)]) == 2
+
+
+def test_init_from_two_bags_and_context_notes(tmp_path: Path) -> None:
+    """Topics are pooled over bags; one missing from a bag is a note, not a problem."""
+    full = _synthetic_bag(tmp_path / "full")
+    with BagWriter(tmp_path / "j", "mcap") as bag:
+        bag.add_topic("gizmo/joints", "sensor_msgs/msg/JointState", "sensor_data")
+        for i in range(100):
+            effort = np.array([12.0, np.sin(i / 5), np.cos(i / 5), 0.0])
+            sample = JointSample(T0 + i * 5_000_000, np.zeros(4), np.zeros(4), effort)
+            bag.write("gizmo/joints", sample.t_ns, convert.joint_state_msg(
+                sample, ["gz_lift", "gz_shoulder", "gz_elbow", "gz_finger"]))
+    joints_only = tmp_path / "j"
+    result = init_profile([full, joints_only], tmp_path / "two.yaml", name="gizmo")
+    assert result.profile.topics.joint_states == "/gizmo/joints"  # one topic, either spelling
+    assert result.survey.topics["/gizmo/joints"].count == 900
+    assert result.check.ok
+    assert any(f"topics.wrench: /gizmo/ft is not in {joints_only}" in n
+               for n in result.check.notes)
+
+    target = [Context(b, m) for b in ("shake", "hold") for m in ("effort", "force")]
+    source = [Context(b, m) for b in ("shake", "push") for m in ("audio", "effort", "force")]
+    assert context_notes(target, source) == [
+        "source behavior(s) push not in the target: skipped",
+        "source modality(s) audio not in the target: skipped",
+        "target context(s) hold-effort, hold-force not in the source: not trained "
+        "(--method baseline trains them from the target alone)",
+    ]
