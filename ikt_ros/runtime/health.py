@@ -18,10 +18,16 @@ ikt_ros nodes is wrapped by :meth:`NodeHealth.guard`::
 - :meth:`NodeHealth.publish` sends one ``diagnostic_msgs/DiagnosticArray`` on ``/diagnostics``:
   a status named after the node whose level is ERROR while an error is set (:meth:`set_error`),
   WARN when messages were rejected (or, offline, dropped from a full subscription queue) since
-  the previous report, else OK, with key/value pairs ``received <topic>``, ``rejected <topic>
+  the previous report, or while a ``warnings`` source names a standing problem (e.g. audio
+  without AudioInfo, an incompatible QoS), else OK, with key/value pairs ``received <topic>``, ``rejected <topic>
   <cause>``, ``dropped <topic> (queue full)`` (offline host only: rclpy does not report drops),
   the node's counters and whatever the node's ``sources`` add. Offline, call it any time ("on
-  demand"); it returns the message.
+  demand"); it returns the message. The period runs on the wall (steady) clock
+  (``create_wall_timer``), not the node clock: under ``use_sim_time`` a paused or finished
+  replay stops ``/clock``, and diagnostics must not stop with it.
+- incompatible QoS: both hosts tell :meth:`NodeHealth.incompatible_qos` when an endpoint of the
+  node cannot match another's QoS (rclpy: the ``incompatible_qos`` event callbacks registered by
+  :mod:`~ikt_ros.runtime.rclpy_host`); counted as ``incompatible QoS <topic>`` and reported WARN.
 """
 
 from __future__ import annotations
@@ -65,7 +71,7 @@ class NodeHealth:
 
     :param node: the node (either host); its logger, clock and ``get_message`` are used.
     :param hardware_id: the ``hardware_id`` of the diagnostic status (e.g. the robot name).
-    :param period_s: publish diagnostics every ``period_s`` of the node's clock (0: only on
+    :param period_s: publish diagnostics every ``period_s`` of wall (steady) time (0: only on
         demand).
     :param log_interval_s: at most one log line per (topic, cause) per this many seconds.
     """
@@ -80,6 +86,10 @@ class NodeHealth:
         """Named counts a node keeps (``trials published``, ...), reported as they are."""
         self.sources: list[Callable[[], Iterable[tuple[str, object]]]] = []
         """Callables returning extra (key, value) pairs for the report."""
+        self.warnings: list[Callable[[], str | None]] = []
+        """Callables naming a standing problem (or None); any makes the report WARN."""
+        self.qos_problems: dict[str, str] = {}
+        """Incompatible QoS met, by topic (the latest detail)."""
         self.error = ""
         self.reports = 0
         self._limit = _RateLimit(log_interval_s)
@@ -89,8 +99,10 @@ class NodeHealth:
         self._status = node.get_message("diagnostic_msgs/msg/DiagnosticStatus")
         self._key_value = node.get_message("diagnostic_msgs/msg/KeyValue")
         self._pub = node.create_publisher(self._array, DIAGNOSTICS_TOPIC, reliable(10))
-        self._timer = (node.create_timer(period_s, self.guard("timer:diagnostics", self.publish))
+        self._timer = (node.create_wall_timer(period_s,
+                                              self.guard("timer:diagnostics", self.publish))
                        if period_s > 0 else None)
+        node.qos_listener = self.incompatible_qos
 
     # -- guarding ------------------------------------------------------------------------------
 
@@ -166,6 +178,22 @@ class NodeHealth:
             text = "".join(traceback.format_exception(type(err), err, err.__traceback__))
             self.node.get_logger().error(f"{topic}: unexpected error{more}: {err}\n{text}")
 
+    def incompatible_qos(self, topic: str, detail: str) -> None:
+        """An endpoint on ``topic`` cannot match another's QoS: count, log, report WARN."""
+        self.counters[f"incompatible QoS {topic}"] += 1
+        self.qos_problems[topic] = detail
+        self.node.get_logger().warning(f"{topic}: incompatible QoS, no messages pass between "
+                                       f"these endpoints: {detail}")
+
+    def standing_warnings(self) -> list[str]:
+        """The standing problems the report names (incompatible QoS, the nodes' own)."""
+        out = [f"incompatible QoS on {t}: {d}" for t, d in sorted(self.qos_problems.items())]
+        for source in self.warnings:
+            text = source()
+            if text:
+                out.append(text)
+        return out
+
     def set_error(self, message: str) -> None:
         """Report ERROR with ``message`` until :meth:`clear_error`."""
         self.error = message
@@ -209,12 +237,14 @@ class NodeHealth:
         new_drops = drops - self._reported_drops
         self._reported_drops = drops
         cls = self._status
+        standing = self.standing_warnings()
         if self.error:
             level, message = cls.ERROR, self.error
-        elif new or new_drops:
+        elif new or new_drops or standing:
             parts = [f"{new} messages rejected"] if new else []
             parts += [f"{new_drops} dropped from full queues"] if new_drops else []
-            level, message = cls.WARN, f"{' and '.join(parts)} since the last report"
+            text = [f"{' and '.join(parts)} since the last report"] if parts else []
+            level, message = cls.WARN, "; ".join(text + standing)
         else:
             level, message = cls.OK, f"ok ({total} messages rejected in total)"
         pairs = [self._key_value(key=k, value=v) for k, v in self.values()]

@@ -9,11 +9,13 @@
     host.run()                                   # until the bag is played and everything handled
     host.call_service("/predict_properties", request)       # -> response, in-process
     host.set_parameters("transfer_node", {"bundle_path": "other/"})   # -> [SetParametersResult]
+    host.set_parameters_atomically("transfer_node", {...})           # -> SetParametersResult
     host.flush()                                 # flush() every node, handle what that published
     host.shutdown()                              # flush, then destroy the nodes
 
 Delivery. A published message is queued for every subscription of its topic whose QoS and type
-match (a mismatch is logged once per pair, as ROS reports incompatible QoS). Messages are
+match (a mismatch is logged once per pair, and a QoS mismatch is reported to both nodes'
+``qos_listener``, as rclpy calls both endpoints' ``incompatible_qos`` event callbacks). Messages are
 delivered one at a time in publish order, so a replay that publishes in stamp order is
 delivered in stamp order. Each subscription holds at most its QoS ``depth`` undelivered messages;
 a newer one pushes out the oldest, which is counted in :attr:`OfflineHost.dropped`. A
@@ -28,7 +30,8 @@ whenever nothing else is pending, so a replay at any ``rate`` runs as fast as th
 message the simulated clock reads 0, as in ROS.
 
 :meth:`OfflineHost.run` stops when no message is pending and no node that is not ``done`` has an
-active wall timer (or when ``until()`` is true). Exceptions from callbacks propagate: nodes guard
+active wall timer other than a ``create_wall_timer`` one (diagnostics), or when ``until()`` is
+true. Wall timers of both kinds fire while it runs. Exceptions from callbacks propagate: nodes guard
 their own callbacks (:mod:`ikt_ros.runtime.health`), so an exception here is a bug.
 """
 
@@ -188,6 +191,10 @@ class OfflineHost:
         """How many subscriptions ``pub`` reaches."""
         return sum(self._connects(pub, s) for s in self._subs.get(pub.topic, []))
 
+    def count_subscribers(self, topic: str) -> int:
+        """Subscriptions on (absolute) ``topic``, compatible or not (``Node.count_subscribers``)."""
+        return len(self._subs.get(topic, []))
+
     def _connects(self, pub: Publisher, sub: Subscription) -> bool:
         key = (id(pub), id(sub))
         known = self._verdicts.get(key)
@@ -206,6 +213,10 @@ class OfflineHost:
             reason = incompatibility(pub.qos, sub.qos)
         if reason is None:
             return True
+        if pub.msgtype == sub.msgtype or not (pub.msgtype and sub.msgtype):
+            detail = f"{pub.node.get_name()} offers {pub.qos.describe()}: {reason}"
+            pub.node.incompatible_qos(pub.topic, f"publisher of {detail}")
+            sub.node.incompatible_qos(sub.topic, detail)
         _log.warning("%s: %s (publisher of %s) and %s (subscriber) do not connect: %s",
                      pub.topic, pub.node.get_name(), pub.qos.describe(), sub.node.get_name(),
                      reason)
@@ -280,13 +291,13 @@ class OfflineHost:
             return
         if t_ns < self.sim_ns:  # time jumped back (a looping replay): restart the periods
             for timer in self._timers:
-                if timer.node.use_sim_time:
+                if timer.uses_sim:
                     timer.next_ns = t_ns + timer.period_ns
         self.sim_ns = t_ns
         self._fire_due(sim=True)
 
     def _active(self, timer: Timer, sim: bool) -> bool:
-        return (not timer.canceled and timer.node.use_sim_time == sim and not timer.node.done
+        return (not timer.canceled and timer.uses_sim == sim and not timer.node.done
                 and timer.node.get_fully_qualified_name() in self.nodes)
 
     def _fire_due(self, sim: bool) -> int:
@@ -302,11 +313,15 @@ class OfflineHost:
         return len(due)
 
     def _fire_wall_timers(self) -> bool:
-        """Advance the wall clock to the next wall timer and fire it; False if there is none."""
-        upcoming = [t.next_ns for t in self._timers if self._active(t, sim=False)]
-        if not upcoming:
+        """Advance the wall clock to the next wall timer and fire it.
+
+        False (nothing fired) when no active wall timer but steady ones (diagnostics) is left:
+        those alone do not keep a run going.
+        """
+        active = [t for t in self._timers if self._active(t, sim=False)]
+        if all(t.steady for t in active):
             return False
-        target = max(min(upcoming), self.wall_ns)
+        target = max(min(t.next_ns for t in active), self.wall_ns)
         if self.realtime:
             delay = (self._wall_origin + target - time.monotonic_ns()) / 1e9
             if delay > 0:
@@ -335,6 +350,11 @@ class OfflineHost:
         """Set parameters of a node as ``ros2 param set`` would; one result per parameter."""
         node = self.node(node_name)
         return node.set_parameters([Parameter(k, v) for k, v in values.items()])
+
+    def set_parameters_atomically(self, node_name: str, values: Mapping[str, Any]) -> Any:
+        """All of ``values`` or none (``ros2 param load``, the atomic service); one result."""
+        node = self.node(node_name)
+        return node.set_parameters_atomically([Parameter(k, v) for k, v in values.items()])
 
     def flush(self) -> None:
         """End of input: ``flush()`` every node that has one and deliver what that published."""

@@ -7,8 +7,12 @@ and call forms::
     create_publisher(msg_type, topic, qos)                -> Publisher (.publish(msg))
     create_service(srv_type, name, callback)              -> Service; callback(request, response)
     create_timer(period_s, callback)                      -> Timer (.cancel())
-    declare_parameter(name, default) / get_parameter(name).value / set_parameters([...])
-    add_on_set_parameters_callback(callback)              # callback(list[Parameter]) -> result
+    create_wall_timer(period_s, callback)                 -> Timer on the steady clock (extra)
+    declare_parameter(name, default) / get_parameter(name).value
+    set_parameters([...]) / set_parameters_atomically([...])
+    add_on_set_parameters_callback(callback)              # validate: list[Parameter] -> result
+    add_post_set_parameters_callback(callback)            # apply: list[Parameter] -> None
+    count_subscribers(topic)
     get_logger().debug / info / warning (warn) / error
     get_clock().now().nanoseconds
     get_message(name) / get_service(name)                 # the offline (rosbags) classes
@@ -16,7 +20,20 @@ and call forms::
 ``qos`` is a :class:`~ikt_ros.runtime.qos.QosSpec` or an int depth (reliable). Names resolve as in
 ROS: ``topic`` -> ``/<namespace>/topic``, ``~/topic`` -> ``/<namespace>/<node>/topic``. The node's
 clock is the host's simulated clock when its ``use_sim_time`` parameter is true (declared by every
-node, default false, as rclpy does) and the host's wall clock otherwise.
+node, default false, as rclpy does) and the host's wall clock otherwise. ``create_wall_timer``
+(not rclpy API: :mod:`~ikt_ros.runtime.rclpy_host` gives rclpy nodes the same method, a timer on
+a ``STEADY_TIME`` clock) always runs on the wall clock, and does not keep
+:meth:`OfflineHost.run <ikt_ros.runtime.offline.OfflineHost.run>` going by itself.
+
+Parameters follow rclpy's two-phase contract (rclpy/rclpy/node.py, jazzy,
+``_set_parameters_atomically_common``): the on-set callbacks see the whole list and may refuse
+it (nothing is set then); only when all accept are the values stored and the post-set callbacks
+called with the list. ``set_parameters`` runs that once per parameter, ``set_parameters_atomically``
+once for all. Callbacks added later run first (rclpy inserts them at the front).
+
+A publisher and a subscription whose QoS do not match (:func:`~ikt_ros.runtime.qos.incompatibility`)
+are reported to both nodes' :attr:`OfflineNode.qos_listener` (``listener(topic, detail)``), as
+rclpy reports them to the ``incompatible_qos`` event callbacks of both endpoints.
 """
 
 from __future__ import annotations
@@ -188,6 +205,13 @@ class Timer:
     callback: Callable[[], None]
     next_ns: int
     canceled: bool = False
+    steady: bool = False
+    """On the wall (steady) clock whatever the node's ``use_sim_time`` (``create_wall_timer``)."""
+
+    @property
+    def uses_sim(self) -> bool:
+        """Whether the timer runs on the simulated clock."""
+        return self.node.use_sim_time and not self.steady
 
     def cancel(self) -> None:
         """Stop the timer."""
@@ -200,10 +224,11 @@ class Timer:
     def reset(self) -> None:
         """Restart the period from now (un-cancels)."""
         self.canceled = False
-        self.next_ns = self.node.host.now_ns(self.node.use_sim_time) + self.period_ns
+        self.next_ns = self.node.host.now_ns(self.uses_sim) + self.period_ns
 
 
 ParametersCallback = Callable[[list[Parameter]], Any]
+PostSetCallback = Callable[[list[Parameter]], None]
 
 
 class OfflineNode:
@@ -231,6 +256,9 @@ class OfflineNode:
         self._clock = Clock(self)
         self._params: dict[str, Any] = {}
         self._callbacks: list[ParametersCallback] = []
+        self._post_callbacks: list[PostSetCallback] = []
+        self.qos_listener: Callable[[str, str], None] | None = None
+        """Told ``(topic, detail)`` when an endpoint of this node meets an incompatible QoS."""
         self._fqn = resolve_name(self._name, self._namespace, self._name)
         fqn = self._fqn
         self.overrides: dict[str, Any] = parameters_for(fqn, host.param_entries)
@@ -286,12 +314,29 @@ class OfflineNode:
 
     def create_timer(self, timer_period_sec: float, callback: Callable[[], None]) -> Timer:
         """Call ``callback()`` every ``timer_period_sec`` seconds of this node's clock."""
-        period = round(float(timer_period_sec) * NS_PER_S)
+        return self._timer(timer_period_sec, callback, steady=False)
+
+    def create_wall_timer(self, timer_period_sec: float, callback: Callable[[], None]) -> Timer:
+        """Call ``callback()`` every ``timer_period_sec`` seconds of the wall (steady) clock."""
+        return self._timer(timer_period_sec, callback, steady=True)
+
+    def _timer(self, period_s: float, callback: Callable[[], None], *, steady: bool) -> Timer:
+        period = round(float(period_s) * NS_PER_S)
         if period <= 0:
-            raise ConfigError(f"timer period must be > 0 s, got {timer_period_sec!r}")
-        timer = Timer(self, period, callback, self.host.now_ns(self.use_sim_time) + period)
+            raise ConfigError(f"timer period must be > 0 s, got {period_s!r}")
+        sim = self.use_sim_time and not steady
+        timer = Timer(self, period, callback, self.host.now_ns(sim) + period, steady=steady)
         self.host.add_timer(timer)
         return timer
+
+    def count_subscribers(self, topic_name: str) -> int:
+        """Subscriptions on ``topic_name`` in the host, whatever their QoS (as rclpy counts)."""
+        return self.host.count_subscribers(self.resolve(topic_name))
+
+    def incompatible_qos(self, topic: str, detail: str) -> None:
+        """Called by the host for an endpoint of this node that another's QoS cannot serve."""
+        if self.qos_listener is not None:
+            self.qos_listener(topic, detail)
 
     def get_message(self, name: str) -> type[Any]:
         """The offline message class of ``name``."""
@@ -330,36 +375,48 @@ class OfflineNode:
         return dict(self._params)
 
     def add_on_set_parameters_callback(self, callback: ParametersCallback) -> None:
-        """``callback(params)`` vets a change before it is applied (``successful=False``: no)."""
-        self._callbacks.append(callback)
+        """``callback(params)`` vets a change before it is applied (``successful=False``: no).
+
+        It must not act on the change: the set may still be refused by another callback.
+        """
+        self._callbacks.insert(0, callback)
+
+    def add_post_set_parameters_callback(self, callback: PostSetCallback) -> None:
+        """``callback(params)`` after ``params`` were set (the place for side effects)."""
+        self._post_callbacks.insert(0, callback)
 
     def set_parameters(self, parameter_list: Sequence[Parameter]) -> list[Any]:
         """Set parameters one at a time, as rclpy does; one ``SetParametersResult`` each."""
+        return [self._set_atomically([param]) for param in parameter_list]
+
+    def set_parameters_atomically(self, parameter_list: Sequence[Parameter]) -> Any:
+        """Set all of ``parameter_list`` or none of it; one ``SetParametersResult``."""
+        return self._set_atomically(list(parameter_list))
+
+    def _set_atomically(self, parameter_list: list[Parameter]) -> Any:
         result_cls = self.get_message("rcl_interfaces/msg/SetParametersResult")
-        results = []
+        checked: list[Parameter] = []
         for param in parameter_list:
             if param.name not in self._params:
-                results.append(result_cls(successful=False,
-                                          reason=f"parameter {param.name!r} is not declared"))
-                continue
+                return result_cls(successful=False,
+                                  reason=f"parameter {param.name!r} is not declared")
             try:
                 value = check_value(param.name, self._params[param.name], param.value,
                                     f"node {self._name}")
             except ConfigError as err:
-                results.append(result_cls(successful=False, reason=str(err)))
-                continue
-            checked = Parameter(param.name, value)
-            result = result_cls(successful=True, reason="")
-            for callback in self._callbacks:
-                result = callback([checked])
-                if not result.successful:
-                    break
-            if result.successful:
-                self._params[param.name] = value
-                if param.name == "use_sim_time":
-                    self.use_sim_time = bool(value)
-            results.append(result)
-        return results
+                return result_cls(successful=False, reason=str(err))
+            checked.append(Parameter(param.name, value))
+        for callback in self._callbacks:
+            result = callback(list(checked))
+            if not result.successful:
+                return result
+        for param in checked:
+            self._params[param.name] = param.value
+            if param.name == "use_sim_time":
+                self.use_sim_time = bool(param.value)
+        for post in self._post_callbacks:
+            post(list(checked))
+        return result_cls(successful=True, reason="")
 
     # -- the rest --------------------------------------------------------------------------------
 
