@@ -249,8 +249,11 @@ def test_installed_params_files_parse() -> None:
 
 
 def test_loop_replay_resets_segmentation(bag: Path, bundle_dir: Path) -> None:
+    # Without end-of-stream markers (as with ros2 bag play --loop) the clock jump resets the
+    # segmenter; with them each pass is flushed (test_ros_reality.py).
     host = OfflineHost(parameters={
-        "bag_replay": {"bag_path": str(bag), "rate": 0.0, "loop": True},
+        "bag_replay": {"bag_path": str(bag), "rate": 0.0, "loop": True,
+                       "end_of_stream_topic": ""},
         "feature_extractor": {"use_sim_time": True},
         "transfer_node": {"bundle_path": str(bundle_dir), "use_sim_time": True},
     })

@@ -43,6 +43,38 @@ class HistoryPolicy(enum.Enum):
     KEEP_LAST = 1
 
 
+class SignalHandlerOptions(enum.Enum):
+    NO = 0
+    ALL = 3
+
+
+class ClockType(enum.Enum):
+    ROS_TIME = 1
+    STEADY_TIME = 3
+
+
+class Clock:
+    def __init__(self, *, clock_type: ClockType = ClockType.ROS_TIME) -> None:
+        self.clock_type = clock_type
+
+
+class EventCallbacks:
+    def __init__(self, *, incompatible_qos: Any = None) -> None:
+        self.incompatible_qos = incompatible_qos
+
+
+class ParameterException(Exception):
+    pass
+
+
+class InvalidParameterTypeException(ParameterException):
+    pass
+
+
+class NameValidationException(Exception):
+    pass
+
+
 class QoSProfile:
     def __init__(self, *, history: Any, depth: int, reliability: Any, durability: Any) -> None:
         self.history, self.depth = history, depth
@@ -59,6 +91,8 @@ class FakeRclpy:
     def __init__(self, host: OfflineHost) -> None:
         self.host = host
         self.calls: list[str] = []
+        self.event_callbacks: dict[tuple[str, str], Any] = {}
+        self.init_error: BaseException | None = None
         fake = self
 
         class Node(OfflineNode):
@@ -66,15 +100,24 @@ class FakeRclpy:
                 super().__init__(node_name, host=fake.host,
                                  parameters=fake.host.node_parameters.get(node_name, {}))
 
-            def create_publisher(self, msg_type: Any, topic: str, qos_profile: Any) -> Any:
+            def create_publisher(self, msg_type: Any, topic: str, qos_profile: Any, *,
+                                 event_callbacks: Any = None) -> Any:
                 assert isinstance(qos_profile, QoSProfile)
+                fake.event_callbacks[("publisher", topic)] = event_callbacks
                 return super().create_publisher(msg_type, topic, qos_profile.spec())
 
             def create_subscription(self, msg_type: Any, topic: str, callback: Any,
-                                    qos_profile: Any) -> Any:
+                                    qos_profile: Any, *, event_callbacks: Any = None) -> Any:
                 assert isinstance(qos_profile, QoSProfile)
+                fake.event_callbacks[("subscription", topic)] = event_callbacks
                 return super().create_subscription(msg_type, topic, callback,
                                                    qos_profile.spec())
+
+            def create_timer(self, timer_period_sec: float, callback: Any,
+                             clock: Any = None) -> Any:
+                if clock is not None and clock.clock_type is ClockType.STEADY_TIME:
+                    return self._timer(timer_period_sec, callback, steady=True)
+                return self._timer(timer_period_sec, callback, steady=False)
 
             def destroy_node(self) -> None:
                 fake.calls.append("destroy_node")
@@ -90,13 +133,21 @@ class FakeRclpy:
 
         self.modules = {
             "rclpy": types.SimpleNamespace(
-                init=lambda args=None: self.calls.append(f"init {args}"),
-                ok=lambda: True,
+                init=self._init, ok=lambda: True,
                 try_shutdown=lambda: self.calls.append("try_shutdown")),
+            "rclpy.signals": types.SimpleNamespace(SignalHandlerOptions=SignalHandlerOptions),
+            "rclpy.clock": types.SimpleNamespace(Clock=Clock, ClockType=ClockType),
+            "rclpy.event_handler": types.SimpleNamespace(
+                SubscriptionEventCallbacks=EventCallbacks, PublisherEventCallbacks=EventCallbacks),
+            "rclpy.exceptions": types.SimpleNamespace(
+                ParameterException=ParameterException,
+                InvalidParameterTypeException=InvalidParameterTypeException,
+                NameValidationException=NameValidationException),
             "rclpy.node": types.SimpleNamespace(Node=Node),
             "rclpy.qos": types.SimpleNamespace(
                 QoSProfile=QoSProfile, ReliabilityPolicy=ReliabilityPolicy,
-                DurabilityPolicy=DurabilityPolicy, HistoryPolicy=HistoryPolicy),
+                DurabilityPolicy=DurabilityPolicy, HistoryPolicy=HistoryPolicy,
+                qos_policy_name_from_kind=lambda kind: str(kind)),
             "rclpy.executors": types.SimpleNamespace(
                 SingleThreadedExecutor=Executor, ExternalShutdownException=RuntimeError),
             "rosidl_runtime_py": types.SimpleNamespace(),
@@ -106,6 +157,12 @@ class FakeRclpy:
         }
         self.modules["rosidl_runtime_py"].utilities = self.modules["rosidl_runtime_py.utilities"]
         self.modules["rclpy"].node = self.modules["rclpy.node"]
+
+    def _init(self, args: Any = None, signal_handler_options: Any = None) -> None:
+        self.calls.append(f"init {args}")
+        self.signal_handler_options = signal_handler_options
+        if self.init_error is not None:
+            raise self.init_error
 
 
 @pytest.fixture

@@ -378,7 +378,9 @@ def test_guarded_service_answers_failures() -> None:
     assert response.success is False and "KeyError" in response.message
 
 
-def test_diagnostics_timer_on_sim_clock() -> None:
+def test_diagnostics_timer_on_the_wall_clock() -> None:
+    # Issue 12 item 9: under use_sim_time a paused or finished replay stops /clock; diagnostics
+    # run on the steady clock and go on (rclpy: create_timer(..., clock=STEADY_TIME)).
     host = OfflineHost()
     clock = host.add_node(Clocker)
     node = host.add_node(Talker, parameters={"use_sim_time": True})
@@ -386,7 +388,13 @@ def test_diagnostics_timer_on_sim_clock() -> None:
     for t in (10**9, 2 * 10**9, 3 * 10**9):
         clock.tick(t)
         host.spin_until_idle()
-    assert health.reports == 3
+    assert health.reports == 0  # the sim clock does not drive them
+    host.wall_ns = 0
+    host._fire_due(sim=False)
+    host.wall_ns = 3 * 10**9
+    host._fire_due(sim=False)
+    assert health.reports == 1  # missed periods are skipped, as rcl timers do
+    host.run()  # only a steady (diagnostics) timer is left: it does not keep the host running
 
 
 # -- ikt_ros_msgs <-> records ---------------------------------------------------------------------

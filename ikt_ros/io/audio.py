@@ -16,8 +16,11 @@ Sample formats (GStreamer names, as used by audio_common): ``S16LE`` (the defaul
 (24 bit in 4 bytes), ``S32LE``, ``S32BE``, ``U8``, ``S8``, ``F32LE``, ``F32BE``, ``F64LE``;
 the aliases ``S16``/``S24``/``S32``/``F32``/``F64`` mean little-endian. Integers are scaled by
 ``2**(bits-1)`` into [-1, 1); floats are clipped to [-1, 1], NaN/Inf become 0.
-``coding_format`` must be PCM (``wave``, ``pcm``, ``raw``, ``audio/x-raw`` or empty); compressed
-audio (``mp3`` ...) raises :class:`MessageError` saying how to record PCM.
+``coding_format`` must be PCM (``wave``, ``pcm``, ``raw``, ``audio/x-raw`` or empty) for
+:class:`PcmDecoder`; :func:`decoder_for` picks :class:`~ikt_ros.io.mp3.Mp3Decoder` for MP3 (the
+default of audio_common's ``audio_capture``) and :func:`sniff_decoder` recognises MP3 by its
+bytes when no AudioInfo exists. Other compressed audio raises :class:`MessageError` saying how
+to record PCM; features are never computed from compressed bytes.
 
 Timestamps: a chunk's stamp is taken as the time of its first byte. The first frame of a decoded
 block may have begun in the previous chunk (a carried partial frame of ``p`` bytes); its time is
@@ -28,6 +31,7 @@ time continues from the previous block (0 at the start of the stream).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 import numpy.typing as npt
@@ -216,3 +220,49 @@ def concat_frames(blocks: list[AudioFrames]) -> AudioFrames | None:
         return None
     samples = np.concatenate([b.samples for b in blocks], axis=0)
     return AudioFrames(t_ns=blocks[0].t_ns, samples=samples, rate_hz=blocks[0].rate_hz)
+
+
+class AudioDecoder(Protocol):
+    """What :class:`PcmDecoder` and :class:`~ikt_ros.io.mp3.Mp3Decoder` have in common."""
+
+    frames_out: int
+
+    def decode(self, data: bytes | memoryview, t_ns: int | None = None) -> AudioFrames | None:
+        """Decode one chunk (see :meth:`PcmDecoder.decode`)."""
+
+    def reset(self) -> None:
+        """Forget carried bytes."""
+
+    def set_format(self, fmt: AudioFormat) -> None:
+        """Take a new AudioInfo of the same coding."""
+
+
+def decoder_for(fmt: AudioFormat, current: AudioDecoder | None = None) -> AudioDecoder:
+    """The decoder for an AudioInfo: ``current`` updated when it decodes that coding, else new.
+
+    MP3 (``coding_format`` ``mp3``, ``audio/mpeg``...) gets an :class:`~ikt_ros.io.mp3.Mp3Decoder`
+    (:class:`MessageError` naming ``format:=wave`` when MP3 cannot be decoded here), PCM a
+    :class:`PcmDecoder`; anything else is refused by :func:`check_format`.
+    """
+    from ikt_ros.io.mp3 import Mp3Decoder, is_mp3_coding
+
+    if is_mp3_coding(fmt.coding_format):
+        if isinstance(current, Mp3Decoder):
+            current.set_format(fmt)
+            return current
+        return Mp3Decoder(fmt)
+    if isinstance(current, PcmDecoder):
+        current.set_format(fmt)
+        return current
+    return PcmDecoder(fmt)
+
+
+def sniff_decoder(data: bytes | memoryview) -> AudioDecoder | None:
+    """An MP3 decoder when the first audio bytes of a stream are MPEG audio, else None.
+
+    For audio without AudioInfo: PCM cannot be recognised (its rate and sample format are
+    unknown), MP3 carries both in its frame headers.
+    """
+    from ikt_ros.io.mp3 import Mp3Decoder, looks_like_mp3
+
+    return Mp3Decoder() if looks_like_mp3(bytes(data[:4096])) else None

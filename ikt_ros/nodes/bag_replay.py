@@ -13,14 +13,32 @@ each tick advances ``step_s`` of bag time (jumping over stretches without messag
 as fast as possible offline (the offline host's wall clock jumps to the next tick) and about
 ``step_s / tick_s`` times real time under ROS. At most ``max_burst`` messages go out per tick.
 After the last message ``/clock`` runs on for ``tail_s`` so that consumers' timers flush; then
-the bag starts over (``loop``) or the node finishes (and exits when ``exit_on_end``).
+the bag starts over (``loop``) or the node finishes (and exits when ``exit_on_end``). Under
+``ros2 run`` a bag that cannot be opened ends the process with the error's exit code (BagError 5,
+DataLossError 6) and one line on stderr.
+
+Start-up: playback begins ``start_delay_s`` after the node starts and, with
+``wait_for_subscribers``, only once every topic of ``wait_topics`` (comma-separated; "" = every
+played topic) has a subscriber (a played topic: a QoS-compatible one, ``get_subscription_count``;
+another, e.g. the transfer node's ``/ikt/trial_features``: any, ``count_subscribers``), as
+``ros2 bag play --delay / --wait-for-all-acked`` help against messages lost before discovery.
+If they are not matched within ``wait_timeout_s`` the node fails (exit code 2) naming them.
+The replay launch file turns the wait on for the extractor's and transfer node's inputs.
+
+End of the bag: right after the last message, a ``std_msgs/String`` holding the bag path is
+published on ``end_of_stream_topic`` (/ikt/end_of_stream; "" = none), on which the feature
+extractor flushes its last trial; ``/clock`` then runs on for ``tail_s``. A ``/clock`` recorded
+in the bag is not played while ``publish_clock`` is true (two clocks would fight), and is
+counted as skipped.
 
 QoS: reliable, depth ``queue_depth``; transient local (latched) for topics recorded so and for
 ``AudioInfo`` (depth 1) and ``BehaviorEvent`` (depth 10), so that transient-local subscribers
 connect. Parameters: ``bag_path``, ``rate`` (1.0), ``loop`` (false), ``topics`` ("" = all,
 else comma-separated), ``publish_clock`` (true), ``tick_s`` (0.01), ``step_s`` (0.05),
 ``max_burst`` (1000), ``tail_s`` (1.0), ``exit_on_end`` (true), ``queue_depth`` (100),
-``recover`` (false), ``diagnostics_period_s`` (1.0).
+``recover`` (false), ``start_delay_s`` (0.0), ``wait_for_subscribers`` (false),
+``wait_topics`` (""), ``wait_timeout_s`` (30.0), ``end_of_stream_topic`` (/ikt/end_of_stream),
+``diagnostics_period_s`` (1.0; wall clock). Only ``rate`` can be changed at run time.
 
 Bad bags: a topic of unknown type is not played, and a topic recorded with two types plays
 only the type of its first connection; both are logged and counted (``skipped <topic> ...`` on
@@ -36,7 +54,7 @@ from collections import Counter
 from collections.abc import Iterator
 from typing import Any
 
-from ikt_ros.errors import BagError, DataLossError, IktError
+from ikt_ros.errors import BagError, ConfigError, DataLossError, IktError
 from ikt_ros.io import convert
 from ikt_ros.io.bags import BagReader
 from ikt_ros.runtime.health import NodeHealth
@@ -69,6 +87,7 @@ class BagReplay(NodeBase):
 
     def __init__(self, node_name: str = NODE_NAME, **kwargs: Any) -> None:
         super().__init__(node_name, **kwargs)
+        self._startup_parameters: set[str] = set()
         param = self._declare
         self.bag_path = param("bag_path", "")
         self.rate = float(param("rate", 1.0))
@@ -82,6 +101,11 @@ class BagReplay(NodeBase):
         self.exit_on_end = bool(param("exit_on_end", True))
         self.queue_depth = max(1, param("queue_depth", 100))
         self.recover = bool(param("recover", False))
+        self.start_delay_ns = max(0, round(param("start_delay_s", 0.0) * _NS))
+        self.wait_for_subscribers = bool(param("wait_for_subscribers", False))
+        self.wait_topics = [t.strip() for t in param("wait_topics", "").split(",") if t.strip()]
+        self.wait_timeout_ns = max(0, round(param("wait_timeout_s", 30.0) * _NS))
+        end_topic = param("end_of_stream_topic", "/ikt/end_of_stream")
         period = param("diagnostics_period_s", 1.0)
 
         self.health = NodeHealth(self, period_s=period)
@@ -100,7 +124,15 @@ class BagReplay(NodeBase):
         self._target = 0
         self._clock_cls = self.get_message("rosgraph_msgs/msg/Clock")
         self._clock_pub = self.create_publisher(self._clock_cls, "/clock", reliable(10))
+        self._end_cls = self.get_message("std_msgs/msg/String")
+        self._end_pub = (self.create_publisher(self._end_cls, end_topic, reliable(10))
+                         if end_topic else None)
+        self._ended = False  # the end-of-stream marker of this pass went out
+        self.started = not (self.start_delay_ns or self.wait_for_subscribers)
+        """Whether playback began (after ``start_delay_s`` and the subscribers' match)."""
+        self._created_ns = self.get_clock().now().nanoseconds
         self.add_on_set_parameters_callback(self.health.guard_parameters(self._on_parameters))
+        self.add_post_set_parameters_callback(self._apply_parameters)
         self.failure: IktError | None = None
         """The error that stopped the node at start-up (its class gives the exit code)."""
         try:
@@ -113,20 +145,27 @@ class BagReplay(NodeBase):
         self.timer = self.create_timer(tick_s, self.health.guard("timer:playback", self._tick))
 
     def _declare(self, name: str, default: Any) -> Any:
+        if name != "rate":
+            self._startup_parameters.add(name)
         return self.declare_parameter(name, default).value
 
     def _on_parameters(self, params: list[Any]) -> Any:
+        """Validation phase (rclpy's on-set callback): refuse, never apply."""
         result = self.get_message("rcl_interfaces/msg/SetParametersResult")
         for p in params:
-            if p.name == "rate":
-                if float(p.value) < 0:
-                    return result(successful=False, reason="rate must be >= 0")
-                self.rate = float(p.value)
-                self._wall0 = None  # re-anchor the pacing at the current position
-            elif p.name != "use_sim_time":
+            if p.name == "rate" and float(p.value) < 0:
+                return result(successful=False, reason="rate must be >= 0")
+            if p.name in self._startup_parameters:
                 return result(successful=False,
                               reason=f"{p.name}: read at start-up; restart the node")
         return result(successful=True, reason="")
+
+    def _apply_parameters(self, params: list[Any]) -> None:
+        """Apply phase (post-set): the set was accepted."""
+        for p in params:
+            if p.name == "rate":
+                self.rate = float(p.value)
+                self._wall0 = None  # re-anchor the pacing at the current position
 
     # -- opening ---------------------------------------------------------------------------------
 
@@ -150,6 +189,13 @@ class BagReplay(NodeBase):
             self.get_logger().warning(f"{self.bag_path}: no topic {', '.join(missing)} in the bag")
         first_type: dict[str, str] = {}
         for conn in bag.select(wanted or None):
+            if conn.topic == "/clock" and self.publish_clock:
+                self.get_logger().warning(
+                    f"{conn.topic}: recorded in the bag; not played next to bag_replay's own "
+                    "clock (set publish_clock:=false to play the recorded one)")
+                self.health.counters["skipped /clock (recorded; bag_replay publishes its own)"] \
+                    += conn.msgcount
+                continue
             if not bag.is_known(conn.msgtype):
                 self.get_logger().warning(f"{conn.topic}: unknown type {conn.msgtype}; "
                                           f"{conn.msgcount} messages skipped")
@@ -194,6 +240,7 @@ class BagReplay(NodeBase):
         self._next = next(self._source, None)
         self._wall0 = None
         self._target = self._start_ns - self.step_ns
+        self._ended = False
 
     def _fail(self, message: str) -> None:
         self.error = message
@@ -211,10 +258,45 @@ class BagReplay(NodeBase):
 
     # -- playback --------------------------------------------------------------------------------
 
+    def _unmatched(self) -> list[str]:
+        """``wait_topics`` (default: every played topic) that no subscriber has matched yet."""
+        out = []
+        for topic in self.wait_topics or list(self.publishers_):
+            pub = self.publishers_.get(topic) or self.publishers_.get("/" + topic.lstrip("/"))
+            count = (pub.get_subscription_count() if pub is not None
+                     else self.count_subscribers(topic))
+            if not count:
+                out.append(topic)
+        return out
+
+    def _ready(self, now: int) -> bool:
+        """Whether playback may begin (start delay over, subscribers matched)."""
+        waited = now - self._created_ns
+        if waited < self.start_delay_ns:
+            return False
+        if self.wait_for_subscribers:
+            missing = self._unmatched()
+            if missing:
+                if waited >= self.start_delay_ns + self.wait_timeout_ns:
+                    err = ConfigError(
+                        f"no subscriber matched {', '.join(missing)} within "
+                        f"{self.wait_timeout_ns / _NS:g} s (wait_for_subscribers): are the "
+                        "consumers running, with the bag's topic names and a compatible QoS? "
+                        "(wait_for_subscribers:=false plays anyway)")
+                    self.failure = err
+                    self._fail(str(err))
+                return False
+        self.started = True
+        self.get_logger().info(f"{self.bag_path}: starting playback after "
+                               f"{waited / _NS:.1f} s")
+        return True
+
     def _tick(self) -> None:
         if self.finished or self._bag is None:
             return
         now = self.get_clock().now().nanoseconds
+        if not self.started and not self._ready(now):
+            return
         if self.rate > 0:
             if self._wall0 is None:
                 self._wall0 = now - round((max(self._target, self._start_ns) - self._start_ns)
@@ -244,6 +326,11 @@ class BagReplay(NodeBase):
                                                                            self.get_message)))
         for item in batch:  # one failing message must not cost the rest of the batch
             self._send_guarded(*item)
+        if self._next is None and not self._ended:
+            self._ended = True
+            if self._end_pub is not None:  # the consumers flush their last trial on it
+                self._end_pub.publish(self._end_cls(data=str(self.bag_path)))
+                self.health.counters["end-of-stream markers sent"] += 1
         if self._next is None and target >= self._end_ns + self.tail_ns:
             self._end_of_bag()
 

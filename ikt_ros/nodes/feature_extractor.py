@@ -7,9 +7,22 @@ Subscribes to the robot profile's topics (``robot_profile`` parameter: a profile
 joint_states        sensor_msgs/JointState (effort)           sensor data QoS
 wrench              geometry_msgs/WrenchStamped               sensor data QoS
 audio               audio_common_msgs/AudioDataStamped        sensor data QoS
-audio_info          audio_common_msgs/AudioInfo               reliable, transient local
-events              ikt_ros_msgs/BehaviorEvent                reliable, transient local
+audio_info          audio_common_msgs/AudioInfo               reliable, volatile
+events              ikt_ros_msgs/BehaviorEvent                reliable, volatile
+end_of_stream_topic std_msgs/String (bag_replay's end marker) reliable, volatile
 ==================  ========================================  ===============================
+
+AudioInfo and events are subscribed *volatile* by default: a volatile subscription matches both
+volatile publishers (audio_common's ``audio_capture`` publishes AudioInfo reliable, volatile,
+depth 1, every 5 s) and transient-local ones (bag_replay), a transient-local one only the
+latter. Audio that arrives without AudioInfo for ``audio_info_timeout_s`` of its stamps makes
+``/diagnostics`` WARN, naming the topic and ``audio_info_durability``. MP3 audio (AudioInfo
+``coding_format`` mp3, or recognised by its bytes when no AudioInfo came) is decoded to PCM
+(:mod:`ikt_ros.io.mp3`); where it cannot be, the audio is refused with the reason.
+
+A message on ``end_of_stream_topic`` (bag_replay sends one after the last message of the bag)
+runs :meth:`FeatureExtractor.flush`, so the last trial is published before a replay launch
+shuts down; under rclpy ``flush()`` also runs when the node is interrupted (SIGINT).
 
 Messages become records (:mod:`ikt_ros.io.convert`, :class:`~ikt_ros.io.audio.PcmDecoder`) and go
 to a streaming :class:`~ikt_ros.segmentation.Segmenter`; when a trial ends its features are
@@ -20,8 +33,8 @@ skew between the robot's and this machine's clocks does no harm).
 
 Bad input never stops the node: a malformed message is counted per topic and cause and logged
 (rate limited); a WrenchStamped with NaN/Inf force is dropped (``nonfinite``); audio before a
-valid AudioInfo is dropped (``no_audio_info``); a rejected AudioInfo (e.g. mp3) leaves the
-previous format in force. A BehaviorEvent stamped ``time_jump_s`` before the newest stamp seen
+valid AudioInfo is dropped (``no_audio_info``) unless it is MP3; a rejected AudioInfo leaves
+the previous format in force. A BehaviorEvent stamped ``time_jump_s`` before the newest stamp seen
 (a looping replay) resets the segmenter. A trial whose sensor is constant (flat-lined) is
 still published and counted. Counts are published on ``/diagnostics``, with the messages the
 offline host dropped from a full subscription queue.
@@ -29,7 +42,10 @@ offline host dropped from a full subscription queue.
 Parameters: ``robot_profile`` (ur5), ``features_topic`` (/ikt/trial_features), ``modalities``
 ("audio,effort,force"), ``reorder_window_s`` (0.5), ``max_gap_s`` (0.1), ``advance_period_s``
 (0.1), ``sensor_queue_depth`` (50), ``audio_info_durability`` / ``events_durability``
-("transient_local" or "volatile"), ``time_jump_s`` (5.0), ``diagnostics_period_s`` (1.0).
+("volatile", the default, or "transient_local"), ``audio_info_timeout_s`` (3.0),
+``end_of_stream_topic`` (/ikt/end_of_stream), ``time_jump_s`` (5.0), ``diagnostics_period_s``
+(1.0; wall clock). All are read at start-up: setting one later is refused (parameters of
+rclpy's own, e.g. ``use_sim_time`` or QoS overrides, are left to rclpy).
 """
 
 from __future__ import annotations
@@ -42,7 +58,7 @@ from ikt_ros.config import RobotProfile, load_profile
 from ikt_ros.errors import ConfigError
 from ikt_ros.features.extractor import extract_trial
 from ikt_ros.io import convert
-from ikt_ros.io.audio import PcmDecoder
+from ikt_ros.io.audio import AudioDecoder, decoder_for, sniff_decoder
 from ikt_ros.records import MODALITIES, BehaviorEventRecord, Trial
 from ikt_ros.runtime.health import NodeHealth
 from ikt_ros.runtime.interfaces import trial_features_msg
@@ -72,6 +88,8 @@ class FeatureExtractor(NodeBase):
 
     def __init__(self, node_name: str = NODE_NAME, **kwargs: Any) -> None:
         super().__init__(node_name, **kwargs)
+        self._startup_parameters: set[str] = set()
+        """Parameters this node declared (read at start-up); others are rclpy's own."""
         param = self._declare
         self.profile: RobotProfile = load_profile(param("robot_profile", "ur5"))
         self.modalities = parse_modalities(param("modalities", ",".join(MODALITIES)))
@@ -80,8 +98,11 @@ class FeatureExtractor(NodeBase):
         max_gap = param("max_gap_s", 0.1)
         advance = param("advance_period_s", 0.1)
         depth = param("sensor_queue_depth", 50)
-        info_qos = durability(param("audio_info_durability", "transient_local"), 1)
-        event_qos = durability(param("events_durability", "transient_local"), 10)
+        self.audio_info_durability = param("audio_info_durability", "volatile")
+        info_qos = durability(self.audio_info_durability, 1)
+        event_qos = durability(param("events_durability", "volatile"), 10)
+        self.audio_info_timeout_ns = round(param("audio_info_timeout_s", 3.0) * _NS)
+        end_topic = param("end_of_stream_topic", "/ikt/end_of_stream")
         self.time_jump_ns = round(param("time_jump_s", 5.0) * _NS)
         period = param("diagnostics_period_s", 1.0)
 
@@ -89,13 +110,15 @@ class FeatureExtractor(NodeBase):
                                                 max_gap_s=max_gap,
                                                 time_jump_s=self.time_jump_ns / _NS)
         self.joints = convert.JointStateConverter(self.profile.joints, fields=("effort",))
-        self.decoder: PcmDecoder | None = None
+        self.decoder: AudioDecoder | None = None
+        self._no_info: tuple[int, int] | None = None  # stamps of the first, last audio w/o info
         self.config_hash = self.profile.features.config_hash()
         self._newest_ns: int | None = None
         self._newest_at_ns = 0
 
         self.health = NodeHealth(self, hardware_id=self.profile.name, period_s=period)
         self.health.sources.append(self._report)
+        self.health.warnings.append(self._audio_info_warning)
         self._features_cls = self.get_message("ikt_ros_msgs/msg/TrialFeatures")
         self.publisher = self.create_publisher(self._features_cls, features_topic, reliable(10))
         topics = self.profile.topics
@@ -109,6 +132,7 @@ class FeatureExtractor(NodeBase):
             ("audio_common_msgs/msg/AudioInfo", topics.audio_info, self._on_audio_info,
              info_qos),
             ("ikt_ros_msgs/msg/BehaviorEvent", topics.events, self._on_event, event_qos),
+            ("std_msgs/msg/String", end_topic, self._on_end_of_stream, reliable(10)),
         ]
         self.subscriptions_ = []
         for msgtype, topic, callback, qos in subscriptions:
@@ -123,6 +147,7 @@ class FeatureExtractor(NodeBase):
             f"features on {features_topic}")
 
     def _declare(self, name: str, default: Any) -> Any:
+        self._startup_parameters.add(name)
         return self.declare_parameter(name, default).value
 
     @staticmethod
@@ -133,8 +158,9 @@ class FeatureExtractor(NodeBase):
         return on_message
 
     def _on_parameters(self, params: list[Any]) -> Any:
+        """Validation phase: refuse changes to our read-at-start-up parameters only."""
         result = self.get_message("rcl_interfaces/msg/SetParametersResult")
-        fixed = [p.name for p in params if p.name != "use_sim_time"]
+        fixed = [p.name for p in params if p.name in self._startup_parameters]
         if fixed:
             return result(successful=False,
                           reason=f"{', '.join(fixed)}: read at start-up; restart the node")
@@ -159,23 +185,50 @@ class FeatureExtractor(NodeBase):
 
     def _on_audio_info(self, msg: Any, topic: str) -> None:
         fmt = convert.audio_format_from_msg(msg)
-        if self.decoder is None:
-            self.decoder = PcmDecoder(fmt)
-        else:
-            self.decoder.set_format(fmt)
-        self.get_logger().info(f"{topic}: {fmt.channels} channel(s) {fmt.sample_format} at "
-                               f"{fmt.rate_hz} Hz")
+        first = self.decoder is None
+        self.decoder = decoder_for(fmt, self.decoder)  # MessageError (counted) if unusable
+        self._no_info = None
+        if first:  # audio_capture re-sends its AudioInfo every 5 s: say it once
+            self.get_logger().info(f"{topic}: {fmt.coding_format or 'PCM'}, {fmt.channels} "
+                                   f"channel(s) {fmt.sample_format} at {fmt.rate_hz} Hz")
 
     def _on_audio(self, msg: Any, topic: str) -> None:
+        t_ns, data = convert.audio_payload(msg)
         if self.decoder is None:
+            self.decoder = sniff_decoder(data)  # MP3 needs no AudioInfo; MessageError if
+            if self.decoder is not None:       # it cannot be decoded here
+                self.get_logger().info(f"{topic}: MP3 audio (recognised by its frame "
+                                       "headers), decoded to PCM")
+        if self.decoder is None:
+            t = t_ns if t_ns is not None else self.get_clock().now().nanoseconds
+            self._no_info = (self._no_info[0] if self._no_info else t, t)
             self.health.reject(topic, "no_audio_info",
                                f"no valid AudioInfo received on {self.profile.topics.audio_info}"
                                " yet; audio dropped")
             return
-        t_ns, data = convert.audio_payload(msg)
         frames = self.decoder.decode(data, t_ns)
         if frames is not None:
             self._push(frames)
+
+    def _audio_info_warning(self) -> str | None:
+        if self._no_info is None:
+            return None
+        waited = self._no_info[1] - self._no_info[0]
+        if waited < self.audio_info_timeout_ns:
+            return None
+        topics = self.profile.topics
+        hint = (" (audio_info_durability is transient_local: a volatile AudioInfo publisher "
+                "such as audio_capture never matches it; set audio_info_durability:=volatile)"
+                if self.audio_info_durability.strip().lower().startswith("transient")
+                else " (is the AudioInfo publisher running, on that topic?)")
+        return (f"audio on {topics.audio} for {waited / _NS:.1f} s without an AudioInfo on "
+                f"{topics.audio_info}: dropped{hint}")
+
+    def _on_end_of_stream(self, msg: Any, topic: str) -> None:
+        self.health.counters["end-of-stream markers"] += 1
+        self.get_logger().info(f"{topic}: end of stream ({getattr(msg, 'data', '')}): "
+                               "flushing the segmenter")
+        self.flush()
 
     def _on_event(self, msg: Any, topic: str) -> None:
         event = convert.behavior_event_to_record(msg)

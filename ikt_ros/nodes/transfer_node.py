@@ -3,7 +3,13 @@
 Loads the bundle named by the ``bundle_path`` parameter (:func:`~ikt_ros.bundle.load_bundle`).
 Setting the parameter at run time (``ros2 param set /transfer_node bundle_path ...``) loads the
 new bundle; a bundle that does not load is refused (the parameter keeps its value, the old
-bundle stays in use, the reason is logged and returned to the caller).
+bundle stays in use, the reason is logged and returned to the caller). Changes go in two
+phases, as rclpy runs them (rclpy/rclpy/node.py, jazzy): the on-set callback only validates
+(it loads the candidate bundle and checks the threshold, touching nothing in use); the
+post-set callback, called once every callback accepted the whole set, puts them in use. So in
+an atomic set ``[bundle_path=good, confidence_threshold=2.0]`` the refused threshold leaves the
+old bundle in use. Parameters the node does not declare (rclpy's own, QoS overrides) are left
+alone; its other read-at-start-up parameters are refused.
 
 For every message on ``features_topic`` it publishes a ``PropertyPrediction`` on
 ``predictions_topic`` whose header stamp is the trial's END stamp (sensor time). A property whose
@@ -52,6 +58,8 @@ class TransferNode(NodeBase):
 
     def __init__(self, node_name: str = NODE_NAME, **kwargs: Any) -> None:
         super().__init__(node_name, **kwargs)
+        self._startup_parameters: set[str] = set()
+        self._staged: dict[str, Bundle] = {}  # validated, not yet applied (two-phase set)
         param = self._declare
         bundle_path = param("bundle_path", "")
         self.threshold = self._check_threshold(param("confidence_threshold", 0.5))
@@ -87,8 +95,11 @@ class TransferNode(NodeBase):
             self.get_service("ikt_ros_msgs/srv/PredictProperties"), service_name,
             self.health.guard(f"service:{service_name}", self._on_request))
         self.add_on_set_parameters_callback(self.health.guard_parameters(self._on_parameters))
+        self.add_post_set_parameters_callback(self._apply_parameters)
 
     def _declare(self, name: str, default: Any) -> Any:
+        if name not in ("bundle_path", "confidence_threshold"):
+            self._startup_parameters.add(name)
         return self.declare_parameter(name, default).value
 
     @staticmethod
@@ -99,8 +110,8 @@ class TransferNode(NodeBase):
 
     # -- bundle ----------------------------------------------------------------------------------
 
-    def _load(self, path: str) -> None:
-        bundle = load_bundle(path)
+    def _load(self, path: str, bundle: Bundle | None = None) -> None:
+        bundle = bundle if bundle is not None else load_bundle(path)
         self.bundle = bundle
         self.health.clear_error()
         self.health.counters["bundle loads"] += 1
@@ -110,22 +121,35 @@ class TransferNode(NodeBase):
             f"tasks {', '.join(bundle.tasks)}, {len(bundle.contexts())} contexts")
 
     def _on_parameters(self, params: list[Any]) -> Any:
+        """Validation phase: may refuse the set; changes nothing in use."""
+        staged: dict[str, Bundle] = {}
         for p in params:
             try:
                 if p.name == "bundle_path":
                     if not p.value:
                         raise BundleError("an empty bundle_path would unload the bundle")
-                    self._load(str(p.value))
+                    staged[str(p.value)] = load_bundle(str(p.value))
                 elif p.name == "confidence_threshold":
-                    self.threshold = self._check_threshold(float(p.value))
-                elif p.name != "use_sim_time":
+                    self._check_threshold(float(p.value))
+                elif p.name in self._startup_parameters:
                     raise ConfigError(f"{p.name}: read at start-up; restart the node")
             except IktError as err:
                 self.get_logger().error(f"refusing {p.name}={p.value!r}: {err}; keeping the "
                                         "current value")
                 self.health.counters["refused parameter changes"] += 1
                 return self._result_cls(successful=False, reason=str(err))
+        self._staged = staged
         return self._result_cls(successful=True, reason="")
+
+    def _apply_parameters(self, params: list[Any]) -> None:
+        """Apply phase (post-set): every callback accepted the set; put it in use."""
+        staged, self._staged = self._staged, {}
+        for p in params:
+            if p.name == "bundle_path":
+                path = str(p.value)
+                self._load(path, staged.get(path))
+            elif p.name == "confidence_threshold":
+                self.threshold = self._check_threshold(float(p.value))
 
     # -- prediction ------------------------------------------------------------------------------
 

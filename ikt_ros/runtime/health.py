@@ -15,16 +15,16 @@ ikt_ros nodes is wrapped by :meth:`NodeHealth.guard`::
   the change (``successful=False`` with the error) and is counted under ``parameters``.
 - logging is rate limited per ``(topic, cause)``: the first occurrence is logged, then at most one
   line per ``log_interval_s`` (wall time) saying how many were suppressed in between.
-- :meth:`NodeHealth.publish` sends one ``diagnostic_msgs/DiagnosticArray`` on ``/diagnostics``:
-  a status named after the node whose level is ERROR while an error is set (:meth:`set_error`),
+- :meth:`NodeHealth.publish` sends one ``diagnostic_msgs/DiagnosticArray`` on ``/diagnostics``: a
+  status named after the node whose level is ERROR while an error is set (:meth:`set_error`),
   WARN when messages were rejected (or, offline, dropped from a full subscription queue) since
   the previous report, or while a ``warnings`` source names a standing problem (e.g. audio
-  without AudioInfo, an incompatible QoS), else OK, with key/value pairs ``received <topic>``, ``rejected <topic>
-  <cause>``, ``dropped <topic> (queue full)`` (offline host only: rclpy does not report drops),
-  the node's counters and whatever the node's ``sources`` add. Offline, call it any time ("on
-  demand"); it returns the message. The period runs on the wall (steady) clock
-  (``create_wall_timer``), not the node clock: under ``use_sim_time`` a paused or finished
-  replay stops ``/clock``, and diagnostics must not stop with it.
+  without AudioInfo, an incompatible QoS), else OK, with key/value pairs ``received <topic>``,
+  ``rejected <topic> <cause>``, ``dropped <topic> (queue full)`` (offline host only: rclpy does
+  not report drops), the node's counters and whatever the node's ``sources`` add. Offline, call
+  it any time ("on demand"); it returns the message. The period runs on the wall (steady) clock
+  (``create_wall_timer``), not the node clock: under ``use_sim_time`` a paused or finished replay
+  stops ``/clock``, and diagnostics must not stop with it.
 - incompatible QoS: both hosts tell :meth:`NodeHealth.incompatible_qos` when an endpoint of the
   node cannot match another's QoS (rclpy: the ``incompatible_qos`` event callbacks registered by
   :mod:`~ikt_ros.runtime.rclpy_host`); counted as ``incompatible QoS <topic>`` and reported WARN.

@@ -15,8 +15,8 @@
 
 Delivery. A published message is queued for every subscription of its topic whose QoS and type
 match (a mismatch is logged once per pair, and a QoS mismatch is reported to both nodes'
-``qos_listener``, as rclpy calls both endpoints' ``incompatible_qos`` event callbacks). Messages are
-delivered one at a time in publish order, so a replay that publishes in stamp order is
+``qos_listener``, as rclpy calls both endpoints' ``incompatible_qos`` event callbacks).
+Messages are delivered one at a time in publish order, so a replay that publishes in stamp order is
 delivered in stamp order. Each subscription holds at most its QoS ``depth`` undelivered messages;
 a newer one pushes out the oldest, which is counted in :attr:`OfflineHost.dropped`. A
 transient-local publisher's last ``depth`` messages reach subscriptions created later.
@@ -31,8 +31,8 @@ message the simulated clock reads 0, as in ROS.
 
 :meth:`OfflineHost.run` stops when no message is pending and no node that is not ``done`` has an
 active wall timer other than a ``create_wall_timer`` one (diagnostics), or when ``until()`` is
-true. Wall timers of both kinds fire while it runs. Exceptions from callbacks propagate: nodes guard
-their own callbacks (:mod:`ikt_ros.runtime.health`), so an exception here is a bug.
+true. Wall timers of both kinds fire while it runs. Exceptions from callbacks propagate: nodes
+guard their own callbacks (:mod:`ikt_ros.runtime.health`), so an exception here is a bug.
 """
 
 from __future__ import annotations
@@ -192,7 +192,7 @@ class OfflineHost:
         return sum(self._connects(pub, s) for s in self._subs.get(pub.topic, []))
 
     def count_subscribers(self, topic: str) -> int:
-        """Subscriptions on (absolute) ``topic``, compatible or not (``Node.count_subscribers``)."""
+        """Subscriptions on absolute ``topic``, compatible or not (``Node.count_subscribers``)."""
         return len(self._subs.get(topic, []))
 
     def _connects(self, pub: Publisher, sub: Subscription) -> bool:

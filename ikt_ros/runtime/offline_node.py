@@ -26,14 +26,16 @@ a ``STEADY_TIME`` clock) always runs on the wall clock, and does not keep
 :meth:`OfflineHost.run <ikt_ros.runtime.offline.OfflineHost.run>` going by itself.
 
 Parameters follow rclpy's two-phase contract (rclpy/rclpy/node.py, jazzy,
-``_set_parameters_atomically_common``): the on-set callbacks see the whole list and may refuse
-it (nothing is set then); only when all accept are the values stored and the post-set callbacks
-called with the list. ``set_parameters`` runs that once per parameter, ``set_parameters_atomically``
-once for all. Callbacks added later run first (rclpy inserts them at the front).
+``_set_parameters_atomically_common``): the on-set callbacks see the whole list and may refuse it
+(nothing is set then); only when all accept are the values stored and the post-set callbacks
+called with the list. ``set_parameters`` runs that once per parameter,
+``set_parameters_atomically`` once for all. Callbacks added later run first (rclpy inserts them
+at the front).
 
-A publisher and a subscription whose QoS do not match (:func:`~ikt_ros.runtime.qos.incompatibility`)
-are reported to both nodes' :attr:`OfflineNode.qos_listener` (``listener(topic, detail)``), as
-rclpy reports them to the ``incompatible_qos`` event callbacks of both endpoints.
+A publisher and a subscription whose QoS do not match
+(:func:`~ikt_ros.runtime.qos.incompatibility`) are reported to both nodes'
+:attr:`OfflineNode.qos_listener` (``listener(topic, detail)``), as rclpy reports them to the
+``incompatible_qos`` event callbacks of both endpoints.
 """
 
 from __future__ import annotations
