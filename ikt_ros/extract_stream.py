@@ -30,7 +30,8 @@ Every failure raises :class:`BagError` naming the bag and the topic and listing 
 Conversion (:class:`RecordStream`). Messages are read in log-time order, one at a time (memory does
 not grow with the bag), deserialised and converted with :mod:`ikt_ros.io.convert`: joints by name
 into the profile's order, wrench force in N, audio decoded by :class:`~ikt_ros.io.audio.PcmDecoder`
-with the format of the latest ``AudioInfo``. A message that cannot be deserialised or converted is
+with the format of the latest ``AudioInfo`` (or by :class:`~ikt_ros.io.mp3.Mp3Decoder` when that
+says ``mp3``, audio_capture's default). A message that cannot be deserialised or converted is
 counted per topic with its first error (``failed_messages``) and skipped; it never stops the bag.
 
 Audio before ``AudioInfo``. When the bag has an ``AudioInfo`` topic, audio that arrives before the
@@ -38,7 +39,11 @@ first ``AudioInfo`` is held back -- together with every other record, so the str
 order -- until it arrives, then decoded with it. If none arrives within
 :data:`AUDIO_INFO_WAIT_S` of stamp time (or the bag has no ``AudioInfo`` at all), the profile
 default is assumed with a note: mono S16LE at ``profile.rates_hz["audio"]`` (else the feature
-sample rate). A later ``AudioInfo`` with another format switches the decoder.
+sample rate) -- unless the audio bytes are MP3 (an ID3 tag or chained MPEG frame headers,
+:func:`~ikt_ros.io.mp3.looks_like_mp3`), which is then decoded as MP3, with a note. MP3 that
+cannot be decoded here fails every audio message with the reason (naming ``format:=wave``);
+features are never computed from compressed bytes. A later ``AudioInfo`` with another format
+switches the decoder.
 
 Checks that cost nothing and catch silent garbage (each a note naming the topic): wrench samples
 holding NaN/Inf (counted; they are ignored in the bin means, as are NaN efforts), and audio whose
@@ -59,7 +64,7 @@ import numpy as np
 from ikt_ros.config import RobotProfile, TopicConfig
 from ikt_ros.errors import BagError, ConfigError, DataLossError, MessageError
 from ikt_ros.extract_report import ExtractionSummary
-from ikt_ros.io.audio import PcmDecoder
+from ikt_ros.io.audio import AudioDecoder, PcmDecoder, decoder_for, sniff_decoder
 from ikt_ros.io.bags import BagReader, TopicInfo
 from ikt_ros.io.convert import (
     JointStateConverter,
@@ -244,7 +249,7 @@ class RecordStream:
         self.joints = JointStateConverter(profile.joints, fields=("effort",))
         self.messages = 0
         """Messages read so far."""
-        self._decoder: PcmDecoder | None = None
+        self._decoder: AudioDecoder | None = None
         self._audio_error = ""  # why audio cannot be decoded (an unusable AudioInfo)
         self._wait_info = plan.counts.get("audio_info", 0) > 0 and "audio" in plan.topics
         self._held: deque[StreamItem | tuple[int, bytes]] = deque()
@@ -309,12 +314,11 @@ class RecordStream:
     def _on_audio_info(self, t_log: int, msg: Any) -> Iterator[StreamItem]:
         fmt = audio_format_from_msg(msg)
         try:
-            if self._decoder is None:
-                self._decoder = PcmDecoder(fmt)
-            elif fmt != self._decoder.format:
+            old = getattr(self._decoder, "format", None)
+            if self._decoder is not None and fmt != old:
                 self.summary.note(f"{self.bag.path}: AudioInfo at log time {t_log} ns changes "
-                                  f"the audio format from {self._decoder.format} to {fmt}")
-                self._decoder.set_format(fmt)
+                                  f"the audio format from {old} to {fmt}")
+            self._decoder = decoder_for(fmt, self._decoder)
         except MessageError as err:
             self._audio_error = f"unusable AudioInfo: {err}"
             self._decoder = None
@@ -341,8 +345,9 @@ class RecordStream:
                     self._held_since = t_log
                 self._hold((t_ns, data))
                 return
-            self._assume_default("the bag has no AudioInfo")
-        assert self._decoder is not None
+            self._assume_default("the bag has no AudioInfo", data)
+        if self._decoder is None:
+            raise MessageError(self._audio_error)
         frames = self._decoder.decode(data, t_ns)
         if frames is not None:
             self._clock_audio(t_ns, len(frames.samples), int(frames.rate_hz))
@@ -358,17 +363,32 @@ class RecordStream:
         return (len(self._held) > _HOLD_MAX
                 or t_log - self._held_since > AUDIO_INFO_WAIT_S * 1e9)
 
-    def _assume_default(self, why: str) -> None:
+    def _assume_default(self, why: str, first: bytes) -> None:
+        """No AudioInfo: MP3 when the first audio bytes are, else the profile's PCM default."""
+        self._wait_info = False
+        audio = self.plan.topics["audio"]
+        try:
+            self._decoder = sniff_decoder(first)
+        except MessageError as err:  # MP3, but no decoder here: refuse the audio
+            self._audio_error = f"{audio}: MP3 audio ({why}): {err}"
+            self._decoder = None
+            self.summary.note(f"{self.bag.path}: {self._audio_error}")
+            return
+        if self._decoder is not None:
+            self.summary.note(f"{self.bag.path}: {audio}: MP3 audio recognised by its frame "
+                              f"headers ({why}): decoded to PCM")
+            return
         fmt = default_audio_format(self.profile)
         self._decoder = PcmDecoder(fmt)
-        self._wait_info = False
         self.summary.note(
             f"{self.bag.path}: audio before any AudioInfo ({why}): assumed {fmt.sample_format} "
             f"{fmt.channels} channel(s) at {fmt.rate_hz} Hz (profile default)"
         )
 
     def _give_up_waiting(self, why: str) -> Iterator[StreamItem]:
-        self._assume_default(f"waited for AudioInfo on {self.plan.topics['audio_info']}: {why}")
+        first = next((e[1] for e in self._held if isinstance(e, tuple)), b"")
+        self._assume_default(f"waited for AudioInfo on {self.plan.topics['audio_info']}: {why}",
+                             first)
         yield from self._release()
 
     def _release(self) -> Iterator[StreamItem]:

@@ -40,6 +40,7 @@ from ikt_ros.errors import DataLossError, MessageError
 from ikt_ros.io.audio import check_format
 from ikt_ros.io.bags import BagReader, PathLike
 from ikt_ros.io.convert import audio_format_from_msg, audio_payload, stamp_to_ns
+from ikt_ros.io.mp3 import is_mp3_coding, mp3_unavailable
 
 AUDIO_INFO_TYPE = "audio_common_msgs/msg/AudioInfo"
 AUDIO_TYPES = ("audio_common_msgs/msg/AudioDataStamped",)
@@ -233,8 +234,14 @@ def _summarise(entry: TopicReport, col: _Collector, gap_factor: float) -> None:
                     f"{median * 1e3:.3g} ms (longest {entry.max_gap_s:.3g} s)"
                 )
     if col.audio_info is not None:
+        fmt = audio_format_from_msg(col.audio_info)
+        if is_mp3_coding(fmt.coding_format):  # decoded by ikt_ros.io.mp3 where it can be
+            reason = mp3_unavailable()
+            if reason is not None:
+                problems.append(f"MP3 audio cannot be decoded here: {reason}")
+            return
         try:
-            check_format(audio_format_from_msg(col.audio_info))
+            check_format(fmt)
         except MessageError as err:
             problems.append(str(err))
 

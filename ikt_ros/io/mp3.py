@@ -17,9 +17,12 @@ and their output is discarded: the samples are then those of decoding the whole 
 a file) carries no audio and is skipped.
 
 Timestamps: the first frame that begins in a message gets that message's stamp; later frames
-continue from it at the frame's sample rate (unstamped data: continuous from 0). The encoder's
-delay (about 1100 samples for LAME) is not removed: audio features shift by that much
-(~70 ms at 16 kHz).
+continue from it at the frame's sample rate (unstamped data: continuous from 0). A decoded
+sample comes out ``delay_samples`` after the input sample it encodes (LAME's 576-sample encoder
+delay plus the decoder's 529, :data:`LAME_DELAY_SAMPLES`); decoded blocks are stamped that much
+earlier, so that the samples keep the times of the audio they encode when a message's stamp is
+that of its first frame's input (as in test/test_mp3.py). Measured there: audio features of a
+160 kbit/s 16 kHz tone differ from the PCM path's by about 1 dB on average.
 """
 
 from __future__ import annotations
@@ -34,6 +37,7 @@ from ikt_ros.errors import MessageError
 from ikt_ros.records import AudioFormat, AudioFrames, F32Array
 
 __all__ = [
+    "LAME_DELAY_SAMPLES",
     "MP3_CODINGS",
     "FrameHeader",
     "Mp3Decoder",
@@ -61,6 +65,9 @@ _BITRATES_KBPS = {
 }
 _RATES_HZ = {3: (44100, 48000, 32000), 2: (22050, 24000, 16000), 0: (11025, 12000, 8000)}
 """Sample rates by the header's version bits: 3 MPEG-1, 2 MPEG-2, 0 MPEG-2.5."""
+
+LAME_DELAY_SAMPLES = 576 + 529
+"""Input-to-output delay of a LAME-encoded stream through mpg123 (encoder + decoder)."""
 
 MIN_DECODE_FRAMES = 3
 """Frames (context included) libsndfile is given at least: it refuses a one-frame stream."""
@@ -211,15 +218,18 @@ class Mp3Decoder:
 
     :param fmt: the stream's AudioInfo, if any (the frame headers decide rate and channels).
     :param context_bytes: bytes of earlier frames decoded (and discarded) before each batch.
+    :param delay_samples: the codec delay taken off the stamps (see the module docstring).
     """
 
-    def __init__(self, fmt: AudioFormat | None = None, *, context_bytes: int = 2048) -> None:
+    def __init__(self, fmt: AudioFormat | None = None, *, context_bytes: int = 2048,
+                 delay_samples: int = LAME_DELAY_SAMPLES) -> None:
         reason = mp3_unavailable()
         if reason is not None:
             raise MessageError(f"MP3 audio cannot be decoded: {reason}; install soundfile "
                                f">= 0.12 {WAVE_HINT}")
         self.format = fmt
         self.context_bytes = int(context_bytes)
+        self.delay_samples = int(delay_samples)
         self.frames_out = 0
         """Sample frames decoded so far."""
         self.mpeg_frames = 0
@@ -352,6 +362,7 @@ class Mp3Decoder:
             self._context.clear()  # the next batch starts a new format
         self.mpeg_frames += len(frames)
         self.frames_out += samples.shape[0]
+        start_t -= round(self.delay_samples * 1e9 / head.rate_hz)
         return AudioFrames(t_ns=start_t, samples=samples, rate_hz=head.rate_hz)
 
     def _decode_batch(self, frames: list[bytes], n: int, channels: int) -> F32Array:
