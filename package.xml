@@ -11,10 +11,16 @@
   <maintainer email="maintainers@ikt-ros.invalid">ikt_ros maintainers</maintainer>
   <license>MIT</license>
 
+  <!-- Everything the nodes, the rclpy glue and the launch files import or look up by name
+       (test/test_ros_reality.py checks this list against the sources). -->
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>rosidl_runtime_py</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>
   <exec_depend>ikt_ros_msgs</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
@@ -28,12 +34,10 @@
   <exec_depend>python3-joblib</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
-  <!-- Not in rosdep's base keys; installed from PyPI (see README): torch, librosa, rosbags, mcap, safetensors. -->
+  <!-- Not in rosdep's base keys; installed from PyPI (see README): torch, librosa, soundfile, rosbags, mcap, safetensors. -->
   <exec_depend>python3-pip</exec_depend>
 
-  <test_depend>ament_copyright</test_depend>
-  <test_depend>ament_flake8</test_depend>
-  <test_depend>ament_pep257</test_depend>
+  <!-- The tests are pytest modules; test/test_rclpy_integration.py runs the nodes under rclpy. -->
   <test_depend>python3-pytest</test_depend>
 
   <export>

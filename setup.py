@@ -26,6 +26,7 @@ setup(
         "scikit-learn>=1.4,<1.11",
         "torch>=2.2",
         "librosa>=0.10",
+        "soundfile>=0.12",  # its wheels bundle libsndfile >= 1.1, which decodes MP3
         "rosbags>=0.10",
         "mcap>=1.1",
         "pyyaml>=6",

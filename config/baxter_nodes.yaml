@@ -13,8 +13,13 @@ feature_extractor:
     max_gap_s: 0.1
     advance_period_s: 0.1
     sensor_queue_depth: 50            # 100 Hz joint states: 0.5 s of slack per topic
-    audio_info_durability: transient_local
-    events_durability: transient_local
+    # volatile matches volatile publishers (audio_common's audio_capture publishes AudioInfo
+    # reliable + volatile, re-sent every 5 s) and transient-local ones (bag_replay);
+    # transient_local would match only the latter. See docs/nodes.md, "Connecting to your robot".
+    audio_info_durability: volatile
+    events_durability: volatile
+    audio_info_timeout_s: 3.0         # WARN on /diagnostics when audio comes without AudioInfo
+    end_of_stream_topic: /ikt/end_of_stream
     time_jump_s: 5.0
 
 transfer_node:
@@ -37,3 +42,8 @@ bag_replay:
     step_s: 0.05
     tail_s: 1.0
     exit_on_end: true
+    start_delay_s: 0.0
+    wait_for_subscribers: false       # the replay launch file turns it on (wait:=true)
+    wait_topics: ""                   # empty: every played topic
+    wait_timeout_s: 30.0
+    end_of_stream_topic: /ikt/end_of_stream
