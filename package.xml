@@ -34,7 +34,8 @@
   <exec_depend>python3-joblib</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
-  <!-- Not in rosdep's base keys; installed from PyPI (see README): torch, librosa, soundfile, rosbags, mcap, safetensors. -->
+  <exec_depend>python3-soundfile</exec_depend>
+  <!-- Not in rosdep's base keys; installed from PyPI (see README): torch, librosa, rosbags, mcap, safetensors. -->
   <exec_depend>python3-pip</exec_depend>
 
   <!-- The tests are pytest modules; test/test_rclpy_integration.py runs the nodes under rclpy. -->

@@ -16,9 +16,11 @@ import types
 from collections.abc import Callable
 from typing import Any
 
+import numpy as np
 import pytest
 import test_nodes_support as support
 
+from ikt_ros.io import convert
 from ikt_ros.io.bags import BagReader
 from ikt_ros.nodes.bag_replay import BagReplay
 from ikt_ros.nodes.feature_extractor import FeatureExtractor
@@ -214,3 +216,158 @@ def test_start_up_errors_exit_with_one_line(fake: Any, capsys: pytest.CaptureFix
     assert exit_info.value.code == 2  # ConfigError
     assert "feature_extractor: error: robot profile 'no-such-robot'" in capsys.readouterr().err
     assert stub.calls[-1] == "try_shutdown"
+
+
+# -- issue 12: exit codes, rclpy's own errors, flush on SIGINT, QoS events, signal handling ------
+
+
+def test_bag_replay_that_cannot_start_exits_with_its_code(
+        fake: Any, tmp_path: Any, capsys: pytest.CaptureFixture[str]) -> None:
+    host = OfflineHost(parameters={"bag_replay": {"bag_path": str(tmp_path / "missing")}})
+    stub = fake(host)
+    with pytest.raises(SystemExit) as exit_info:
+        spin(BagReplay)
+    assert exit_info.value.code == 5  # BagError, not 0 as before issue 12
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith("bag_replay: error: ") and "missing" in err[-1]
+    assert stub.calls[-2:] == ["destroy_node", "try_shutdown"]
+
+
+def test_rclpy_parameter_errors_exit_2_with_one_line(
+        fake: Any, capsys: pytest.CaptureFixture[str]) -> None:
+    stub = fake(OfflineHost())
+    stub.init_error = InvalidParameterTypeException(
+        "Trying to set parameter 'rate' to '1' of type 'INTEGER', expecting type 'DOUBLE'")
+    with pytest.raises(SystemExit) as exit_info:
+        spin(BagReplay, ["--ros-args", "-p", "rate:=1"])
+    assert exit_info.value.code == 2
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    assert line.startswith("bag_replay: error: Trying to set parameter 'rate'")
+    assert stub.signal_handler_options is SignalHandlerOptions.NO  # see rclpy_host docstring
+
+
+class Keeper(OfflineNode):
+    def __init__(self, host: OfflineHost) -> None:
+        super().__init__("keeper", host=host)
+        self.features: list[Any] = []
+        self.create_subscription(self.get_message("ikt_ros_msgs/msg/TrialFeatures"),
+                                 "/ikt/trial_features", self.features.append, sensor_data(10))
+
+
+def test_interrupt_flushes_the_last_trial_before_destroying(fake: Any) -> None:
+    host = OfflineHost(parameters={"feature_extractor": {"modalities": "effort",
+                                                         "diagnostics_period_s": 0.0}})
+    stub = fake(host)
+    keeper = Keeper(host)
+    sender = OfflineNode("sender", host=host)
+    profile = support.profile()
+    joints = sender.create_publisher(sender.get_message("sensor_msgs/msg/JointState"),
+                                     profile.topics.joint_states, 1000)
+    events = sender.create_publisher(sender.get_message("ikt_ros_msgs/msg/BehaviorEvent"),
+                                     profile.topics.events, latched(10))
+    from ikt_ros.records import BehaviorEventRecord, EventPhase, JointSample
+
+    def event(t_ns: int, phase: EventPhase) -> None:
+        record = BehaviorEventRecord(t_ns=t_ns, robot="ur5", behavior="shake",
+                                     object_label="blue-rice-100g", trial=0, phase=phase)
+        events.publish(convert.behavior_event_msg(record, lookup=sender.get_message))
+
+    n = len(profile.joints)
+    calls = {"spins": 0}
+    original = stub.modules["rclpy.executors"].SingleThreadedExecutor
+
+    class Interrupted(original):  # type: ignore[misc, valid-type]
+        def spin_once(self, timeout_sec: float) -> None:
+            calls["spins"] += 1
+            if calls["spins"] == 1:  # the robot does one trial, then Ctrl-C
+                event(10**9, EventPhase.START)
+                for k in range(100):
+                    t = 10**9 + k * 10_000_000
+                    joints.publish(convert.joint_state_msg(
+                        JointSample(t_ns=t, position=np.zeros(n), velocity=np.zeros(n),
+                                    effort=np.ones(n)), profile.joints,
+                        lookup=sender.get_message))
+                event(2 * 10**9, EventPhase.END)
+                host.spin_until_idle()
+            if calls["spins"] == 2:
+                assert not keeper.features  # END is within the reorder window: still held
+                raise KeyboardInterrupt
+            host.spin_until_idle()
+
+    stub.modules["rclpy.executors"].SingleThreadedExecutor = Interrupted
+    assert not keeper.features
+    spin(FeatureExtractor)
+    assert len(keeper.features) == 1  # flushed and delivered before destroy_node
+    assert stub.calls[-2:] == ["destroy_node", "try_shutdown"]
+
+
+def test_incompatible_qos_events_are_counted(fake: Any) -> None:
+    stub = fake(OfflineHost())
+    node = rclpy_host.node_class(FeatureExtractor)()
+    topic = support.profile().topics.audio_info
+    callbacks = stub.event_callbacks[("subscription", topic)]
+    callbacks.incompatible_qos(types.SimpleNamespace(last_policy_kind="DURABILITY"))
+    assert node.health.counters[f"incompatible QoS {topic}"] == 1
+    (status,) = node.health.publish().status
+    assert status.level == 1 and "DURABILITY" in status.message
+    assert ("publisher", "/diagnostics") in stub.event_callbacks
+
+
+# -- the replay launch file, against stand-in launch modules ------------------------------------
+
+
+class _Action:
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        self.args, self.kwargs = args, kwargs
+
+
+def _launch_modules(arguments: dict[str, str]) -> dict[str, Any]:
+    class LaunchConfiguration:
+        def __init__(self, name: str) -> None:
+            self.name = name
+
+        def perform(self, context: Any) -> str:
+            return arguments[self.name]
+
+    actions = types.SimpleNamespace(**{n: type(n, (_Action,), {}) for n in (
+        "DeclareLaunchArgument", "EmitEvent", "LogInfo", "OpaqueFunction",
+        "RegisterEventHandler")})
+    return {
+        "launch": types.SimpleNamespace(LaunchDescription=_Action),
+        "launch.actions": actions,
+        "launch.event_handlers": types.SimpleNamespace(OnProcessExit=type(
+            "OnProcessExit", (_Action,), {})),
+        "launch.events": types.SimpleNamespace(Shutdown=type("Shutdown", (_Action,), {})),
+        "launch.substitutions": types.SimpleNamespace(LaunchConfiguration=LaunchConfiguration),
+        "launch_ros": types.SimpleNamespace(),
+        "launch_ros.actions": types.SimpleNamespace(Node=type("Node", (_Action,), {})),
+        "ament_index_python": types.SimpleNamespace(),
+        "ament_index_python.packages": types.SimpleNamespace(
+            get_package_share_directory=lambda name: "/nonexistent"),
+    }
+
+
+def test_replay_launch_waits_and_fails_loudly(monkeypatch: pytest.MonkeyPatch) -> None:
+    import runpy
+    from pathlib import Path
+
+    arguments = {"robot": "ur5", "bundle": "", "params_file": "", "bag": "run1/", "rate": "1.0",
+                 "loop": "false", "wait": "true", "wait_timeout": "60.0", "start_delay": "0.5"}
+    for name, module in _launch_modules(arguments).items():
+        monkeypatch.setitem(sys.modules, name, module)
+    path = Path(__file__).resolve().parents[1] / "launch" / "replay_pipeline.launch.py"
+    launch = runpy.run_path(str(path))
+    entities = launch["_launch"](None)
+    (player,) = [e for e in entities if getattr(e, "kwargs", {}).get("name") == "bag_replay"]
+    params = player.kwargs["parameters"][-1]
+    assert params["wait_for_subscribers"] is True and params["start_delay_s"] == 0.5
+    profile = support.profile()
+    for topic in (profile.topics.joint_states, profile.topics.events, "/ikt/trial_features",
+                  "/ikt/end_of_stream"):
+        assert topic in params["wait_topics"].split(",")
+    (handler,) = [e for e in entities if type(e).__name__ == "RegisterEventHandler"]
+    on_exit = handler.args[0].kwargs["on_exit"]
+    (shutdown,) = on_exit(types.SimpleNamespace(returncode=0), None)
+    assert shutdown.kwargs["event"].kwargs["reason"] == "bag_replay finished"
+    with pytest.raises(RuntimeError, match="exit code 5"):  # ros2 launch then exits 1
+        on_exit(types.SimpleNamespace(returncode=5), None)
