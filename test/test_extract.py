@@ -306,8 +306,10 @@ def test_compressed_audio_is_counted_and_other_modalities_kept(tmp_path: Path) -
                  convert.audio_info_msg(mp3)))
     n_audio = sum(m[0] == "/audio/audio_stamped" for m in msgs)
     dataset, summary = extract_bags([_write(tmp_path / "bag", msgs)], UR5)
-    assert summary.failed_messages.counts == {"/audio/audio_info": 1,
-                                              "/audio/audio_stamped": n_audio}
-    assert "only uncompressed PCM" in summary.failed_messages.first["/audio/audio_info"]
+    # An mp3 AudioInfo is taken (MP3 is decoded, test_mp3.py); PCM bytes under it are not MPEG
+    # audio: counted as failed, never decoded as PCM (issue 12)
+    assert set(summary.failed_messages.counts) == {"/audio/audio_stamped"}
+    assert summary.failed_messages.counts["/audio/audio_stamped"] > 0.9 * n_audio
+    assert "no MPEG audio frame" in summary.failed_messages.first["/audio/audio_stamped"]
     assert summary.modalities.counts == {"audio: no samples in trial": 2}
     assert [c.key for c in dataset.contexts("ur5")] == ["shake-effort", "shake-force"]

@@ -92,7 +92,7 @@ def test_problems_are_found(tmp_path: Path, ikt: Any) -> None:
         writer.add_topic("/wrench", "geometry_msgs/msg/WrenchStamped")
         for topic, _, t_ns, msg in msgs:
             if topic == "/audio/audio_info":
-                msg = convert.audio_info_msg(AudioFormat(1, 16000, "S16LE", "mp3"))
+                msg = convert.audio_info_msg(AudioFormat(1, 16000, "S16LE", "opus"))
             writer.write(topic, t_ns, msg)
     code, out, _ = ikt(str(path), "--json")
     assert code == 1
@@ -102,7 +102,7 @@ def test_problems_are_found(tmp_path: Path, ikt: Any) -> None:
     assert "/ikt/behavior_events: no messages" in problems
     assert "/wrench: 1 gaps longer than 5x the median period" in problems
     assert "/joint_states: header stamps go backwards 1 times" in problems
-    assert "'mp3' audio cannot be decoded" in problems
+    assert "'opus' audio cannot be decoded" in problems  # mp3 is decoded (issue 12)
     topics = {t["topic"]: t for t in report["topics"]}
     assert topics["/wrench"]["max_gap_s"] == pytest.approx(0.208, abs=1e-6)
     code, text, _ = ikt(str(path))

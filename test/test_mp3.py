@@ -262,3 +262,19 @@ def test_ikt_extract_decodes_mp3_without_audioinfo(tmp_path: Any, x: np.ndarray,
     got = mp3_set.block("ur5", context).X[0]
     want = pcm_set.block("ur5", context).X[0]
     assert np.abs(got - want).mean() < 2.0
+
+
+def test_ikt_inspect_checks_mp3_audio(tmp_path: Any, x: np.ndarray, cbr: bytes) -> None:
+    from ikt_ros.io.inspect import inspect_bag
+
+    info = convert.audio_info_msg(AudioFormat(1, RATE, "S16LE", "mp3", bitrate=192))
+
+    def problems(name: str, audio: list[tuple[int, bytes]]) -> str:
+        msgs = [(UR5.topics.audio_info, "audio_common_msgs/msg/AudioInfo", T0, info)]
+        msgs += [(UR5.topics.audio, "audio_common_msgs/msg/AudioDataStamped", t,
+                  convert.audio_msg(data, t)) for t, data in audio]
+        return "\n".join(inspect_bag(write_bag(tmp_path / name, msgs)).problems)
+
+    assert "mp3" not in problems("mp3", driver_messages(cbr)).lower()
+    assert "AudioInfo says mp3 but the audio holds no MPEG audio frames" in problems(
+        "pcm", _pcm_messages(x))

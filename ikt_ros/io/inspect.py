@@ -40,7 +40,7 @@ from ikt_ros.errors import DataLossError, MessageError
 from ikt_ros.io.audio import check_format
 from ikt_ros.io.bags import BagReader, PathLike
 from ikt_ros.io.convert import audio_format_from_msg, audio_payload, stamp_to_ns
-from ikt_ros.io.mp3 import is_mp3_coding, mp3_unavailable
+from ikt_ros.io.mp3 import is_mp3_coding, looks_like_mp3, mp3_unavailable
 
 AUDIO_INFO_TYPE = "audio_common_msgs/msg/AudioInfo"
 AUDIO_TYPES = ("audio_common_msgs/msg/AudioDataStamped",)
@@ -117,6 +117,7 @@ class _Collector:
         self.audio_info: Any = None
         self.bad_stamps = 0
         self.audio_bytes = array.array("q")
+        self.first_audio = b""
 
 
 def inspect_bag(
@@ -165,8 +166,12 @@ def inspect_bag(
                         col.bad_stamps += 1
                 if conn.msgtype == AUDIO_INFO_TYPE:
                     col.audio_info = msg
-                elif conn.msgtype in AUDIO_TYPES and stamp is not None:
-                    col.audio_bytes.append(len(audio_payload(msg)[1]))
+                elif conn.msgtype in AUDIO_TYPES:
+                    data = audio_payload(msg)[1]
+                    if not col.first_audio:
+                        col.first_audio = data[:4096]
+                    if stamp is not None:
+                        col.audio_bytes.append(len(data))
         except DataLossError as err:
             report.problems.append(f"damaged: {err}")
         for topic, info in topics.items():
@@ -271,6 +276,15 @@ def _check_profile(report: BagReport, profile: RobotProfile, tolerance: float) -
             )
 
 
+def _check_mp3(report: BagReport, collectors: dict[str, _Collector]) -> None:
+    """An AudioInfo says mp3: the audio bytes must be MPEG audio."""
+    for entry in report.topics:
+        first = collectors[entry.topic].first_audio
+        if first and not looks_like_mp3(first):
+            entry.problems.append("AudioInfo says mp3 but the audio holds no MPEG audio frames "
+                                  "(PCM? then its coding_format must be 'wave')")
+
+
 def _check_audio_rate(report: BagReport, collectors: dict[str, _Collector],
                       tolerance: float) -> None:
     """Samples per second of stamp time against the (single) AudioInfo's rate."""
@@ -279,6 +293,9 @@ def _check_audio_rate(report: BagReport, collectors: dict[str, _Collector],
         return
     try:
         fmt = audio_format_from_msg(infos[0])
+        if is_mp3_coding(fmt.coding_format):
+            _check_mp3(report, collectors)
+            return
         spec = check_format(fmt)
     except MessageError:
         return  # reported on the AudioInfo topic

@@ -72,8 +72,9 @@ LAME_DELAY_SAMPLES = 576 + 529
 MIN_DECODE_FRAMES = 3
 """Frames (context included) libsndfile is given at least: it refuses a one-frame stream."""
 
-MAX_UNSYNCED_BYTES = 1 << 16
-"""Bytes searched for a frame header before they are given up as not MPEG audio."""
+MAX_UNSYNCED_BYTES = 4096
+"""Bytes without two chained frame headers after which a stream is not MPEG audio (the longest
+MPEG audio frame is 1728 bytes)."""
 
 
 @dataclass(frozen=True)
@@ -246,6 +247,7 @@ class Mp3Decoder:
         self._context: deque[bytes] = deque()
         self._waiting: list[tuple[bytes, FrameHeader, int]] = []  # too few frames to decode yet
         self._synced = False
+        self._not_mpeg = False  # MAX_UNSYNCED_BYTES passed without a frame
         self._started = False  # past a possible ID3v2 tag at the start
         self._id3_left = 0
         self._last_frame_t: int | None = None
@@ -288,14 +290,20 @@ class Mp3Decoder:
             if not self._synced:
                 at = find_sync(self._buf)
                 if at is None:
-                    if len(self._buf) > MAX_UNSYNCED_BYTES:
+                    if len(self._buf) > MAX_UNSYNCED_BYTES or (self._not_mpeg
+                                                                and len(self._buf) > 3):
                         drop = len(self._buf) - 3
                         self.skipped_bytes += drop
                         self._skip(drop)
+                        self._not_mpeg = True  # from now on each such message fails at once
+                        raise MessageError(
+                            f"{drop} bytes of audio hold no MPEG audio frame: not MP3 although "
+                            "the AudioInfo says so (PCM? then its coding_format must be 'wave')")
                     return out
                 self.skipped_bytes += at
                 self._skip(at)
                 self._synced = True
+                self._not_mpeg = False
             head = parse_header(self._buf)
             if head is None:
                 if len(self._buf) < 4:
