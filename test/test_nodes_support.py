@@ -116,8 +116,9 @@ def malformed_messages(bag: Path) -> list[tuple[str, str, int, Any]]:
     bad_joint = joint(header=convert.header_msg(t), name=names,
                       position=np.zeros(len(names)), velocity=np.zeros(len(names)),
                       effort=np.zeros(len(names) + 1))
+    # opus: an unusable coding (mp3 is decoded since issue 12)
     info = schemas.msg_class("audio_common_msgs/msg/AudioInfo")(
-        channels=1, sample_rate=16000, sample_format="S16LE", bitrate=0, coding_format="mp3")
+        channels=1, sample_rate=16000, sample_format="S16LE", bitrate=0, coding_format="opus")
     nan = np.array([math.nan, 0.0, 0.0])
     wrench = convert.wrench_msg(WrenchSample(t_ns=t + 1, force=nan, torque=np.zeros(3)))
     event = convert.behavior_event_msg(BehaviorEventRecord(

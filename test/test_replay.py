@@ -106,7 +106,7 @@ def test_malformed_messages_are_counted_and_the_pipeline_goes_on(
     assert values["rejected /audio/audio_info MessageError"] == "1"
     assert values["rejected /ikt/behavior_events MessageError"] == "1"
     assert values["trials published"] == "12"
-    for text in ("7 values for 6 names", "'mp3' audio cannot be decoded", "NaN/Inf",
+    for text in ("7 values for 6 names", "'opus' audio cannot be decoded", "NaN/Inf",
                  "BehaviorEvent.phase"):
         assert text in caplog.text
     summary = result.summary()
