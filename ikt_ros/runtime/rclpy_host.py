@@ -13,7 +13,7 @@ rclpy's.
 
 :func:`spin` is every executable's ``main()``. Exit codes: 0 when the node finished or was
 interrupted; the :class:`~ikt_ros.errors.IktError` exit code, with one line on stderr, when the
-node failed at start-up (raised, or kept in its ``failure`` attribute as bag_replay does) ; 2,
+node failed at start-up (raised, or kept in its ``failure`` attribute as bag_replay does); 2,
 with one line, for parameter and name errors raised by rclpy itself (``rclpy.exceptions``:
 ``ParameterException`` subclasses such as ``InvalidParameterTypeException`` for ``-p rate:=1``
 on a float parameter, ``NameValidationException``) and for ``--ros-args`` that rcl refuses.
@@ -25,6 +25,7 @@ what its ``flush()`` emits (the last trial) before it is destroyed.
 
 from __future__ import annotations
 
+import contextlib
 import sys
 from typing import Any
 
@@ -183,7 +184,8 @@ def spin(definition: type[Any], args: list[str] | None = None) -> None:
             _flush(node, executor)
     except KeyboardInterrupt:
         if node is not None and executor is not None and rclpy.ok():
-            _flush(node, executor)
+            with contextlib.suppress(KeyboardInterrupt):  # a second Ctrl-C stops the flush
+                _flush(node, executor)
     except ExternalShutdownException:
         pass
     except IktError as err:  # a bad parameter, profile or bundle at start-up: no traceback
