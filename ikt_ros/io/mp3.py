@@ -195,6 +195,16 @@ def _side_info_bytes(head: FrameHeader) -> int:
     return 9 if head.channels == 1 else 17
 
 
+def main_data_begin(frame: bytes | bytearray, head: FrameHeader) -> int:
+    """How many bytes before this Layer III frame its audio data begins (the bit reservoir)."""
+    at = 4 if frame[1] & 1 else 6  # protection bit clear: a 16-bit CRC follows the header
+    if len(frame) < at + 2:
+        return 0
+    if head.version == 1:
+        return (frame[at] << 1) | (frame[at + 1] >> 7)  # 9 bits
+    return frame[at]  # 8 bits
+
+
 def xing_frame(first: bytes, head: FrameHeader, frames: int) -> bytes:
     """A Xing header frame saying the stream that follows has ``frames`` frames.
 
@@ -209,6 +219,22 @@ def xing_frame(first: bytes, head: FrameHeader, frames: int) -> bytes:
     at = 4 + _side_info_bytes(head)
     out[at:at + 12] = b"Xing" + (1).to_bytes(4, "big") + frames.to_bytes(4, "big")
     return bytes(out)
+
+
+def _clean_start(context: list[bytes]) -> int:
+    """Where to start decoding the context: the latest frame with two after it that needs no
+    bit reservoir (then the decoder has every bit it asks for), else the oldest.
+
+    A first frame that lacks its reservoir decodes to garbage (discarded with the rest of the
+    context's output) and makes mpg123 print ``part2_3_length ... too large`` on stderr; with
+    VBR/ABR streams whose reservoir never empties that can happen every few batches, the
+    samples returned are unaffected (test/test_mp3.py).
+    """
+    for i in range(len(context) - 3, -1, -1):
+        head = parse_header(context[i])
+        if head is not None and head.layer == 3 and main_data_begin(context[i], head) == 0:
+            return i
+    return 0
 
 
 class Mp3Decoder:
@@ -376,7 +402,8 @@ class Mp3Decoder:
     def _decode_batch(self, frames: list[bytes], n: int, channels: int) -> F32Array:
         import soundfile
 
-        parts = list(self._context) + frames
+        context = list(self._context)
+        parts = context[_clean_start(context):] + frames
         head = parse_header(parts[0])
         if head is not None and head.layer == 3:
             parts.insert(0, xing_frame(parts[0], head, len(parts)))
