@@ -178,12 +178,18 @@ def test_pipeline_under_rclpy(tmp_path: Path, domain: dict[str, str]) -> None:
         assert not missing.success and "no trial no-such/99" in missing.message
 
         names = {"ikt_ros: feature_extractor", "ikt_ros: transfer_node", "ikt_ros: bag_replay"}
-        _spin_until(observer, lambda: names <= set(observer.statuses), 10.0)
+
+        def extractor_values() -> dict[str, str]:
+            status = observer.statuses.get("ikt_ros: feature_extractor")
+            return {kv.key: kv.value for kv in status.values} if status is not None else {}
+
+        # diagnostics run on the wall clock: they go on after the bag (and /clock) ended
+        _spin_until(observer, lambda: names <= set(observer.statuses) and extractor_values().get(
+            "end-of-stream markers") == "1", 10.0)
         assert names <= set(observer.statuses), sorted(observer.statuses)
-        values = {kv.key: kv.value
-                  for kv in observer.statuses["ikt_ros: feature_extractor"].values}
-        assert values.get("trials published") == str(trials)
-        assert values.get("end-of-stream markers") == "1"
+        values = extractor_values()
+        assert values.get("trials published") == str(trials), values
+        assert values.get("end-of-stream markers") == "1", values
     finally:
         codes = {name: _stop(p) for name, p in processes.items()}
         observer.destroy_node()
