@@ -15,6 +15,12 @@ A bundle is a folder::
 ``contexts``: per target context its ``source_context``, ``projection`` (``none``/``kema``),
 ``weight``, ``dim``, ``cv_accuracy`` and ``train_accuracy``.
 
+A ``gated`` bundle (``method: "gated"``, ``gate_methods``, ``gate_params``) stores per task
+``components``: per candidate method its ``classes`` and ``contexts`` as above (arrays under
+``<task>@<method>/...``), and per target context ``projection: "gated"``, the context's
+combination ``weight`` and its ``gate``: ``method`` (dominant candidate or ``mix``),
+``weights`` per candidate, ``why`` (in words) and the ``evidence`` it was decided from.
+
 Loading checks, in order: the manifest parses and has our format and version, every listed file
 exists and matches its SHA-256, the arrays are complete. :meth:`Bundle.check_features` refuses
 features computed with another feature configuration (hash mismatch).
@@ -248,7 +254,7 @@ class Bundle:
         arrays: dict[str, npt.NDArray[Any]] = {}
         extra_files: dict[str, bytes] = {}
         tasks_meta = self.manifest["tasks"]
-        for task, model in self.models.items():
+        for task, model in _stored_models(self.models):
             for key, clf in model.recognizer.classifiers_.items():
                 arrays.update(_classifier_arrays(f"{task}/{key}/clf", clf))
                 arrays[f"{task}/{key}/clf/weights"] = np.array(
@@ -261,7 +267,8 @@ class Bundle:
                 generator = model.generators.get(key)
                 if generator is not None:
                     extra_files[f"edn-{task}-{key}.safetensors"] = _edn_safetensors(generator)
-                    tasks_meta[task]["contexts"][key]["edn_params"] = generator.get_params()
+                    _task_meta(tasks_meta, task)["contexts"][key]["edn_params"] = (
+                        generator.get_params())
         buffer = io.BytesIO()
         np.savez_compressed(buffer, **arrays)  # type: ignore[arg-type]
         files = {ARRAYS: buffer.getvalue(), **extra_files}
@@ -272,6 +279,58 @@ class Bundle:
         self.manifest = manifest
         self.path = target
         return target
+
+
+def _stored_models(models: Mapping[str, TransferModel]) -> list[tuple[str, TransferModel]]:
+    """The models whose arrays a bundle stores: each task's, or for a gated task each of its
+    candidates under ``<task>@<method>``."""
+    from ikt_ros.gating.model import GatedModel
+
+    out: list[tuple[str, TransferModel]] = []
+    for task, model in models.items():
+        if isinstance(model, GatedModel):
+            out.extend((f"{task}@{m}", comp) for m, comp in model.components.items())
+        else:
+            out.append((task, model))
+    return out
+
+
+def _task_meta(tasks_meta: Mapping[str, Any], stored: str) -> Any:
+    """The manifest section of a stored model name (``weight`` or ``weight@kema``)."""
+    task, _, method = stored.partition("@")
+    return tasks_meta[task]["components"][method] if method else tasks_meta[task]
+
+
+def _contexts_meta(model: TransferModel, target_config: FeatureConfig) -> dict[str, Any]:
+    dims = target_config.dims()
+    contexts = {}
+    for key, clf in model.recognizer.classifiers_.items():
+        contexts[key] = {
+            "source_context": model.pairs.get(key, key),
+            "projection": "kema" if key in model.projections else "none",
+            "weight": round(model.recognizer.weights_[key], 6),
+            "raw_weight": round(clf.weight_, 6),
+            "dim": dims.get(Context.parse(key).modality, 0),
+            "cv_accuracy": _nan_to_none(clf.cv_accuracy_),
+            "train_accuracy": round(clf.train_accuracy_, 6),
+        }
+    return contexts
+
+
+def _gated_meta(model: Any, target_config: FeatureConfig) -> dict[str, Any]:
+    """A gated task's manifest: per context its gate (method, weights, why, evidence) and
+    combination weight, and per candidate the usual context section."""
+    dims = target_config.dims()
+    contexts = {
+        key: {"source_context": model.pairs.get(key, key), "projection": "gated",
+              "weight": round(model.context_weights[key], 6),
+              "dim": dims.get(Context.parse(key).modality, 0), "gate": gate.to_dict()}
+        for key, gate in model.gates.items()
+    }
+    components = {m: {"classes": list(comp.classes),
+                      "contexts": _contexts_meta(comp, target_config)}
+                  for m, comp in model.components.items()}
+    return {"classes": list(model.classes), "contexts": contexts, "components": components}
 
 
 def _edn_safetensors(generator: Any) -> bytes:
@@ -293,23 +352,17 @@ def build_bundle(
     """Wrap trained task models (all of one method) in a :class:`Bundle` with its manifest."""
     if not models:
         raise ModelError("build_bundle: no task models")
+    from ikt_ros.gating.model import GatedModel
+
     first = next(iter(models.values())).options
     tasks: dict[str, Any] = {}
     for task, model in models.items():
-        dims = target_config.dims()
-        contexts = {}
-        for key, clf in model.recognizer.classifiers_.items():
-            contexts[key] = {
-                "source_context": model.pairs.get(key, key),
-                "projection": "kema" if key in model.projections else "none",
-                "weight": round(model.recognizer.weights_[key], 6),
-                "raw_weight": round(clf.weight_, 6),
-                "dim": dims.get(Context.parse(key).modality, 0),
-                "cv_accuracy": _nan_to_none(clf.cv_accuracy_),
-                "train_accuracy": round(clf.train_accuracy_, 6),
-            }
-        tasks[task] = {"classes": list(model.classes), "contexts": contexts}
-    manifest = {
+        if isinstance(model, GatedModel):
+            tasks[task] = _gated_meta(model, target_config)
+            continue
+        tasks[task] = {"classes": list(model.classes),
+                       "contexts": _contexts_meta(model, target_config)}
+    manifest: dict[str, Any] = {
         "format": BUNDLE_FORMAT,
         "format_version": BUNDLE_VERSION,
         "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
@@ -328,6 +381,9 @@ def build_bundle(
         "target_objects": list(target_objects),
         "tasks": tasks,
     }
+    if first.method == "gated":
+        manifest["gate_methods"] = list(first.gate_methods)
+        manifest["gate_params"] = dict(first.gate_params)
     return Bundle(manifest=manifest, models=dict(models))
 
 
@@ -372,23 +428,62 @@ def load_bundle(path: str | os.PathLike[str]) -> Bundle:
 
 def _model_from(manifest: Mapping[str, Any], task: str,
                 arrays: Mapping[str, npt.NDArray[Any]]) -> TransferModel:
-    from ikt_ros.transfer import ScaledKEMA
+    if manifest["method"] == "gated":
+        return _gated_from(manifest, task, arrays)
+    return _plain_model_from(manifest, task, arrays, manifest["tasks"][task],
+                             str(manifest["method"]), task)
+
+
+def _gated_from(manifest: Mapping[str, Any], task: str,
+                arrays: Mapping[str, npt.NDArray[Any]]) -> TransferModel:
+    from ikt_ros.gating.gate import GateDecision
+    from ikt_ros.gating.model import GatedModel, facade
 
     meta = manifest["tasks"][task]
+    components = {
+        m: _plain_model_from(manifest, task, arrays, cmeta, m, f"{task}@{m}")
+        for m, cmeta in meta["components"].items()
+    }
+    gates = {k: GateDecision.from_dict(c["gate"]) for k, c in meta["contexts"].items()}
+    unknown = {m for g in gates.values() for m in g.weights} - set(components)
+    if unknown:
+        raise BundleError(f"task {task}: gate weighs candidates not in the bundle: "
+                          f"{', '.join(sorted(unknown))}")
+    options = TransferOptions(
+        method="gated", task=task, correspondence=manifest["correspondence"],
+        classifier=manifest["classifier"], augment=int(manifest["augment"]),
+        seed=int(manifest["seed"]), kema_preset=str(manifest.get("kema_preset", "scaled")),
+        gate_methods=tuple(components), gate_params=dict(manifest.get("gate_params", {})),
+    )
+    first = next(iter(components.values()))
+    model = GatedModel(
+        options=options, pairs={k: v["source_context"] for k, v in meta["contexts"].items()},
+        recognizer=first.recognizer, components=components, gates=gates,
+        context_weights={k: float(c["weight"]) for k, c in meta["contexts"].items()},
+    )
+    model.recognizer = facade(model)
+    return model
+
+
+def _plain_model_from(manifest: Mapping[str, Any], task: str,
+                      arrays: Mapping[str, npt.NDArray[Any]], meta: Mapping[str, Any],
+                      method: str, prefix_task: str) -> TransferModel:
+    from ikt_ros.transfer import ScaledKEMA
+
     kind = manifest["classifier"]
     recognizer = CombinedRecognizer(kind=kind)
     projections: dict[str, Any] = {}
     for key, ctx in meta["contexts"].items():
-        recognizer.classifiers_[key] = _classifier_from(f"{task}/{key}/clf", arrays, kind)
-        recognizer.weights_[key] = float(arrays[f"{task}/{key}/clf/weights"][0])
+        recognizer.classifiers_[key] = _classifier_from(f"{prefix_task}/{key}/clf", arrays, kind)
+        recognizer.weights_[key] = float(arrays[f"{prefix_task}/{key}/clf/weights"][0])
         if ctx["projection"] == "kema":
-            prefix = f"{task}/{key}/kema/"
+            prefix = f"{prefix_task}/{key}/kema/"
             projections[key] = ScaledKEMA.from_arrays(
                 {k[len(prefix):]: v for k, v in arrays.items() if k.startswith(prefix)}
             )
     recognizer.classes_ = tuple(meta["classes"])
     options = TransferOptions(
-        method=manifest["method"], task=task, correspondence=manifest["correspondence"],
+        method=method, task=task, correspondence=manifest["correspondence"],
         classifier=kind, augment=int(manifest["augment"]), seed=int(manifest["seed"]),
         kema_preset=str(manifest.get("kema_preset", "scaled")),
     )

@@ -90,6 +90,10 @@ class ContextClassifier:
     cv_accuracy_: float = float("nan")
     train_accuracy_: float = float("nan")
     weight_: float = 1.0
+    oof_proba_: F64Array | None = field(default=None, repr=False)
+    """Calibrated out-of-fold probabilities ``(n, len(classes_))`` of the training rows
+    (``default`` only; a class absent from a row's fold gets 0); not saved in bundles. The
+    evidence the ``gated`` method weighs recognisers with (:mod:`ikt_ros.gating`)."""
 
     def __post_init__(self) -> None:
         if self.kind not in CLASSIFIERS:
@@ -140,6 +144,8 @@ class ContextClassifier:
                 self.cv_accuracy_ = float("nan")
                 self.temperature_ = 1.0
             self.weight_ = 0.0 if np.isnan(self.cv_accuracy_) else self.cv_accuracy_
+            self.oof_proba_ = _softmax(self.temperature_ * np.where(np.isfinite(oof), oof, -1e9))
+            self.oof_proba_[~np.isfinite(oof)] = 0.0
         self.train_accuracy_ = float(np.mean(self.predict_index(x) == y))
 
     def _fit_upstream(self, x: F64Array, y: npt.NDArray[np.intp]) -> None:

@@ -10,6 +10,9 @@ bundle. For every context pair ``(source context, target context)``:
     correspondence (object names for ``object``, property classes for ``property``); the
     recogniser is trained on ``[Z_source; Z_target]`` and new target trials are projected with
     the target's projection (METHOD.md, KEMA step 5-6).
+``gated``
+    the candidates of ``gate_methods`` trained on the same rows, mixed per context by weights
+    chosen from training-time evidence only (:mod:`ikt_ros.gating`).
 ``edn``
     an encoder-decoder network maps source rows to the target's feature space, trained on
     pairs with equal correspondence label; the recogniser is trained on the target's real rows
@@ -37,7 +40,7 @@ from ikt_ros.errors import ConfigError, ModelError
 from ikt_ros.recognition import CombinedRecognizer, ContextData, ScalerState
 from ikt_ros.records import Context, F64Array
 
-TRANSFER_METHODS: tuple[str, ...] = ("baseline", "kema", "edn")
+TRANSFER_METHODS: tuple[str, ...] = ("baseline", "kema", "edn", "gated")
 
 KEMA_PRESETS: dict[str, dict[str, Any]] = {
     "paper": {"standardize": False, "max_components": 100, "latent_scaling": "domain"},
@@ -66,6 +69,8 @@ class TransferOptions:
     kema_preset: str = "scaled"
     kema_params: Mapping[str, Any] = field(default_factory=dict)
     edn_params: Mapping[str, Any] = field(default_factory=dict)
+    gate_methods: tuple[str, ...] = ("baseline", "kema")
+    gate_params: Mapping[str, float] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.method not in TRANSFER_METHODS:
@@ -79,6 +84,12 @@ class TransferOptions:
         if self.correspondence not in ("object", "property"):
             raise ConfigError(
                 f"correspondence {self.correspondence!r}: expected 'object' or 'property'"
+            )
+        bad = [m for m in self.gate_methods if m not in TRANSFER_METHODS[:3]]
+        if bad or not self.gate_methods or len(set(self.gate_methods)) != len(self.gate_methods):
+            raise ConfigError(
+                f"gate methods {','.join(self.gate_methods)!r}: expected distinct names "
+                "among baseline, kema, edn"
             )
 
 
@@ -167,6 +178,12 @@ def train_transfer(
     With object correspondence the projection (KEMA or EDN) does not depend on the task, so it
     is fitted once per context pair and reused; only the recognisers are trained per task.
     """
+    if options.method == "gated":
+        from ikt_ros.gating.model import train_gated  # gating builds on this module
+
+        return train_gated(options, target, target_robot, target_objects, pairs, source=source,
+                           source_robot=source_robot, source_objects=source_objects,
+                           target_trials=target_trials, projection_cache=projection_cache)
     rng = np.random.default_rng(options.seed)
     needs_source = options.method != "baseline"
     if needs_source and (source is None or source_robot is None or not source_objects):

@@ -26,7 +26,7 @@ def data() -> tuple[FeatureDataset, FeatureDataset]:
     return source, target
 
 
-@pytest.fixture(scope="module", params=["baseline", "kema"])
+@pytest.fixture(scope="module", params=["baseline", "kema", "gated"])
 def bundle_dir(request: pytest.FixtureRequest, data: tuple[FeatureDataset, FeatureDataset],
                tmp_path_factory: pytest.TempPathFactory) -> Path:
     source, target = data

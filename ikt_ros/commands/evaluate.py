@@ -40,7 +40,10 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     p.add_argument("--task", required=True, choices=("weight", "content", "object"))
     p.add_argument("--protocol", default="property", choices=("property", "identity"))
     p.add_argument("--methods", type=_str_list, default=["baseline"],
-                   help="comma-separated: baseline,kema,edn (default baseline)")
+                   help="comma-separated: baseline,kema,edn,gated (default baseline)")
+    p.add_argument("--gate-methods", type=_str_list, default=["baseline", "kema"],
+                   help="candidates the gated method weighs per context (comma-separated "
+                   "among baseline,kema,edn; default baseline,kema)")
     p.add_argument("--classifier", default="default", choices=("default", "upstream"))
     p.add_argument("--correspondence", type=_str_list, default=["object"],
                    help="object and/or property (comma-separated; transfer methods)")
@@ -115,6 +118,7 @@ def run(args: argparse.Namespace) -> int:
                 source_sees_test_objects=args.source_sees_test_objects,
                 edn_epochs=args.edn_epochs, device=args.device,
                 torch_threads=1 if jobs != 1 else 0, kema_preset=args.kema_preset,
+                gate_methods=tuple(args.gate_methods),
             )
             if args.protocol == "property":
                 if args.task == "object":

@@ -23,7 +23,10 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     p.add_argument("--source", default=None, metavar="DS",
                    help="source robot's dataset (needed for kema and edn)")
     p.add_argument("--source-robot", default=None)
-    p.add_argument("--method", required=True, choices=("baseline", "kema", "edn"))
+    p.add_argument("--method", required=True, choices=("baseline", "kema", "edn", "gated"))
+    p.add_argument("--gate-methods", default="baseline,kema",
+                   help="gated: candidates weighed per context, comma-separated among "
+                   "baseline,kema,edn (default baseline,kema)")
     p.add_argument("--correspondence", default="object", choices=("object", "property"))
     p.add_argument("--task", default="weight,content",
                    help="comma-separated tasks: weight, content, object (default weight,content)")
@@ -93,7 +96,10 @@ def run(args: argparse.Namespace) -> int:
     target = FeatureDataset.load(args.target)
     target_robot = args.target_robot or target.single_robot()
     source = FeatureDataset.load(args.source) if args.source else None
-    if args.method != "baseline" and source is None:
+    gate_methods = tuple(m.strip() for m in args.gate_methods.split(",") if m.strip())
+    needs_source = args.method not in ("baseline", "gated") or (
+        args.method == "gated" and gate_methods != ("baseline",))
+    if needs_source and source is None:
         raise ConfigError(f"--method {args.method} needs --source DATASET")
     source_robot = (args.source_robot or source.single_robot()) if source else None
     pairs = resolve_pairs(target, target_robot, source, source_robot,
@@ -108,6 +114,7 @@ def run(args: argparse.Namespace) -> int:
             method=args.method, task=task, correspondence=args.correspondence,
             classifier=args.classifier, augment=args.augment, seed=args.seed,
             edn_epochs=args.edn_epochs, device=args.device, kema_preset=args.kema_preset,
+            gate_methods=gate_methods,
         )
         print(f"training {args.method} for {task}: {len(objects)} target objects, "
               f"{len(pairs)} context pair(s)")

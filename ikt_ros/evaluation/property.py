@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -38,6 +38,9 @@ class UnitResult:
     count: int
     accuracy: float
     per_context: dict[str, float]
+    gated: dict[str, Any] = field(default_factory=dict)
+    """``gated`` only: ``components`` (each candidate's accuracy on the same test rows) and
+    ``gates`` (per context the gate's decision, :meth:`GateDecision.to_dict`)."""
 
 
 def score_unit(
@@ -63,9 +66,10 @@ def score_unit(
         device=setup.device,
         torch_threads=setup.torch_threads,
         kema_preset=setup.kema_preset,
+        gate_methods=setup.gate_methods,
     )
     tests = list(test_objects if test_objects is not None else fold.test)
-    if source_objects is None and method != "baseline":
+    if source_objects is None and method != "baseline" and setup.source is not None:
         assert setup.source is not None and setup.source_robot is not None
         available = setup.source.objects(setup.source_robot)
         forbidden = set() if setup.source_sees_test_objects else set(fold.test)
@@ -95,7 +99,23 @@ def score_unit(
         k: float(np.mean(classes[np.argmax(model.context_proba(k, X), axis=1)] == y_true))
         for k, X in Xs.items()
     }
-    return UnitResult(method, fold.name, count, combined, per_context)
+    return UnitResult(method, fold.name, count, combined, per_context,
+                      gated_details(model, Xs, y_true))
+
+
+def gated_details(model: Any, Xs: dict[str, Any], y_true: Any) -> dict[str, Any]:
+    """For a gated model: every candidate's accuracy on the same rows and the gates."""
+    from ikt_ros.gating.model import GatedModel
+
+    if not isinstance(model, GatedModel):
+        return {}
+    components = {}
+    for m, comp in model.components.items():
+        classes = np.asarray(comp.classes, dtype=np.str_)
+        components[m] = float(np.mean(classes[np.argmax(comp.predict_proba(Xs), axis=1)]
+                                      == y_true))
+    return {"components": components,
+            "gates": {k: g.to_dict() for k, g in model.gates.items()}}
 
 
 def _property_unit(setup: EvalSetup, method: str, fold: Fold, count: int) -> UnitResult:
@@ -173,6 +193,10 @@ def property_report(
                     if key != "per_fold"}
                 for k in keys
             }
+            if any(r.gated for r in rs):
+                entry["components"] = {m: summarize([r.gated["components"][m] for r in rs])
+                                       for m in rs[0].gated["components"]}
+                entry["gates"] = {r.fold: r.gated["gates"] for r in rs}
             per_count[str(c)] = entry
             means[c] = entry["mean"]
         report["methods"][method] = per_count

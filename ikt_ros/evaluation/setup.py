@@ -8,7 +8,7 @@ from ikt_ros.dataset import FeatureDataset
 from ikt_ros.errors import EvaluationError
 from ikt_ros.records import Context
 
-METHODS: tuple[str, ...] = ("baseline", "kema", "edn")
+METHODS: tuple[str, ...] = ("baseline", "kema", "edn", "gated")
 CORRESPONDENCES: tuple[str, ...] = ("object", "property")
 
 
@@ -35,6 +35,7 @@ class EvalSetup:
     device: str = "cpu"
     torch_threads: int = 0
     kema_preset: str = "scaled"
+    gate_methods: tuple[str, ...] = ("baseline", "kema")
 
     def check(self, methods: tuple[str, ...]) -> None:
         """Raise :class:`EvaluationError` when the methods need data the setup lacks."""
@@ -43,7 +44,15 @@ class EvalSetup:
             raise EvaluationError(
                 f"unknown method(s) {', '.join(unknown)}; expected {', '.join(METHODS)}"
             )
-        if any(m != "baseline" for m in methods) and self.source is None:
+        bad = [m for m in self.gate_methods if m not in METHODS[:3]]
+        if "gated" in methods and (bad or not self.gate_methods):
+            raise EvaluationError(
+                f"--gate-methods {','.join(self.gate_methods)!r}: expected names among "
+                "baseline, kema, edn")
+        needs_source = [m for m in methods if m != "baseline"]
+        if "gated" in methods and self.gate_methods == ("baseline",):
+            needs_source.remove("gated")
+        if needs_source and self.source is None:
             raise EvaluationError("transfer methods need --source DATASET")
         if self.correspondence not in CORRESPONDENCES:
             raise EvaluationError(

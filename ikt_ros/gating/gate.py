@@ -1,0 +1,140 @@
+"""The gate: convex weights over recognisers of one context from training-time evidence only.
+
+For one target context, every candidate recogniser (``baseline``, ``kema``, ``edn``) gives
+calibrated out-of-fold probabilities on the target's own training rows, from a cross-validation
+grouped by object (each held-out object is novel to that fold's recogniser, as the test objects
+will be). The gate scores every convex combination ``sum_m w_m p_m`` on a grid over the simplex
+by the mean log-likelihood of the true class on the rows *every* candidate could get right
+(rows whose class another of the target's objects has: a target object that is alone in its
+class can never be right for the target-only recogniser out of fold, but would be at test time),
+and shrinks the best weights towards a prior as ``lambda = n / (n + shrink)``, ``n`` = the number
+of target objects that have such rows. With no such object the prior decides alone.
+
+The prior is uniform over the candidates, except that a transfer candidate whose recogniser does
+not beat chance on the *source's* held-out objects in the shared space (what the source knows)
+is dropped from it. Nothing here sees a test object: the evidence is computed inside the training
+call.
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from ikt_ros.errors import ModelError
+from ikt_ros.records import F64Array
+
+GATE_DEFAULTS: dict[str, float] = {"step": 0.1, "shrink": 4.0}
+"""Grid step over the simplex and the shrinkage constant (objects) towards the prior."""
+
+
+@dataclass(frozen=True)
+class GateEvidence:
+    """What one context's gate decides from, for ``n`` target training rows and ``C`` classes.
+
+    ``proba[m]``: candidate ``m``'s calibrated out-of-fold probabilities ``(n, C)`` (columns in
+    one class order, 0 for a class the fold's recogniser did not know); ``y``: ``(n,)`` index of
+    the true class; ``groups``: ``(n,)`` object names; ``source_accuracy[m]``: out-of-fold
+    accuracy of a transfer candidate on the source's rows (NaN: unknown); ``chance``: 1 / C.
+    """
+
+    proba: Mapping[str, F64Array]
+    y: npt.NDArray[np.intp]
+    groups: npt.NDArray[np.str_]
+    source_accuracy: Mapping[str, float] = field(default_factory=dict)
+    chance: float = 0.25
+
+    def valid(self) -> npt.NDArray[np.bool_]:
+        """Rows whose true class every candidate knew out of fold ``(n,)``."""
+        ok = np.ones(len(self.y), dtype=bool)
+        rows = np.arange(len(self.y))
+        for p in self.proba.values():
+            ok &= p[rows, self.y] > 0
+        return ok
+
+
+@dataclass(frozen=True)
+class GateDecision:
+    """Weights per candidate (summing to 1), the dominant method and the reason, in words."""
+
+    weights: dict[str, float]
+    why: str
+    evidence: dict[str, Any]
+
+    @property
+    def method(self) -> str:
+        """The candidate with the largest weight, or ``"mix"`` when none has 0.75 or more."""
+        best = max(self.weights, key=lambda m: self.weights[m])
+        return best if self.weights[best] >= 0.75 else "mix"
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON form: ``method``, ``weights``, ``why``, ``evidence``."""
+        return {"method": self.method,
+                "weights": {m: round(w, 4) for m, w in self.weights.items()},
+                "why": self.why, "evidence": self.evidence}
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> GateDecision:
+        """Inverse of :meth:`to_dict`."""
+        return cls(weights={str(m): float(w) for m, w in d["weights"].items()},
+                   why=str(d.get("why", "")), evidence=dict(d.get("evidence", {})))
+
+
+def simplex_grid(n: int, step: float) -> F64Array:
+    """Every weight vector of ``n`` non-negative multiples of ``step`` summing to 1 ``(k, n)``."""
+    m = round(1.0 / step)
+    rows = [c for c in itertools.product(range(m + 1), repeat=n) if sum(c) == m]
+    return np.asarray(rows, dtype=np.float64) / m
+
+
+def _prior(evidence: GateEvidence, methods: Sequence[str]) -> tuple[F64Array, list[str]]:
+    dropped = [m for m in methods
+               if np.isfinite(evidence.source_accuracy.get(m, np.nan))
+               and evidence.source_accuracy[m] <= evidence.chance]
+    keep = [m for m in methods if m not in dropped] or list(methods)
+    prior = np.array([1.0 if m in keep else 0.0 for m in methods])
+    return prior / prior.sum(), dropped
+
+
+def decide(evidence: GateEvidence, params: Mapping[str, float] | None = None) -> GateDecision:
+    """The gate's weights for one context (see the module docstring)."""
+    cfg = {**GATE_DEFAULTS, **(params or {})}
+    methods = list(evidence.proba)
+    if not methods:
+        raise ModelError("gate: no candidate recognisers")
+    prior, dropped = _prior(evidence, methods)
+    valid = evidence.valid()
+    n_objects = len(np.unique(evidence.groups[valid]))
+    info: dict[str, Any] = {"valid_objects": n_objects, "valid_rows": int(valid.sum())}
+    rows = np.arange(len(evidence.y))
+    for m in methods:
+        hit = np.argmax(evidence.proba[m], axis=1) == evidence.y
+        info[f"oof_accuracy_{m}"] = round(float(np.mean(hit[valid])), 4) if valid.any() else None
+        if m in evidence.source_accuracy and np.isfinite(evidence.source_accuracy[m]):
+            info[f"source_accuracy_{m}"] = round(float(evidence.source_accuracy[m]), 4)
+    notes = [f"{m} dropped from the prior (source held-out accuracy at or below chance)"
+             for m in dropped]
+    if n_objects == 0:
+        weights = prior
+        notes.insert(0, "no target object with a class-mate: prior only")
+    else:
+        grid = simplex_grid(len(methods), float(cfg["step"]))
+        truth = np.stack([evidence.proba[m][rows, evidence.y][valid] for m in methods], axis=1)
+        loglik = np.log(np.clip(truth @ grid.T, 1e-6, None)).mean(axis=0)
+        # ties (flat likelihoods) go to the grid point nearest the prior
+        order = np.lexsort((np.abs(grid - prior).sum(axis=1), -np.round(loglik, 9)))
+        best = grid[order[0]]
+        lam = n_objects / (n_objects + float(cfg["shrink"]))
+        weights = lam * best + (1.0 - lam) * prior
+        info["best_grid"] = {m: round(float(w), 3) for m, w in zip(methods, best, strict=True)}
+        info["shrink_lambda"] = round(lam, 4)
+        notes.insert(0, f"out-of-fold log-likelihood on {n_objects} target object(s) prefers "
+                     + ", ".join(f"{m} {w:.1f}" for m, w in zip(methods, best, strict=True))
+                     + f"; shrunk towards the prior by {1 - lam:.2f}")
+    return GateDecision(weights={m: float(w) for m, w in zip(methods, weights, strict=True)},
+                        why="; ".join(notes), evidence=info)

@@ -1,0 +1,236 @@
+"""The ``gated`` target model: per context a convex mix of baseline / KEMA / EDN recognisers.
+
+:func:`train_gated` trains every candidate on the same (augmented) target and source rows,
+reads each candidate's out-of-fold evidence on the target's rows (:mod:`ikt_ros.gating.gate`)
+and stores per context the gate's weights. :class:`GatedModel` answers like a
+:class:`~ikt_ros.transfer.TransferModel`: one context's probabilities are the weighted sum of
+the candidates' calibrated probabilities (each read through its own projection), and the
+contexts are combined with the candidates' context weights mixed by the same gate weights.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from ikt_ros.dataset import FeatureDataset, labeled_rows
+from ikt_ros.errors import ModelError
+from ikt_ros.gating.gate import GateDecision, GateEvidence, decide
+from ikt_ros.recognition import CombinedRecognizer, ContextData
+from ikt_ros.records import Context, F64Array
+from ikt_ros.transfer import (
+    TransferModel,
+    TransferOptions,
+    _augmented,
+    _fit_edn,
+    _fit_kema,
+)
+
+GATE_CANDIDATES: tuple[str, ...] = ("baseline", "kema")
+"""Default candidates. EDN is allowed (``gate_methods``) but off by default: it costs ~10x a
+KEMA fit per context on the 2-core development machine and trailed the baseline on two of the
+four real pairs (docs/results.md)."""
+
+
+@dataclass
+class GatedModel(TransferModel):
+    """``components[m]``: candidate ``m``'s model; ``gates[key]``: the gate of target context
+    ``key``; ``context_weights[key]``: normalised weight of the context in the combination."""
+
+    components: dict[str, TransferModel] = field(default_factory=dict)
+    gates: dict[str, GateDecision] = field(default_factory=dict)
+    context_weights: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def classes(self) -> tuple[str, ...]:
+        """Union of the candidates' class labels, sorted."""
+        labels: set[str] = set()
+        for comp in self.components.values():
+            labels.update(comp.classes)
+        return tuple(sorted(labels))
+
+    def _mapped(self, comp: TransferModel, key: str, X: npt.ArrayLike) -> F64Array:
+        p = comp.context_proba(key, X)
+        out = np.zeros((p.shape[0], len(self.classes)))
+        out[:, np.searchsorted(np.asarray(self.classes), np.asarray(comp.classes))] = p
+        return out
+
+    def context_proba(self, key: str, X: npt.ArrayLike) -> F64Array:
+        """One context's gated probabilities ``(n, n_classes)`` (rows sum to 1)."""
+        gate = self.gates.get(key)
+        if gate is None:
+            raise ModelError(f"context {key!r} is not in the model "
+                             f"(contexts: {', '.join(self.gates)})")
+        total: F64Array | None = None
+        for m, w in gate.weights.items():
+            if w <= 0:
+                continue
+            part = w * self._mapped(self.components[m], key, X)
+            total = part if total is None else total + part
+        assert total is not None  # weights sum to 1
+        return total / total.sum(axis=1, keepdims=True)  # type: ignore[no-any-return]
+
+    def predict_proba(self, Xs: Mapping[str, npt.ArrayLike]) -> F64Array:
+        """Context-weighted, renormalised sum over the given contexts ``(n, n_classes)``."""
+        unknown = [k for k in Xs if k not in self.gates]
+        if unknown:
+            raise ModelError(f"contexts not in the model: {', '.join(unknown)}")
+        if not Xs:
+            raise ModelError("predict: no contexts given")
+        total: F64Array | None = None
+        for k, X in Xs.items():
+            part = self.context_weights.get(k, 0.0) * self.context_proba(k, X)
+            total = part if total is None else total + part
+        assert total is not None
+        sums = total.sum(axis=1, keepdims=True)
+        if np.any(sums <= 0):  # every given context has weight 0: equal weights
+            total = sum((self.context_proba(k, X) for k, X in Xs.items()),
+                        np.zeros_like(total))
+            sums = total.sum(axis=1, keepdims=True)
+        return total / sums  # type: ignore[no-any-return]
+
+
+def _class_columns(classes: Sequence[str], clf_classes: Sequence[str]) -> npt.NDArray[np.intp]:
+    return np.searchsorted(np.asarray(classes), np.asarray(clf_classes))
+
+
+def train_gated(
+    options: TransferOptions,
+    target: FeatureDataset,
+    target_robot: str,
+    target_objects: Sequence[str],
+    pairs: Sequence[tuple[Context, Context]],
+    *,
+    source: FeatureDataset | None = None,
+    source_robot: str | None = None,
+    source_objects: Sequence[str] = (),
+    target_trials: Sequence[int] | None = None,
+    projection_cache: dict[tuple[Any, ...], Any] | None = None,
+) -> GatedModel:
+    """Train the candidates of ``options.gate_methods`` and gate them per context.
+
+    Same arguments as :func:`ikt_ros.transfer.train_transfer`. Every candidate sees the same
+    augmented rows (one random stream, drawn target then source per pair, as KEMA's is).
+    """
+    methods = tuple(options.gate_methods)
+    if not methods:
+        raise ModelError("gated: no candidate methods")
+    transfer = [m for m in methods if m != "baseline"]
+    if transfer and (source is None or source_robot is None or not source_objects):
+        raise ModelError(f"gated with {', '.join(transfer)} needs source data and objects")
+    rng = np.random.default_rng(options.seed)
+    data: dict[str, dict[str, ContextData]] = {m: {} for m in methods}
+    projections: dict[str, dict[str, Any]] = {m: {} for m in methods}
+    target_slices: dict[str, dict[str, slice]] = {m: {} for m in methods}
+    source_slices: dict[str, dict[str, slice]] = {m: {} for m in methods}
+    for s_ctx, t_ctx in pairs:
+        t_rows = labeled_rows(target, target_robot, t_ctx, target_objects, options.task,
+                              trial_subset=target_trials)
+        t_rows = _augmented(t_rows, options.augment, options.task, rng)
+        n_t = len(t_rows.y)
+        if "baseline" in methods:
+            data["baseline"][t_ctx.key] = ContextData(t_rows.X, t_rows.y, t_rows.groups)
+            target_slices["baseline"][t_ctx.key] = slice(0, n_t)
+        if not transfer:
+            continue
+        assert source is not None and source_robot is not None
+        s_rows = labeled_rows(source, source_robot, s_ctx, source_objects, options.task)
+        s_rows = _augmented(s_rows, options.augment, options.task, rng)
+        n_s = len(s_rows.y)
+        for m in transfer:
+            sub = dataclasses.replace(options, method=m)
+            cache_key: tuple[Any, ...] | None = None
+            if projection_cache is not None and options.correspondence == "object":
+                cache_key = (
+                    "gated", m, s_ctx, t_ctx, tuple(target_objects), tuple(source_objects),
+                    options.augment, options.seed, options.kema_preset, options.edn_epochs,
+                    tuple(sorted(options.kema_params.items())),
+                    tuple(sorted((k, str(v)) for k, v in options.edn_params.items())))
+            cached = (projection_cache.get(cache_key)
+                      if projection_cache is not None and cache_key else None)
+            if m == "kema":
+                fitted, ctx_data = _fit_kema(sub, s_rows, t_rows, cached)
+                target_slices[m][t_ctx.key] = slice(n_s, n_s + n_t)
+                source_slices[m][t_ctx.key] = slice(0, n_s)
+            else:
+                fitted, ctx_data = _fit_edn(sub, s_rows, t_rows, cached)
+                target_slices[m][t_ctx.key] = slice(0, n_t)
+                source_slices[m][t_ctx.key] = slice(n_t, n_t + n_s)
+            if projection_cache is not None and cache_key is not None:
+                projection_cache[cache_key] = fitted
+            projections[m][t_ctx.key] = fitted
+            data[m][t_ctx.key] = ctx_data
+    components: dict[str, TransferModel] = {}
+    for m in methods:
+        recognizer = CombinedRecognizer(kind=options.classifier, seed=options.seed,
+                                        balanced=m == "baseline").fit(data[m])
+        components[m] = TransferModel(
+            options=dataclasses.replace(options, method=m),
+            pairs={t.key: s.key for s, t in pairs},
+            recognizer=recognizer,
+            projections=projections[m] if m == "kema" else {},
+            generators=projections[m] if m == "edn" else {},
+        )
+    model = GatedModel(options=options, pairs={t.key: s.key for s, t in pairs},
+                       recognizer=components[methods[0]].recognizer, components=components)
+    classes = model.classes
+    for _, t_ctx in pairs:
+        key = t_ctx.key
+        model.gates[key] = decide(_evidence(components, data, target_slices, source_slices,
+                                            key, classes), options.gate_params)
+    raw = {key: sum(w * components[m].recognizer.weights_[key]
+                    for m, w in model.gates[key].weights.items()) for key in model.gates}
+    total = sum(raw.values())
+    model.context_weights = ({k: v / total for k, v in raw.items()} if total > 0 else
+                             {k: 1.0 / len(raw) for k in raw})
+    model.recognizer = facade(model)
+    return model
+
+
+def facade(model: GatedModel) -> CombinedRecognizer:
+    """A recogniser view of a gated model for code that reads ``model.recognizer``: the
+    context keys (first candidate's classifiers), the gated context weights and the union of
+    classes. Probabilities come from :meth:`GatedModel.context_proba`, not from it."""
+    first = next(iter(model.components.values())).recognizer
+    return dataclasses.replace(first, weights_=dict(model.context_weights),
+                               classes_=model.classes)
+
+
+def _evidence(components: Mapping[str, TransferModel],
+              data: Mapping[str, Mapping[str, ContextData]],
+              target_slices: Mapping[str, Mapping[str, slice]],
+              source_slices: Mapping[str, Mapping[str, slice]],
+              key: str, classes: Sequence[str]) -> GateEvidence:
+    proba: dict[str, F64Array] = {}
+    source_accuracy: dict[str, float] = {}
+    y_ref: npt.NDArray[np.str_] | None = None
+    groups_ref: npt.NDArray[np.str_] | None = None
+    for m, comp in components.items():
+        clf = comp.recognizer.classifiers_[key]
+        rows = target_slices[m][key]
+        oof = clf.oof_proba_
+        n = rows.stop - rows.start
+        p = np.zeros((n, len(classes)))
+        if oof is not None:
+            p[:, _class_columns(classes, clf.classes_)] = oof[rows]
+        # else: fewer than two objects, no out-of-fold evidence: all-zero rows are never valid
+        proba[m] = p
+        y = data[m][key].y[rows]
+        groups = data[m][key].groups[rows]
+        if y_ref is None:
+            y_ref, groups_ref = y, groups
+        elif not (np.array_equal(y, y_ref) and np.array_equal(groups, np.asarray(groups_ref))):
+            raise ModelError(f"gated {key}: candidates' target rows do not line up")
+        src = source_slices[m].get(key)
+        if src is not None and oof is not None:
+            y_src = np.searchsorted(np.asarray(clf.classes_), data[m][key].y[src])
+            source_accuracy[m] = float(np.mean(np.argmax(oof[src], axis=1) == y_src))
+    assert y_ref is not None and groups_ref is not None
+    return GateEvidence(proba=proba, y=np.searchsorted(np.asarray(classes), y_ref),
+                        groups=groups_ref, source_accuracy=source_accuracy,
+                        chance=1.0 / max(len(classes), 1))

@@ -1,0 +1,193 @@
+"""The gated method: the gate's decision rule, the gated model, its bundle and its report."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import synthetic_dataset
+
+from ikt_ros.bundle import build_bundle, load_bundle
+from ikt_ros.cli import main
+from ikt_ros.dataset import FeatureDataset
+from ikt_ros.errors import ConfigError, EvaluationError
+from ikt_ros.evaluation.folds import make_folds
+from ikt_ros.evaluation.property import run_property_protocol
+from ikt_ros.evaluation.setup import EvalSetup, resolve_pairs
+from ikt_ros.gating.gate import GateDecision, GateEvidence, decide, simplex_grid
+from ikt_ros.gating.model import GatedModel
+from ikt_ros.records import Context
+from ikt_ros.transfer import TransferOptions, train_transfer
+
+
+def _evidence(good: str, n_objects: int = 8, rows: int = 5, source_kema: float = 0.8,
+              seed: int = 0) -> GateEvidence:
+    """Four classes, two objects per class; ``good`` is confidently right, the other noise."""
+    rng = np.random.default_rng(seed)
+    y = np.repeat(np.arange(n_objects) % 4, rows)
+    groups = np.repeat(np.array([f"o{i}" for i in range(n_objects)]), rows)
+    sharp = np.full((len(y), 4), 0.02)
+    sharp[np.arange(len(y)), y] = 0.94
+    noise = rng.dirichlet(np.ones(4), size=len(y))
+    proba = {m: (sharp if m == good else noise) for m in ("baseline", "kema")}
+    return GateEvidence(proba=proba, y=y, groups=groups, source_accuracy={"kema": source_kema})
+
+
+def test_simplex_grid_covers_the_simplex() -> None:
+    grid = simplex_grid(3, 0.25)
+    assert grid.shape == (15, 3)  # C(4 + 2, 2)
+    assert np.allclose(grid.sum(axis=1), 1.0)
+    assert (grid >= 0).all()
+
+
+@pytest.mark.parametrize("good", ["baseline", "kema"])
+def test_gate_follows_the_out_of_fold_evidence(good: str) -> None:
+    decision = decide(_evidence(good))
+    other = "kema" if good == "baseline" else "baseline"
+    assert decision.weights[good] > 0.75 > decision.weights[other]
+    assert decision.method == good
+    assert sum(decision.weights.values()) == pytest.approx(1.0)
+    assert decision.evidence["valid_objects"] == 8
+    assert decision.evidence[f"oof_accuracy_{good}"] == 1.0
+    assert "prefers" in decision.why
+    # with more objects of evidence the prior matters less
+    more = decide(_evidence(good, n_objects=32))
+    assert more.weights[good] > decision.weights[good]
+
+
+def test_gate_without_class_mates_falls_back_to_the_prior() -> None:
+    ev = _evidence("kema", n_objects=4)  # one object per class: no row is valid for all
+    baseline = ev.proba["baseline"].copy()
+    baseline[np.arange(len(ev.y)), ev.y] = 0.0  # the target-only recogniser never knew it
+    ev = GateEvidence(proba={"baseline": baseline, "kema": ev.proba["kema"]}, y=ev.y,
+                      groups=ev.groups, source_accuracy=ev.source_accuracy)
+    decision = decide(ev)
+    assert decision.weights == {"baseline": 0.5, "kema": 0.5}
+    assert decision.method == "mix"
+    assert "prior only" in decision.why
+
+
+def test_a_source_that_knows_nothing_leaves_the_prior() -> None:
+    ev = _evidence("kema", n_objects=4, source_kema=0.2)  # chance is 0.25
+    baseline = ev.proba["baseline"].copy()
+    baseline[np.arange(len(ev.y)), ev.y] = 0.0
+    ev = GateEvidence(proba={"baseline": baseline, "kema": ev.proba["kema"]}, y=ev.y,
+                      groups=ev.groups, source_accuracy=ev.source_accuracy)
+    decision = decide(ev)
+    assert decision.weights == {"baseline": 1.0, "kema": 0.0}
+    assert "dropped" in decision.why
+
+
+def test_decision_json_round_trip() -> None:
+    d = decide(_evidence("kema"))
+    back = GateDecision.from_dict(json.loads(json.dumps(d.to_dict())))
+    assert back.weights == pytest.approx(d.weights, abs=1e-4)
+    assert back.method == d.method and back.why == d.why
+
+
+@pytest.fixture(scope="module")
+def robots() -> tuple[FeatureDataset, FeatureDataset]:
+    source = synthetic_dataset("src", objects=60, behaviors=("hold",), joints=4, seed=1,
+                               mixing_seed=11)
+    target = synthetic_dataset("tgt", objects=60, behaviors=("hold",), joints=3, seed=2,
+                               mixing_seed=22)
+    return source, target
+
+
+def test_gated_model_mixes_its_candidates(robots: tuple[FeatureDataset, FeatureDataset]) -> None:
+    source, target = robots
+    pairs = [(c, c) for c in target.contexts("tgt")]
+    model = train_transfer(TransferOptions(method="gated", augment=2), target, "tgt",
+                           target.objects("tgt")[:10], pairs, source=source, source_robot="src",
+                           source_objects=source.objects("src")[10:])
+    assert isinstance(model, GatedModel)
+    assert set(model.components) == {"baseline", "kema"}
+    assert set(model.gates) == {c.key for _, c in pairs}
+    assert sum(model.context_weights.values()) == pytest.approx(1.0)
+    key = "hold-force"
+    X = target.block("tgt", Context("hold", "force")).X[:30]
+    gate = model.gates[key]
+    expected = sum(w * model._mapped(model.components[m], key, X)
+                   for m, w in gate.weights.items())
+    assert np.allclose(model.context_proba(key, X), expected)
+    p = model.predict_proba({c.key: target.block("tgt", c).X[:30] for _, c in pairs})
+    assert p.shape == (30, len(model.classes)) and np.allclose(p.sum(axis=1), 1.0)
+
+
+def test_the_gate_never_sees_test_objects(robots: tuple[FeatureDataset, FeatureDataset]) -> None:
+    """The same training objects give the same gate whether or not the dataset also holds other
+    (test) objects: nothing of theirs enters the decision."""
+    source, target = robots
+    train = target.objects("tgt")[:12]
+    pairs = [(Context("hold", "force"), Context("hold", "effort"))]
+    kwargs = {"source": source, "source_robot": "src", "source_objects": source.objects("src")}
+    a = train_transfer(TransferOptions(method="gated"), target, "tgt", train, pairs, **kwargs)
+    keep = FeatureDataset()
+    keep.add_robot("tgt", target.feature_config("tgt"))
+    for ctx in target.contexts("tgt"):
+        block = target.block("tgt", ctx)
+        mask = np.isin(block.objects, train)
+        keep.add("tgt", ctx, block.X[mask], block.objects[mask], block.trials[mask])
+    assert len(keep.objects("tgt")) == 12 < len(target.objects("tgt"))
+    b = train_transfer(TransferOptions(method="gated"), keep, "tgt", train, pairs, **kwargs)
+    assert isinstance(a, GatedModel) and isinstance(b, GatedModel)
+    assert a.gates["hold-effort"].to_dict() == b.gates["hold-effort"].to_dict()
+
+
+def test_gate_methods_are_validated() -> None:
+    with pytest.raises(ConfigError, match="gate methods"):
+        TransferOptions(method="gated", gate_methods=("baseline", "svm"))
+    with pytest.raises(ConfigError, match="gate methods"):
+        TransferOptions(method="gated", gate_methods=())
+
+
+def test_gated_report_names_the_gate_per_context(
+    robots: tuple[FeatureDataset, FeatureDataset]
+) -> None:
+    source, target = robots
+    pairs = resolve_pairs(target, "tgt", source, "src", "hold-force", "hold-force")
+    setup = EvalSetup(target=target, target_robot="tgt", task="weight", pairs=pairs,
+                      source=source, source_robot="src")
+    folds = make_folds(target.objects("tgt"), "weight", n_folds=2, seed=0)
+    report = run_property_protocol(setup, ["baseline", "gated"], folds, [4, 8], progress=False)
+    entry = report["methods"]["gated"]["8"]
+    assert set(entry["components"]) == {"baseline", "kema"}
+    # the gated unit's own baseline is the baseline method, trained on the same rows
+    assert entry["components"]["baseline"]["mean"] == pytest.approx(
+        report["methods"]["baseline"]["8"]["mean"])
+    gate = entry["gates"][folds[0].name]["hold-force"]
+    assert set(gate) == {"method", "weights", "why", "evidence"}
+    assert sum(gate["weights"].values()) == pytest.approx(1.0, abs=1e-3)
+    with pytest.raises(EvaluationError, match="gate-methods"):
+        EvalSetup(target=target, target_robot="tgt", task="weight", pairs=pairs, source=source,
+                  source_robot="src", gate_methods=("svm",)).check(("gated",))
+
+
+def test_train_gated_bundle_reports_its_gates(
+    robots: tuple[FeatureDataset, FeatureDataset], tmp_path: Path
+) -> None:
+    source, target = robots
+    src, tgt = tmp_path / "src", tmp_path / "tgt"
+    source.save(src)
+    target.save(tgt)
+    out = tmp_path / "bundle"
+    rc = main(["train", "--target", str(tgt), "--source", str(src), "--method", "gated",
+               "--task", "weight", "--target-objects", "8", "-o", str(out)])
+    assert rc == 0
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["method"] == "gated" and manifest["gate_methods"] == ["baseline", "kema"]
+    for ctx in manifest["tasks"]["weight"]["contexts"].values():
+        assert ctx["projection"] == "gated"
+        assert ctx["gate"]["method"] in ("baseline", "kema", "mix")
+        assert ctx["gate"]["why"]
+    bundle = load_bundle(out)
+    x = {"force": target.block("tgt", Context("hold", "force")).X[0]}
+    assert bundle.predict("hold", x)["weight"].label in bundle.models["weight"].classes
+    again = build_bundle(bundle.models, target_robot="tgt",
+                         target_config=target.feature_config("tgt"), source_robot="src",
+                         source_config=source.feature_config("src"),
+                         target_objects=manifest["target_objects"])
+    assert again.manifest["tasks"]["weight"]["contexts"].keys() == \
+        manifest["tasks"]["weight"]["contexts"].keys()
