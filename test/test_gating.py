@@ -21,6 +21,8 @@ from ikt_ros.gating.model import GatedModel
 from ikt_ros.records import Context
 from ikt_ros.transfer import TransferOptions, train_transfer
 
+UNIFORM = {"shrink": 4.0, "prior_kema": 1.0}
+
 
 def _evidence(good: str, n_objects: int = 8, rows: int = 5, source_kema: float = 0.8,
               seed: int = 0) -> GateEvidence:
@@ -44,7 +46,7 @@ def test_simplex_grid_covers_the_simplex() -> None:
 
 @pytest.mark.parametrize("good", ["baseline", "kema"])
 def test_gate_follows_the_out_of_fold_evidence(good: str) -> None:
-    decision = decide(_evidence(good))
+    decision = decide(_evidence(good), UNIFORM)
     other = "kema" if good == "baseline" else "baseline"
     assert decision.weights[good] > 0.75 > decision.weights[other]
     assert decision.method == good
@@ -53,7 +55,7 @@ def test_gate_follows_the_out_of_fold_evidence(good: str) -> None:
     assert decision.evidence[f"oof_accuracy_{good}"] == 1.0
     assert "prefers" in decision.why
     # with more objects of evidence the prior matters less
-    more = decide(_evidence(good, n_objects=32))
+    more = decide(_evidence(good, n_objects=32), UNIFORM)
     assert more.weights[good] > decision.weights[good]
 
 
@@ -63,10 +65,12 @@ def test_gate_without_class_mates_falls_back_to_the_prior() -> None:
     baseline[np.arange(len(ev.y)), ev.y] = 0.0  # the target-only recogniser never knew it
     ev = GateEvidence(proba={"baseline": baseline, "kema": ev.proba["kema"]}, y=ev.y,
                       groups=ev.groups, source_accuracy=ev.source_accuracy)
-    decision = decide(ev)
+    decision = decide(ev, UNIFORM)
     assert decision.weights == {"baseline": 0.5, "kema": 0.5}
     assert decision.method == "mix"
     assert "prior only" in decision.why
+    # the shipped prior leans on KEMA two to one
+    assert decide(ev).weights == pytest.approx({"baseline": 1 / 3, "kema": 2 / 3})
 
 
 def test_a_source_that_knows_nothing_leaves_the_prior() -> None:

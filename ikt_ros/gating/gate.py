@@ -10,10 +10,10 @@ class can never be right for the target-only recogniser out of fold, but would b
 and shrinks the best weights towards a prior as ``lambda = n / (n + shrink)``, ``n`` = the number
 of target objects that have such rows. With no such object the prior decides alone.
 
-The prior is uniform over the candidates, except that a transfer candidate whose recogniser does
-not beat chance on the *source's* held-out objects in the shared space (what the source knows)
-is dropped from it. Nothing here sees a test object: the evidence is computed inside the training
-call.
+The prior weighs the candidates as ``GATE_DEFAULTS`` says, except that a transfer candidate
+whose recogniser does not beat chance on the *source's* held-out objects in the shared space
+(what the source knows) is dropped from it. Nothing here sees a test object: the evidence is
+computed inside the training call.
 """
 
 from __future__ import annotations
@@ -29,8 +29,12 @@ import numpy.typing as npt
 from ikt_ros.errors import ModelError
 from ikt_ros.records import F64Array
 
-GATE_DEFAULTS: dict[str, float] = {"step": 0.1, "shrink": 4.0}
-"""Grid step over the simplex and the shrinkage constant (objects) towards the prior."""
+GATE_DEFAULTS: dict[str, float] = {"step": 0.1, "shrink": 16.0, "prior_kema": 2.0}
+"""Grid step over the simplex, the shrinkage constant (objects) towards the prior, and
+``prior_<method>`` (1 unless given) the prior's unnormalised weight of a candidate. Chosen on
+seed-0 folds of the four real UR5 pairs only (docs/results.md, section 2d): with baseline and
+KEMA the prior is 1/3 baseline, 2/3 KEMA, and 20 target objects of evidence move the weights
+5/9 of the way to the out-of-fold optimum."""
 
 
 @dataclass(frozen=True)
@@ -92,12 +96,16 @@ def simplex_grid(n: int, step: float) -> F64Array:
     return np.asarray(rows, dtype=np.float64) / m
 
 
-def _prior(evidence: GateEvidence, methods: Sequence[str]) -> tuple[F64Array, list[str]]:
+def _prior(evidence: GateEvidence, methods: Sequence[str],
+           cfg: Mapping[str, float]) -> tuple[F64Array, list[str]]:
     dropped = [m for m in methods
                if np.isfinite(evidence.source_accuracy.get(m, np.nan))
                and evidence.source_accuracy[m] <= evidence.chance]
     keep = [m for m in methods if m not in dropped] or list(methods)
-    prior = np.array([1.0 if m in keep else 0.0 for m in methods])
+    prior = np.array([float(cfg.get(f"prior_{m}", 1.0)) if m in keep else 0.0
+                      for m in methods])
+    if prior.sum() <= 0:
+        prior = np.array([1.0 if m in keep else 0.0 for m in methods])
     return prior / prior.sum(), dropped
 
 
@@ -107,7 +115,7 @@ def decide(evidence: GateEvidence, params: Mapping[str, float] | None = None) ->
     methods = list(evidence.proba)
     if not methods:
         raise ModelError("gate: no candidate recognisers")
-    prior, dropped = _prior(evidence, methods)
+    prior, dropped = _prior(evidence, methods, cfg)
     valid = evidence.valid()
     n_objects = len(np.unique(evidence.groups[valid]))
     info: dict[str, Any] = {"valid_objects": n_objects, "valid_rows": int(valid.sum())}
