@@ -265,7 +265,12 @@ class Bundle:
                     for name, value in projection.to_arrays().items():
                         arrays[f"{task}/{key}/kema/{name}"] = np.asarray(value)
                 generator = model.generators.get(key)
-                if generator is not None:
+                if isinstance(generator, list):  # several sources: one network each
+                    for i, edn in enumerate(generator):
+                        extra_files[f"edn-{task}-{key}-{i}.safetensors"] = _edn_safetensors(edn)
+                    _task_meta(tasks_meta, task)["contexts"][key]["edn_params"] = [
+                        edn.get_params() for edn in generator]
+                elif generator is not None:
                     extra_files[f"edn-{task}-{key}.safetensors"] = _edn_safetensors(generator)
                     _task_meta(tasks_meta, task)["contexts"][key]["edn_params"] = (
                         generator.get_params())

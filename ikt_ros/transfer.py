@@ -18,6 +18,13 @@ bundle. For every context pair ``(source context, target context)``:
     pairs with equal correspondence label; the recogniser is trained on the target's real rows
     plus rows generated from the source's rows of every source object.
 
+Several sources at once: the source side of a pair may be a tuple of source contexts (several
+contexts of the source robot, ``shake-force+shake-audio -> shake-effort``). KEMA then aligns
+all of them and the target in one latent space (domains ``0..S-1`` the sources, ``S`` the
+target) and the recogniser is trained on the pooled projected rows; EDN trains one network per
+source context (each maps its own feature space into the target's) and pools the generated
+rows.
+
 Which source objects may be used is the caller's decision (``source_objects``): the strict
 setting excludes the target's test objects; the original paper's setting includes them.
 Augmentation (``augment`` trials per object) is applied to source and target training rows
@@ -39,6 +46,20 @@ from ikt_ros.dataset import FeatureDataset, LabeledRows, labeled_rows
 from ikt_ros.errors import ConfigError, ModelError
 from ikt_ros.recognition import CombinedRecognizer, ContextData, ScalerState
 from ikt_ros.records import Context, F64Array
+
+SourceSide = Context | tuple[Context, ...]
+"""One source context, or several whose rows are pooled for one target context."""
+
+
+def source_contexts(side: SourceSide) -> tuple[Context, ...]:
+    """The source contexts of a pair's source side."""
+    return side if isinstance(side, tuple) else (side,)
+
+
+def source_key(side: SourceSide) -> str:
+    """``shake-force`` or, for several source contexts, ``shake-force+shake-audio``."""
+    return "+".join(c.key for c in source_contexts(side))
+
 
 TRANSFER_METHODS: tuple[str, ...] = ("baseline", "kema", "edn", "gated")
 
@@ -119,7 +140,8 @@ class TransferModel:
         projection = self.projections.get(key)
         if projection is None:
             return x
-        return np.asarray(projection.transform(x, domain=1), dtype=np.float64)
+        return np.asarray(projection.transform(x, domain=projection.target_domain),
+                          dtype=np.float64)
 
     def predict_proba(self, Xs: Mapping[str, npt.ArrayLike]) -> F64Array:
         """Combined class probabilities ``(n, n_classes)`` for target rows keyed by context."""
@@ -161,7 +183,7 @@ def train_transfer(
     target: FeatureDataset,
     target_robot: str,
     target_objects: Sequence[str],
-    pairs: Sequence[tuple[Context, Context]],
+    pairs: Sequence[tuple[SourceSide, Context]],
     *,
     source: FeatureDataset | None = None,
     source_robot: str | None = None,
@@ -200,8 +222,9 @@ def train_transfer(
             data[t_ctx.key] = ContextData(t_rows.X, t_rows.y, t_rows.groups)
             continue
         assert source is not None and source_robot is not None
-        s_rows = labeled_rows(source, source_robot, s_ctx, source_objects, options.task)
-        s_rows = _augmented(s_rows, options.augment, options.task, rng)
+        s_rows = [_augmented(labeled_rows(source, source_robot, c, source_objects, options.task),
+                             options.augment, options.task, rng)
+                  for c in source_contexts(s_ctx)]
         key: tuple[Any, ...] | None = None
         if projection_cache is not None and options.correspondence == "object":
             key = (options.method, s_ctx, t_ctx, tuple(target_objects), tuple(source_objects),
@@ -225,7 +248,7 @@ def train_transfer(
                                     balanced=options.method == "baseline").fit(data)
     return TransferModel(
         options=options,
-        pairs={t.key: s.key for s, t in pairs},
+        pairs={t.key: source_key(s) for s, t in pairs},
         recognizer=recognizer,
         projections=projections,
         generators=generators,
@@ -251,6 +274,11 @@ class ScaledKEMA:
         self.kema = kema
         self.scalers = scalers
         self.latent = latent
+
+    @property
+    def target_domain(self) -> int:
+        """Index of the target's domain: the last (1 with one source)."""
+        return len(self.scalers) - 1
 
     def raw_latent(self, X: npt.ArrayLike, domain: int) -> F64Array:
         """``K_d(X_d, x) E_d`` before any z-scoring ``(n, n_components)``."""
@@ -297,42 +325,63 @@ class ScaledKEMA:
 
 
 def _fit_kema(
-    options: TransferOptions, s_rows: LabeledRows, t_rows: LabeledRows, fitted: Any = None
+    options: TransferOptions, s_rows: LabeledRows | Sequence[LabeledRows], t_rows: LabeledRows,
+    fitted: Any = None,
 ) -> tuple[Any, ContextData]:
+    """KEMA over the source rows (one or several domains) and the target's (the last domain);
+    the recogniser's rows are ``[Z_source_0; ...; Z_target]``."""
     from ikt_ros.projection.kema import KEMA
 
+    domains = [s_rows] if isinstance(s_rows, LabeledRows) else list(s_rows)
+    domains.append(t_rows)
+    y = np.concatenate([r.y for r in domains])
+    groups = np.concatenate([r.groups for r in domains])
     if fitted is not None:
-        Z = np.vstack([fitted.transform(s_rows.X, domain=0), fitted.transform(t_rows.X, domain=1)])
-        return fitted, ContextData(Z, np.concatenate([s_rows.y, t_rows.y]),
-                                   np.concatenate([s_rows.groups, t_rows.groups]))
+        Z = np.vstack([fitted.transform(r.X, domain=d) for d, r in enumerate(domains)])
+        return fitted, ContextData(Z, y, groups)
 
     params = {**KEMA_PRESETS[options.kema_preset], **options.kema_params}
     params.setdefault("random_state", options.seed)
     standardize = bool(params.pop("standardize"))
     joint_latent = params.pop("latent_scaling") == "joint"
     kema = ScaledKEMA(KEMA(**params), [
-        ScalerState.fit(s_rows.X) if standardize else ScalerState.identity(s_rows.X.shape[1]),
-        ScalerState.fit(t_rows.X) if standardize else ScalerState.identity(t_rows.X.shape[1]),
+        ScalerState.fit(r.X) if standardize else ScalerState.identity(r.X.shape[1])
+        for r in domains
     ])
-    ys = [
-        _correspondence_labels(s_rows, options.correspondence, options.task),
-        _correspondence_labels(t_rows, options.correspondence, options.task),
-    ]
-    kema.kema.fit([kema.scalers[0].transform(s_rows.X), kema.scalers[1].transform(t_rows.X)], ys)
+    ys = [_correspondence_labels(r, options.correspondence, options.task) for r in domains]
+    kema.kema.fit([kema.scalers[d].transform(r.X) for d, r in enumerate(domains)], ys)
     if joint_latent:
-        raw = np.vstack([kema.raw_latent(s_rows.X, 0), kema.raw_latent(t_rows.X, 1)])
+        raw = np.vstack([kema.raw_latent(r.X, d) for d, r in enumerate(domains)])
         std = raw.std(axis=0)
         std[std < 1e-12] = 1.0
         kema.latent = (raw.mean(axis=0), std)
-    Z = np.vstack([kema.transform(s_rows.X, domain=0), kema.transform(t_rows.X, domain=1)])
-    y = np.concatenate([s_rows.y, t_rows.y])
-    groups = np.concatenate([s_rows.groups, t_rows.groups])
+    Z = np.vstack([kema.transform(r.X, domain=d) for d, r in enumerate(domains)])
     return kema, ContextData(Z, y, groups)
 
 
 def _fit_edn(
-    options: TransferOptions, s_rows: LabeledRows, t_rows: LabeledRows, fitted: Any = None
+    options: TransferOptions, s_rows: LabeledRows | Sequence[LabeledRows], t_rows: LabeledRows,
+    fitted: Any = None,
 ) -> tuple[Any, ContextData]:
+    """One EDN per source domain; the recogniser's rows are ``[X_target; generated_0; ...]``.
+
+    Returns the EDN for one source, else the list of EDNs (one per source, in order).
+    """
+    if not isinstance(s_rows, LabeledRows):
+        sources = list(s_rows)
+        if len(sources) == 1:
+            return _fit_edn(options, sources[0], t_rows, fitted)
+        edns, parts = [], []
+        for i, rows in enumerate(sources):
+            edn, part = _fit_edn(options, rows, t_rows, None if fitted is None else fitted[i])
+            edns.append(edn)
+            parts.append(part)
+        n_t = len(t_rows.y)
+        return edns, ContextData(
+            np.vstack([t_rows.X] + [p.X[n_t:] for p in parts]),
+            np.concatenate([t_rows.y] + [p.y[n_t:] for p in parts]),
+            np.concatenate([t_rows.groups] + [p.groups[n_t:] for p in parts]),
+        )
     from ikt_ros.projection.edn import EDN, set_torch_threads
 
     if options.torch_threads:

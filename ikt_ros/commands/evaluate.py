@@ -47,7 +47,10 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     p.add_argument("--classifier", default="default", choices=("default", "upstream"))
     p.add_argument("--correspondence", type=_str_list, default=["object"],
                    help="object and/or property (comma-separated; transfer methods)")
-    p.add_argument("--source-context", default=None, metavar="B-M")
+    p.add_argument("--source-context", default=None, metavar="B-M[,B-M...]",
+                   help="source context(s) for --target-context; several, comma-separated, "
+                   "are pooled: KEMA aligns them all with the target, EDN trains one network "
+                   "per source context")
     p.add_argument("--target-context", default=None, metavar="B-M")
     p.add_argument("--source-sees-test-objects", action="store_true",
                    help="let the source robot's data of the target's test objects be used "

@@ -30,7 +30,10 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     p.add_argument("--correspondence", default="object", choices=("object", "property"))
     p.add_argument("--task", default="weight,content",
                    help="comma-separated tasks: weight, content, object (default weight,content)")
-    p.add_argument("--source-context", default=None, metavar="B-M")
+    p.add_argument("--source-context", default=None, metavar="B-M[,B-M...]",
+                   help="source context(s) for --target-context; several, comma-separated, "
+                   "are pooled: KEMA aligns them all with the target, EDN trains one network "
+                   "per source context")
     p.add_argument("--target-context", default=None, metavar="B-M")
     p.add_argument("--target-objects", default=None, metavar="N|FILE",
                    help="objects the target explored: the first N of a seeded balanced order, "

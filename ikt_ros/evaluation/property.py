@@ -20,7 +20,7 @@ from ikt_ros.evaluation.folds import Fold
 from ikt_ros.evaluation.metrics import mean_accuracy_delta, summarize
 from ikt_ros.evaluation.runner import run_units
 from ikt_ros.evaluation.setup import EvalSetup
-from ikt_ros.transfer import TransferOptions, train_transfer
+from ikt_ros.transfer import TransferOptions, source_key, train_transfer
 
 PROPERTY_COUNTS = {
     "weight": (4, 5, 6, 7, 8, 9, 10, 15, 20, 30, 40, 50, 60, 70, 76),
@@ -171,7 +171,7 @@ def property_report(
         "seed": setup.seed,
         "target_robot": setup.target_robot,
         "source_robot": setup.source_robot,
-        "pairs": [f"{s.key}->{t.key}" for s, t in setup.pairs],
+        "pairs": [f"{source_key(s)}->{t.key}" for s, t in setup.pairs],
         "correspondence": setup.correspondence,
         "kema": setup.kema_preset,
         "source_sees_test_objects": setup.source_sees_test_objects,

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 from ikt_ros.dataset import FeatureDataset
 from ikt_ros.errors import EvaluationError
 from ikt_ros.records import Context
+from ikt_ros.transfer import SourceSide
 
 METHODS: tuple[str, ...] = ("baseline", "kema", "edn", "gated")
 CORRESPONDENCES: tuple[str, ...] = ("object", "property")
@@ -23,7 +24,7 @@ class EvalSetup:
     target: FeatureDataset
     target_robot: str
     task: str
-    pairs: tuple[tuple[Context, Context], ...]
+    pairs: tuple[tuple[SourceSide, Context], ...]
     classifier: str = "default"
     augment: int = 0
     seed: int = 0
@@ -68,20 +69,29 @@ def resolve_pairs(
     source_robot: str | None,
     source_context: str | None,
     target_context: str | None,
-) -> tuple[tuple[Context, Context], ...]:
-    """The context pairs to evaluate: the one given, or every context both robots share."""
+) -> tuple[tuple[SourceSide, Context], ...]:
+    """The context pairs to evaluate: the one given, or every context both robots share.
+
+    ``source_context`` may name several contexts, comma-separated (``shake-force,shake-audio``):
+    one pair whose source side pools them all.
+    """
     target_contexts = target.contexts(target_robot)
     if (source_context is None) != (target_context is None):
         raise EvaluationError("give both --source-context and --target-context, or neither")
     if source_context is not None and target_context is not None:
-        s, t = Context.parse(source_context), Context.parse(target_context)
+        names = [n.strip() for n in source_context.split(",") if n.strip()]
+        if not names or len(set(names)) != len(names):
+            raise EvaluationError(f"--source-context {source_context!r}: expected one or more "
+                                  "distinct B-M contexts, comma-separated")
+        sources = tuple(Context.parse(n) for n in names)
+        t = Context.parse(target_context)
         if t not in target_contexts:
             raise EvaluationError(f"target has no {t.key} features")
-        if source is not None and source_robot is not None and s not in source.contexts(
-            source_robot
-        ):
-            raise EvaluationError(f"source has no {s.key} features")
-        return ((s, t),)
+        if source is not None and source_robot is not None:
+            for s in sources:
+                if s not in source.contexts(source_robot):
+                    raise EvaluationError(f"source has no {s.key} features")
+        return ((sources[0] if len(sources) == 1 else sources, t),)
     if source is None or source_robot is None:
         return tuple((c, c) for c in target_contexts)
     shared = [c for c in target_contexts if c in set(source.contexts(source_robot))]

@@ -79,7 +79,7 @@ class GateDecision:
     def to_dict(self) -> dict[str, Any]:
         """JSON form: ``method``, ``weights``, ``why``, ``evidence``."""
         return {"method": self.method,
-                "weights": {m: round(w, 4) for m, w in self.weights.items()},
+                "weights": {m: float(w) for m, w in self.weights.items()},
                 "why": self.why, "evidence": self.evidence}
 
     @classmethod

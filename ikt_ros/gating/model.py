@@ -24,11 +24,14 @@ from ikt_ros.gating.gate import GateDecision, GateEvidence, decide
 from ikt_ros.recognition import CombinedRecognizer, ContextData
 from ikt_ros.records import Context, F64Array
 from ikt_ros.transfer import (
+    SourceSide,
     TransferModel,
     TransferOptions,
     _augmented,
     _fit_edn,
     _fit_kema,
+    source_contexts,
+    source_key,
 )
 
 GATE_CANDIDATES: tuple[str, ...] = ("baseline", "kema")
@@ -104,7 +107,7 @@ def train_gated(
     target: FeatureDataset,
     target_robot: str,
     target_objects: Sequence[str],
-    pairs: Sequence[tuple[Context, Context]],
+    pairs: Sequence[tuple[SourceSide, Context]],
     *,
     source: FeatureDataset | None = None,
     source_robot: str | None = None,
@@ -139,9 +142,10 @@ def train_gated(
         if not transfer:
             continue
         assert source is not None and source_robot is not None
-        s_rows = labeled_rows(source, source_robot, s_ctx, source_objects, options.task)
-        s_rows = _augmented(s_rows, options.augment, options.task, rng)
-        n_s = len(s_rows.y)
+        s_rows = [_augmented(labeled_rows(source, source_robot, c, source_objects, options.task),
+                             options.augment, options.task, rng)
+                  for c in source_contexts(s_ctx)]
+        n_s = sum(len(r.y) for r in s_rows)
         for m in transfer:
             sub = dataclasses.replace(options, method=m)
             cache_key: tuple[Any, ...] | None = None
@@ -171,12 +175,12 @@ def train_gated(
                                         balanced=m == "baseline").fit(data[m])
         components[m] = TransferModel(
             options=dataclasses.replace(options, method=m),
-            pairs={t.key: s.key for s, t in pairs},
+            pairs={t.key: source_key(s) for s, t in pairs},
             recognizer=recognizer,
             projections=projections[m] if m == "kema" else {},
             generators=projections[m] if m == "edn" else {},
         )
-    model = GatedModel(options=options, pairs={t.key: s.key for s, t in pairs},
+    model = GatedModel(options=options, pairs={t.key: source_key(s) for s, t in pairs},
                        recognizer=components[methods[0]].recognizer, components=components)
     classes = model.classes
     for _, t_ctx in pairs:
