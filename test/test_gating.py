@@ -195,3 +195,31 @@ def test_train_gated_bundle_reports_its_gates(
                          target_objects=manifest["target_objects"])
     assert again.manifest["tasks"]["weight"]["contexts"].keys() == \
         manifest["tasks"]["weight"]["contexts"].keys()
+
+
+def test_evaluate_cli_reports_gates_and_candidates(
+    robots: tuple[FeatureDataset, FeatureDataset], tmp_path: Path,
+    capsys: pytest.CaptureFixture[str]
+) -> None:
+    source, target = robots
+    source.save(tmp_path / "src")
+    target.save(tmp_path / "tgt")
+    out = tmp_path / "r.json"
+    rc = main(["evaluate", "--target", str(tmp_path / "tgt"), "--source", str(tmp_path / "src"),
+               "--task", "weight", "--methods", "gated", "--source-context", "hold-force",
+               "--target-context", "hold-effort", "--counts", "6", "--repeats", "2",
+               "--jobs", "1", "--quiet", "--json", str(out)])
+    assert rc == 0
+    printed = capsys.readouterr().out
+    assert "gated:baseline" in printed and "gated:kema" in printed
+    report = json.loads(out.read_text())
+    gates = report["methods"]["gated"]["6"]["gates"]
+    assert len(gates) == 2
+    assert all(set(g["hold-effort"]) == {"method", "weights", "why", "evidence"}
+               for g in gates.values())
+    bad = main(["evaluate", "--target", str(tmp_path / "tgt"), "--source", str(tmp_path / "src"),
+                "--task", "weight", "--methods", "gated", "--gate-methods", "kema,svm",
+                "--counts", "6", "--repeats", "2", "--quiet", "--json",
+                str(tmp_path / "bad.json")])
+    assert bad != 0
+    assert "gate-methods" in capsys.readouterr().err

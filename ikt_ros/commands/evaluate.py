@@ -161,16 +161,23 @@ def run(args: argparse.Namespace) -> int:
 def print_table(report: dict[str, Any]) -> None:
     """Mean accuracy per count and method, A_all and mDA, as a plain-text table."""
     methods = list(report["methods"])
+    # a gated run also shows its candidates, scored on the same rows (``gated:kema``)
+    columns: list[tuple[str, str | None]] = [(m, None) for m in methods]
+    if "gated" in report["methods"]:
+        first = next(iter(report["methods"]["gated"].values()))
+        columns += [("gated", c) for c in first.get("components", {})]
     unit = "trials" if report["protocol"] == "identity" else "objects"
-    head = f"{unit:>8} " + " ".join(f"{m:>16}" for m in methods)
+    head = f"{unit:>8} " + " ".join(f"{m if c is None else m + ':' + c:>16}" for m, c in columns)
     print(f"{report['task']} ({report['protocol']}, {report['classifier']} classifier, "
           f"{report['correspondence']} correspondence) {', '.join(report['pairs'][:3])}"
           f"{' ...' if len(report['pairs']) > 3 else ''}")
     print(head)
     for c in report["counts"]:
         cells = []
-        for m in methods:
+        for m, comp in columns:
             e = report["methods"][m][str(c)]
+            if comp is not None:
+                e = e["components"][comp]
             cells.append(f"{e['mean']:7.1f} +- {e['std']:5.1f}")
         print(f"{c:>8} " + " ".join(f"{x:>16}" for x in cells))
     a = report["a_all"]
