@@ -3,7 +3,8 @@
 1. Simulate a Baxter session (the source robot explores every object) and a UR5 session in
    which the target explores only a few objects; write both as MCAP bags.
 2. Extract both bags into feature datasets (the same code as ``ikt extract``).
-3. Train three UR5 bundles for weight and content: target-only baseline, KEMA, EDN.
+3. Train four UR5 bundles for weight and content: target-only baseline, KEMA, EDN and gated
+   (the default: per context a gate weighs baseline and KEMA, see :mod:`ikt_ros.gating`).
 4. Simulate a UR5 session on novel objects (one per content-weight pair, none of them explored
    by the target) and replay it through bag_replay -> feature_extractor -> transfer_node once
    per bundle, exactly as ``ikt replay`` does.
@@ -30,7 +31,10 @@ from ikt_ros.config import load_profile
 from ikt_ros.errors import ConfigError
 from ikt_ros.records import BEHAVIORS
 
-METHODS = ("baseline", "kema", "edn")
+METHODS = ("baseline", "kema", "edn", "gated")
+DEFAULT_METHOD = "gated"
+"""The bundle the demo recommends (``results.json``'s ``default_bundle``): per context the gate
+weighs baseline and KEMA from the target's own objects (docs/results.md, section 2d)."""
 TASKS = ("weight", "content")
 
 
@@ -172,7 +176,7 @@ def run_demo(out: Path, *, quick: bool = False, seed: int = 0, n_target: int | N
         extraction[name] = {"extracted": summary.extracted, "problems": summary.problems}
     _step(log, timings, "extract", t0)
 
-    log("3/5 training bundles: baseline, KEMA, EDN (weight and content)")
+    log("3/5 training bundles: baseline, KEMA, EDN, gated (weight and content)")
     t0 = time.perf_counter()
     source, target = datasets["baxter_source"], datasets["ur5_target"]
     pairs = [(c, c) for c in target.contexts("ur5") if c in set(source.contexts("baxter"))]
@@ -219,7 +223,8 @@ def run_demo(out: Path, *, quick: bool = False, seed: int = 0, n_target: int | N
 def write_report(result: DemoResult) -> None:
     """``results.json``, ``accuracy.png`` and ``report.md`` in the demo folder."""
     out = result.out
-    doc = {"plan": result.plan.to_dict(), "accuracy": result.accuracy,
+    doc = {"plan": result.plan.to_dict(), "default_bundle": DEFAULT_METHOD,
+           "accuracy": result.accuracy,
            "predictions": result.predictions, "timings_s": result.timings_s,
            "extraction": result.extraction}
     (out / "results.json").write_text(json.dumps(doc, indent=1) + "\n", encoding="utf-8")
@@ -245,7 +250,9 @@ def write_report(result: DemoResult) -> None:
     for task in TASKS:
         lines.append(f"| {task} | " + " | ".join(
             f"{100 * result.accuracy[m].get(task, float('nan')):.1f} %" for m in METHODS) + " |")
-    lines += ["", "![accuracy](accuracy.png)", "",
+    lines += ["", f"Default bundle: `{DEFAULT_METHOD}` (`bundles/{DEFAULT_METHOD}`; its manifest "
+              "says per context which recogniser the gate chose, with which weight and why).",
+              "", "![accuracy](accuracy.png)", "",
               "Timings (s): " + ", ".join(f"{k} {v}" for k, v in result.timings_s.items()),
               "", "Files: `bags/`, `datasets/`, `bundles/`, `predictions/*.jsonl`, "
               "`results.json`.", ""]
@@ -261,10 +268,10 @@ def _plot_accuracy(result: DemoResult, path: Path) -> None:
     from ikt_ros.evaluation.plots import COLORS
 
     fig, ax = plt.subplots(figsize=(6.0, 3.6), dpi=110)
-    width = 0.26
+    width = 0.8 / len(METHODS)
     for i, method in enumerate(METHODS):
         values = [100 * result.accuracy[method].get(t, 0.0) for t in TASKS]
-        xs = [j + (i - 1) * width for j in range(len(TASKS))]
+        xs = [j + (i - (len(METHODS) - 1) / 2) * width for j in range(len(TASKS))]
         ax.bar(xs, values, width, label=method, color=COLORS.get(method))
         for x, v in zip(xs, values, strict=True):
             ax.text(x, v + 1, f"{v:.0f}", ha="center", fontsize=8)

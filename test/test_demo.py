@@ -26,10 +26,14 @@ def test_quick_demo_runs_end_to_end(tmp_path: Path, capsys: pytest.CaptureFixtur
     assert main(["demo", "--quick", "--out", str(out), "--no-progress"]) == 0
     printed = capsys.readouterr().out
     assert "property" in printed and "kema" in printed and "edn" in printed
+    assert "gated" in printed
     results = json.loads((out / "results.json").read_text())
     plan = results["plan"]
     expected = len(plan["novel_objects"]) * plan["novel_trials"] * len(plan["behaviors"])
-    for method in ("baseline", "kema", "edn"):
+    assert results["default_bundle"] == "gated"
+    manifest = json.loads((out / "bundles" / "gated" / "manifest.json").read_text())
+    assert all(c["gate"]["why"] for c in manifest["tasks"]["weight"]["contexts"].values())
+    for method in ("baseline", "kema", "edn", "gated"):
         # one prediction per completed trial of the novel session, for every bundle
         assert results["predictions"][method] == expected
         for task, chance in (("weight", 0.25), ("content", 1 / 7)):

@@ -11,7 +11,7 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     """Register the sub-command."""
     p: argparse.ArgumentParser = sub.add_parser(
         "demo",
-        help="simulate Baxter + UR5, extract, train baseline/KEMA/EDN, replay novel objects",
+        help="simulate Baxter + UR5, extract, train baseline/KEMA/EDN/gated, replay novel objects",
         description="End to end on simulated robots: a Baxter source that explored every "
         "object, a UR5 target that explored a few; bundles are trained and a UR5 session on "
         "novel objects is replayed through the ROS nodes (offline host). Prints the accuracy "

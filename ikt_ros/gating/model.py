@@ -150,8 +150,10 @@ def train_gated(
             sub = dataclasses.replace(options, method=m)
             cache_key: tuple[Any, ...] | None = None
             if projection_cache is not None and options.correspondence == "object":
+                # the key train_transfer gives the same fit (same rows, same options), so a
+                # KEMA fitted for the ``kema`` bundle is reused by the ``gated`` one
                 cache_key = (
-                    "gated", m, s_ctx, t_ctx, tuple(target_objects), tuple(source_objects),
+                    m, s_ctx, t_ctx, tuple(target_objects), tuple(source_objects),
                     options.augment, options.seed, options.kema_preset, options.edn_epochs,
                     tuple(sorted(options.kema_params.items())),
                     tuple(sorted((k, str(v)) for k, v in options.edn_params.items())))
