@@ -97,3 +97,23 @@ def test_resolve_pairs_parses_several_source_contexts(
         resolve_pairs(target, "tgt", source, "src", "hold-force,hold-force", "hold-effort")
     with pytest.raises(EvaluationError, match="source has no shake-force"):
         resolve_pairs(target, "tgt", source, "src", "hold-force,shake-force", "hold-effort")
+
+
+def test_train_cli_writes_a_two_source_bundle(
+    robots: tuple[FeatureDataset, FeatureDataset], tmp_path: Path
+) -> None:
+    from ikt_ros.cli import main
+
+    source, target = robots
+    source.save(tmp_path / "src")
+    target.save(tmp_path / "tgt")
+    rc = main(["train", "--target", str(tmp_path / "tgt"), "--source", str(tmp_path / "src"),
+               "--method", "kema", "--task", "weight", "--source-context",
+               "hold-force,hold-audio", "--target-context", "hold-effort", "--target-objects",
+               "8", "-o", str(tmp_path / "b")])
+    assert rc == 0
+    bundle = load_bundle(tmp_path / "b")
+    assert bundle.manifest["tasks"]["weight"]["contexts"]["hold-effort"]["source_context"] == \
+        "hold-force+hold-audio"
+    x = {"effort": target.block("tgt", EFFORT).X[0]}
+    assert bundle.predict("hold", x)["weight"].label in bundle.models["weight"].classes
