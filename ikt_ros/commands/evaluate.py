@@ -40,11 +40,17 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     p.add_argument("--task", required=True, choices=("weight", "content", "object"))
     p.add_argument("--protocol", default="property", choices=("property", "identity"))
     p.add_argument("--methods", type=_str_list, default=["baseline"],
-                   help="comma-separated: baseline,kema,edn (default baseline)")
+                   help="comma-separated: baseline,kema,edn,gated (default baseline)")
+    p.add_argument("--gate-methods", type=_str_list, default=["baseline", "kema"],
+                   help="candidates the gated method weighs per context (comma-separated "
+                   "among baseline,kema,edn; default baseline,kema)")
     p.add_argument("--classifier", default="default", choices=("default", "upstream"))
     p.add_argument("--correspondence", type=_str_list, default=["object"],
                    help="object and/or property (comma-separated; transfer methods)")
-    p.add_argument("--source-context", default=None, metavar="B-M")
+    p.add_argument("--source-context", default=None, metavar="B-M[,B-M...]",
+                   help="source context(s) for --target-context; several, comma-separated, "
+                   "are pooled: KEMA aligns them all with the target, EDN trains one network "
+                   "per source context")
     p.add_argument("--target-context", default=None, metavar="B-M")
     p.add_argument("--source-sees-test-objects", action="store_true",
                    help="let the source robot's data of the target's test objects be used "
@@ -115,6 +121,7 @@ def run(args: argparse.Namespace) -> int:
                 source_sees_test_objects=args.source_sees_test_objects,
                 edn_epochs=args.edn_epochs, device=args.device,
                 torch_threads=1 if jobs != 1 else 0, kema_preset=args.kema_preset,
+                gate_methods=tuple(args.gate_methods),
             )
             if args.protocol == "property":
                 if args.task == "object":
@@ -154,16 +161,23 @@ def run(args: argparse.Namespace) -> int:
 def print_table(report: dict[str, Any]) -> None:
     """Mean accuracy per count and method, A_all and mDA, as a plain-text table."""
     methods = list(report["methods"])
+    # a gated run also shows its candidates, scored on the same rows (``gated:kema``)
+    columns: list[tuple[str, str | None]] = [(m, None) for m in methods]
+    if "gated" in report["methods"]:
+        first = next(iter(report["methods"]["gated"].values()))
+        columns += [("gated", c) for c in first.get("components", {})]
     unit = "trials" if report["protocol"] == "identity" else "objects"
-    head = f"{unit:>8} " + " ".join(f"{m:>16}" for m in methods)
+    head = f"{unit:>8} " + " ".join(f"{m if c is None else m + ':' + c:>16}" for m, c in columns)
     print(f"{report['task']} ({report['protocol']}, {report['classifier']} classifier, "
           f"{report['correspondence']} correspondence) {', '.join(report['pairs'][:3])}"
           f"{' ...' if len(report['pairs']) > 3 else ''}")
     print(head)
     for c in report["counts"]:
         cells = []
-        for m in methods:
+        for m, comp in columns:
             e = report["methods"][m][str(c)]
+            if comp is not None:
+                e = e["components"][comp]
             cells.append(f"{e['mean']:7.1f} +- {e['std']:5.1f}")
         print(f"{c:>8} " + " ".join(f"{x:>16}" for x in cells))
     a = report["a_all"]
