@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 from collections.abc import Sequence
 
@@ -47,18 +48,53 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``ikt`` console script; returns the process exit code."""
-    parser = build_parser()
-    args = parser.parse_args(argv)
+SIGPIPE_EXIT = 141
+"""Exit status when the reader of standard output went away (``ikt ... | head``): 128 + SIGPIPE,
+as a shell reports a command killed by it."""
+INTERRUPT_EXIT = 130
+"""Exit status on Ctrl-C (128 + SIGINT), at any moment after the interpreter has started."""
+
+
+def _quiet_stdout() -> None:
+    """Point standard output at /dev/null so the interpreter's final flush cannot fail again."""
     try:
-        return int(args._run(args))
-    except IktError as err:
-        print(f"ikt {args.command}: error: {err}", file=sys.stderr)
-        return err.exit_code
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (OSError, ValueError, AttributeError):  # stdout closed or replaced (tests)
+        pass
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``ikt`` console script; returns the process exit code.
+
+    Our errors are one line and their class's code; a usage error is argparse's line and 2;
+    Ctrl-C (also while the command modules and numpy / torch are imported) is
+    ``ikt: interrupted`` and :data:`INTERRUPT_EXIT`; a closed output pipe ends quietly with
+    :data:`SIGPIPE_EXIT`. No traceback for any of them.
+    """
+    command = "ikt"
+    try:
+        parser = build_parser()
+        try:
+            args = parser.parse_args(argv)
+        except SystemExit as done:  # --help, --version or a usage error (already printed)
+            code = done.code if isinstance(done.code, int) else (0 if done.code is None else 2)
+        else:
+            command = f"ikt {args.command}"
+            try:
+                code = int(args._run(args))
+            except IktError as err:
+                print(f"{command}: error: {err}", file=sys.stderr)
+                code = err.exit_code
+        sys.stdout.flush()  # a closed pipe shows here, not in the interpreter's exit
+        return code
     except KeyboardInterrupt:
-        print(f"ikt {args.command}: interrupted", file=sys.stderr)
-        return 130
+        print(f"{command}: interrupted", file=sys.stderr)
+        return INTERRUPT_EXIT
+    except BrokenPipeError:
+        _quiet_stdout()
+        return SIGPIPE_EXIT
 
 
 if __name__ == "__main__":

@@ -8,18 +8,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from ikt_ros.commands import argtypes as at
 from ikt_ros.errors import ConfigError
-
-
-def _int_list(text: str) -> tuple[int, ...]:
-    try:
-        values = tuple(int(v) for v in text.split(",") if v.strip())
-    except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"expected comma-separated integers, got {text!r}") from None
-    if not values or min(values) < 1:
-        raise argparse.ArgumentTypeError("expected positive integers")
-    return values
 
 
 def add_parser(sub: Any) -> argparse.ArgumentParser:
@@ -46,23 +36,25 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     p.add_argument("--full-protocol", default=None, metavar="DATASET",
                    help="also time the property protocol (both tasks, baseline+KEMA+EDN, "
                    "cross-context) on this dataset, e.g. the imported UR5 features")
-    p.add_argument("--protocol-folds", type=int, default=10, metavar="N",
+    p.add_argument("--protocol-folds", type=at.integer(2, 1000), default=10, metavar="N",
                    help="folds of the protocol (default 10)")
-    p.add_argument("--weight-counts", type=_int_list, default=WEIGHT_COUNTS, metavar="LIST",
+    p.add_argument("--weight-counts", type=at.integer_list(1, 10_000), default=WEIGHT_COUNTS,
+                   metavar="LIST",
                    help="object counts of the weight task (default %(default)s)")
-    p.add_argument("--content-counts", type=_int_list, default=CONTENT_COUNTS, metavar="LIST",
+    p.add_argument("--content-counts", type=at.integer_list(1, 10_000), default=CONTENT_COUNTS,
+                   metavar="LIST",
                    help="object counts of the content task (default %(default)s)")
-    p.add_argument("--edn-epochs", type=int, default=1000, metavar="N",
+    p.add_argument("--edn-epochs", type=at.integer(1, 1_000_000), default=1000, metavar="N",
                    help="EDN epochs in the protocol (default 1000)")
     p.add_argument("--source-context", default="shake-force", metavar="B-M",
                    help="protocol source context (default shake-force)")
     p.add_argument("--target-context", default="shake-effort", metavar="B-M",
                    help="protocol target context (default shake-effort)")
-    p.add_argument("--jobs", type=int, default=None,
+    p.add_argument("--jobs", type=at.integer(1, 4096), default=None,
                    help="parallel workers of the sweep and the protocol (default: all cores)")
-    p.add_argument("--backend", default="loky",
+    p.add_argument("--backend", default="loky", choices=at.BACKENDS,
                    help="joblib backend of the protocol (dask: set IKT_DASK_SCHEDULER)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=at.integer(0, 2**32 - 1), default=0)
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     return p
 

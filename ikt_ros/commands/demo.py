@@ -6,6 +6,8 @@ import argparse
 from pathlib import Path
 from typing import Any
 
+from ikt_ros.commands import argtypes as at
+
 
 def add_parser(sub: Any) -> argparse.ArgumentParser:
     """Register the sub-command."""
@@ -21,9 +23,9 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
                    help="3 behaviors, 3 trials, about 40 source objects (about 2 minutes)")
     p.add_argument("--out", default=None, metavar="DIR",
                    help="report folder (default out/demo-<time>)")
-    p.add_argument("--target-objects", type=int, default=None, metavar="N",
+    p.add_argument("--target-objects", type=at.integer(2, 95), default=None, metavar="N",
                    help="objects the UR5 target explored (default 10, quick 8)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=at.integer(0, 2**32 - 1), default=0)
     p.add_argument("--no-progress", action="store_true")
     return p
 

@@ -7,22 +7,9 @@ import json
 from pathlib import Path
 from typing import Any
 
+from ikt_ros.commands import argtypes as at
 from ikt_ros.errors import ConfigError
-
-
-def _int_list(text: str) -> list[int]:
-    try:
-        values = [int(v) for v in text.split(",") if v.strip()]
-    except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"expected comma-separated integers, got {text!r}") from None
-    if not values:
-        raise argparse.ArgumentTypeError("expected at least one integer")
-    return values
-
-
-def _str_list(text: str) -> list[str]:
-    return [v.strip() for v in text.split(",") if v.strip()]
+from ikt_ros.limits import MAX_AUGMENT
 
 
 def add_parser(sub: Any) -> argparse.ArgumentParser:
@@ -39,31 +26,35 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     p.add_argument("--source-robot", default=None, help="robot in the source dataset")
     p.add_argument("--task", required=True, choices=("weight", "content", "object"))
     p.add_argument("--protocol", default="property", choices=("property", "identity"))
-    p.add_argument("--methods", type=_str_list, default=["baseline"],
+    p.add_argument("--methods", type=at.choice_list(("baseline", "kema", "edn")),
+                   default=["baseline"],
                    help="comma-separated: baseline,kema,edn (default baseline)")
     p.add_argument("--classifier", default="default", choices=("default", "upstream"))
-    p.add_argument("--correspondence", type=_str_list, default=["object"],
+    p.add_argument("--correspondence", type=at.choice_list(("object", "property")),
+                   default=["object"],
                    help="object and/or property (comma-separated; transfer methods)")
     p.add_argument("--source-context", default=None, metavar="B-M")
     p.add_argument("--target-context", default=None, metavar="B-M")
     p.add_argument("--source-sees-test-objects", action="store_true",
                    help="let the source robot's data of the target's test objects be used "
                    "(the original paper's setting; reported separately)")
-    p.add_argument("--counts", type=_int_list, default=None,
+    p.add_argument("--counts", type=at.integer_list(1, 10_000), default=None,
                    help="object counts (property) or trial counts (identity); default: paper's")
     p.add_argument("--folds", default=None, metavar="FOLDS.json", help="object folds to use")
-    p.add_argument("--repeats", type=int, default=10, help="number of seeded folds/repetitions")
-    p.add_argument("--augment", type=int, default=0,
+    p.add_argument("--repeats", type=at.integer(1, 1000), default=10,
+                   help="number of seeded folds/repetitions")
+    p.add_argument("--augment", type=at.integer(0, MAX_AUGMENT), default=0,
                    help="Gaussian trials added per training object (paper: 5; default 0)")
     p.add_argument("--kema", dest="kema_preset", default="scaled", choices=("scaled", "paper"),
                    help="KEMA configuration: scaled (default: standardised inputs, 10 "
                    "components) or paper (raw inputs, up to 100 components)")
-    p.add_argument("--edn-epochs", type=int, default=1000)
-    p.add_argument("--device", default="cpu", help="torch device for EDN: cpu, cuda or auto")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--jobs", type=int, default=None,
+    p.add_argument("--edn-epochs", type=at.integer(1, 1_000_000), default=1000)
+    p.add_argument("--device", default="cpu", choices=("cpu", "cuda", "auto"),
+                   help="torch device for EDN: cpu, cuda or auto")
+    p.add_argument("--seed", type=at.integer(0, 2**32 - 1), default=0)
+    p.add_argument("--jobs", type=at.integer(1, 4096), default=None,
                    help="parallel workers (default: all cores; with dask all worker threads)")
-    p.add_argument("--backend", default="loky",
+    p.add_argument("--backend", default="loky", choices=at.BACKENDS,
                    help="joblib backend: loky, threading, sequential, dask, ray, ...")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS",
                    help="Dask scheduler for --backend dask, e.g. tcp://host:8786 (default: "
@@ -88,8 +79,9 @@ def run(args: argparse.Namespace) -> int:
     from ikt_ros.evaluation.setup import EvalSetup, resolve_pairs
     from ikt_ros.io.outputs import claim_file, write_file_atomic
 
-    if args.repeats < 1:
-        raise ConfigError("--repeats must be >= 1")
+    if all(m == "baseline" for m in args.methods):
+        at.refuse_unused(args, {"source": "--source", "source_robot": "--source-robot"},
+                         "by --methods baseline (it uses the target only)")
     claim_file(args.json, overwrite=args.overwrite, flag="--json")
     if args.plot:
         claim_file(args.plot, overwrite=args.overwrite, flag="--plot")

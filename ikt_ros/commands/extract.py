@@ -17,11 +17,13 @@ import json
 import sys
 from typing import Any
 
+from ikt_ros.commands import argtypes as at
 from ikt_ros.config import load_profile
 from ikt_ros.errors import ConfigError, DataLossError
 from ikt_ros.extract import DEFAULT_REORDER_WINDOW_S, extract_bags
 from ikt_ros.extract_stream import STREAM_KEYS
 from ikt_ros.io.outputs import DATASET, claim_folder
+from ikt_ros.limits import MAX_TRIAL_S
 
 NOTHING_EXTRACTED_EXIT = 1
 """Exit status when no trial was extracted (or, with ``--strict``, anything was skipped)."""
@@ -54,10 +56,10 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
                        help=f"read {key} from TOPIC (same as --topic-map {key}=TOPIC)")
     p.add_argument("--on-duplicate", choices=("error", "keep-first"), default="error",
                    help="a trial seen twice: fail (default) or keep the first")
-    p.add_argument("--reorder-window", type=float, default=DEFAULT_REORDER_WINDOW_S,
+    p.add_argument("--reorder-window", type=at.real(0.0, 60.0), default=DEFAULT_REORDER_WINDOW_S,
                    metavar="S", help="tolerated stamp disorder in seconds "
                                      f"(default {DEFAULT_REORDER_WINDOW_S:g})")
-    p.add_argument("--max-trial-s", type=float, metavar="S",
+    p.add_argument("--max-trial-s", type=at.real(0.0, MAX_TRIAL_S, lo_open=True), metavar="S",
                    help="longest accepted trial (default: the profile's max_trial_s)")
     p.add_argument("-o", "--output", required=True, metavar="DATASET",
                    help="dataset folder to write")

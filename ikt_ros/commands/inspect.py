@@ -12,6 +12,7 @@ import argparse
 import json
 from typing import Any
 
+from ikt_ros.commands import argtypes as at
 from ikt_ros.config import load_profile
 from ikt_ros.errors import DataLossError
 from ikt_ros.io.inspect import format_report, inspect_bag
@@ -35,7 +36,7 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         help="also check the topics and nominal rates of this robot profile (e.g. ur5)",
     )
     parser.add_argument(
-        "--gap-factor", type=float, default=5.0, metavar="K",
+        "--gap-factor", type=at.real(1.0, 1e6, lo_open=True), default=5.0, metavar="K",
         help="flag gaps longer than K times the median period (default: 5)",
     )
     parser.add_argument(

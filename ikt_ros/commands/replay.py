@@ -9,7 +9,8 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from ikt_ros.errors import ConfigError, DataLossError
+from ikt_ros.commands import argtypes as at
+from ikt_ros.errors import DataLossError
 
 LOST_KEY = "lost messages (damaged bag)"
 """The bag_replay diagnostics key that counts what a damaged bag cost."""
@@ -35,7 +36,7 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     p.add_argument("--params", metavar="FILE",
                    help="node parameters file (<node>: ros__parameters: ...), e.g. "
                         "config/ur5_nodes.yaml")
-    p.add_argument("--rate", type=float, default=0.0,
+    p.add_argument("--rate", type=at.real(0.0, 1e6), default=0.0,
                    help="playback rate (0: as fast as possible, the default)")
     p.add_argument("--recover", action="store_true",
                    help="play the intact part of a damaged bag (exit 6 if data was lost)")
@@ -46,8 +47,6 @@ def run(args: argparse.Namespace) -> int:
     """Replay and print the summary."""
     from ikt_ros.replay import replay
 
-    if args.rate < 0:
-        raise ConfigError(f"--rate {args.rate}: expected >= 0")
     parameters = {"bag_replay": {"recover": True}} if args.recover else None
     result = replay(args.bag, args.bundle, args.robot, out=args.out, mcap=args.mcap,
                     params=args.params, rate=args.rate, parameters=parameters)

@@ -8,7 +8,9 @@ import time
 from pathlib import Path
 from typing import Any
 
+from ikt_ros.commands import argtypes as at
 from ikt_ros.errors import ConfigError
+from ikt_ros.limits import MAX_TRIALS
 from ikt_ros.records import BEHAVIORS
 from ikt_ros.sim.bag import write_bag
 from ikt_ros.sim.behaviors import check_behaviors
@@ -48,7 +50,8 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
         metavar="FILE",
         help="simulate the objects named in FILE (one 'color-content-weight' per line)",
     )
-    p.add_argument("--trials", type=int, default=5, help="trials per object and behavior (5)")
+    p.add_argument("--trials", type=at.integer(1, MAX_TRIALS), default=5,
+                   help="trials per object and behavior (5)")
     p.add_argument(
         "--behaviors",
         nargs="+",
@@ -56,10 +59,11 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
         metavar="B",
         help=f"behaviors to perform (default: all of {' '.join(BEHAVIORS)})",
     )
-    p.add_argument("--seed", type=int, default=0, help="random seed (same seed, same bag)")
+    p.add_argument("--seed", type=at.integer(0, 2**32 - 1), default=0,
+                   help="random seed (same seed, same bag)")
     p.add_argument(
         "--world-seed",
-        type=int,
+        type=at.integer(0, 2**32 - 1),
         default=0,
         help="seed of the objects' physical variation; keep it equal across robots and sessions "
         "so they explore the same objects (default 0)",
@@ -79,8 +83,6 @@ def run(args: argparse.Namespace) -> int:
     """Simulate and write the bag; prints a one-screen summary."""
     if args.storage not in STORAGES:
         raise ConfigError(f"--storage {args.storage!r}: expected one of {', '.join(STORAGES)}")
-    if args.trials < 1:
-        raise ConfigError(f"--trials {args.trials}: expected a number >= 1")
     behaviors = check_behaviors(list(args.behaviors))
     output = Path(args.output)
     if output.exists():

@@ -6,7 +6,9 @@ import argparse
 from pathlib import Path
 from typing import Any
 
+from ikt_ros.commands import argtypes as at
 from ikt_ros.errors import ConfigError
+from ikt_ros.limits import MAX_AUGMENT
 
 
 def add_parser(sub: Any) -> argparse.ArgumentParser:
@@ -33,18 +35,23 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
                    help="objects the target explored: the first N of a seeded balanced order, "
                    "or a file with one object name per line (default: all)")
     p.add_argument("--classifier", default="default", choices=("default", "upstream"))
-    p.add_argument("--augment", type=int, default=0, help="Gaussian trials per object (paper: 5)")
+    p.add_argument("--augment", type=at.integer(0, MAX_AUGMENT), default=0,
+                   help="Gaussian trials per object (paper: 5)")
     p.add_argument("--kema", dest="kema_preset", default="scaled", choices=("scaled", "paper"),
                    help="KEMA configuration (see 'ikt evaluate --help')")
-    p.add_argument("--edn-epochs", type=int, default=1000)
-    p.add_argument("--device", default="cpu")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--edn-epochs", type=at.integer(1, 1_000_000), default=1000)
+    p.add_argument("--device", default="cpu", choices=("cpu", "cuda", "auto"))
+    p.add_argument("--seed", type=at.integer(0, 2**32 - 1), default=0)
     p.add_argument("-o", "--output", required=True, metavar="BUNDLE",
                    help="bundle folder to write (must not exist, or be empty)")
     p.add_argument("--overwrite", action="store_true",
                    help="replace an existing bundle folder written by ikt "
                    "(never a folder holding anything else)")
     return p
+
+
+_SOURCE_FLAGS = {"source": "--source", "source_robot": "--source-robot",
+                 "source_context": "--source-context"}
 
 
 def resolve_target_objects(
@@ -89,6 +96,9 @@ def run(args: argparse.Namespace) -> int:
     tasks = [check_task(t.strip()) for t in args.task.split(",") if t.strip()]
     if not tasks:
         raise ConfigError("--task: give at least one task")
+    if args.method == "baseline":
+        at.refuse_unused(args, _SOURCE_FLAGS,
+                         "by --method baseline (it trains on the target only)")
     claim_folder(args.output, BUNDLE, overwrite=args.overwrite)
     target = FeatureDataset.load(args.target)
     target_robot = args.target_robot or target.single_robot()
