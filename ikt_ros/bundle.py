@@ -6,6 +6,9 @@ A bundle is a folder::
     arrays.npz         recognisers and projections as plain arrays (np.load allow_pickle=False)
     edn-<task>-<context>.safetensors   EDN weights (EDN bundles; not needed to predict)
 
+    manifest.sha256    the SHA-256 of manifest.json (``sha256sum`` format): an edited manifest
+                       is refused
+
 ``manifest.json``: ``format`` (``"ikt_ros.bundle"``), ``format_version``, ``created``,
 ``versions`` (ikt_ros, numpy, scipy, scikit-learn, torch), ``method``, ``correspondence``,
 ``classifier``, ``augment``, ``seed``, ``source_robot``, ``target_robot``,
@@ -15,9 +18,12 @@ A bundle is a folder::
 ``contexts``: per target context its ``source_context``, ``projection`` (``none``/``kema``),
 ``weight``, ``dim``, ``cv_accuracy`` and ``train_accuracy``.
 
-Loading checks, in order: the manifest parses and has our format and version, every listed file
-exists and matches its SHA-256, the arrays are complete. :meth:`Bundle.check_features` refuses
-features computed with another feature configuration (hash mismatch).
+Loading checks, in order: the manifest matches manifest.sha256 (an integrity check, not a
+signature: whoever can rewrite both files can forge a bundle), parses and has our format and
+version, every listed file is a regular file inside the folder, within the size bound, and
+matches its SHA-256 (hashed in chunks while read), the arrays' headers are checked before
+loading (:mod:`ikt_ros.io.arrays`) and the arrays are complete. :meth:`Bundle.check_features`
+refuses features computed with another feature configuration (hash mismatch).
 """
 
 from __future__ import annotations
@@ -38,17 +44,20 @@ import numpy.typing as npt
 from ikt_ros import __version__
 from ikt_ros.config import FeatureConfig
 from ikt_ros.errors import BundleError, IktError, ModelError
+from ikt_ros.io.arrays import load_npz, read_hashed
 from ikt_ros.io.outputs import BUNDLE as BUNDLE_FOLDER
 from ikt_ros.io.outputs import write_folder
 from ikt_ros.recognition import CombinedRecognizer, ContextClassifier, ScalerState
 from ikt_ros.records import Context, F64Array, PropertyEstimate
 from ikt_ros.svm import SvmState
 from ikt_ros.transfer import TransferModel, TransferOptions
-from ikt_ros.versioned import read_versioned_json
+from ikt_ros.versioned import checksum_line, read_versioned_json
 
 BUNDLE_FORMAT = "ikt_ros.bundle"
-BUNDLE_VERSION = 1
+BUNDLE_VERSION = 2
+"""2: the manifest is covered by ``manifest.sha256`` (version 1 bundles: retrain)."""
 MANIFEST = "manifest.json"
+MANIFEST_SUM = "manifest.sha256"
 ARRAYS = "arrays.npz"
 
 
@@ -268,6 +277,7 @@ class Bundle:
         manifest = dict(self.manifest)
         manifest["files"] = {name: _sha256(data) for name, data in sorted(files.items())}
         files[MANIFEST] = (json.dumps(manifest, indent=1) + "\n").encode("utf-8")
+        files[MANIFEST_SUM] = checksum_line(files[MANIFEST], MANIFEST)
         target = write_folder(path, files, BUNDLE_FOLDER)
         self.manifest = manifest
         self.path = target
@@ -338,25 +348,22 @@ def load_bundle(path: str | os.PathLike[str]) -> Bundle:
     manifest = read_versioned_json(
         manifest_path, fmt=BUNDLE_FORMAT, version_key="format_version", version=BUNDLE_VERSION,
         error=BundleError, kind="bundle", missing=f"{folder}: not a model bundle (no {MANIFEST})",
-        upgrade="; retrain with 'ikt train'",
+        upgrade="; retrain with 'ikt train'", checksum=MANIFEST_SUM,
     )
     files = manifest.get("files")
     if not isinstance(files, dict) or ARRAYS not in files:
         raise BundleError(f"{manifest_path}: manifest lists no {ARRAYS}")
     payloads: dict[str, bytes] = {}
     for name, digest in files.items():
-        if not name or "/" in name or "\\" in name or "\0" in name or name.startswith("."):
+        if (not isinstance(name, str) or not name or "/" in name or "\\" in name
+                or "\0" in name or name.startswith(".") or name in (MANIFEST, MANIFEST_SUM)):
             raise BundleError(f"{manifest_path}: invalid file name {name!r}")
-        try:
-            data = (folder / name).read_bytes()
-        except OSError as err:
-            raise BundleError(f"{folder / name}: cannot read ({err.strerror})") from err
-        if _sha256(data) != digest:
+        data, actual = read_hashed(folder / name, folder=folder, error=BundleError)
+        if actual != digest:
             raise BundleError(f"{folder / name}: SHA-256 mismatch (tampered or truncated)")
         payloads[name] = data
+    arrays = load_npz(payloads[ARRAYS], str(folder / ARRAYS), error=BundleError)
     try:
-        with np.load(io.BytesIO(payloads[ARRAYS]), allow_pickle=False) as npz:
-            arrays = {k: npz[k] for k in npz.files}
         config = FeatureConfig.from_dict(manifest["feature_config"], str(manifest_path))
         if config.config_hash() != manifest["feature_config_hash"]:
             raise BundleError(f"{manifest_path}: feature_config does not match its hash")

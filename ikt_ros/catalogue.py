@@ -11,6 +11,7 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
 from ikt_ros.errors import ConfigError
+from ikt_ros.records import OBJECT_LABEL
 
 COLORS: tuple[str, ...] = ("blue", "green", "red", "white", "yellow")
 CONTENTS: tuple[str, ...] = ("buttons", "dices", "marbles", "nutsandbolts", "pasta", "rice")
@@ -40,7 +41,7 @@ class ObjectInfo:
 def parse_object(name: str) -> ObjectInfo:
     """Parse ``color-content-weight``; raises :class:`ConfigError` for other names."""
     parts = name.split("-")
-    if len(parts) != 3 or not parts[2].endswith("g") or not parts[2][:-1].isdigit():
+    if not OBJECT_LABEL.fullmatch(name):
         raise ConfigError(
             f"object name {name!r}: expected 'color-content-weight' such as 'blue-rice-100g'"
         )

@@ -30,6 +30,7 @@ import numpy.typing as npt
 
 from ikt_ros.config import FeatureConfig
 from ikt_ros.errors import DatasetError
+from ikt_ros.io.arrays import load_npz, read_hashed
 from ikt_ros.io.outputs import DATASET as DATASET_FOLDER
 from ikt_ros.io.outputs import write_folder
 from ikt_ros.records import Context, F64Array
@@ -263,28 +264,25 @@ class FeatureDataset:
             "'ikt import-upstream' or 'ikt extract'",
         )
         arrays_path = folder / ARRAYS_FILE
-        try:
-            payload = arrays_path.read_bytes()
-        except OSError as err:
-            raise DatasetError(f"{arrays_path}: cannot read ({err.strerror})") from err
-        if hashlib.sha256(payload).hexdigest() != index.get("arrays_sha256"):
+        payload, digest = read_hashed(arrays_path, folder=folder, error=DatasetError)
+        if digest != index.get("arrays_sha256"):
             raise DatasetError(f"{arrays_path}: checksum mismatch (file changed or truncated)")
+        npz = load_npz(payload, str(arrays_path), error=DatasetError)
         dataset = cls()
         try:
             for robot, meta in index["robots"].items():
                 where = f"{index_path} robot {robot!r}"
                 dataset.add_robot(robot, FeatureConfig.from_dict(meta["feature_config"], where))
-            with np.load(io.BytesIO(payload), allow_pickle=False) as npz:
-                for meta in index["blocks"]:
-                    key = meta["key"]
-                    dataset.add(
-                        meta["robot"],
-                        Context.parse(meta["context"]),
-                        npz[f"{key}.X"],
-                        [str(o) for o in npz[f"{key}.objects"]],
-                        npz[f"{key}.trials"],
-                    )
-        except (KeyError, TypeError, ValueError) as err:
+            for meta in index["blocks"]:
+                key = meta["key"]
+                dataset.add(
+                    meta["robot"],
+                    Context.parse(meta["context"]),
+                    npz[f"{key}.X"],
+                    [str(o) for o in npz[f"{key}.objects"]],
+                    npz[f"{key}.trials"],
+                )
+        except (KeyError, TypeError, ValueError, AttributeError) as err:
             raise DatasetError(f"{folder}: inconsistent dataset ({err!r})") from err
         return dataset
 

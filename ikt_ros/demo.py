@@ -28,6 +28,7 @@ import numpy as np
 from ikt_ros.catalogue import catalogue, parse_object
 from ikt_ros.config import load_profile
 from ikt_ros.errors import ConfigError
+from ikt_ros.io.outputs import save_figure, write_file_atomic
 from ikt_ros.records import BEHAVIORS
 
 METHODS = ("baseline", "kema", "edn")
@@ -222,7 +223,7 @@ def write_report(result: DemoResult) -> None:
     doc = {"plan": result.plan.to_dict(), "accuracy": result.accuracy,
            "predictions": result.predictions, "timings_s": result.timings_s,
            "extraction": result.extraction}
-    (out / "results.json").write_text(json.dumps(doc, indent=1) + "\n", encoding="utf-8")
+    write_file_atomic(out / "results.json", json.dumps(doc, indent=1) + "\n")
     _plot_accuracy(result, out / "accuracy.png")
     plan = result.plan
     lines = [
@@ -249,7 +250,7 @@ def write_report(result: DemoResult) -> None:
               "Timings (s): " + ", ".join(f"{k} {v}" for k, v in result.timings_s.items()),
               "", "Files: `bags/`, `datasets/`, `bundles/`, `predictions/*.jsonl`, "
               "`results.json`.", ""]
-    (out / "report.md").write_text("\n".join(lines), encoding="utf-8")
+    write_file_atomic(out / "report.md", "\n".join(lines))
 
 
 def _plot_accuracy(result: DemoResult, path: Path) -> None:
@@ -278,8 +279,10 @@ def _plot_accuracy(result: DemoResult, path: Path) -> None:
                  "(dotted: chance)", fontsize=10)
     ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
+    try:
+        save_figure(fig, path)
+    finally:
+        plt.close(fig)
 
 
 def default_out() -> Path:

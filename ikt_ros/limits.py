@@ -46,11 +46,14 @@ MAX_TRIALS = 100_000
 """Most trials per object and behavior (``ikt simulate --trials``)."""
 
 # --- arrays read from files (datasets, bundles) ---
-MAX_ARRAY_BYTES = 2_048 * MiB
+MAX_ARRAY_BYTES = 1_024 * MiB
 """Largest single array a dataset or bundle may declare (its ``.npy`` header, checked before
 loading) and the largest decompressed size of one entry of a ``.npz`` archive."""
-MAX_ARRAY_FILE_BYTES = 4_096 * MiB
-"""Largest file of a bundle or dataset that is read (and hashed) at all."""
+MAX_JSON_BYTES = 64 * MiB
+"""Largest JSON header read (a dataset's index, a bundle's manifest, a folds file)."""
+MAX_ARRAY_FILE_BYTES = 1_024 * MiB
+"""Largest file of a bundle or dataset that is read (and hashed) at all, and the most bytes all
+entries of one ``.npz`` archive may decompress to (ours are a few MB)."""
 
 # --- messages ---
 MAX_MESSAGE_BYTES = 64 * MiB

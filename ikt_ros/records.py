@@ -9,7 +9,8 @@ of :mod:`ikt_ros.io.convert`.
 from __future__ import annotations
 
 import enum
-from collections.abc import Mapping
+import re
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -24,6 +25,24 @@ IntArray = npt.NDArray[np.integer]
 
 BEHAVIORS: tuple[str, ...] = ("grasp", "pick", "hold", "shake", "lower", "drop", "push")
 """The seven interactive behaviors, in the paper's order (``look`` is visual and unused)."""
+
+OBJECT_LABEL = re.compile(r"[a-z0-9_]+-[a-z0-9_]+-[0-9]+g")
+"""An object label: ``color-content-weight`` (``blue-rice-100g``), lower case, digits and ``_``;
+the one rule for labels from bag events, trial tables, datasets and training (issue 13, class
+12). An empty label is an unlabeled trial."""
+
+
+def label_problem(behavior: str, object_label: str,
+                  behaviors: Sequence[str] = BEHAVIORS) -> str | None:
+    """Why a trial's behavior or object label is unusable, or None when both are fine."""
+    if behavior not in behaviors:
+        return (f"unknown behavior {behavior[:60]!r} (expected one of "
+                f"{', '.join(behaviors)})")
+    if object_label and not OBJECT_LABEL.fullmatch(object_label):
+        return (f"object label {object_label[:60]!r} is not 'color-content-weight' (lower-case "
+                "letters, digits and '_', e.g. 'blue-rice-100g')")
+    return None
+
 
 MODALITIES: tuple[str, ...] = ("audio", "effort", "force")
 """The three non-visual modalities, in the paper's order."""

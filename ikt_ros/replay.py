@@ -23,10 +23,10 @@ The robot profile defaults to the bundle's target robot.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import shutil
-import tempfile
 import time
 from collections import Counter
 from dataclasses import dataclass, field
@@ -36,6 +36,7 @@ from typing import Any
 from ikt_ros.catalogue import task_label
 from ikt_ros.errors import BagError, BundleError, ConfigError
 from ikt_ros.io.bags import BagWriter
+from ikt_ros.io.outputs import claim_file, staged_path, write_file_atomic
 from ikt_ros.nodes.bag_replay import BagReplay
 from ikt_ros.nodes.feature_extractor import FeatureExtractor
 from ikt_ros.nodes.transfer_node import TransferNode
@@ -165,27 +166,22 @@ def _merge_rejected(*healths: Any) -> dict[str, dict[str, int]]:
     return {t: dict(sorted(c.items())) for t, c in sorted(merged.items())}
 
 
-def _open_mcap(path: Path) -> tuple[BagWriter, Path]:
-    """A writer for ``path``: a temporary rosbag2 folder when a bare .mcap file is wanted."""
-    if path.exists():
-        raise BagError(f"{path}: exists already; not overwriting")
-    if path.suffix == ".mcap":
-        path.parent.mkdir(parents=True, exist_ok=True)
-        folder = Path(tempfile.mkdtemp(prefix=f".{path.stem}.", dir=path.parent)) / "bag"
-        writer = BagWriter(folder, "mcap")
-    else:
-        writer = BagWriter(path, "mcap")
+def _open_mcap(staged: Path) -> BagWriter:
+    """A writer for the staged output: a rosbag2 folder beside it for a bare .mcap file."""
+    folder = staged.with_name(f"{staged.name}.bag") if staged.suffix == ".mcap" else staged
+    writer = BagWriter(folder, "mcap")
     writer.open()
-    return writer, path
+    return writer
 
 
-def _finish_mcap(writer: BagWriter, path: Path) -> None:
+def _finish_mcap(writer: BagWriter, staged: Path) -> None:
+    """Close ``writer`` (the MCAP gets its summary) and leave the result at ``staged``."""
     writer.close()
-    if writer.path == path:
+    if writer.path == staged:
         return
     (inner,) = writer.path.glob("*.mcap")
-    shutil.move(str(inner), path)
-    shutil.rmtree(writer.path.parent, ignore_errors=True)
+    os.replace(inner, staged)
+    shutil.rmtree(writer.path, ignore_errors=True)
 
 
 @dataclass
@@ -276,26 +272,27 @@ def replay(
     bundle, the profile or a parameter is unusable (before anything is played).
     """
     started = time.perf_counter()
-    mcap_path = Path(mcap) if mcap is not None else None
-    if mcap_path is not None and mcap_path.exists():
-        raise BagError(f"{mcap_path}: exists already; not overwriting")
+    # Both outputs are claimed before anything is played and appear only when complete
+    # (the MCAP with its summary): an interrupted replay leaves neither (io/outputs.py).
+    mcap_path = claim_file(mcap, overwrite=False, flag="--mcap") if mcap is not None else None
+    out_path = claim_file(out, overwrite=False, flag="--out") if out is not None else None
     pipe = pipeline(bag, bundle, profile, params=params, parameters=parameters, rate=rate)
     recorder = pipe.recorder
-    if mcap_path is not None:
-        recorder.writer, mcap_path = _open_mcap(mcap_path)
-    try:
+    with contextlib.ExitStack() as outputs:
+        if mcap_path is not None:
+            mcap_path.parent.mkdir(parents=True, exist_ok=True)
+            staged = outputs.enter_context(staged_path(mcap_path, flag="--mcap"))
+            recorder.writer = _open_mcap(staged)
+            outputs.callback(_close_quietly, recorder)
         pipe.run()
-    finally:
-        if recorder.writer is not None and mcap_path is not None:
-            _finish_mcap(recorder.writer, mcap_path)
+        if recorder.writer is not None:
+            _finish_mcap(recorder.writer, staged)
             recorder.writer = None
     predictions = pipe.predictions()
-    out_path = Path(out) if out is not None else None
     if out_path is not None:
         out_path.parent.mkdir(parents=True, exist_ok=True)
-        with out_path.open("w", encoding="utf-8") as handle:
-            for pred in predictions:
-                handle.write(json.dumps(prediction_to_dict(pred)) + "\n")
+        write_file_atomic(out_path, "".join(json.dumps(prediction_to_dict(pred)) + "\n"
+                                            for pred in predictions))
     accuracy, labeled = _accuracy(predictions)
     extractor, player = pipe.extractor, pipe.player
     report = extractor.segmenter.report
@@ -312,6 +309,14 @@ def replay(
     )
     pipe.host.shutdown()
     return result
+
+
+def _close_quietly(recorder: Recorder) -> None:
+    """Close an MCAP writer left open by a failed run (its staged file is discarded)."""
+    writer, recorder.writer = recorder.writer, None
+    if writer is not None:
+        with contextlib.suppress(Exception):
+            writer.close()
 
 
 def _bundle_robot(bundle: Path) -> str:

@@ -145,6 +145,33 @@ def _correspondence_labels(rows: LabeledRows, correspondence: str, task: str) ->
     return np.asarray(task_labels([str(g) for g in rows.groups], task), dtype=np.str_)
 
 
+MAX_FEATURE_MAGNITUDE = 1e12
+"""Largest feature magnitude trained on: far above any real log-mel or effort feature, far below
+where squaring in the kernels and scalers overflows (float64 overflows past about 1e154)."""
+
+
+def _check_trainable(X: F64Array, y: npt.NDArray[Any], where: str, task: str) -> None:
+    """:class:`ModelError` for rows a model cannot be trained on (issue 13, classes 7 and 9).
+
+    Non-finite or absurd features would overflow and give a meaningless model; one class
+    would give a model that always answers that class with probability 1.
+    """
+    finite = np.isfinite(X)
+    if not finite.all():
+        raise ModelError(f"{where}: {int((~finite).sum())} non-finite feature values in "
+                         f"{X.shape[0]} rows; refusing to train (re-extract the data)")
+    peak = float(np.abs(X).max()) if X.size else 0.0
+    if peak > MAX_FEATURE_MAGNITUDE:
+        raise ModelError(f"{where}: a feature value of magnitude {peak:.3g} (more than "
+                         f"{MAX_FEATURE_MAGNITUDE:g}); refusing to train on implausible data")
+    classes = np.unique(y)
+    if classes.size < 2:
+        raise ModelError(f"{where}: the training objects hold {classes.size} {task} class"
+                         f"{'es' if classes.size != 1 else ''}; a recogniser needs at least two "
+                         "(it would answer that class with probability 1.0); give objects of "
+                         "more classes")
+
+
 def train_transfer(
     options: TransferOptions,
     target: FeatureDataset,
@@ -178,12 +205,14 @@ def train_transfer(
         t_rows = labeled_rows(
             target, target_robot, t_ctx, target_objects, options.task, trial_subset=target_trials
         )
+        _check_trainable(t_rows.X, t_rows.y, f"target {target_robot} {t_ctx.key}", options.task)
         t_rows = _augmented(t_rows, options.augment, options.task, rng)
         if not needs_source:
             data[t_ctx.key] = ContextData(t_rows.X, t_rows.y, t_rows.groups)
             continue
         assert source is not None and source_robot is not None
         s_rows = labeled_rows(source, source_robot, s_ctx, source_objects, options.task)
+        _check_trainable(s_rows.X, s_rows.y, f"source {source_robot} {s_ctx.key}", options.task)
         s_rows = _augmented(s_rows, options.augment, options.task, rng)
         key: tuple[Any, ...] | None = None
         if projection_cache is not None and options.correspondence == "object":

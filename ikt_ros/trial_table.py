@@ -30,7 +30,7 @@ from decimal import Decimal, InvalidOperation
 from pathlib import Path
 
 from ikt_ros.errors import SegmentationError
-from ikt_ros.records import BEHAVIORS, BehaviorEventRecord, EventPhase
+from ikt_ros.records import BEHAVIORS, BehaviorEventRecord, EventPhase, label_problem
 
 __all__ = [
     "COLUMNS",
@@ -87,11 +87,10 @@ def _parse_row(
             f"{where}: end_s {fields['end_s'].strip()} must be greater than "
             f"start_s {fields['start_s'].strip()}"
         )
-    behavior = fields["behavior"].strip()
-    if behavior not in behaviors:
-        raise SegmentationError(
-            f"{where}: unknown behavior {behavior!r} (expected one of {', '.join(behaviors)})"
-        )
+    behavior, label = fields["behavior"].strip(), fields["object"].strip()
+    problem = label_problem(behavior, label, behaviors)
+    if problem is not None:  # bag events are refused by the same rule (io.convert)
+        raise SegmentationError(f"{where}: {problem}")
     text = fields["trial"].strip()
     try:
         trial = int(text)
@@ -99,7 +98,7 @@ def _parse_row(
         raise SegmentationError(f"{where}: trial {text!r} is not an integer") from err
     if trial < 0:
         raise SegmentationError(f"{where}: trial {trial} must be >= 0")
-    return TrialTableRow(line, start, end, behavior, fields["object"].strip(), trial)
+    return TrialTableRow(line, start, end, behavior, label, trial)
 
 
 def parse_trial_table(

@@ -23,6 +23,7 @@ from rosbags.rosbag1 import Writer as Ros1Writer
 from ikt_ros.config import load_profile
 from ikt_ros.io import convert, schemas
 from ikt_ros.records import BehaviorEventRecord, EventPhase, JointSample, WrenchSample
+from ikt_ros.versioned import checksum_line
 
 NS = 1_000_000_000
 T0 = 1_700_000_000 * NS
@@ -31,6 +32,14 @@ JOINTS = UR5.joints
 RATE = 50
 EVENTS = "/ikt/behavior_events"
 Msg = tuple[str, str, int, Any]
+
+
+def reseal(bundle: Path) -> Path:
+    """Rewrite ``bundle``'s manifest.sha256 after a test edited its manifest on purpose (to
+    reach the checks behind the manifest checksum)."""
+    raw = (bundle / "manifest.json").read_bytes()
+    (bundle / "manifest.sha256").write_bytes(checksum_line(raw, "manifest.json"))
+    return bundle
 
 
 def trials(n: int = 3) -> list[tuple[int, int, str, int]]:

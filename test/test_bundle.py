@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import small_config, synthetic_dataset
+from faults_support import reseal
 
 from ikt_ros.bundle import build_bundle, load_bundle
 from ikt_ros.dataset import FeatureDataset
@@ -56,7 +57,7 @@ def test_round_trip_predicts_identically(bundle_dir: Path,
     assert bundle.tasks == ["weight", "content"]
     assert bundle.contexts("hold") == ["hold-audio", "hold-effort", "hold-force"]
     manifest = json.loads((bundle_dir / "manifest.json").read_text())
-    assert manifest["format_version"] == 1
+    assert manifest["format_version"] == 2
     assert set(manifest["files"]) >= {"arrays.npz"}
     hits = 0
     for row in range(0, 200, 5):
@@ -98,9 +99,10 @@ def test_wrong_format_version_is_refused(bundle_dir: Path, tmp_path: Path) -> No
     copy = tmp_path / "b"
     shutil.copytree(bundle_dir, copy)
     manifest = json.loads((copy / "manifest.json").read_text())
-    manifest["format_version"] = 2
+    manifest["format_version"] = 3
     (copy / "manifest.json").write_text(json.dumps(manifest))
-    with pytest.raises(BundleError, match="format version 2"):
+    reseal(copy)
+    with pytest.raises(BundleError, match="format version 3"):
         load_bundle(copy)
     with pytest.raises(BundleError, match=r"no manifest\.json"):
         load_bundle(tmp_path)
@@ -112,6 +114,9 @@ def test_edited_feature_config_is_refused(bundle_dir: Path, tmp_path: Path) -> N
     manifest = json.loads((copy / "manifest.json").read_text())
     manifest["feature_config"]["haptic"]["n_time_bins"] = 20
     (copy / "manifest.json").write_text(json.dumps(manifest))
+    with pytest.raises(BundleError, match=r"does not match manifest\.sha256"):
+        load_bundle(copy)
+    reseal(copy)
     with pytest.raises(BundleError, match="does not match its hash"):
         load_bundle(copy)
 

@@ -7,19 +7,49 @@ traceback, nothing written that looks complete but is not. docs/faults.md names 
 
 from __future__ import annotations
 
+import hashlib
+import io
+import json
+import math
 import os
+import resource
+import shutil
 import signal
+import struct
 import subprocess
 import sys
 import time
+import zipfile
 from pathlib import Path
 
+import numpy as np
 import pytest
+import test_nodes_support as support
 from conftest import synthetic_dataset
+from faults_support import reseal, session, trials
 
 import ikt_ros.cli as cli
+from ikt_ros.bundle import load_bundle
+from ikt_ros.catalogue import catalogue, parse_object
 from ikt_ros.cli import main
-from ikt_ros.errors import ConfigError
+from ikt_ros.dataset import FeatureDataset
+from ikt_ros.errors import (
+    BagError,
+    BundleError,
+    ConfigError,
+    DatasetError,
+    EvaluationError,
+    MessageError,
+    ModelError,
+    OutputError,
+    SegmentationError,
+)
+from ikt_ros.io import convert
+from ikt_ros.io.arrays import load_npz, read_hashed
+from ikt_ros.io.bags import BagReader, write_bag
+from ikt_ros.io.outputs import json_report
+from ikt_ros.records import BehaviorEventRecord, Context, EventPhase
+from ikt_ros.replay import Recorder, replay
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -113,3 +143,334 @@ def test_ctrl_c_in_a_running_command_exits_130(tmp_path: Path) -> None:
     assert proc.wait(timeout=60) == cli.INTERRUPT_EXIT, err
     assert "Traceback" not in err and "interrupted" in err
     assert not (tmp_path / "bag").exists()
+
+
+# --- class 4: sizes from files, checked before allocation -------------------------------------
+
+def _npz(arrays: dict[str, np.ndarray]) -> bytes:
+    buffer = io.BytesIO()
+    np.savez_compressed(buffer, **arrays)  # type: ignore[arg-type]
+    return buffer.getvalue()
+
+
+def _hostile_header(shape: tuple[int, ...]) -> bytes:
+    """A one-entry .npz whose .npy header declares ``shape`` (float64) over 8 bytes of data."""
+    buffer = io.BytesIO()
+    header = {"descr": "<f8", "fortran_order": False, "shape": shape}
+    np.lib.format.write_array_header_1_0(buffer, header)
+    out = io.BytesIO()
+    with zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as archive:
+        archive.writestr("b000.X.npy", buffer.getvalue() + b"\0" * 8)
+    return out.getvalue()
+
+
+def _declared_size(payload: bytes, size: int) -> bytes:
+    """``payload`` (a zip) with every entry's declared decompressed size set to ``size``."""
+    data = bytearray(payload)
+    for signature, offset in ((b"PK\x01\x02", 24), (b"PK\x03\x04", 22)):
+        at = data.find(signature)
+        while at >= 0:
+            data[at + offset: at + offset + 4] = struct.pack("<I", size)
+            at = data.find(signature, at + 4)
+    return bytes(data)
+
+
+def _with_arrays(dataset: Path, tmp_path: Path, payload: bytes) -> Path:
+    copy = tmp_path / "ds"
+    shutil.copytree(dataset, copy)
+    (copy / "arrays.npz").write_bytes(payload)
+    index = json.loads((copy / "index.json").read_text(encoding="utf-8"))
+    index["arrays_sha256"] = hashlib.sha256(payload).hexdigest()
+    (copy / "index.json").write_text(json.dumps(index), encoding="utf-8")
+    return copy
+
+
+def test_npy_header_declaring_a_huge_shape_is_refused_before_loading(
+    toy: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    copy = _with_arrays(toy, tmp_path, _hostile_header((10**12,)))
+    code = main(["info", str(copy)])
+    err = capsys.readouterr().err
+    assert code == DatasetError.exit_code and "Traceback" not in err
+    assert "declares shape (1000000000000,) of float64 (8000000000000 bytes), more than" in err
+    small = _with_arrays(toy, tmp_path / "b", _hostile_header((1000,)))
+    with pytest.raises(DatasetError, match=r"\(8000 bytes\) but holds 8"):
+        FeatureDataset.load(small)
+    objects = _with_arrays(toy, tmp_path / "c", _npz({"b000.X": np.array([{}], dtype=object)}))
+    with pytest.raises(DatasetError, match="holds Python objects"):
+        FeatureDataset.load(objects)
+
+
+def test_declared_decompressed_size_is_bounded(tmp_path: Path) -> None:
+    bomb = _declared_size(_npz({"a": np.zeros(1000)}), 0xFFFFFFF0)
+    with pytest.raises(BundleError, match="declares 4294967280 bytes decompressed, more than"):
+        load_npz(bomb, "arrays.npz", error=BundleError)
+    lying = _declared_size(_npz({"a": np.zeros(1000)}), 100)  # says 100 bytes, holds 8 kB
+    with pytest.raises(BundleError, match=r"arrays\.npz: "):
+        load_npz(lying, "arrays.npz", error=BundleError)
+    assert load_npz(_npz({"a": np.arange(3.0)}), "ok", error=BundleError)["a"].tolist() == [
+        0.0, 1.0, 2.0]
+
+
+# --- class 5: non-regular files ----------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def bundle(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return support.synthetic_bundle(tmp_path_factory.getbasetemp())
+
+
+def test_a_fifo_or_device_where_a_bag_should_be_is_refused_at_once(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    fifo = tmp_path / "run.mcap"
+    os.mkfifo(fifo)  # no writer: reading it would block forever
+    zero = tmp_path / "zero.mcap"
+    zero.symlink_to("/dev/zero")  # reading it would never end
+    folder = tmp_path / "rosbag2"
+    folder.mkdir()
+    os.mkfifo(folder / "run_0.mcap")
+    for bag, kind in ((fifo, "a FIFO (named pipe)"), (zero, "a character device"),
+                      (folder / "run_0.mcap", "a FIFO (named pipe)")):
+        started = time.monotonic()
+        code = main(["inspect", str(bag if bag.parent != folder else folder)])
+        err = capsys.readouterr().err
+        assert code == BagError.exit_code and f"is {kind}, not a regular bag" in err, err
+        assert time.monotonic() - started < 10
+    with pytest.raises(BagError, match="is a FIFO"):
+        BagReader(fifo).open()
+
+
+def test_bundle_and_dataset_files_must_be_regular_and_inside_their_folder(
+    bundle: Path, toy: Path, tmp_path: Path
+) -> None:
+    zero = tmp_path / "zero"
+    shutil.copytree(bundle, zero)
+    (zero / "arrays.npz").unlink()
+    (zero / "arrays.npz").symlink_to("/dev/zero")
+    with pytest.raises(BundleError, match=r"arrays\.npz: is a link that leaves its folder"):
+        load_bundle(zero)
+    inside = tmp_path / "fifo"
+    shutil.copytree(bundle, inside)
+    (inside / "arrays.npz").unlink()
+    os.mkfifo(inside / "arrays.npz")
+    with pytest.raises(BundleError, match=r"arrays.npz: is a FIFO \(named pipe\), not a regular"):
+        load_bundle(inside)
+    elsewhere = tmp_path / "elsewhere"
+    shutil.copytree(bundle, elsewhere)
+    (tmp_path / "outside.npz").write_bytes((elsewhere / "arrays.npz").read_bytes())
+    (elsewhere / "arrays.npz").unlink()
+    (elsewhere / "arrays.npz").symlink_to(tmp_path / "outside.npz")
+    with pytest.raises(BundleError, match="leaves its folder"):
+        load_bundle(elsewhere)
+    ds = tmp_path / "ds"
+    shutil.copytree(toy, ds)
+    (ds / "index.json").unlink()
+    os.mkfifo(ds / "index.json")
+    with pytest.raises(DatasetError, match=r"index\.json: is a FIFO"):
+        FeatureDataset.load(ds)
+
+
+# --- class 13: bundle integrity ----------------------------------------------------------------
+
+def test_an_edited_manifest_is_refused(bundle: Path, tmp_path: Path,
+                                       capsys: pytest.CaptureFixture[str]) -> None:
+    copy = tmp_path / "b"
+    shutil.copytree(bundle, copy)
+    manifest = json.loads((copy / "manifest.json").read_text(encoding="utf-8"))
+    manifest["target_robot"] = "baxter"
+    (copy / "manifest.json").write_text(json.dumps(manifest, indent=1) + "\n", encoding="utf-8")
+    with pytest.raises(BundleError, match=r"manifest.json: does not match manifest\.sha256"):
+        load_bundle(copy)
+    (copy / "manifest.sha256").unlink()
+    with pytest.raises(BundleError, match=r"no manifest\.sha256 beside it"):
+        load_bundle(copy)
+    assert load_bundle(reseal(copy)).manifest["target_robot"] == "baxter"  # the check is it
+
+
+def test_listed_files_are_hashed_in_chunks_with_a_size_bound(bundle: Path,
+                                                              tmp_path: Path) -> None:
+    copy = tmp_path / "b"
+    shutil.copytree(bundle, copy)
+    with (copy / "huge.bin").open("wb") as fh:
+        fh.truncate(3 << 30)  # 3 GB sparse: reading it whole would take 3 GB of memory
+    manifest = json.loads((copy / "manifest.json").read_text(encoding="utf-8"))
+    manifest["files"]["huge.bin"] = "0" * 64
+    (copy / "manifest.json").write_text(json.dumps(manifest), encoding="utf-8")
+    reseal(copy)
+    started = time.monotonic()
+    with pytest.raises(BundleError, match=r"huge\.bin: 3221225472 bytes, more than the"):
+        load_bundle(copy)
+    assert time.monotonic() - started < 10
+    data, digest = read_hashed(copy / "arrays.npz", folder=copy, error=BundleError)
+    assert digest == hashlib.sha256((copy / "arrays.npz").read_bytes()).hexdigest()
+    assert len(data) == (copy / "arrays.npz").stat().st_size
+
+
+# --- class 2 and 3: outputs that look complete but are not; writing errors ---------------------
+
+def test_interrupted_replay_leaves_neither_mcap_nor_jsonl(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, tmp_path_factory: pytest.TempPathFactory
+) -> None:
+    base = tmp_path_factory.getbasetemp()
+    bag, bundle_dir = support.sim_bag(base), support.sim_bundle(base)
+    original = Recorder._keeper
+
+    def keeper(self: Recorder, topic: str, store: list[object]) -> object:
+        keep = original(self, topic, store)
+
+        def interrupted(msg: object) -> None:
+            keep(msg)
+            if len(self.features) >= 3:  # Ctrl-C part-way through the bag
+                raise KeyboardInterrupt
+
+        return interrupted
+
+    monkeypatch.setattr(Recorder, "_keeper", keeper)
+    out, mcap = tmp_path / "predictions.jsonl", tmp_path / "replay.mcap"
+    with pytest.raises(KeyboardInterrupt):
+        replay(bag, bundle_dir, "ur5", out=out, mcap=mcap)
+    assert sorted(p.name for p in tmp_path.iterdir()) == []  # no output, no staging left
+    monkeypatch.undo()
+    result = replay(bag, bundle_dir, "ur5", out=out, mcap=mcap)
+    assert len(out.read_text(encoding="utf-8").splitlines()) == len(result.predictions)
+    with BagReader(mcap) as reader:
+        assert reader.message_count == result.features + len(result.predictions)
+
+
+def _limited(*argv: str, max_bytes: int) -> subprocess.CompletedProcess[str]:
+    """``ikt argv`` with files limited to ``max_bytes`` (a full disk, as the writer sees it)."""
+    def limit() -> None:
+        resource.setrlimit(resource.RLIMIT_FSIZE, (max_bytes, max_bytes))
+
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    return subprocess.run([sys.executable, "-m", "ikt_ros.cli", *argv], env=env, text=True,
+                          capture_output=True, preexec_fn=limit, timeout=120, check=False)
+
+
+def test_full_disk_is_one_line_exit_13_and_leaves_nothing(toy: Path, tmp_path: Path) -> None:
+    done = _limited("simulate", "--robot", "ur5", "--objects", "2", "--trials", "1",
+                    "--behaviors", "hold", "-o", str(tmp_path / "bag"), "--no-progress",
+                    max_bytes=64 << 10)
+    assert done.returncode == OutputError.exit_code, done.stderr
+    assert "cannot write" in done.stderr and "Traceback" not in done.stderr
+    done = _limited("train", "--target", str(toy), "--method", "baseline", "--task", "weight",
+                    "-o", str(tmp_path / "bundle"), max_bytes=4 << 10)
+    assert done.returncode == OutputError.exit_code, done.stderr
+    assert "cannot write" in done.stderr and "Traceback" not in done.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == []
+
+
+def test_wrong_kind_of_output_path_is_refused_before_any_work(
+    toy: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    (tmp_path / "folder.json").mkdir()
+    base = ["evaluate", "--target", str(toy), "--task", "weight", "--counts", "4"]
+    assert main([*base, "--json", str(tmp_path / "folder.json")]) == OutputError.exit_code
+    assert "is a folder; expected a new file name" in capsys.readouterr().err
+    code = main([*base, "--json", str(tmp_path / "r.json"), "--plot", str(tmp_path / "r.xyz")])
+    assert code == OutputError.exit_code
+    assert "unknown figure format '.xyz'" in capsys.readouterr().err
+    code = main(["bench", "--json", str(tmp_path / "folder.json"), "--only", "latency"])
+    assert code == OutputError.exit_code
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["folder.json"]
+
+
+# --- class 14: evaluation edge cases -----------------------------------------------------------
+
+@pytest.mark.parametrize(("folds", "message"), [
+    ('{"fold_0": {"train": ["%s"], "test": []}}', "empty test set cannot be scored"),
+    ('{"fold_0": {"train": "%s", "test": ["x"]}}', "must be non-empty lists"),
+    ("[" * 100_000 + "]" * 100_000, "cannot read folds (RecursionError"),
+])
+def test_degenerate_or_hostile_folds_exit_12(
+    toy: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], folds: str, message: str
+) -> None:
+    first = FeatureDataset.load(toy).objects("toy")[0]
+    path = tmp_path / "folds.json"
+    path.write_text(folds.replace("%s", first), encoding="utf-8")
+    code = main(["evaluate", "--target", str(toy), "--task", "weight", "--folds", str(path),
+                 "--json", str(tmp_path / "r.json")])
+    err = capsys.readouterr().err
+    assert code == EvaluationError.exit_code and message in err and "Traceback" not in err
+    assert not (tmp_path / "r.json").exists()
+
+
+def test_reports_never_hold_nan_tokens() -> None:
+    doc = {"methods": {"kema": {"4": {"mean": math.nan, "std": math.inf}}}, "ok": [1.0, -math.inf]}
+    text = json_report(doc, reason="no repetition produced a value")
+    parsed = json.loads(text, parse_constant=lambda token: pytest.fail(f"{token} in the JSON"))
+    assert parsed["methods"]["kema"]["4"] == {"mean": None, "std": None}
+    assert parsed["ok"] == [1.0, None]
+    assert parsed["null_values"] == {"reason": "no repetition produced a value", "count": 3,
+                                     "paths": ["methods.kema.4.mean", "methods.kema.4.std",
+                                               "ok[1]"]}
+
+
+# --- classes 7 and 9: data a model cannot be trained on ---------------------------------------
+
+def test_training_on_one_class_or_absurd_features_is_refused(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    light = [n for n in catalogue() if n.endswith("-22g")][:4]
+    one_class = synthetic_dataset("toy", objects=light, trials=3, behaviors=("hold",)).save(
+        tmp_path / "one")
+    code = main(["train", "--target", str(one_class), "--method", "baseline", "--task",
+                 "weight", "-o", str(tmp_path / "b")])
+    err = capsys.readouterr().err
+    assert code == ModelError.exit_code and "hold 1 weight class;" in err, err
+    ds = synthetic_dataset("toy", objects=8, trials=3, behaviors=("hold",))
+    hostile = FeatureDataset()
+    hostile.add_robot("toy", ds.feature_config("toy"))
+    for context in ds.contexts("toy"):
+        block = ds.block("toy", context)
+        X = np.array(block.X)
+        if context == Context("hold", "effort"):
+            X[0, 0] = 1e300  # finite, absurd: an effort of 1e300 N m
+        hostile.add("toy", context, X, list(block.objects), block.trials)
+    absurd = hostile.save(tmp_path / "absurd")
+    code = main(["train", "--target", str(absurd), "--method", "baseline", "--task", "weight",
+                 "-o", str(tmp_path / "b")])
+    err = capsys.readouterr().err
+    assert code == ModelError.exit_code and "magnitude 1e+300" in err, err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["absurd", "one"]
+
+
+# --- class 12: labels and names, one rule at extraction ----------------------------------------
+
+@pytest.mark.parametrize("label", ["green-empty-22g,x", "a/b-rice-1g", "..", "red-rice-1g\nx",
+                                   "Blue-rice-100g"])
+def test_trial_table_refuses_labels_that_training_would_refuse(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], label: str
+) -> None:
+    quoted = '"' + label.replace('"', '""') + '"'
+    table = tmp_path / "t.csv"
+    table.write_text(f"start_s,end_s,behavior,object,trial\n1.0,2.0,shake,{quoted},0\n",
+                     encoding="utf-8")
+    code = main(["extract", str(tmp_path / "none.mcap"), "--robot", "ur5", "--trials",
+                 str(table), "-o", str(tmp_path / "ds"), "--no-progress"])
+    err = capsys.readouterr().err
+    assert code == SegmentationError.exit_code and "t.csv:2: " in err, err
+    assert "object label" in err or "\n" in label  # a newline splits the line: refused too
+    with pytest.raises(ConfigError):
+        parse_object(label)  # what train / evaluate would have said later
+
+
+def test_bag_events_with_bad_labels_or_behaviors_are_counted_not_extracted(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    spans = trials(3)
+    spans[1] = (*spans[1][:2], "x/../y-rice-1g", spans[1][3])
+    msgs = session(spans)
+    bag = write_bag(tmp_path / "bag", msgs)
+    code = main(["extract", str(bag), "--robot", "ur5", "-o", str(tmp_path / "ds"), "--json",
+                 "--no-progress"])
+    assert code == 0
+    summary = json.loads(capsys.readouterr().out)
+    failed = json.dumps(summary["failed_messages"])
+    assert "/ikt/behavior_events" in failed and "x/../y-rice-1g" in failed
+    assert FeatureDataset.load(tmp_path / "ds").objects("ur5") == ["blue-rice-100g",
+                                                                   "red-beans-22g"]
+    event = convert.behavior_event_msg(BehaviorEventRecord(
+        t_ns=1, robot="ur5", behavior="look", object_label="", trial=0, phase=EventPhase.START))
+    with pytest.raises(MessageError, match="unknown behavior 'look'"):
+        convert.behavior_event_to_record(event)

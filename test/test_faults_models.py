@@ -14,6 +14,7 @@ from typing import Any
 
 import pytest
 import test_nodes_support as support
+from faults_support import reseal
 
 from ikt_ros import cli
 from ikt_ros.bundle import load_bundle
@@ -37,7 +38,7 @@ def _copy_with(bundle: Path, tmp_path: Path, edit: Any) -> Path:
     manifest = json.loads((copy / "manifest.json").read_text())
     edit(manifest)
     (copy / "manifest.json").write_text(json.dumps(manifest))
-    return copy
+    return reseal(copy)
 
 
 @pytest.mark.parametrize(("edit", "match"), [
@@ -62,9 +63,11 @@ def test_cut_or_absurd_manifest_is_a_bundle_error(bundle_dir: Path, tmp_path: Pa
     shutil.copytree(bundle_dir, copy)
     text = (copy / "manifest.json").read_text()
     (copy / "manifest.json").write_text(text[: len(text) // 2])
+    reseal(copy)
     with pytest.raises(BundleError, match=r"manifest.json: unreadable manifest"):
         load_bundle(copy)
     (copy / "manifest.json").write_text("[" * 100_000 + "]" * 100_000)  # absurd nesting
+    reseal(copy)
     with pytest.raises(BundleError, match=r"manifest.json: unreadable|not an ikt_ros.bundle"):
         load_bundle(copy)
 

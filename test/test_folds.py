@@ -32,7 +32,7 @@ def test_folds_file_round_trip_and_validation(tmp_path: Path) -> None:
     folds = make_folds(objects, "weight", n_folds=2)
     save_folds(folds, tmp_path / "folds.json")
     assert load_folds(tmp_path / "folds.json", objects) == folds
-    bad = {"fold_0": {"train": ["a-b-1g"], "test": []}}
+    bad = {"fold_0": {"train": ["a-b-1g"], "test": [objects[1]]}}
     (tmp_path / "bad.json").write_text(json.dumps(bad))
     with pytest.raises(EvaluationError, match="not in the dataset: a-b-1g"):
         load_folds(tmp_path / "bad.json", objects)

@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 import pytest
 import test_nodes_support as support
-from faults_support import session, trials, write_mcap, write_ros1
+from faults_support import reseal, session, trials, write_mcap, write_ros1
 
 from ikt_ros.bundle import load_bundle
 from ikt_ros.errors import IktError
@@ -230,6 +230,8 @@ def test_fuzz_bundle_manifest_parsing(tmp_path_factory: pytest.TempPathFactory,
         structural = rng.random() < 0.6  # valid JSON with one odd field, else byte level
         manifest_path.write_bytes(json.dumps(_edit_json(tree, rng)).encode() if structural
                                   else mutant)
+        if rng.random() < 0.8:  # reach the parser behind the checksum (else: refused by it)
+            reseal(copy)
         load_bundle(copy)
 
     fuzz("bundle-manifest", original, check)

@@ -12,7 +12,7 @@ import test_nodes_support as support
 from ikt_ros.bundle import load_bundle
 from ikt_ros.cli import main
 from ikt_ros.config import load_profile
-from ikt_ros.errors import BagError, BundleError
+from ikt_ros.errors import BagError, BundleError, OutputError
 from ikt_ros.features.extractor import extract_features
 from ikt_ros.io.bags import BagReader
 from ikt_ros.nodes.transfer_node import GIVEN, LATEST
@@ -176,5 +176,5 @@ def test_errors_before_playing(bag: Path, bundle_dir: Path, tmp_path: Path) -> N
         replay(bag, tmp_path, "ur5")
     taken = tmp_path / "taken.mcap"
     taken.write_bytes(b"")
-    with pytest.raises(BagError, match="exists already"):
+    with pytest.raises(OutputError, match="exists already"):
         replay(bag, bundle_dir, "ur5", mcap=taken)

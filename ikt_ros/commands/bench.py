@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 from typing import Any
 
 from ikt_ros.commands import argtypes as at
 from ikt_ros.errors import ConfigError
+from ikt_ros.io.outputs import claim_file, json_report, write_file_atomic
 
 
 def add_parser(sub: Any) -> argparse.ArgumentParser:
@@ -29,6 +29,7 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     p.add_argument("--quick", action="store_true",
                    help="small sizes (under a minute); the '1h' memory key holds 10 minutes")
     p.add_argument("--json", default=None, metavar="OUT.json", help="write the report here")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing --json file")
     p.add_argument("--check", action="store_true",
                    help="exit with status 1 when a target that was measured failed")
     p.add_argument("--only", default=None, metavar="NAMES",
@@ -74,8 +75,8 @@ def run(args: argparse.Namespace) -> int:
                               f"{', '.join(MEASUREMENTS)}")
         if "protocol" in only and args.full_protocol is None:
             raise ConfigError("--only protocol needs --full-protocol DATASET")
-    if args.protocol_folds < 1 or args.edn_epochs < 1:
-        raise ConfigError("--protocol-folds and --edn-epochs must be >= 1")
+    if args.json:
+        claim_file(args.json, overwrite=args.overwrite, flag="--json")
     if args.full_protocol is not None and not Path(args.full_protocol).is_dir():
         raise ConfigError(f"--full-protocol {args.full_protocol}: not a dataset folder")
     settings = ProtocolSettings(
@@ -91,7 +92,7 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         out = Path(args.json)
         out.parent.mkdir(parents=True, exist_ok=True)
-        out.write_text(json.dumps(report, indent=1) + "\n", encoding="utf-8")
+        write_file_atomic(out, json_report(report, reason="not measured"))
         print(f"report: {out}")
     if args.check and not report["all_targets_pass"]:
         failed = [k for k, t in report["targets"].items() if t["status"] == "FAIL"]

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 from typing import Any
 
@@ -70,6 +69,7 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
 def run(args: argparse.Namespace) -> int:
     """Load data, build folds, run the protocol, write JSON (+ plot), print a summary table."""
     from ikt_ros.dataset import FeatureDataset
+    from ikt_ros.errors import OutputError
     from ikt_ros.evaluation.backends import backend_session
     from ikt_ros.evaluation.folds import load_folds, make_folds
     from ikt_ros.evaluation.identity import IDENTITY_COUNTS, run_identity_protocol
@@ -77,14 +77,14 @@ def run(args: argparse.Namespace) -> int:
     from ikt_ros.evaluation.property import PROPERTY_COUNTS, run_property_protocol
     from ikt_ros.evaluation.runner import default_jobs
     from ikt_ros.evaluation.setup import EvalSetup, resolve_pairs
-    from ikt_ros.io.outputs import claim_file, write_file_atomic
+    from ikt_ros.io.outputs import check_plot_suffix, claim_file, json_report, write_file_atomic
 
     if all(m == "baseline" for m in args.methods):
         at.refuse_unused(args, {"source": "--source", "source_robot": "--source-robot"},
                          "by --methods baseline (it uses the target only)")
     claim_file(args.json, overwrite=args.overwrite, flag="--json")
     if args.plot:
-        claim_file(args.plot, overwrite=args.overwrite, flag="--plot")
+        claim_file(check_plot_suffix(args.plot), overwrite=args.overwrite, flag="--plot")
     target = FeatureDataset.load(args.target)
     target_robot = args.target_robot or target.single_robot()
     source = FeatureDataset.load(args.source) if args.source else None
@@ -129,7 +129,8 @@ def run(args: argparse.Namespace) -> int:
     }
     out = Path(args.json)
     out.parent.mkdir(parents=True, exist_ok=True)
-    write_file_atomic(out, json.dumps(document, indent=1) + "\n")
+    write_file_atomic(out, json_report(
+        document, reason="no repetition produced a value (e.g. no test trial for a count)"))
     for report in reports:
         print_table(report)
         if args.plot:
@@ -137,7 +138,10 @@ def run(args: argparse.Namespace) -> int:
             if len(reports) > 1:
                 plot_path = plot_path.with_name(
                     f"{plot_path.stem}-{report['correspondence']}{plot_path.suffix}")
-            plot_report(report, plot_path)
+            try:
+                plot_report(report, plot_path)
+            except OutputError as err:
+                raise OutputError(f"{err} (the report {out} is written)") from err
             print(f"plot: {plot_path}")
     print(f"report: {out}")
     return 0

@@ -10,6 +10,7 @@ from typing import Any
 
 from ikt_ros.commands import argtypes as at
 from ikt_ros.errors import ConfigError
+from ikt_ros.io.outputs import staged_path
 from ikt_ros.limits import MAX_TRIALS
 from ikt_ros.records import BEHAVIORS
 from ikt_ros.sim.bag import write_bag
@@ -104,19 +105,21 @@ def run(args: argparse.Namespace) -> int:
         def advance(_segment: SimSegment) -> None:
             bar.update(1)
 
-        summary = write_bag(
-            output,
-            robot.profile,
-            simulate(
-                robot, objects, behaviors, args.trials, args.seed, world_seed=args.world_seed
-            ),
-            storage=args.storage,
-            compress=not args.no_compress,
-            on_segment=advance,
-        )
+        with staged_path(output, flag="-o") as staged:  # no half-written bag on Ctrl-C
+            summary = write_bag(
+                staged,
+                robot.profile,
+                simulate(
+                    robot, objects, behaviors, args.trials, args.seed,
+                    world_seed=args.world_seed,
+                ),
+                storage=args.storage,
+                compress=not args.no_compress,
+                on_segment=advance,
+            )
     elapsed = time.perf_counter() - started
     print(
-        f"{summary.path}: {summary.storage}, {robot.name}, {len(objects)} objects x "
+        f"{output}: {summary.storage}, {robot.name}, {len(objects)} objects x "
         f"{len(behaviors)} behaviors x {args.trials} trials = {summary.trials} trials, "
         f"{summary.duration_s:.1f} s of sensor time, {summary.size_bytes / 1e6:.1f} MB, "
         f"written in {elapsed:.1f} s"

@@ -20,6 +20,9 @@ import numpy as np
 
 from ikt_ros.catalogue import parse_object, task_label
 from ikt_ros.errors import EvaluationError
+from ikt_ros.files import read_bounded
+from ikt_ros.io.outputs import write_file_atomic
+from ikt_ros.limits import MAX_JSON_BYTES
 
 
 @dataclass(frozen=True)
@@ -72,9 +75,11 @@ def load_folds(path: str | Path, known_objects: Sequence[str]) -> list[Fold]:
     """Read ``{"fold_0": {"train": [...], "test": [...]}, ...}`` and validate the names."""
     p = Path(path)
     try:
-        raw = json.loads(p.read_text(encoding="utf-8"))
-    except (OSError, ValueError) as err:
-        raise EvaluationError(f"{p}: cannot read folds ({err})") from err
+        raw = json.loads(read_bounded(p, MAX_JSON_BYTES, error=EvaluationError,
+                                      what="folds file").decode("utf-8"))
+    except (ValueError, RecursionError) as err:  # RecursionError: absurdly nested JSON
+        raise EvaluationError(f"{p}: cannot read folds ({type(err).__name__}: "
+                              f"{str(err)[:200]})") from err
     if not isinstance(raw, dict) or not raw:
         raise EvaluationError(f"{p}: expected an object of folds {{'fold_0': {{...}}}}")
     known = set(known_objects)
@@ -82,7 +87,12 @@ def load_folds(path: str | Path, known_objects: Sequence[str]) -> list[Fold]:
     for name, fold in raw.items():
         if not isinstance(fold, dict) or not {"train", "test"} <= set(fold):
             raise EvaluationError(f"{p}: {name}: expected keys 'train' and 'test'")
-        train, test = [str(x) for x in fold["train"]], [str(x) for x in fold["test"]]
+        if not all(isinstance(fold[k], list) and fold[k] and
+                   all(isinstance(x, str) for x in fold[k]) for k in ("train", "test")):
+            raise EvaluationError(f"{p}: {name}: 'train' and 'test' must be non-empty lists "
+                                  "of object names (a fold with an empty test set cannot be "
+                                  "scored)")
+        train, test = list(fold["train"]), list(fold["test"])
         unknown = sorted((set(train) | set(test)) - known)
         if unknown:
             raise EvaluationError(f"{p}: {name}: objects not in the dataset: {', '.join(unknown)}")
@@ -98,4 +108,4 @@ def load_folds(path: str | Path, known_objects: Sequence[str]) -> list[Fold]:
 def save_folds(folds: Sequence[Fold], path: str | Path) -> None:
     """Write folds in the format :func:`load_folds` reads."""
     data = {f.name: {"train": list(f.train), "test": list(f.test)} for f in folds}
-    Path(path).write_text(json.dumps(data, indent=1) + "\n", encoding="utf-8")
+    write_file_atomic(path, json.dumps(data, indent=1) + "\n")

@@ -5,6 +5,8 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+from ikt_ros.io.outputs import save_figure
+
 COLORS = {"baseline": "#d16a8a", "kema": "#2b6cb0", "edn": "#2f855a"}
 LABELS = {"baseline": "Baseline (target only)", "kema": "KEMA transfer", "edn": "EDN transfer"}
 
@@ -47,6 +49,8 @@ def plot_report(report: dict[str, Any], path: str | Path) -> Path:
     fig.tight_layout()
     out = Path(path)
     out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out)
-    plt.close(fig)
+    try:
+        save_figure(fig, out)
+    finally:
+        plt.close(fig)
     return out

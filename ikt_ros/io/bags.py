@@ -63,6 +63,7 @@ from rosbags.rosbag1 import Reader as Reader1
 from rosbags.rosbag2 import Reader as Reader2
 
 from ikt_ros.errors import BagError, DataLossError, IktError, error_reason
+from ikt_ros.files import check_regular, open_regular
 from ikt_ros.io import schemas
 from ikt_ros.io.bag_writer import QOS_PRESETS, BagWriter, PathLike, Storage, write_bag
 from ikt_ros.io.db3_recovery import Db3Recovery
@@ -128,7 +129,7 @@ def detect_format(path: Path) -> str:
     if not path.exists():
         raise BagError(f"{path}: no such file or directory")
     try:
-        with path.open("rb") as handle:
+        with open_regular(path, error=BagError, what="bag file") as handle:
             head = handle.read(16)
     except OSError as err:
         raise BagError(f"{path}: cannot read ({err.strerror})") from err
@@ -280,8 +281,12 @@ class BagReader:
 
     def _directory_files(self) -> tuple[list[Path], str]:
         files = self._storage_files()
+        for path in files:  # a FIFO or device named run_0.mcap: refused, never read
+            check_regular(path, error=BagError, what="bag storage file")
         storage = "mcap" if any(p.suffix == ".mcap" for p in files) else "sqlite3"
-        if (self.path / "metadata.yaml").is_file():
+        metadata = self.path / "metadata.yaml"
+        if metadata.exists() or metadata.is_symlink():
+            check_regular(metadata, error=BagError, what="bag metadata file")
             self.format = f"rosbag2-{storage}"
             return [self.path], "rosbag2"
         if not files:

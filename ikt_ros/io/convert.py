@@ -62,6 +62,7 @@ from ikt_ros.records import (
     F64Array,
     JointSample,
     WrenchSample,
+    label_problem,
 )
 
 MsgLookup = Callable[[str], Any]
@@ -403,11 +404,15 @@ def behavior_event_to_record(msg: Any) -> BehaviorEventRecord:
     trial = _field(msg, "trial", "BehaviorEvent")
     if int(trial) < 0:
         raise MessageError(f"BehaviorEvent.trial: expected an index >= 0, got {trial}")
+    label = str(_field(msg, "object_label", "BehaviorEvent"))
+    problem = label_problem(behavior, label)
+    if problem is not None:  # the trial-table reader refuses the same (records.label_problem)
+        raise MessageError(f"BehaviorEvent: {problem}")
     return BehaviorEventRecord(
         t_ns=header_ns(msg),
         robot=str(_field(msg, "robot", "BehaviorEvent")),
         behavior=behavior,
-        object_label=str(_field(msg, "object_label", "BehaviorEvent")),
+        object_label=label,
         trial=int(trial),
         phase=phase,
         # Bags recorded before the field existed decode with their own definition, without it.

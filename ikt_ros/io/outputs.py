@@ -15,6 +15,10 @@ did not create:
   none, never a mixture.
 - :func:`atomic_file` writes a file under a temporary name in the same folder and renames it
   into place only when the ``with`` block ends without an error.
+- :func:`staged_path` does the same for outputs that another library writes by path (a bag
+  folder, a bare ``.mcap``): it hands out a path inside a staging folder and moves what was
+  written there into place only when the block ends without an error.
+- :func:`check_plot_suffix` refuses a figure name matplotlib cannot write, at claim time.
 
 Errors are :class:`~ikt_ros.errors.OutputError` naming the flag and the path.
 """
@@ -23,6 +27,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import math
 import os
 import shutil
 import tempfile
@@ -31,7 +36,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any
 
-from ikt_ros.errors import OutputError, error_reason
+from ikt_ros.errors import IktError, OutputError, error_reason
 
 PathLike = str | os.PathLike[str]
 
@@ -52,7 +57,8 @@ class FolderKind:
 
 BUNDLE = FolderKind(
     "bundle", "manifest.json", "ikt_ros.bundle",
-    lambda doc: {"manifest.json", *(str(n) for n in dict(doc.get("files") or {}))},
+    lambda doc: {"manifest.json", "manifest.sha256",
+                 *(str(n) for n in dict(doc.get("files") or {}))},
 )
 DATASET = FolderKind(
     "dataset", "index.json", "ikt_ros.dataset", lambda doc: {"index.json", "arrays.npz"},
@@ -222,3 +228,84 @@ def write_file_atomic(path: PathLike, payload: bytes | str) -> Path:
     with atomic_file(path, binary=isinstance(payload, bytes)) as fh:
         fh.write(payload)
     return Path(path)
+
+
+@contextlib.contextmanager
+def staged_path(path: PathLike, *, flag: str = "output") -> Iterator[Path]:
+    """A path to write ``path``'s content at (file or folder); moved into place at the end.
+
+    The yielded path does not exist yet; it lies in a hidden staging folder beside ``path``.
+    When the block ends without an error, what was written there replaces nothing: ``path``
+    must still be free (:class:`OutputError` otherwise) and is renamed into place atomically.
+    On any exception (Ctrl-C included) the staging folder is removed and ``path`` is untouched:
+    an interrupted run leaves no output, never one that looks complete. An ``OSError`` raised
+    in the block (a full disk while writing), also one a writer wrapped in its own error,
+    becomes :class:`OutputError` naming ``path``, not the staging name.
+    """
+    final = Path(path)
+    staging = staging_folder(final)
+    staged = staging / final.name
+    try:
+        try:
+            yield staged
+        except (OSError, IktError) as err:  # the writer hit a full disk, a size limit, ...
+            cause = err if isinstance(err, OSError) else err.__cause__
+            if not isinstance(cause, OSError) or isinstance(err, OutputError):
+                raise
+            raise OutputError(f"{flag} {final}: cannot write ({error_reason(cause)}); nothing "
+                              "was written") from err
+        if not (staged.exists() or staged.is_symlink()):
+            raise OutputError(f"{flag} {final}: nothing was written")
+        if final.exists() or final.is_symlink():
+            raise OutputError(f"{flag} {final}: appeared while this command ran; not replacing "
+                              "it")
+        os.replace(staged, final)
+    except OSError as err:
+        raise OutputError(f"{flag} {final}: cannot write ({error_reason(err)})") from err
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+
+
+PLOT_SUFFIXES = (".png", ".pdf", ".svg", ".jpg", ".jpeg", ".eps", ".ps", ".tif", ".tiff")
+"""Figure formats ``--plot`` accepts (written by matplotlib's Agg, PDF, SVG and PS back ends)."""
+
+
+def check_plot_suffix(path: PathLike, flag: str = "--plot") -> Path:
+    """``path`` if its extension is a figure format we can write, else :class:`OutputError`."""
+    target = Path(path)
+    if target.suffix.lower() not in PLOT_SUFFIXES:
+        raise OutputError(f"{flag} {target}: unknown figure format {target.suffix or '(none)'!r}"
+                          f"; use one of {', '.join(PLOT_SUFFIXES)}")
+    return target
+
+
+def save_figure(fig: Any, path: PathLike) -> Path:
+    """Save a matplotlib figure to ``path`` whole or not at all (format from the suffix)."""
+    target = check_plot_suffix(path, "figure")
+    with atomic_file(target, binary=True) as fh:
+        fig.savefig(fh, format=target.suffix.lower().lstrip("."))
+    return target
+
+
+def json_report(doc: Any, *, reason: str = "not computable") -> str:
+    """``doc`` as strict JSON text (RFC 8259: no ``NaN`` / ``Infinity`` tokens).
+
+    Every non-finite number becomes ``null``, and the document says why: a top-level
+    ``"null_values"`` entry lists the key paths (the first 50) with ``reason``.
+    """
+    nulls: list[str] = []
+
+    def clean(value: Any, path: str) -> Any:
+        if isinstance(value, float) and not math.isfinite(value):
+            nulls.append(path or "(top level)")
+            return None
+        if isinstance(value, Mapping):
+            return {str(k): clean(v, f"{path}.{k}" if path else str(k)) for k, v in value.items()}
+        if isinstance(value, (list, tuple)):
+            return [clean(v, f"{path}[{i}]") for i, v in enumerate(value)]
+        return value
+
+    cleaned = clean(doc, "")
+    if nulls and isinstance(cleaned, dict):
+        cleaned["null_values"] = {"reason": reason, "count": len(nulls), "paths": nulls[:50]}
+    return json.dumps(cleaned, indent=1, allow_nan=False) + "\n"

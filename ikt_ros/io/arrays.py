@@ -1,0 +1,107 @@
+"""Bounded readers for the array files of datasets and bundles (issue 13, classes 4, 5, 13).
+
+- :func:`read_hashed` reads one file of a folder: a regular file whose real path stays inside
+  the folder (:func:`ikt_ros.files.open_regular`), at most a size bound, hashed with SHA-256 in
+  streaming chunks while it is read; the size is checked from ``fstat`` before the first byte
+  is read, so a 3 GB sparse file is refused without going into memory.
+- :func:`load_npz` opens an ``.npz`` archive from those bytes and checks, before any array is
+  loaded, every entry's declared decompressed size (a zip bomb is refused from its directory)
+  and its ``.npy`` header, read with numpy's own header reader: shape, dtype (no objects, so
+  no pickles) and that ``prod(shape) * itemsize`` is what the entry holds. Only then are the
+  arrays read, each bounded by its declared size (``zipfile`` never returns more than an
+  entry's declared ``file_size``; its CRC catches the rest).
+
+Bounds: :data:`ikt_ros.limits.MAX_ARRAY_BYTES` per array (and per decompressed entry),
+:data:`ikt_ros.limits.MAX_ARRAY_FILE_BYTES` per file. Errors are the caller's class (a
+:class:`~ikt_ros.errors.DatasetError` or :class:`~ikt_ros.errors.BundleError`) naming the file.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import math
+import os
+import zipfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from ikt_ros.errors import IktError, error_reason
+from ikt_ros.files import open_regular
+from ikt_ros.limits import MAX_ARRAY_BYTES, MAX_ARRAY_FILE_BYTES
+
+CHUNK = 1 << 20
+MAX_ENTRIES = 100_000
+"""Most entries in one ``.npz`` archive."""
+
+
+def read_hashed(path: Path, *, folder: Path, error: type[IktError],
+                limit: int = MAX_ARRAY_FILE_BYTES) -> tuple[bytes, str]:
+    """The content of ``path`` (a regular file inside ``folder``) and its SHA-256 hex digest."""
+    digest = hashlib.sha256()
+    out = bytearray()
+    with open_regular(path, error=error, inside=folder) as handle:
+        size = os.fstat(handle.fileno()).st_size
+        if size > limit:
+            raise error(f"{path}: {size} bytes, more than the {limit}-byte limit; refused "
+                        "before reading")
+        while chunk := handle.read(CHUNK):
+            out += chunk
+            digest.update(chunk)
+            if len(out) > limit:
+                raise error(f"{path}: grew past the {limit}-byte limit while being read")
+    return bytes(out), digest.hexdigest()
+
+
+def _check_entry(archive: zipfile.ZipFile, info: zipfile.ZipInfo, where: str,
+                 error: type[IktError], limit: int) -> None:
+    if info.file_size > limit:
+        raise error(f"{where}: entry {info.filename!r} declares {info.file_size} bytes "
+                    f"decompressed, more than the {limit}-byte limit")
+    with archive.open(info) as fp:
+        version = np.lib.format.read_magic(fp)
+        if version == (1, 0):
+            shape, _fortran, dtype = np.lib.format.read_array_header_1_0(fp)
+        elif version in ((2, 0), (3, 0)):
+            shape, _fortran, dtype = np.lib.format.read_array_header_2_0(fp)
+        else:  # pragma: no cover - read_magic refuses others already
+            raise ValueError(f"unsupported .npy version {version}")
+        header_bytes = fp.tell()
+    if dtype.hasobject:
+        raise error(f"{where}: entry {info.filename!r} holds Python objects (dtype {dtype}); "
+                    "refused (no pickles)")
+    if any(int(n) < 0 for n in shape):
+        raise error(f"{where}: entry {info.filename!r} declares a negative shape {shape}")
+    nbytes = math.prod(int(n) for n in shape) * dtype.itemsize
+    if nbytes > limit:
+        raise error(f"{where}: entry {info.filename!r} declares shape {shape} of {dtype} "
+                    f"({nbytes} bytes), more than the {limit}-byte limit")
+    if header_bytes + nbytes != info.file_size:
+        raise error(f"{where}: entry {info.filename!r} declares shape {shape} of {dtype} "
+                    f"({nbytes} bytes) but holds {info.file_size - header_bytes}")
+
+
+def load_npz(payload: bytes, where: str, *, error: type[IktError],
+             limit: int = MAX_ARRAY_BYTES) -> dict[str, npt.NDArray[Any]]:
+    """Every array of the ``.npz`` archive ``payload``, checked before loading (see above)."""
+    try:
+        with zipfile.ZipFile(io.BytesIO(payload)) as archive:
+            infos = archive.infolist()
+            if len(infos) > MAX_ENTRIES:
+                raise error(f"{where}: {len(infos)} entries, more than {MAX_ENTRIES}")
+            total = 0
+            for info in infos:
+                _check_entry(archive, info, where, error, limit)
+                total += info.file_size
+                if total > MAX_ARRAY_FILE_BYTES:
+                    raise error(f"{where}: more than {MAX_ARRAY_FILE_BYTES} bytes decompressed")
+        with np.load(io.BytesIO(payload), allow_pickle=False) as npz:
+            return {key: npz[key] for key in npz.files}
+    except IktError:
+        raise
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, KeyError,
+            NotImplementedError, RuntimeError) as err:
+        raise error(f"{where}: unreadable arrays ({error_reason(err)})") from err
