@@ -93,6 +93,13 @@ class OutputError(IktError):
     exit_code = 13
 
 
+class IncompleteError(IktError):
+    """A command ran to its end but lost part of its input on the way (``ikt replay``: fewer
+    predictions than trials); what it produced is written, and the message says what was lost."""
+
+    exit_code = 14
+
+
 EXIT_CODES: dict[str, int] = {
     cls.__name__: cls.exit_code
     for cls in (
@@ -109,6 +116,7 @@ EXIT_CODES: dict[str, int] = {
         BundleError,
         EvaluationError,
         OutputError,
+        IncompleteError,
     )
 }
 """Exit code of the ``ikt`` command for each error class (documented in the README)."""

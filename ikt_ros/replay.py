@@ -114,6 +114,15 @@ class ReplayResult:
     mcap: Path | None = None
     diagnostics: dict[str, dict[str, str]] = field(default_factory=dict)
 
+    @property
+    def lost_trials(self) -> int:
+        """Started trials (behavior START events) that gave no prediction."""
+        return _lost(self)
+
+    def lost_description(self) -> str:
+        """``"3 of 32 trials gave no prediction (overlong 2; ...)"``."""
+        return _lost_description(self)
+
     def summary(self) -> str:
         """A few lines for the terminal."""
         lines = [f"replay {self.bag}: {self.trials} trials, {self.features} feature messages, "
@@ -134,12 +143,42 @@ class ReplayResult:
         if self.dropped:
             lines.append("  dropped from full queues: " + ", ".join(
                 f"{k} {n}" for k, n in self.dropped.items()))
-        if not self.trials:
-            lines.append(f"  no trial completed; segmentation: {self.segmentation or 'nothing'}")
+        lines.append("  segmentation: " + (", ".join(
+            f"{k} {n}" for k, n in self.segmentation.items()) or "no behavior event"))
+        if self.lost_trials:
+            lines.append(f"  lost: {self.lost_description()}")
         for label, path in (("predictions", self.out), ("mcap", self.mcap)):
             if path is not None:
                 lines.append(f"  wrote {label}: {path}")
         return "\n".join(lines)
+
+
+TRIAL_OUTCOMES = ("emitted", "restarted", "mismatched_end", "zero_length", "overlong",
+                  "oversized", "unfinished", "reset")
+"""Segmentation outcomes that end a started trial (``aborted``: the robot gave it up)."""
+
+
+def _lost(result: ReplayResult) -> int:
+    started = sum(result.segmentation.get(k, 0) for k in TRIAL_OUTCOMES)
+    if not started:  # every event of another robot (a bundle or --robot for the wrong one)
+        return result.segmentation.get("foreign_robot", 0)
+    predicted = len({(p.behavior, p.object_label, p.trial) for p in result.predictions})
+    return max(0, started - predicted)
+
+
+def _lost_description(result: ReplayResult) -> str:
+    started = sum(result.segmentation.get(k, 0) for k in TRIAL_OUTCOMES)
+    if not started:
+        return (f"no trial of robot {result.robot}: all {_lost(result)} behavior events are of "
+                "another robot (give the bag's robot profile with --robot, and its bundle)")
+    causes = [f"{k} {result.segmentation[k]}" for k in TRIAL_OUTCOMES[1:]
+              if result.segmentation.get(k)]
+    unpredicted = result.trials - len(result.predictions)
+    if unpredicted > 0:
+        causes.append(f"{unpredicted} cut trials without a prediction (features or model "
+                      "refused them: see the rejected messages)")
+    return (f"{_lost(result)} of {started} trials gave no prediction"
+            + (f" ({'; '.join(causes)})" if causes else ""))
 
 
 def _accuracy(predictions: list[Prediction]) -> tuple[dict[str, float], dict[str, int]]:

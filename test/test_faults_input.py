@@ -7,6 +7,7 @@ traceback, nothing written that looks complete but is not. docs/faults.md names 
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import io
 import json
@@ -39,6 +40,7 @@ from ikt_ros.errors import (
     ConfigError,
     DatasetError,
     EvaluationError,
+    IncompleteError,
     MessageError,
     ModelError,
     OutputError,
@@ -46,7 +48,7 @@ from ikt_ros.errors import (
 )
 from ikt_ros.io import convert
 from ikt_ros.io.arrays import load_npz, read_hashed
-from ikt_ros.io.bags import BagReader, write_bag
+from ikt_ros.io.bags import BagReader, BagWriter, write_bag
 from ikt_ros.io.outputs import json_report
 from ikt_ros.records import BehaviorEventRecord, Context, EventPhase
 from ikt_ros.replay import Recorder, replay
@@ -474,3 +476,41 @@ def test_bag_events_with_bad_labels_or_behaviors_are_counted_not_extracted(
         t_ns=1, robot="ur5", behavior="look", object_label="", trial=0, phase=EventPhase.START))
     with pytest.raises(MessageError, match="unknown behavior 'look'"):
         convert.behavior_event_to_record(event)
+
+
+# --- class 8: replay never loses trials silently -----------------------------------------------
+
+def _zero_stamps(src: Path, dst: Path) -> Path:
+    """``src`` with every sensor message's header stamp set to 0 (a driver without a clock)."""
+    with BagReader(src) as reader, BagWriter(dst, "mcap") as writer:
+        for topic, info in reader.topics.items():
+            writer.add_topic(topic, info.msgtype)
+        for m in reader.messages():
+            msg = m.msg
+            if m.topic != "/ikt/behavior_events" and hasattr(msg, "header"):
+                zero = type(msg.header.stamp)(sec=0, nanosec=0)
+                msg = dataclasses.replace(msg, header=dataclasses.replace(msg.header, stamp=zero))
+            writer.write(m.topic, m.t_ns, msg)
+    return dst
+
+
+def test_replay_that_loses_trials_says_so_and_exits_14(
+    tmp_path: Path, tmp_path_factory: pytest.TempPathFactory,
+    capsys: pytest.CaptureFixture[str]
+) -> None:
+    base = tmp_path_factory.getbasetemp()
+    bag, bundle_dir = support.sim_bag(base), support.sim_bundle(base)
+    assert main(["replay", "--bag", str(bag), "--bundle", str(bundle_dir)]) == 0
+    assert "segmentation: emitted" in capsys.readouterr().out  # always printed
+    zero = _zero_stamps(bag, tmp_path / "zero")
+    out = tmp_path / "p.jsonl"
+    code = main(["replay", "--bag", str(zero), "--bundle", str(bundle_dir), "--out", str(out)])
+    captured = capsys.readouterr()
+    assert code == IncompleteError.exit_code, captured.err
+    assert "segmentation:" in captured.out and "lost: " in captured.out
+    assert "trials gave no prediction" in captured.err and "Traceback" not in captured.err
+    assert out.exists()  # what was predicted (here: nothing) is still written
+    code = main(["replay", "--bag", str(bag), "--bundle", str(bundle_dir), "--robot", "baxter"])
+    captured = capsys.readouterr()
+    assert code == IncompleteError.exit_code, captured  # was: "0 trials", exit 0
+    assert "events are of another robot" in captured.err and "Traceback" not in captured.err

@@ -1,7 +1,9 @@
 """``ikt replay``: a bag through the ROS nodes, offline, with a model bundle.
 
 Exit status 0; 6 (:class:`~ikt_ros.errors.DataLossError`) when ``--recover`` played a damaged
-bag in part (the damaged places are printed); the error codes of the README otherwise.
+bag in part (the damaged places are printed); 14 (:class:`~ikt_ros.errors.IncompleteError`) when
+fewer trials gave a prediction than the bag started (the summary's segmentation and rejection
+lines say why; what was predicted is still written); the error codes of the README otherwise.
 """
 
 from __future__ import annotations
@@ -10,7 +12,7 @@ import argparse
 from typing import Any
 
 from ikt_ros.commands import argtypes as at
-from ikt_ros.errors import DataLossError
+from ikt_ros.errors import DataLossError, IncompleteError
 
 LOST_KEY = "lost messages (damaged bag)"
 """The bag_replay diagnostics key that counts what a damaged bag cost."""
@@ -57,4 +59,6 @@ def run(args: argparse.Namespace) -> int:
         print(f"warning: the bag is damaged: about {lost} messages lost; the rest was played "
               "(the damaged places are in the log)")
         return DataLossError.exit_code
+    if result.lost_trials:
+        raise IncompleteError(f"{args.bag}: {result.lost_description()}")
     return 0
