@@ -5,7 +5,7 @@ PY := $(VENV)/bin/python
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.ikt-installed
 
-.PHONY: setup demo test lint typecheck unit bench clean
+.PHONY: setup demo test lint typecheck unit bench fuzz clean
 
 setup: $(STAMP)
 
@@ -30,6 +30,11 @@ unit: $(STAMP)
 	$(BIN)/pytest -q
 
 test: lint typecheck unit
+
+# The seeded fuzz loop of the suite, 20 times longer, under a 4 GB address-space limit
+# (issue 13: no hostile input may need more).
+fuzz: $(STAMP)
+	ulimit -v 4000000 && IKT_FUZZ_SCALE=20 $(BIN)/pytest -q -p no:cacheprovider test/test_fuzz.py
 
 bench: $(STAMP)
 	$(BIN)/ikt bench --json bench.json --overwrite

@@ -400,7 +400,10 @@ def _expanded_size(root: yaml.Node) -> int:
 def parse_yaml(text: str, where: str) -> Any:
     """Parse YAML text safely, within :data:`~ikt_ros.limits.MAX_YAML_DEPTH` and
     :data:`~ikt_ros.limits.MAX_YAML_NODES`; :class:`ConfigError` naming ``where``."""
-    loader = _BoundedLoader(text)
+    try:
+        loader = _BoundedLoader(text)  # its reader checks the characters already
+    except yaml.YAMLError as err:
+        raise ConfigError(f"{where}: invalid YAML ({' '.join(str(err).split())})") from err
     try:
         node = loader.get_single_node()
         if node is None:

@@ -108,6 +108,8 @@ def test_yaml_bombs_and_deep_nesting_are_refused() -> None:
     assert parse_yaml("a: &a [1, 2]\nb: *a\n", "ok.yaml") == {"a": [1, 2], "b": [1, 2]}
     with pytest.raises(ConfigError, match="invalid YAML"):
         parse_yaml("!!python/object:os.system ls", "tag.yaml")
+    with pytest.raises(ConfigError, match="invalid YAML"):  # found by test_fuzz
+        parse_yaml("robot: ur\x005\n", "nul.yaml")
 
 
 def test_non_utf8_fifo_and_huge_files_are_refused(tmp_path: Path) -> None:

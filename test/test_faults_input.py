@@ -514,3 +514,38 @@ def test_replay_that_loses_trials_says_so_and_exits_14(
     captured = capsys.readouterr()
     assert code == IncompleteError.exit_code, captured  # was: "0 trials", exit 0
     assert "events are of another robot" in captured.err and "Traceback" not in captured.err
+
+
+# --- the whole issue: bounded memory and time ----------------------------------------------------
+
+def test_hostile_inputs_stay_under_4gb_and_a_minute(toy: Path, bundle: Path,
+                                                    tmp_path: Path) -> None:
+    """``ulimit -v 4000000``: every hostile input of this file ends in its documented code."""
+    huge = _with_arrays(toy, tmp_path / "h", _hostile_header((10**12,)))
+    bomb = tmp_path / "bomb.yaml"
+    bomb.write_text("a: &a [x, x, x, x, x, x, x, x, x, x]\n" + "".join(
+        f"{c}: &{c} [{', '.join(['*' + p] * 10)}]\n"
+        for p, c in zip("abcdefgh", "bcdefghi", strict=True)), encoding="utf-8")
+    sparse = tmp_path / "sparse"
+    shutil.copytree(bundle, sparse)
+    with (sparse / "arrays.npz").open("r+b") as fh:
+        fh.truncate(3 << 30)
+    zero = tmp_path / "zero.mcap"
+    zero.symlink_to("/dev/zero")
+    cases = [(["info", str(huge)], DatasetError.exit_code),
+             (["extract", str(zero), "--robot", str(bomb), "-o", str(tmp_path / "o")],
+              ConfigError.exit_code),
+             (["inspect", str(zero)], BagError.exit_code),
+             (["replay", "--bag", str(zero), "--bundle", str(sparse)], BundleError.exit_code)]
+
+    def limit() -> None:
+        resource.setrlimit(resource.RLIMIT_AS, (4_000_000 * 1024, 4_000_000 * 1024))
+
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    for argv, expected in cases:
+        started = time.monotonic()
+        done = subprocess.run([sys.executable, "-m", "ikt_ros.cli", *argv], env=env, text=True,
+                              capture_output=True, preexec_fn=limit, timeout=60, check=False)
+        assert done.returncode == expected, (argv, done.stderr)
+        assert "Traceback" not in done.stderr and "MemoryError" not in done.stderr
+        assert time.monotonic() - started < 60

@@ -1,4 +1,6 @@
-"""Bounded mutation fuzzing of the parsers: bags, trial tables, bundle manifests, upstream pickles.
+"""Bounded mutation fuzzing of the parsers: bags, trial tables, bundle manifests, upstream pickles,
+profiles and node parameter files, trial tables with hostile numbers, and dataset / bundle arrays
+with hostile ``.npy`` headers and declared compressed sizes (issue 13).
 
 Property: any mutated input either parses or raises one of the package's documented errors
 (:class:`ikt_ros.errors.IktError` and its subclasses) -- never another exception type, never a
@@ -12,6 +14,8 @@ target, the iteration and the seed, so ``fuzz(..., seed=S, start=I)`` reproduces
 
 from __future__ import annotations
 
+import hashlib
+import io
 import json
 import os
 import pickle
@@ -19,6 +23,7 @@ import random
 import shutil
 import signal
 import time
+import zipfile
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -30,9 +35,11 @@ import test_nodes_support as support
 from faults_support import reseal, session, trials, write_mcap, write_ros1
 
 from ikt_ros.bundle import load_bundle
+from ikt_ros.config import load_profile
 from ikt_ros.errors import IktError
 from ikt_ros.io.bags import BagReader, write_bag
 from ikt_ros.io.upstream import safe_load_pickle
+from ikt_ros.runtime.params import load_params_file
 from ikt_ros.trial_table import parse_trial_table, read_trial_table
 
 SCALE = float(os.environ.get("IKT_FUZZ_SCALE", "1"))
@@ -253,3 +260,143 @@ def test_fuzz_upstream_pickle_parsing(tmp_path: Path) -> None:
     for protocol in (2, 4):
         fuzz(f"pickle-{protocol}", pickle.dumps(plain, protocol=protocol), check,
              budget_s=BUDGET_S / 2)
+
+
+# -- profiles and node parameter files (issue 13) -------------------------------------------------
+
+CONFIG = Path(__file__).resolve().parents[1] / "config"
+
+
+def _yaml_target(tmp_path: Path, name: str,
+                 load: Callable[[Path], Any]) -> Callable[[bytes], None]:
+    path = tmp_path / name
+
+    def check(mutant: bytes) -> None:
+        path.write_bytes(mutant)
+        load(path)
+
+    return check
+
+
+def _check_profile(path: Path) -> None:
+    profile = load_profile(str(path))
+    profile.features.validate()  # whatever loads is within the schema's ranges
+    assert 16 <= profile.features.audio.n_fft <= 65_536
+    assert 0 < profile.max_trial_s <= 3600
+
+
+@pytest.mark.parametrize("name", ["ur5.yaml", "ur5_nodes.yaml"])
+def test_fuzz_profile_and_parameter_files(tmp_path: Path, name: str) -> None:
+    seed_text = (CONFIG / name).read_bytes()
+    load = _check_profile if name == "ur5.yaml" else load_params_file
+    check = _yaml_target(tmp_path, name, load)
+    check(seed_text)
+    lines = seed_text.decode().splitlines(keepends=True)
+
+    def structural(mutant: bytes) -> None:
+        rng = random.Random(mutant)
+        if rng.random() < 0.5:  # one value replaced by a hostile scalar, alias or nesting
+            i = rng.randrange(len(lines))
+            key, sep, _ = lines[i].partition(":")
+            value = rng.choice(HOSTILE_YAML)
+            edited = f"{key}{sep} {value}\n" if sep else lines[i]
+            text = "".join([*lines[:i], edited, *lines[i + 1:]])
+            mutant = text.encode()
+        check(mutant)
+
+    fuzz(f"yaml-{name}", seed_text, structural, budget_s=BUDGET_S / 2)
+
+
+HOSTILE_YAML = ("null", "~", "true", "1.5", ".nan", "-.inf", "1e308", "1000000000", "-1", "[]",
+                "{}", "[1, [2, [3]]]", "'x'", "!!binary aGVsbG8=", "&a [*a]", "*nowhere",
+                "!!python/object:os.system ls", "[" * 200 + "]" * 200, '"\\u0000"',
+                "0x7fffffffffffffff", "2001-12-14", "|\n  text")
+
+
+# -- trial tables with hostile numbers ------------------------------------------------------------
+
+HOSTILE_NUMBERS = ("nan", "-inf", "1e308", "-0", "0x10", "1_000", "9" * 400, "1e-400", "+.5",
+                   "  7 ", "1,5", "", "٣", "18446744073709551616", "9.3e18", "-1e-9")
+
+
+def test_fuzz_trial_tables_with_hostile_numbers(tmp_path: Path) -> None:
+    path = tmp_path / "table.csv"
+    rows = [line.split(",") for line in TABLE.splitlines()]
+
+    def check(mutant: bytes) -> None:
+        rng = random.Random(mutant)
+        out = [list(r) for r in rows]
+        for _ in range(rng.randint(1, 3)):
+            r = rng.choice([i for i, row in enumerate(out) if len(row) == 5 and i > 0])
+            out[r][rng.choice((0, 1, 4))] = rng.choice(HOSTILE_NUMBERS)
+        path.write_text("\n".join(",".join(r) for r in out) + "\n", encoding="utf-8")
+        for row in read_trial_table(path):
+            assert 0 <= row.start_ns < row.end_ns < 2**63 and row.trial >= 0
+
+    fuzz("trial-table-numbers", TABLE.encode(), check, budget_s=BUDGET_S / 2)
+
+
+# -- datasets and bundles with hostile .npy headers and compressed sizes --------------------------
+
+def _hostile_npz(payload: bytes, rng: random.Random) -> bytes:
+    """Edit a .npz: a shape in some .npy header, a declared size in the zip, or bytes."""
+    data = bytearray(payload)
+    op = rng.randrange(3)
+    if op == 0:  # the archive's entries are stored deflated: rebuild one with an odd header
+        src = zipfile.ZipFile(io.BytesIO(payload))
+        out = io.BytesIO()
+        with zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as dst:
+            names = src.namelist()
+            victim = rng.choice(names)
+            for name in names:
+                raw = src.read(name)
+                if name == victim:
+                    shape = tuple(rng.choice((0, 1, 3, 2**31, 10**12, 2**62, -1))
+                                  for _ in range(rng.randint(0, 3)))
+                    descr = rng.choice(("<f8", "<i8", "|O", "<U100000", "|V0", "<f16"))
+                    head = f"{{'descr': '{descr}', 'fortran_order': False, 'shape': {shape}, }}"
+                    header = head.ljust(118) + "\n"
+                    raw = b"\x93NUMPY\x01\x00" + len(header).to_bytes(2, "little") + \
+                        header.encode() + raw[128:]
+                dst.writestr(name, raw)
+        return out.getvalue()
+    if op == 1:  # a declared (de)compressed size in a local or central header
+        sig, offsets = rng.choice(((b"PK\x03\x04", (18, 22)), (b"PK\x01\x02", (20, 24))))
+        spots = [i for i in range(len(data)) if data[i:i + 4] == sig]
+        if spots:
+            at = rng.choice(spots) + rng.choice(offsets)
+            data[at:at + 4] = rng.choice(INTERESTING[:9]).to_bytes(4, "little")
+        return bytes(data)
+    return mutate(payload, rng)
+
+
+def test_fuzz_dataset_and_bundle_arrays(tmp_path_factory: pytest.TempPathFactory,
+                                        tmp_path: Path) -> None:
+    from conftest import synthetic_dataset
+
+    from ikt_ros.dataset import FeatureDataset
+
+    ds = synthetic_dataset("toy", objects=8, trials=2, behaviors=("hold",)).save(tmp_path / "ds")
+    bundle = tmp_path / "bundle"
+    shutil.copytree(support.synthetic_bundle(tmp_path_factory.getbasetemp()), bundle)
+    seeds = {"ds": (ds / "arrays.npz").read_bytes(),
+             "bundle": (bundle / "arrays.npz").read_bytes()}
+
+    def check_ds(mutant: bytes) -> None:
+        payload = _hostile_npz(seeds["ds"], random.Random(mutant))
+        (ds / "arrays.npz").write_bytes(payload)
+        index = json.loads((ds / "index.json").read_text(encoding="utf-8"))
+        index["arrays_sha256"] = hashlib.sha256(payload).hexdigest()  # past the checksum
+        (ds / "index.json").write_text(json.dumps(index), encoding="utf-8")
+        FeatureDataset.load(ds)
+
+    def check_bundle(mutant: bytes) -> None:
+        payload = _hostile_npz(seeds["bundle"], random.Random(mutant))
+        (bundle / "arrays.npz").write_bytes(payload)
+        manifest = json.loads((bundle / "manifest.json").read_text(encoding="utf-8"))
+        manifest["files"]["arrays.npz"] = hashlib.sha256(payload).hexdigest()
+        (bundle / "manifest.json").write_text(json.dumps(manifest), encoding="utf-8")
+        load_bundle(reseal(bundle))
+
+    fuzz("dataset-arrays", seeds["ds"], check_ds, budget_s=BUDGET_S / 2)
+    fuzz("bundle-arrays", seeds["bundle"], check_bundle, budget_s=BUDGET_S / 2)
