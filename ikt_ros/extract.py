@@ -296,7 +296,8 @@ def extract_bags(
             summary.note(f"{name}: the stamps jumped back {report.time_jumps} time(s) (a looping "
                          "replay was recorded?): segmentation restarted at each jump; a trial "
                          "open at a jump is counted as reset")
-        for kind in ("late_samples", "bad_samples", "outside_samples", "gap_trials"):
+        for kind in ("late_samples", "bad_samples", "outside_samples", "duplicate_samples",
+                     "gap_trials"):
             counter = getattr(report, kind)
             summary.samples.update({f"{kind}.{m}": n for m, n in counter.items() if n})
         for warning in bag.warnings:

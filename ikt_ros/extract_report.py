@@ -9,7 +9,8 @@
 - ``segmentation``: trials the segmenter discarded (``aborted``, ``unfinished``, ...) and stray
   events, per :class:`~ikt_ros.segmentation.OutcomeKind` value, with the first reason;
 - ``samples``: samples the segmenter dropped (``late_samples.<modality>``,
-  ``bad_samples.<modality>``) and, for information, ``outside_samples.<modality>`` (samples
+  ``bad_samples.<modality>``, ``duplicate_samples.<modality>``: repeated stamps) and, for
+  information, ``outside_samples.<modality>`` (samples
   between trials) and ``gap_trials.<modality>`` (trials with a gap);
 - ``modalities``: modalities without samples in trials that did give rows (``audio: no samples
   in trial``); ``unrecorded``, for information: modalities whose topic the bag does not have
@@ -32,7 +33,7 @@ from typing import Any
 
 __all__ = ["BagResult", "ExtractionSummary", "Tally"]
 
-PROBLEM_SAMPLES = ("late_samples", "bad_samples")
+PROBLEM_SAMPLES = ("late_samples", "bad_samples", "duplicate_samples")
 """Sample counters of the segmentation report that mean data was lost."""
 
 
@@ -114,7 +115,8 @@ class ExtractionSummary:
         return sum(b.messages for b in self.bags)
 
     def lost_samples(self) -> Counter[str]:
-        """The ``late_samples`` / ``bad_samples`` counters (data the segmenter dropped)."""
+        """The ``late_samples`` / ``bad_samples`` / ``duplicate_samples`` counters (data the
+        segmenter dropped)."""
         return Counter({k: n for k, n in self.samples.items()
                         if k.split(".", 1)[0] in PROBLEM_SAMPLES})
 

@@ -68,6 +68,7 @@ from ikt_ros.io.convert import (
     behavior_event_to_record,
     wrench_to_sample,
 )
+from ikt_ros.io.stamps import StreamPace
 from ikt_ros.records import AudioFormat
 from ikt_ros.segmentation import StreamItem
 
@@ -252,8 +253,7 @@ class RecordStream:
         self._keys = {topic: key for key, topic in plan.topics.items()}
         self._stamped_note = False
         self._wrench_nonfinite = 0
-        self._audio_clock: tuple[int, int, int, int] | None = None  # first, last t; frames; Hz
-        self._audio_last = 0
+        self._audio_pace: StreamPace | None = None
 
     def __iter__(self) -> Iterator[StreamItem]:
         bag, plan = self.bag, self.plan
@@ -394,25 +394,20 @@ class RecordStream:
 
     def _clock_audio(self, t_ns: int, frames: int, rate: int) -> None:
         """Count decoded frames against the stamps (frames before the last chunk)."""
-        clock = self._audio_clock
-        if clock is None or clock[3] != rate or t_ns < clock[1]:
-            self._audio_clock = (t_ns, t_ns, 0, rate)
-            self._audio_last = frames
-            return
-        self._audio_clock = (clock[0], t_ns, clock[2] + self._audio_last, rate)
-        self._audio_last = frames
+        pace = self._audio_pace
+        if pace is None or pace.rate_hz != rate:
+            pace = self._audio_pace = StreamPace(rate)
+        pace.add(t_ns, frames)  # pauses between trials are left out (io/stamps.py)
 
     def _stream_notes(self) -> None:
         topics = self.plan.topics
         if self._wrench_nonfinite:
             self.summary.note(f"{self.bag.path}: {topics['wrench']}: {self._wrench_nonfinite} "
                               "samples hold NaN/Inf force values (ignored in the bin means)")
-        clock = self._audio_clock
-        if clock is None or clock[1] - clock[0] < 1_000_000_000:
-            return
-        first, last, frames, rate = clock
-        measured = frames * 1e9 / (last - first)
-        if abs(measured / rate - 1) > AUDIO_RATE_TOLERANCE:
+        pace = self._audio_pace
+        measured = pace.disagrees(AUDIO_RATE_TOLERANCE) if pace is not None else None
+        if pace is not None and measured is not None:
+            rate = int(pace.rate_hz)
             self.summary.note(
                 f"{self.bag.path}: {topics['audio']}: the stamps advance {measured:.0f} samples "
                 f"per second, the audio format says {rate} Hz: a wrong AudioInfo sample rate or "

@@ -74,6 +74,9 @@ filled with zeros), anchored at the median of the chunks' stamp offsets (robust 
 jitter), cut at the first sample at or after START and
 before END: sample ``k`` is at ``audio_t_ns + k * 1e9 / audio_rate_hz``. Chunks at another rate
 than the trial's first chunk are dropped (``report.bad_samples['audio']``).
+
+Duplicates. A sample stamped exactly as the previous sample of its modality (a message recorded
+or published twice) is used once; the repeats are counted (``report.duplicate_samples``).
 """
 
 from __future__ import annotations
@@ -171,6 +174,7 @@ class SegmentationReport:
     outside_samples: Counter[str] = field(default_factory=Counter)
     missing_modalities: Counter[str] = field(default_factory=Counter)
     gap_trials: Counter[str] = field(default_factory=Counter)
+    duplicate_samples: Counter[str] = field(default_factory=Counter)
     time_jumps: int = 0
 
     def __post_init__(self) -> None:
@@ -185,8 +189,8 @@ class SegmentationReport:
         out = {kind.value: n for kind, n in self.counts.items() if n}
         if self.time_jumps:
             out["time_jumps"] = self.time_jumps
-        for name in ("late_samples", "bad_samples", "outside_samples", "missing_modalities",
-                     "gap_trials"):
+        for name in ("late_samples", "bad_samples", "outside_samples", "duplicate_samples",
+                     "missing_modalities", "gap_trials"):
             counter: Counter[str] = getattr(self, name)
             out.update({f"{name}.{key}": n for key, n in sorted(counter.items()) if n})
         return out
@@ -308,6 +312,7 @@ class Segmenter:
         self._core_ns: int | None = None
         self._open: _Open | None = None
         self._discarded: tuple[str, str, int] | None = None
+        self._last_stamp: dict[str, int] = {}
         self._audio_tail: deque[_Chunk] = deque()
 
     @classmethod
@@ -493,6 +498,13 @@ class Segmenter:
             if trial is not None:
                 trials.append(trial)
             return
+        # Records come out of the heap in stamp order, so a sample stamped exactly as the
+        # previous one of its modality is a duplicate (a message recorded twice): used once.
+        modality = "audio" if isinstance(item, _Chunk) else _modality(item)
+        if self._last_stamp.get(modality) == t:
+            self.report.duplicate_samples[modality] += 1
+            return
+        self._last_stamp[modality] = t
         opened = self._open
         if isinstance(item, _Chunk):
             if opened is None:

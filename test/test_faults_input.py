@@ -27,7 +27,7 @@ import numpy as np
 import pytest
 import test_nodes_support as support
 from conftest import synthetic_dataset
-from faults_support import reseal, session, trials
+from faults_support import UR5, reseal, session, trials
 
 import ikt_ros.cli as cli
 from ikt_ros.bundle import load_bundle
@@ -46,9 +46,11 @@ from ikt_ros.errors import (
     OutputError,
     SegmentationError,
 )
+from ikt_ros.extract import extract_bags
 from ikt_ros.io import convert
 from ikt_ros.io.arrays import load_npz, read_hashed
 from ikt_ros.io.bags import BagReader, BagWriter, write_bag
+from ikt_ros.io.inspect import inspect_bag
 from ikt_ros.io.outputs import json_report
 from ikt_ros.records import BehaviorEventRecord, Context, EventPhase
 from ikt_ros.replay import Recorder, replay
@@ -549,3 +551,37 @@ def test_hostile_inputs_stay_under_4gb_and_a_minute(toy: Path, bundle: Path,
         assert done.returncode == expected, (argv, done.stderr)
         assert "Traceback" not in done.stderr and "MemoryError" not in done.stderr
         assert time.monotonic() - started < 60
+
+
+# --- class 15: notes must be true, duplicates used once ----------------------------------------
+
+def test_a_long_pause_between_trials_is_not_a_wrong_sample_rate(tmp_path: Path) -> None:
+    spans = trials(2)
+    late = 60 * 1_000_000_000  # the robot idles a minute before the third trial
+    spans.append((spans[1][0] + late, spans[1][1] + late, "red-beans-22g", 2))
+    pause = (spans[1][1] + 500_000_000, spans[2][0] - 500_000_000)
+    msgs = [m for m in session(spans, audio=True)
+            if not (m[0] == "/audio/audio_stamped" and pause[0] < m[2] < pause[1])]
+    bag = write_bag(tmp_path / "bag", msgs)
+    assert not [p for t in inspect_bag(bag).topics for p in t.problems if "advance" in p]
+    dataset, summary = extract_bags([bag], UR5)
+    assert not [n for n in summary.notes if "samples per second" in n], summary.notes
+    assert dataset.objects("ur5") == ["blue-rice-100g", "green-pasta-150g", "red-beans-22g"]
+
+
+def test_duplicated_messages_are_used_once_and_counted(tmp_path: Path) -> None:
+    msgs = session(trials(3))
+    doubled = sorted(msgs + [m for m in msgs if m[0] == "/joint_states"], key=lambda m: m[2])
+    clean_ds, _ = extract_bags([write_bag(tmp_path / "clean", msgs)], UR5)
+    bag = write_bag(tmp_path / "doubled", doubled)
+    dataset, summary = extract_bags([bag], UR5)
+    n_joint = sum(m[0] == "/joint_states" for m in msgs)
+    inside = summary.samples["duplicate_samples.effort"]
+    assert 0 < inside <= n_joint and summary.problems
+    assert any("samples dropped by segmentation" in line for line in summary.lines())
+    effort = Context("shake", "effort")
+    np.testing.assert_array_equal(dataset.block("ur5", effort).X,
+                                  clean_ds.block("ur5", effort).X)  # not used twice
+    problems = {t.topic: t.problems for t in inspect_bag(bag).topics}
+    assert any(f"{n_joint} messages repeat the previous header stamp" in p
+               for p in problems["/joint_states"])  # no longer "healthy"

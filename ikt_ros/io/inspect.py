@@ -40,6 +40,7 @@ from ikt_ros.errors import DataLossError, MessageError
 from ikt_ros.io.audio import check_format
 from ikt_ros.io.bags import BagReader, PathLike
 from ikt_ros.io.convert import audio_format_from_msg, audio_payload, stamp_to_ns
+from ikt_ros.io.stamps import StreamPace
 
 AUDIO_INFO_TYPE = "audio_common_msgs/msg/AudioInfo"
 AUDIO_TYPES = ("audio_common_msgs/msg/AudioDataStamped",)
@@ -210,9 +211,14 @@ def _summarise(entry: TopicReport, col: _Collector, gap_factor: float) -> None:
         problems.append(f"{col.bad_stamps} header stamps are invalid (nanosec >= 1e9)")
     stamps = np.frombuffer(col.stamps, dtype=np.int64) if len(col.stamps) else None
     if stamps is not None:
-        entry.stamps_out_of_order = int((np.diff(stamps) < 0).sum())
+        steps = np.diff(stamps)
+        entry.stamps_out_of_order = int((steps < 0).sum())
         if entry.stamps_out_of_order:
             problems.append(f"header stamps go backwards {entry.stamps_out_of_order} times")
+        repeats = int((steps == 0).sum()) if stamps.any() else 0
+        if repeats:
+            problems.append(f"{repeats} messages repeat the previous header stamp (duplicates: "
+                            "extraction uses each stamp once)")
         if not stamps.any():
             problems.append("header stamps are all zero (publisher does not stamp messages)")
             stamps = None
@@ -281,11 +287,11 @@ def _check_audio_rate(report: BagReport, collectors: dict[str, _Collector],
         n = len(col.audio_bytes)
         if n < 2 or n != len(col.stamps):
             continue
-        span = col.stamps[-1] - col.stamps[0]
-        if span < 1_000_000_000:
-            continue
-        measured = (sum(col.audio_bytes) - col.audio_bytes[-1]) / frame * 1e9 / span
-        if abs(measured / fmt.rate_hz - 1) > tolerance:
+        pace = StreamPace(fmt.rate_hz)
+        for t_ns, nbytes in zip(col.stamps, col.audio_bytes, strict=True):
+            pace.add(int(t_ns), nbytes // frame)
+        measured = pace.disagrees(tolerance)
+        if measured is not None:
             entry.problems.append(
                 f"the stamps advance {measured:.0f} samples per second, AudioInfo says "
                 f"{fmt.rate_hz} Hz {fmt.sample_format} x {fmt.channels}: a wrong sample rate or "
