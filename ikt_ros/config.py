@@ -24,6 +24,8 @@ import yaml
 from ikt_ros.errors import ConfigError
 from ikt_ros.files import read_bounded
 from ikt_ros.limits import (
+    MAX_ABS_EFFORT,
+    MAX_ABS_FORCE,
     MAX_CONFIG_BYTES,
     MAX_JOINTS,
     MAX_N_FFT,
@@ -39,6 +41,8 @@ from ikt_ros.limits import (
 )
 
 FEATURE_CONFIG_VERSION = 1
+PLAUSIBLE: dict[str, float] = {"effort": MAX_ABS_EFFORT, "force": MAX_ABS_FORCE}
+"""Default plausible sensor magnitudes (a profile's ``plausible`` section overrides them)."""
 
 
 @dataclass(frozen=True)
@@ -141,6 +145,9 @@ class RobotProfile:
     rates_hz: Mapping[str, float] = field(default_factory=dict)
     max_trial_s: float = 60.0
     source: str = ""
+    plausible: Mapping[str, float] = field(default_factory=lambda: dict(PLAUSIBLE))
+    """Largest plausible magnitude per sensor (``effort``: N m, ``force``: N); finite values
+    beyond it are counted as implausible and dropped at extraction."""
 
     @property
     def joints(self) -> tuple[str, ...]:
@@ -281,7 +288,7 @@ def validate_feature_dict(data: Any, where: str, path: str = "features") -> Feat
                          version=version)
 
 
-PROFILE_KEYS = ("robot", "topics", "rates_hz", "max_trial_s", "features", "joints")
+PROFILE_KEYS = ("robot", "topics", "rates_hz", "max_trial_s", "features", "joints", "plausible")
 """Top-level keys of a robot profile (``joints`` may stand beside ``features``)."""
 
 
@@ -311,8 +318,11 @@ def validate_profile_dict(data: Any, where: str) -> RobotProfile:
     rates = {k: _float(v, where, f"rates_hz.{k}", 0.0, MAX_STREAM_RATE_HZ)
              for k, v in r.items()}
     max_trial_s = _float(_get(d, "max_trial_s", 60.0), where, "max_trial_s", 0.0, MAX_TRIAL_S)
+    p = _mapping(_get(d, "plausible", {}), where, "plausible", tuple(PLAUSIBLE))
+    plausible = {**PLAUSIBLE, **{k: _float(v, where, f"plausible.{k}", 0.0, 1e12)
+                                 for k, v in p.items()}}
     return RobotProfile(name=name, features=features, topics=topics, rates_hz=rates,
-                        max_trial_s=max_trial_s, source=where)
+                        max_trial_s=max_trial_s, source=where, plausible=plausible)
 
 
 def config_dirs() -> list[Path]:

@@ -50,7 +50,7 @@ from __future__ import annotations
 
 from collections import deque
 from collections.abc import Callable, Iterator, Mapping
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -69,6 +69,7 @@ from ikt_ros.io.convert import (
     wrench_to_sample,
 )
 from ikt_ros.io.stamps import StreamPace
+from ikt_ros.limits import MAX_MESSAGE_BYTES
 from ikt_ros.records import AudioFormat
 from ikt_ros.segmentation import StreamItem
 
@@ -242,7 +243,10 @@ class RecordStream:
     ) -> None:
         self.bag, self.plan, self.profile, self.summary = bag, plan, profile, summary
         self.progress = progress
-        self.joints = JointStateConverter(profile.joints, fields=("effort",))
+        self.joints = JointStateConverter(profile.joints, fields=("effort",),
+                                          max_abs=profile.plausible["effort"])
+        self._max_force = profile.plausible["force"]
+        self._wrench_implausible = 0
         self.messages = 0
         """Messages read so far."""
         self._decoder: PcmDecoder | None = None
@@ -271,6 +275,11 @@ class RecordStream:
             if unreported >= _PROGRESS_EVERY and self.progress is not None:
                 self.progress(unreported)
                 unreported = 0
+            if len(raw) > MAX_MESSAGE_BYTES:  # refused before decoding costs a multiple of it
+                self.summary.failed_messages.add(
+                    topic, f"a message of {len(raw)} bytes, more than the {MAX_MESSAGE_BYTES}-"
+                    "byte cap (ikt_ros.limits.MAX_MESSAGE_BYTES); skipped undecoded")
+                continue
             try:
                 msg = bag.deserialize(raw, msgtype)
                 for item in handler(t_log, msg):
@@ -301,6 +310,11 @@ class RecordStream:
         sample = wrench_to_sample(msg)
         if not np.all(np.isfinite(sample.force)):
             self._wrench_nonfinite += 1
+        absurd = np.abs(sample.force) > self._max_force  # NaN compares False
+        if absurd.any():  # finite but implausible: dropped like a non-finite value
+            self._wrench_implausible += 1
+            force = np.where(absurd, np.nan, sample.force)
+            sample = replace(sample, force=force)
         yield sample
 
     def _on_events(self, t_log: int, msg: Any) -> Iterator[StreamItem]:
@@ -404,6 +418,10 @@ class RecordStream:
         if self._wrench_nonfinite:
             self.summary.note(f"{self.bag.path}: {topics['wrench']}: {self._wrench_nonfinite} "
                               "samples hold NaN/Inf force values (ignored in the bin means)")
+        if self._wrench_implausible:
+            self.summary.note(f"{self.bag.path}: {topics['wrench']}: {self._wrench_implausible} "
+                              f"samples hold implausible forces (|f| > {self._max_force:g} N; "
+                              "dropped, ignored in the bin means)")
         pace = self._audio_pace
         measured = pace.disagrees(AUDIO_RATE_TOLERANCE) if pace is not None else None
         if pace is not None and measured is not None:
@@ -415,6 +433,7 @@ class RecordStream:
 
     def _joint_notes(self) -> None:
         stats = self.joints.stats
-        if stats.messages and (stats.foreign or stats.missing or stats.short or stats.nonfinite):
+        if stats.messages and (stats.foreign or stats.missing or stats.short or stats.nonfinite
+                               or stats.implausible):
             self.summary.note(f"{self.bag.path}: {self.plan.topics['joint_states']}: "
                               f"{stats.summary()}")

@@ -55,6 +55,13 @@ MAX_ARRAY_FILE_BYTES = 1_024 * MiB
 """Largest file of a bundle or dataset that is read (and hashed) at all, and the most bytes all
 entries of one ``.npz`` archive may decompress to (ours are a few MB)."""
 
+# --- plausible sensor values (a profile's ``plausible`` section overrides them) ---
+MAX_ABS_EFFORT = 1.0e4
+"""Largest plausible joint effort magnitude (N m or N): the strongest industrial arms' joints
+stay below a few thousand N m. Larger finite values are counted as implausible and dropped."""
+MAX_ABS_FORCE = 1.0e5
+"""Largest plausible end-effector force component (N)."""
+
 # --- messages ---
 MAX_MESSAGE_BYTES = 64 * MiB
 """Largest sensor message taken into a trial; a bigger one is rejected and counted."""

@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import test_nodes_support as support
+import yaml
 from conftest import synthetic_dataset
 from faults_support import UR5, reseal, session, trials
 
@@ -33,6 +34,7 @@ import ikt_ros.cli as cli
 from ikt_ros.bundle import load_bundle
 from ikt_ros.catalogue import catalogue, parse_object
 from ikt_ros.cli import main
+from ikt_ros.config import validate_profile_dict
 from ikt_ros.dataset import FeatureDataset
 from ikt_ros.errors import (
     BagError,
@@ -52,7 +54,13 @@ from ikt_ros.io.arrays import load_npz, read_hashed
 from ikt_ros.io.bags import BagReader, BagWriter, write_bag
 from ikt_ros.io.inspect import inspect_bag
 from ikt_ros.io.outputs import json_report
-from ikt_ros.records import BehaviorEventRecord, Context, EventPhase
+from ikt_ros.records import (
+    BehaviorEventRecord,
+    Context,
+    EventPhase,
+    JointSample,
+    WrenchSample,
+)
 from ikt_ros.replay import Recorder, replay
 
 REPO = Path(__file__).resolve().parents[1]
@@ -585,3 +593,55 @@ def test_duplicated_messages_are_used_once_and_counted(tmp_path: Path) -> None:
     problems = {t.topic: t.problems for t in inspect_bag(bag).topics}
     assert any(f"{n_joint} messages repeat the previous header stamp" in p
                for p in problems["/joint_states"])  # no longer "healthy"
+
+
+# --- class 7: finite but absurd sensor values --------------------------------------------------
+
+def test_absurd_finite_sensor_values_are_counted_and_dropped(tmp_path: Path) -> None:
+    msgs = session(trials(3))
+    absurd = 0
+    for i, (topic, msgtype, t, _) in enumerate(msgs):
+        if topic == "/joint_states" and i % 7 == 0:
+            js = JointSample(t_ns=t, position=np.zeros(6), velocity=np.zeros(6),
+                             effort=np.full(6, 1e300))
+            msgs[i] = (topic, msgtype, t, convert.joint_state_msg(js, UR5.joints))
+            absurd += 6
+        elif topic == "/wrench" and i % 11 == 0:
+            ws = WrenchSample(t_ns=t, force=np.array([1e200, 0.0, 0.0]), torque=np.zeros(3))
+            msgs[i] = (topic, msgtype, t, convert.wrench_msg(ws))
+    dataset, summary = extract_bags([write_bag(tmp_path / "bag", msgs)], UR5)
+    notes = " ".join(summary.notes)
+    assert f"{absurd} implausible values (|value| > 10000" in notes, notes
+    assert "samples hold implausible forces (|f| > 100000 N" in notes
+    for context in dataset.contexts("ur5"):
+        X = dataset.block("ur5", context).X
+        assert np.isfinite(X).all() and np.abs(X).max() < 1e3  # nothing of 1e300 got in
+    strict = validate_profile_dict({**yaml.safe_load((REPO / "config" / "ur5.yaml").read_text(
+        encoding="utf-8")), "plausible": {"effort": 0.5}}, "strict.yaml")
+    assert strict.plausible == {"effort": 0.5, "force": 1e5}
+    _, summary = extract_bags([tmp_path / "bag"], strict)
+    assert "implausible values (|value| > 0.5" in " ".join(summary.notes)  # configurable
+
+
+def test_messages_above_the_size_cap_are_refused_undecoded(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import ikt_ros.extract_stream as stream
+
+    msgs = session(trials(2), audio=True)
+    bag = write_bag(tmp_path / "bag", msgs)
+    decoded: list[str] = []
+    real = BagReader.deserialize
+
+    def spy(self: BagReader, raw: bytes | memoryview, msgtype: str) -> object:
+        decoded.append(msgtype)
+        return real(self, raw, msgtype)
+
+    monkeypatch.setattr(BagReader, "deserialize", spy)
+    monkeypatch.setattr(stream, "MAX_MESSAGE_BYTES", 1000)  # audio chunks are 1.3 kB here
+    dataset, summary = extract_bags([bag], UR5)
+    n_audio = sum(m[0] == "/audio/audio_stamped" for m in msgs)
+    assert summary.failed_messages.counts["/audio/audio_stamped"] == n_audio
+    assert "more than the 1000-byte cap" in summary.failed_messages.first["/audio/audio_stamped"]
+    assert "audio_common_msgs/msg/AudioDataStamped" not in decoded  # never decoded
+    assert [c.modality for c in dataset.contexts("ur5")] == ["effort", "force"]

@@ -37,7 +37,9 @@ profile's joint order):
   empty arrays): joints without a value are NaN (counted in ``stats.short[field]``); an array
   *longer* than ``name`` or a repeated joint name is malformed (:class:`MessageError`);
 - NaN and +/-Inf values are stored as NaN (``stats.nonfinite`` counts them), so downstream code
-  sees one "no value" marker;
+  sees one "no value" marker; so are finite values beyond the plausible bound ``max_abs``
+  (default :data:`ikt_ros.limits.MAX_ABS_EFFORT`, a profile's ``plausible.effort``; counted in
+  ``stats.implausible``): an effort of 1e300 is a driver bug, not a measurement;
 - a message holding none of the profile's joints (another publisher on the same topic, e.g. a
   gripper) gives ``None`` from :class:`JointStateConverter` and counts in ``stats.foreign``.
 """
@@ -55,6 +57,7 @@ import numpy.typing as npt
 
 from ikt_ros.errors import MessageError
 from ikt_ros.io import schemas
+from ikt_ros.limits import MAX_ABS_EFFORT
 from ikt_ros.records import (
     AudioFormat,
     BehaviorEventRecord,
@@ -125,6 +128,8 @@ class JointStats:
     missing: Counter[str] = field(default_factory=Counter)
     short: Counter[str] = field(default_factory=Counter)
     nonfinite: int = 0
+    implausible: int = 0
+    max_abs: float = MAX_ABS_EFFORT
 
     def summary(self) -> str:
         """One line for logs, e.g. ``"120 messages; missing: wrist_3_joint x120"``."""
@@ -137,6 +142,9 @@ class JointStats:
             parts.append("short arrays: " + ", ".join(f"{f} x{n}" for f, n in self.short.items()))
         if self.nonfinite:
             parts.append(f"{self.nonfinite} NaN/Inf values")
+        if self.implausible:
+            parts.append(f"{self.implausible} implausible values (|value| > {self.max_abs:g}, "
+                         "dropped as NaN)")
         return "; ".join(parts)
 
 
@@ -152,7 +160,8 @@ class JointStateConverter:
     """
 
     def __init__(self, joints: Sequence[str], aliases: Mapping[str, str] | None = None, *,
-                 fields: Sequence[str] = _JOINT_FIELDS) -> None:
+                 fields: Sequence[str] = _JOINT_FIELDS,
+                 max_abs: float = MAX_ABS_EFFORT) -> None:
         self.joints = tuple(joints)
         if len(set(self.joints)) != len(self.joints):
             raise MessageError(f"joint names must be unique, got {list(self.joints)}")
@@ -164,7 +173,7 @@ class JointStateConverter:
         self._unconverted = np.full(len(self.joints), np.nan)
         self._unconverted.flags.writeable = False
         self.aliases = dict(aliases or {})
-        self.stats = JointStats()
+        self.stats = JointStats(max_abs=float(max_abs))
         self._index = {name: i for i, name in enumerate(self.joints)}
         self._names: tuple[str, ...] | None = None
         self._src = np.zeros(0, dtype=np.intp)
@@ -227,6 +236,10 @@ class JointStateConverter:
         if bad.any():
             self.stats.nonfinite += int(bad.sum())
             taken[bad] = np.nan
+        absurd = np.abs(taken) > self.stats.max_abs  # NaN compares False
+        if absurd.any():  # finite but no sensor reads this: a driver bug, not data
+            self.stats.implausible += int(absurd.sum())
+            taken[absurd] = np.nan
         if in_order:  # already in the profile's order: nothing to scatter
             return taken
         out = np.full(len(self.joints), np.nan)
