@@ -384,6 +384,11 @@ def test_wrong_kind_of_output_path_is_refused_before_any_work(
     assert "unknown figure format '.xyz'" in capsys.readouterr().err
     code = main(["bench", "--json", str(tmp_path / "folder.json"), "--only", "latency"])
     assert code == OutputError.exit_code
+    capsys.readouterr()
+    for unwritable in ("/proc/ikt/r.json", "/proc/r.json", f"{toy}/index.json/r.json"):
+        code = main([*base, "--json", unwritable])  # read-only or not a folder: before work
+        err = capsys.readouterr().err
+        assert code == OutputError.exit_code and "Traceback" not in err, err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["folder.json"]
 
 

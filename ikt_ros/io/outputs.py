@@ -93,6 +93,24 @@ def foreign_entries(path: Path, kind: FolderKind) -> list[str]:
     )
 
 
+def _probe_writable(target: Path, flag: str) -> None:
+    """Refuse now, before any work, an output whose folder cannot take a new file (read-only,
+    no permission, a file where a folder should be): a temporary file is made and removed in
+    the nearest existing ancestor folder."""
+    folder = target.parent
+    while not folder.exists() and folder != folder.parent:
+        folder = folder.parent
+    if not folder.is_dir():
+        raise OutputError(f"{flag} {target}: {folder} is not a folder")
+    try:
+        fd, probe = tempfile.mkstemp(dir=folder, prefix=".ikt-probe-")
+    except OSError as err:
+        raise OutputError(f"{flag} {target}: cannot write in {folder} ({error_reason(err)})"
+                          ) from err
+    os.close(fd)
+    os.unlink(probe)
+
+
 def claim_folder(path: PathLike, kind: FolderKind, *, overwrite: bool, flag: str = "-o") -> Path:
     """Check that a ``kind`` folder may be written at ``path``; call before any work.
 
@@ -101,6 +119,7 @@ def claim_folder(path: PathLike, kind: FolderKind, *, overwrite: bool, flag: str
     """
     target = Path(path)
     if not target.exists() and not target.is_symlink():
+        _probe_writable(target, flag)
         return target
     if target.is_symlink() or not target.is_dir():
         raise OutputError(f"{flag} {target}: exists and is {_describe(target)}; "
@@ -126,6 +145,7 @@ def claim_file(path: PathLike, *, overwrite: bool, flag: str) -> Path:
     """
     target = Path(path)
     if not target.exists() and not target.is_symlink():
+        _probe_writable(target, flag)
         return target
     if target.is_symlink() or not target.is_file():
         raise OutputError(f"{flag} {target}: exists and is {_describe(target)}; "

@@ -1,0 +1,122 @@
+"""Property-based tests (hypothesis) of the bounded readers (issue 13, classes 4 and 5).
+
+``load_npz`` (``.npy`` headers checked before loading), ``read_bounded`` (size bound, regular
+files only) and ``parse_yaml`` (depth and alias-expansion bounds): for any input they return
+exactly what the input holds or raise the caller's error, never allocate from an unchecked size
+and never raise anything else.
+"""
+
+from __future__ import annotations
+
+import io
+import math
+import zipfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import yaml
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from ikt_ros.config import parse_yaml
+from ikt_ros.errors import BundleError, ConfigError
+from ikt_ros.files import read_bounded
+from ikt_ros.io.arrays import load_npz
+from ikt_ros.limits import MAX_YAML_DEPTH
+
+BOUNDED = settings(max_examples=120, deadline=None, derandomize=True,
+                   suppress_health_check=[HealthCheck.too_slow,
+                                          HealthCheck.function_scoped_fixture])
+LIMIT = 1 << 16  # bytes: small, so that a bound is crossed often
+
+DTYPES = ("<f8", "<i4", "|u1", "<c16", "|b1", "<U3", "|O", "|V8", "<f2")
+DIMS = st.one_of(st.integers(0, 40), st.sampled_from((2**31, 10**12, 2**62, 2**63 - 1)))
+
+
+def _entry(shape: tuple[int, ...], descr: str, data: bytes) -> bytes:
+    header = io.BytesIO()
+    np.lib.format.write_array_header_1_0(
+        header, {"descr": descr, "fortran_order": False, "shape": shape})
+    out = io.BytesIO()
+    with zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as archive:
+        archive.writestr("a.npy", header.getvalue() + data)
+    return out.getvalue()
+
+
+@BOUNDED
+@given(shape=st.lists(DIMS, max_size=3).map(tuple), descr=st.sampled_from(DTYPES),
+       exact=st.booleans(), extra=st.integers(-16, 16))
+def test_npy_headers_load_exactly_or_are_refused(shape: tuple[int, ...], descr: str,
+                                                 exact: bool, extra: int) -> None:
+    dtype = np.dtype(descr)
+    nbytes = math.prod(shape) * dtype.itemsize
+    size = nbytes if exact and nbytes <= LIMIT else max(0, min(nbytes, 64) + extra)
+    payload = _entry(shape, descr, bytes(size))
+    try:
+        arrays = load_npz(payload, "a.npz", error=BundleError, limit=LIMIT)
+    except BundleError:
+        # numpy itself refuses a shape whose non-zero dimensions overflow its index type
+        overflow = math.prod(d for d in shape if d) * max(dtype.itemsize, 1) >= 2**63
+        assert dtype.hasobject or nbytes > LIMIT or size != nbytes or overflow
+        return
+    assert not dtype.hasobject and nbytes <= LIMIT and size == nbytes
+    assert arrays["a"].shape == shape and arrays["a"].dtype == dtype
+
+
+@BOUNDED
+@given(size=st.integers(0, 3 * LIMIT), limit=st.integers(0, 2 * LIMIT))
+def test_read_bounded_returns_all_or_refuses(tmp_path: Path, size: int, limit: int) -> None:
+    path = tmp_path / "f.bin"
+    with path.open("wb") as fh:
+        fh.truncate(size)  # sparse: the size is what matters, not the content
+    try:
+        data = read_bounded(path, limit, error=ConfigError)
+    except ConfigError as err:
+        assert size > limit and f"{limit}-byte limit" in str(err)
+        return
+    assert size <= limit and len(data) == size
+
+
+def _tree(depth: int) -> st.SearchStrategy[Any]:
+    leaves = st.one_of(st.integers(-10, 10), st.text("abc", max_size=3), st.booleans(),
+                       st.none())
+    return st.recursive(leaves, lambda inner: st.one_of(
+        st.lists(inner, max_size=3), st.dictionaries(st.text("xyz", max_size=2), inner,
+                                                     max_size=3)), max_leaves=depth)
+
+
+def _depth(value: Any) -> int:
+    if isinstance(value, dict):
+        return 1 + max((_depth(v) for v in value.values()), default=0)
+    if isinstance(value, list):
+        return 1 + max((_depth(v) for v in value), default=0)
+    return 1
+
+
+@BOUNDED
+@given(tree=_tree(40), wrap=st.integers(0, 40))
+def test_parse_yaml_is_safe_load_within_the_depth_bound(tree: Any, wrap: int) -> None:
+    for _ in range(wrap):
+        tree = [tree]
+    text = yaml.safe_dump(tree, default_flow_style=True, width=10**6)
+    try:
+        parsed = parse_yaml(text, "t.yaml")
+    except ConfigError as err:
+        assert _depth(tree) > MAX_YAML_DEPTH - 1 and "nested deeper" in str(err)
+        return
+    assert parsed == tree
+
+
+@pytest.mark.parametrize("copies", [2, 10])
+def test_alias_expansion_is_measured_not_performed(copies: int) -> None:
+    levels = 6 if copies == 10 else 40
+    text = "l0: &l0 [x]\n" + "".join(
+        f"l{i}: &l{i} [{', '.join([f'*l{i - 1}'] * copies)}]\n" for i in range(1, levels))
+    expanded = sum(copies**i for i in range(levels))
+    if expanded * 2 > 100_000:
+        with pytest.raises(ConfigError, match="aliases are expanded"):
+            parse_yaml(text, "t.yaml")
+    else:
+        assert len(parse_yaml(text, "t.yaml")) == levels
