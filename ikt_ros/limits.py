@@ -34,7 +34,7 @@ MAX_TIME_BINS = 1_000
 MAX_TOP_DB = 200.0
 
 # --- stream rates and durations ---
-MAX_STREAM_RATE_HZ = 1_000_000.0
+MAX_STREAM_RATE_HZ = 384_000.0
 """Highest nominal rate of a stream (profile ``rates_hz``, ``ikt simulate`` rates)."""
 MAX_TRIAL_S = 3_600.0
 """Longest trial a profile may allow (``max_trial_s``)."""

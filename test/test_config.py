@@ -61,7 +61,7 @@ def _with(path: str, value: Any) -> dict[str, Any]:
     ("features.audio.n_ftt", 512, "features.audio.n_ftt: unknown key"),
     ("topics.wrench", 5, "topics.wrench: expected a ROS topic name, got 5"),
     ("topics.wrench", "not a topic", "topics.wrench: 'not a topic' is not a ROS topic name"),
-    ("rates_hz.audio", 1e12, "rates_hz.audio: 1000000000000.0 is outside (0, 1e+06]"),
+    ("rates_hz.audio", 1e12, "rates_hz.audio: 1000000000000.0 is outside (0, 384000]"),
     ("rates_hz.audio", "fast", "rates_hz.audio: expected a number"),
     ("max_trial_s", -1, "max_trial_s: -1 is outside"),
     ("max_trial_s", math.inf, "max_trial_s: inf is outside"),
@@ -184,6 +184,6 @@ def test_any_value_anywhere_validates_in_range_or_names_its_key(
     a = features.audio
     assert 16 <= a.n_fft <= 65_536 and 1 <= a.hop_length <= a.n_fft
     assert 1 <= a.n_freq_bins <= a.n_mels <= 512 and math.isfinite(a.top_db)
-    assert all(0 < r <= 1e6 for r in profile.rates_hz.values())
+    assert all(0 < r <= 384_000 for r in profile.rates_hz.values())
     assert 0 < profile.max_trial_s <= 3600 and profile.name and profile.name != "None"
     assert sum(features.dims().values()) <= 1000 * (64 + 3) + 1000 * 512

@@ -15,17 +15,20 @@ import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from ikt_ros.catalogue import catalogue
 from ikt_ros.errors import MessageError, SegmentationError
 from ikt_ros.features.audio import audio_features
 from ikt_ros.features.haptic import haptic_features
 from ikt_ros.io import convert
 from ikt_ros.io.recovery import ChunkRef, merge_chunks
 from ikt_ros.records import (
+    BEHAVIORS,
     BehaviorEventRecord,
     EventPhase,
     JointSample,
     Trial,
     WrenchSample,
+    label_problem,
 )
 from ikt_ros.segmentation import OutcomeKind, Segmenter
 from ikt_ros.trial_table import parse_trial_table, trial_table_events
@@ -83,8 +86,10 @@ def test_stamps_round_trip_exactly(t_ns: int) -> None:
 
 
 @BOUNDED
-@given(t_ns=st.integers(0, 2**63 - 1), behavior=st.text(min_size=1, max_size=12),
-       label=st.text(max_size=20), trial=st.integers(0, 2**31 - 1),
+@given(t_ns=st.integers(0, 2**63 - 1),
+       behavior=st.one_of(st.sampled_from(BEHAVIORS), st.text(min_size=1, max_size=12)),
+       label=st.one_of(st.sampled_from(catalogue()), st.text(max_size=20)),
+       trial=st.integers(0, 2**31 - 1),
        phase=st.sampled_from(list(EventPhase)), bad_phase=st.integers(3, 255))
 def test_behavior_events_round_trip_and_bad_phases_are_refused(
         t_ns: int, behavior: str, label: str, trial: int, phase: EventPhase,
@@ -92,6 +97,14 @@ def test_behavior_events_round_trip_and_bad_phases_are_refused(
     record = BehaviorEventRecord(t_ns=t_ns, robot="ur5", behavior=behavior, object_label=label,
                                  trial=trial, phase=phase)
     msg = convert.behavior_event_msg(record)
+    if label_problem(behavior, label) is not None:  # the one rule of issue 13, class 12
+        try:
+            convert.behavior_event_to_record(msg)
+        except MessageError as err:
+            assert "behavior" in str(err) or "object label" in str(err)
+        else:  # pragma: no cover - a refusal is the property
+            raise AssertionError(f"{behavior!r} / {label!r} accepted")
+        return
     assert convert.behavior_event_to_record(msg) == record
     msg.phase = bad_phase
     try:
