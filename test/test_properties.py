@@ -53,7 +53,7 @@ def test_joint_states_map_by_name_whatever_the_order(order: list[str], keep: int
     effort = np.array(values[:keep])
     msg = convert.joint_state_msg(JointSample(t_ns, np.zeros(keep), np.zeros(keep), effort),
                                   names)
-    sample = convert.JointStateConverter(PROFILE)(msg)
+    sample = convert.JointStateConverter(PROFILE, max_abs=np.inf)(msg)  # mapping, not bounds
     if not set(names) & set(PROFILE):
         assert sample is None  # another publisher's joints only
         return
