@@ -62,6 +62,10 @@ stay below a few thousand N m. Larger finite values are counted as implausible a
 MAX_ABS_FORCE = 1.0e5
 """Largest plausible end-effector force component (N)."""
 
+# --- other text inputs ---
+MAX_TABLE_BYTES = 64 * MiB
+"""Largest trial table or object list read."""
+
 # --- messages ---
 MAX_MESSAGE_BYTES = 64 * MiB
 """Largest sensor message taken into a trial; a bigger one is rejected and counted."""

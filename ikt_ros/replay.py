@@ -35,8 +35,10 @@ from typing import Any
 
 from ikt_ros.catalogue import task_label
 from ikt_ros.errors import BagError, BundleError, ConfigError
+from ikt_ros.files import read_bounded
 from ikt_ros.io.bags import BagWriter
 from ikt_ros.io.outputs import claim_file, staged_path, write_file_atomic
+from ikt_ros.limits import MAX_JSON_BYTES
 from ikt_ros.nodes.bag_replay import BagReplay
 from ikt_ros.nodes.feature_extractor import FeatureExtractor
 from ikt_ros.nodes.transfer_node import TransferNode
@@ -361,8 +363,11 @@ def _close_quietly(recorder: Recorder) -> None:
 def _bundle_robot(bundle: Path) -> str:
     """The target robot named in a bundle's manifest (the default profile)."""
     try:
-        manifest = json.loads((bundle / "manifest.json").read_text(encoding="utf-8"))
+        manifest = json.loads(read_bounded(bundle / "manifest.json", MAX_JSON_BYTES,
+                                           error=BundleError, what="bundle manifest"))
         robot = manifest["target_robot"]
+    except BundleError:
+        raise
     except (OSError, ValueError, KeyError, TypeError) as err:
         raise BundleError(f"{bundle}: cannot read the target robot from its manifest ({err}); "
                           "give the robot profile") from err

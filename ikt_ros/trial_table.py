@@ -30,6 +30,8 @@ from decimal import Decimal, InvalidOperation
 from pathlib import Path
 
 from ikt_ros.errors import SegmentationError
+from ikt_ros.files import read_bounded
+from ikt_ros.limits import MAX_TABLE_BYTES
 from ikt_ros.records import BEHAVIORS, BehaviorEventRecord, EventPhase, label_problem
 
 __all__ = [
@@ -174,10 +176,9 @@ def read_trial_table(
 ) -> list[TrialTableRow]:
     """Read and validate a trial-table file; see :func:`parse_trial_table`."""
     file = Path(path)
+    raw = read_bounded(file, MAX_TABLE_BYTES, error=SegmentationError, what="trial table")
     try:
-        text = file.read_text(encoding="utf-8-sig")
-    except OSError as err:
-        raise SegmentationError(f"{file}: cannot read trial table ({err.strerror})") from err
+        text = raw.decode("utf-8-sig")
     except UnicodeDecodeError as err:
         raise SegmentationError(f"{file}: trial table is not UTF-8 text ({err})") from err
     return parse_trial_table(text.splitlines(), source=str(file), behaviors=behaviors)

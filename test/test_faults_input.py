@@ -650,3 +650,29 @@ def test_messages_above_the_size_cap_are_refused_undecoded(
     assert "more than the 1000-byte cap" in summary.failed_messages.first["/audio/audio_stamped"]
     assert "audio_common_msgs/msg/AudioDataStamped" not in decoded  # never decoded
     assert [c.modality for c in dataset.contexts("ur5")] == ["effort", "force"]
+
+
+def test_every_text_input_refuses_a_fifo_at_once(
+    tmp_path: Path, toy: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    fifo = tmp_path / "fifo"
+    os.mkfifo(fifo)  # reading it would block forever: each door must refuse before reading
+    cases = [
+        (["extract", str(tmp_path / "b.mcap"), "--robot", "ur5", "--trials", str(fifo), "-o",
+          str(tmp_path / "o")], SegmentationError.exit_code),
+        (["import-upstream", str(fifo), "--metadata", str(fifo), "--robot", "ur5", "-o",
+          str(tmp_path / "o")], DatasetError.exit_code),
+        (["train", "--target", str(toy), "--method", "baseline", "--task", "weight",
+          "--target-objects", str(fifo), "-o", str(tmp_path / "o")], ConfigError.exit_code),
+        (["simulate", "--robot", "ur5", "--object-list", str(fifo), "-o", str(tmp_path / "o")],
+         ConfigError.exit_code),
+        (["replay", "--bag", str(fifo), "--bundle", str(tmp_path), "--params", str(fifo)],
+         None),
+    ]
+    for argv, expected in cases:
+        started = time.monotonic()
+        code = main(argv)
+        err = capsys.readouterr().err
+        assert (code == expected if expected else code != 0), (argv, err)
+        assert "FIFO" in err or expected is None, err
+        assert "Traceback" not in err and time.monotonic() - started < 10

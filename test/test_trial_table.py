@@ -95,7 +95,7 @@ def test_errors_name_file_and_line(
 
 
 def test_unreadable_file(tmp_path: Path) -> None:
-    with pytest.raises(SegmentationError, match="cannot read trial table"):
+    with pytest.raises(SegmentationError, match="cannot read the trial table"):
         read_trial_table(tmp_path / "absent.csv")
     bad = tmp_path / "latin1.csv"
     bad.write_bytes(HEADER.encode() + b"\n1,2,shake,caf\xe9,0\n")

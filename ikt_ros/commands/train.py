@@ -8,7 +8,8 @@ from typing import Any
 
 from ikt_ros.commands import argtypes as at
 from ikt_ros.errors import ConfigError
-from ikt_ros.limits import MAX_AUGMENT
+from ikt_ros.files import read_bounded
+from ikt_ros.limits import MAX_AUGMENT, MAX_TABLE_BYTES
 
 
 def add_parser(sub: Any) -> argparse.ArgumentParser:
@@ -71,10 +72,11 @@ def resolve_target_objects(
         return balanced_order(objects, task, np.random.default_rng(seed))[:n]
     path = Path(spec)
     try:
-        names = [ln.strip() for ln in path.read_text(encoding="utf-8").splitlines()]
-    except OSError as err:
-        raise ConfigError(f"--target-objects {spec}: not a number and not a readable file "
-                          f"({err.strerror})") from err
+        text = read_bounded(path, MAX_TABLE_BYTES, error=ConfigError, what="object list")
+        names = [ln.strip() for ln in text.decode("utf-8").splitlines()]
+    except (ConfigError, UnicodeDecodeError) as err:
+        raise ConfigError(f"--target-objects {spec}: not a number and not a readable text "
+                          f"file ({err})") from err
     names = [n for n in names if n and not n.startswith("#")]
     unknown = sorted(set(names) - set(objects))
     if unknown:

@@ -24,6 +24,9 @@ from typing import Any
 
 import numpy as np
 
+from ikt_ros.files import read_bounded
+from ikt_ros.limits import MAX_ARRAY_FILE_BYTES
+
 try:  # numpy >= 2 moved the pickle helpers to numpy._core; numpy.core warns there.
     from numpy._core import multiarray as _multiarray
 except ImportError:  # pragma: no cover - numpy 1.x
@@ -100,10 +103,7 @@ def check_opcodes(payload: bytes, where: str) -> None:
 def safe_load_pickle(path: str | Path) -> Any:
     """Load a pickle of plain data through :class:`RestrictedUnpickler`."""
     p = Path(path)
-    try:
-        payload = p.read_bytes()
-    except OSError as err:
-        raise DatasetError(f"{p}: cannot read ({err.strerror})") from err
+    payload = read_bounded(p, MAX_ARRAY_FILE_BYTES, error=DatasetError, what="pickle")
     check_opcodes(payload, str(p))
     try:
         return RestrictedUnpickler(io.BytesIO(payload), str(p)).load()

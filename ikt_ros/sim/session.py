@@ -36,6 +36,8 @@ from ikt_ros.catalogue import (
 )
 from ikt_ros.config import RobotProfile
 from ikt_ros.errors import ConfigError
+from ikt_ros.files import read_bounded
+from ikt_ros.limits import MAX_TABLE_BYTES
 from ikt_ros.records import BEHAVIORS, BehaviorEventRecord, EventPhase, F64Array, Trial
 from ikt_ros.sim.audio import AudioEvents, synthesise
 from ikt_ros.sim.behaviors import (
@@ -312,10 +314,11 @@ def select_objects(n: int | str, seed: int = 0) -> tuple[str, ...]:
 def read_object_list(path: str | Path) -> tuple[str, ...]:
     """Object names from a text file, one per line (blank lines and ``#`` comments skipped)."""
     path = Path(path)
+    raw = read_bounded(path, MAX_TABLE_BYTES, error=ConfigError, what="object list")
     try:
-        lines = path.read_text(encoding="utf-8").splitlines()
-    except OSError as err:
-        raise ConfigError(f"{path}: cannot read object list ({err.strerror})") from err
+        lines = raw.decode("utf-8").splitlines()
+    except UnicodeDecodeError as err:
+        raise ConfigError(f"{path}: object list is not UTF-8 text ({err})") from err
     names: list[str] = []
     for number, line in enumerate(lines, 1):
         text = line.split("#", 1)[0].strip()
