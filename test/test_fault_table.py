@@ -58,3 +58,14 @@ def test_cases_of_the_issue_are_all_there() -> None:
                    "/predict_properties", "exception in any callback", "diagnostics",
                    "bounded", "fuzz"):
         assert needle in cases, f"no row for {needle!r}"
+
+
+def test_cases_of_issue_13_are_all_there() -> None:
+    cases = " ".join(row[0].lower() for row in _rows())
+    for needle in ("user's", "interrupted", "full disk", "read-only", "unknown extension",
+                   "n_fft: 1000000000", "shape of 10^12", "decompressed size", "size cap",
+                   "fifo", "symlink leaving", "robot: null", "deep alias", "absurd",
+                   "losing trials", "one class", "head", "ctrl-c", "--rate nan",
+                   "--source", "labels", "manifest edited", "3 gb sparse", "empty test set",
+                   "not a number", "pause between trials", "duplicated", "4 gb"):
+        assert needle in cases, f"no row for {needle!r}"
