@@ -55,7 +55,7 @@ from __future__ import annotations
 
 from collections import deque
 from collections.abc import Callable, Iterator, Mapping
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -73,6 +73,8 @@ from ikt_ros.io.convert import (
     behavior_event_to_record,
     wrench_to_sample,
 )
+from ikt_ros.io.stamps import StreamPace
+from ikt_ros.limits import MAX_MESSAGE_BYTES
 from ikt_ros.records import AudioFormat
 from ikt_ros.segmentation import StreamItem
 
@@ -246,7 +248,10 @@ class RecordStream:
     ) -> None:
         self.bag, self.plan, self.profile, self.summary = bag, plan, profile, summary
         self.progress = progress
-        self.joints = JointStateConverter(profile.joints, fields=("effort",))
+        self.joints = JointStateConverter(profile.joints, fields=("effort",),
+                                          max_abs=profile.plausible["effort"])
+        self._max_force = profile.plausible["force"]
+        self._wrench_implausible = 0
         self.messages = 0
         """Messages read so far."""
         self._decoder: AudioDecoder | None = None
@@ -257,8 +262,7 @@ class RecordStream:
         self._keys = {topic: key for key, topic in plan.topics.items()}
         self._stamped_note = False
         self._wrench_nonfinite = 0
-        self._audio_clock: tuple[int, int, int, int] | None = None  # first, last t; frames; Hz
-        self._audio_last = 0
+        self._audio_pace: StreamPace | None = None
 
     def __iter__(self) -> Iterator[StreamItem]:
         bag, plan = self.bag, self.plan
@@ -276,6 +280,11 @@ class RecordStream:
             if unreported >= _PROGRESS_EVERY and self.progress is not None:
                 self.progress(unreported)
                 unreported = 0
+            if len(raw) > MAX_MESSAGE_BYTES:  # refused before decoding costs a multiple of it
+                self.summary.failed_messages.add(
+                    topic, f"a message of {len(raw)} bytes, more than the {MAX_MESSAGE_BYTES}-"
+                    "byte cap (ikt_ros.limits.MAX_MESSAGE_BYTES); skipped undecoded")
+                continue
             try:
                 msg = bag.deserialize(raw, msgtype)
                 for item in handler(t_log, msg):
@@ -306,6 +315,11 @@ class RecordStream:
         sample = wrench_to_sample(msg)
         if not np.all(np.isfinite(sample.force)):
             self._wrench_nonfinite += 1
+        absurd = np.abs(sample.force) > self._max_force  # NaN compares False
+        if absurd.any():  # finite but implausible: dropped like a non-finite value
+            self._wrench_implausible += 1
+            force = np.where(absurd, np.nan, sample.force)
+            sample = replace(sample, force=force)
         yield sample
 
     def _on_events(self, t_log: int, msg: Any) -> Iterator[StreamItem]:
@@ -414,25 +428,24 @@ class RecordStream:
 
     def _clock_audio(self, t_ns: int, frames: int, rate: int) -> None:
         """Count decoded frames against the stamps (frames before the last chunk)."""
-        clock = self._audio_clock
-        if clock is None or clock[3] != rate or t_ns < clock[1]:
-            self._audio_clock = (t_ns, t_ns, 0, rate)
-            self._audio_last = frames
-            return
-        self._audio_clock = (clock[0], t_ns, clock[2] + self._audio_last, rate)
-        self._audio_last = frames
+        pace = self._audio_pace
+        if pace is None or pace.rate_hz != rate:
+            pace = self._audio_pace = StreamPace(rate)
+        pace.add(t_ns, frames)  # pauses between trials are left out (io/stamps.py)
 
     def _stream_notes(self) -> None:
         topics = self.plan.topics
         if self._wrench_nonfinite:
             self.summary.note(f"{self.bag.path}: {topics['wrench']}: {self._wrench_nonfinite} "
                               "samples hold NaN/Inf force values (ignored in the bin means)")
-        clock = self._audio_clock
-        if clock is None or clock[1] - clock[0] < 1_000_000_000:
-            return
-        first, last, frames, rate = clock
-        measured = frames * 1e9 / (last - first)
-        if abs(measured / rate - 1) > AUDIO_RATE_TOLERANCE:
+        if self._wrench_implausible:
+            self.summary.note(f"{self.bag.path}: {topics['wrench']}: {self._wrench_implausible} "
+                              f"samples hold implausible forces (|f| > {self._max_force:g} N; "
+                              "dropped, ignored in the bin means)")
+        pace = self._audio_pace
+        measured = pace.disagrees(AUDIO_RATE_TOLERANCE) if pace is not None else None
+        if pace is not None and measured is not None:
+            rate = int(pace.rate_hz)
             self.summary.note(
                 f"{self.bag.path}: {topics['audio']}: the stamps advance {measured:.0f} samples "
                 f"per second, the audio format says {rate} Hz: a wrong AudioInfo sample rate or "
@@ -440,6 +453,7 @@ class RecordStream:
 
     def _joint_notes(self) -> None:
         stats = self.joints.stats
-        if stats.messages and (stats.foreign or stats.missing or stats.short or stats.nonfinite):
+        if stats.messages and (stats.foreign or stats.missing or stats.short or stats.nonfinite
+                               or stats.implausible):
             self.summary.note(f"{self.bag.path}: {self.plan.topics['joint_states']}: "
                               f"{stats.summary()}")

@@ -23,10 +23,10 @@ The robot profile defaults to the bundle's target robot.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import shutil
-import tempfile
 import time
 from collections import Counter
 from dataclasses import dataclass, field
@@ -35,7 +35,10 @@ from typing import Any
 
 from ikt_ros.catalogue import task_label
 from ikt_ros.errors import BagError, BundleError, ConfigError
+from ikt_ros.files import read_bounded
 from ikt_ros.io.bags import BagWriter
+from ikt_ros.io.outputs import claim_file, staged_path, write_file_atomic
+from ikt_ros.limits import MAX_JSON_BYTES
 from ikt_ros.nodes.bag_replay import BagReplay
 from ikt_ros.nodes.feature_extractor import FeatureExtractor
 from ikt_ros.nodes.transfer_node import TransferNode
@@ -113,6 +116,15 @@ class ReplayResult:
     mcap: Path | None = None
     diagnostics: dict[str, dict[str, str]] = field(default_factory=dict)
 
+    @property
+    def lost_trials(self) -> int:
+        """Started trials (behavior START events) that gave no prediction."""
+        return _lost(self)
+
+    def lost_description(self) -> str:
+        """``"3 of 32 trials gave no prediction (overlong 2; ...)"``."""
+        return _lost_description(self)
+
     def summary(self) -> str:
         """A few lines for the terminal."""
         lines = [f"replay {self.bag}: {self.trials} trials, {self.features} feature messages, "
@@ -133,12 +145,42 @@ class ReplayResult:
         if self.dropped:
             lines.append("  dropped from full queues: " + ", ".join(
                 f"{k} {n}" for k, n in self.dropped.items()))
-        if not self.trials:
-            lines.append(f"  no trial completed; segmentation: {self.segmentation or 'nothing'}")
+        lines.append("  segmentation: " + (", ".join(
+            f"{k} {n}" for k, n in self.segmentation.items()) or "no behavior event"))
+        if self.lost_trials:
+            lines.append(f"  lost: {self.lost_description()}")
         for label, path in (("predictions", self.out), ("mcap", self.mcap)):
             if path is not None:
                 lines.append(f"  wrote {label}: {path}")
         return "\n".join(lines)
+
+
+TRIAL_OUTCOMES = ("emitted", "restarted", "mismatched_end", "zero_length", "overlong",
+                  "oversized", "unfinished", "reset")
+"""Segmentation outcomes that end a started trial (``aborted``: the robot gave it up)."""
+
+
+def _lost(result: ReplayResult) -> int:
+    started = sum(result.segmentation.get(k, 0) for k in TRIAL_OUTCOMES)
+    if not started:  # every event of another robot (a bundle or --robot for the wrong one)
+        return result.segmentation.get("foreign_robot", 0)
+    predicted = len({(p.behavior, p.object_label, p.trial) for p in result.predictions})
+    return max(0, started - predicted)
+
+
+def _lost_description(result: ReplayResult) -> str:
+    started = sum(result.segmentation.get(k, 0) for k in TRIAL_OUTCOMES)
+    if not started:
+        return (f"no trial of robot {result.robot}: all {_lost(result)} behavior events are of "
+                "another robot (give the bag's robot profile with --robot, and its bundle)")
+    causes = [f"{k} {result.segmentation[k]}" for k in TRIAL_OUTCOMES[1:]
+              if result.segmentation.get(k)]
+    unpredicted = result.trials - len(result.predictions)
+    if unpredicted > 0:
+        causes.append(f"{unpredicted} cut trials without a prediction (features or model "
+                      "refused them: see the rejected messages)")
+    return (f"{_lost(result)} of {started} trials gave no prediction"
+            + (f" ({'; '.join(causes)})" if causes else ""))
 
 
 def _accuracy(predictions: list[Prediction]) -> tuple[dict[str, float], dict[str, int]]:
@@ -165,27 +207,22 @@ def _merge_rejected(*healths: Any) -> dict[str, dict[str, int]]:
     return {t: dict(sorted(c.items())) for t, c in sorted(merged.items())}
 
 
-def _open_mcap(path: Path) -> tuple[BagWriter, Path]:
-    """A writer for ``path``: a temporary rosbag2 folder when a bare .mcap file is wanted."""
-    if path.exists():
-        raise BagError(f"{path}: exists already; not overwriting")
-    if path.suffix == ".mcap":
-        path.parent.mkdir(parents=True, exist_ok=True)
-        folder = Path(tempfile.mkdtemp(prefix=f".{path.stem}.", dir=path.parent)) / "bag"
-        writer = BagWriter(folder, "mcap")
-    else:
-        writer = BagWriter(path, "mcap")
+def _open_mcap(staged: Path) -> BagWriter:
+    """A writer for the staged output: a rosbag2 folder beside it for a bare .mcap file."""
+    folder = staged.with_name(f"{staged.name}.bag") if staged.suffix == ".mcap" else staged
+    writer = BagWriter(folder, "mcap")
     writer.open()
-    return writer, path
+    return writer
 
 
-def _finish_mcap(writer: BagWriter, path: Path) -> None:
+def _finish_mcap(writer: BagWriter, staged: Path) -> None:
+    """Close ``writer`` (the MCAP gets its summary) and leave the result at ``staged``."""
     writer.close()
-    if writer.path == path:
+    if writer.path == staged:
         return
     (inner,) = writer.path.glob("*.mcap")
-    shutil.move(str(inner), path)
-    shutil.rmtree(writer.path.parent, ignore_errors=True)
+    os.replace(inner, staged)
+    shutil.rmtree(writer.path, ignore_errors=True)
 
 
 @dataclass
@@ -276,26 +313,27 @@ def replay(
     bundle, the profile or a parameter is unusable (before anything is played).
     """
     started = time.perf_counter()
-    mcap_path = Path(mcap) if mcap is not None else None
-    if mcap_path is not None and mcap_path.exists():
-        raise BagError(f"{mcap_path}: exists already; not overwriting")
+    # Both outputs are claimed before anything is played and appear only when complete
+    # (the MCAP with its summary): an interrupted replay leaves neither (io/outputs.py).
+    mcap_path = claim_file(mcap, overwrite=False, flag="--mcap") if mcap is not None else None
+    out_path = claim_file(out, overwrite=False, flag="--out") if out is not None else None
     pipe = pipeline(bag, bundle, profile, params=params, parameters=parameters, rate=rate)
     recorder = pipe.recorder
-    if mcap_path is not None:
-        recorder.writer, mcap_path = _open_mcap(mcap_path)
-    try:
+    with contextlib.ExitStack() as outputs:
+        if mcap_path is not None:
+            mcap_path.parent.mkdir(parents=True, exist_ok=True)
+            staged = outputs.enter_context(staged_path(mcap_path, flag="--mcap"))
+            recorder.writer = _open_mcap(staged)
+            outputs.callback(_close_quietly, recorder)
         pipe.run()
-    finally:
-        if recorder.writer is not None and mcap_path is not None:
-            _finish_mcap(recorder.writer, mcap_path)
+        if recorder.writer is not None:
+            _finish_mcap(recorder.writer, staged)
             recorder.writer = None
     predictions = pipe.predictions()
-    out_path = Path(out) if out is not None else None
     if out_path is not None:
         out_path.parent.mkdir(parents=True, exist_ok=True)
-        with out_path.open("w", encoding="utf-8") as handle:
-            for pred in predictions:
-                handle.write(json.dumps(prediction_to_dict(pred)) + "\n")
+        write_file_atomic(out_path, "".join(json.dumps(prediction_to_dict(pred)) + "\n"
+                                            for pred in predictions))
     accuracy, labeled = _accuracy(predictions)
     extractor, player = pipe.extractor, pipe.player
     report = extractor.segmenter.report
@@ -314,11 +352,22 @@ def replay(
     return result
 
 
+def _close_quietly(recorder: Recorder) -> None:
+    """Close an MCAP writer left open by a failed run (its staged file is discarded)."""
+    writer, recorder.writer = recorder.writer, None
+    if writer is not None:
+        with contextlib.suppress(Exception):
+            writer.close()
+
+
 def _bundle_robot(bundle: Path) -> str:
     """The target robot named in a bundle's manifest (the default profile)."""
     try:
-        manifest = json.loads((bundle / "manifest.json").read_text(encoding="utf-8"))
+        manifest = json.loads(read_bounded(bundle / "manifest.json", MAX_JSON_BYTES,
+                                           error=BundleError, what="bundle manifest"))
         robot = manifest["target_robot"]
+    except BundleError:
+        raise
     except (OSError, ValueError, KeyError, TypeError) as err:
         raise BundleError(f"{bundle}: cannot read the target robot from its manifest ({err}); "
                           "give the robot profile") from err

@@ -33,7 +33,9 @@ from decimal import Decimal, InvalidOperation
 from pathlib import Path
 
 from ikt_ros.errors import SegmentationError
-from ikt_ros.records import BEHAVIORS, BehaviorEventRecord, EventPhase
+from ikt_ros.files import read_bounded
+from ikt_ros.limits import MAX_TABLE_BYTES
+from ikt_ros.records import BEHAVIORS, BehaviorEventRecord, EventPhase, label_problem
 
 __all__ = [
     "COLUMNS",
@@ -95,11 +97,10 @@ def _parse_row(
             f"{where}: end_s {fields['end_s'].strip()} must be greater than "
             f"start_s {fields['start_s'].strip()}"
         )
-    behavior = fields["behavior"].strip()
-    if behavior not in behaviors:
-        raise SegmentationError(
-            f"{where}: unknown behavior {behavior!r} (expected one of {', '.join(behaviors)})"
-        )
+    behavior, label = fields["behavior"].strip(), fields["object"].strip()
+    problem = label_problem(behavior, label, behaviors)
+    if problem is not None:  # bag events are refused by the same rule (io.convert)
+        raise SegmentationError(f"{where}: {problem}")
     text = fields["trial"].strip()
     try:
         trial = int(text)
@@ -107,7 +108,7 @@ def _parse_row(
         raise SegmentationError(f"{where}: trial {text!r} is not an integer") from err
     if trial < 0:
         raise SegmentationError(f"{where}: trial {trial} must be >= 0")
-    return TrialTableRow(line, start, end, behavior, fields["object"].strip(), trial,
+    return TrialTableRow(line, start, end, behavior, label, trial,
                          fields.get("object_id", "").strip())
 
 
@@ -184,10 +185,9 @@ def read_trial_table(
 ) -> list[TrialTableRow]:
     """Read and validate a trial-table file; see :func:`parse_trial_table`."""
     file = Path(path)
+    raw = read_bounded(file, MAX_TABLE_BYTES, error=SegmentationError, what="trial table")
     try:
-        text = file.read_text(encoding="utf-8-sig")
-    except OSError as err:
-        raise SegmentationError(f"{file}: cannot read trial table ({err.strerror})") from err
+        text = raw.decode("utf-8-sig")
     except UnicodeDecodeError as err:
         raise SegmentationError(f"{file}: trial table is not UTF-8 text ({err})") from err
     return parse_trial_table(text.splitlines(), source=str(file), behaviors=behaviors)

@@ -3,23 +3,13 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 from typing import Any
 
+from ikt_ros.commands import argtypes as at
 from ikt_ros.errors import ConfigError
-
-
-def _int_list(text: str) -> tuple[int, ...]:
-    try:
-        values = tuple(int(v) for v in text.split(",") if v.strip())
-    except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"expected comma-separated integers, got {text!r}") from None
-    if not values or min(values) < 1:
-        raise argparse.ArgumentTypeError("expected positive integers")
-    return values
+from ikt_ros.io.outputs import claim_file, json_report, write_file_atomic
 
 
 def add_parser(sub: Any) -> argparse.ArgumentParser:
@@ -39,6 +29,7 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     p.add_argument("--quick", action="store_true",
                    help="small sizes (under a minute); the '1h' memory key holds 10 minutes")
     p.add_argument("--json", default=None, metavar="OUT.json", help="write the report here")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing --json file")
     p.add_argument("--check", action="store_true",
                    help="exit with status 1 when a target that was measured failed")
     p.add_argument("--only", default=None, metavar="NAMES",
@@ -46,23 +37,25 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     p.add_argument("--full-protocol", default=None, metavar="DATASET",
                    help="also time the property protocol (both tasks, baseline+KEMA+EDN, "
                    "cross-context) on this dataset, e.g. the imported UR5 features")
-    p.add_argument("--protocol-folds", type=int, default=10, metavar="N",
+    p.add_argument("--protocol-folds", type=at.integer(2, 1000), default=10, metavar="N",
                    help="folds of the protocol (default 10)")
-    p.add_argument("--weight-counts", type=_int_list, default=WEIGHT_COUNTS, metavar="LIST",
+    p.add_argument("--weight-counts", type=at.integer_list(1, 10_000), default=WEIGHT_COUNTS,
+                   metavar="LIST",
                    help="object counts of the weight task (default %(default)s)")
-    p.add_argument("--content-counts", type=_int_list, default=CONTENT_COUNTS, metavar="LIST",
+    p.add_argument("--content-counts", type=at.integer_list(1, 10_000), default=CONTENT_COUNTS,
+                   metavar="LIST",
                    help="object counts of the content task (default %(default)s)")
-    p.add_argument("--edn-epochs", type=int, default=1000, metavar="N",
+    p.add_argument("--edn-epochs", type=at.integer(1, 1_000_000), default=1000, metavar="N",
                    help="EDN epochs in the protocol (default 1000)")
     p.add_argument("--source-context", default="shake-force", metavar="B-M",
                    help="protocol source context (default shake-force)")
     p.add_argument("--target-context", default="shake-effort", metavar="B-M",
                    help="protocol target context (default shake-effort)")
-    p.add_argument("--jobs", type=int, default=None,
+    p.add_argument("--jobs", type=at.integer(1, 4096), default=None,
                    help="parallel workers of the sweep and the protocol (default: all cores)")
-    p.add_argument("--backend", default="loky",
+    p.add_argument("--backend", default="loky", choices=at.BACKENDS,
                    help="joblib backend of the protocol (dask: set IKT_DASK_SCHEDULER)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=at.integer(0, 2**32 - 1), default=0)
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     return p
 
@@ -82,8 +75,8 @@ def run(args: argparse.Namespace) -> int:
                               f"{', '.join(MEASUREMENTS)}")
         if "protocol" in only and args.full_protocol is None:
             raise ConfigError("--only protocol needs --full-protocol DATASET")
-    if args.protocol_folds < 1 or args.edn_epochs < 1:
-        raise ConfigError("--protocol-folds and --edn-epochs must be >= 1")
+    if args.json:
+        claim_file(args.json, overwrite=args.overwrite, flag="--json")
     if args.full_protocol is not None and not Path(args.full_protocol).is_dir():
         raise ConfigError(f"--full-protocol {args.full_protocol}: not a dataset folder")
     settings = ProtocolSettings(
@@ -99,7 +92,7 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         out = Path(args.json)
         out.parent.mkdir(parents=True, exist_ok=True)
-        out.write_text(json.dumps(report, indent=1) + "\n", encoding="utf-8")
+        write_file_atomic(out, json_report(report, reason="not measured"))
         print(f"report: {out}")
     if args.check and not report["all_targets_pass"]:
         failed = [k for k, t in report["targets"].items() if t["status"] == "FAIL"]

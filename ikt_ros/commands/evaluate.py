@@ -3,26 +3,12 @@
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 from typing import Any
 
+from ikt_ros.commands import argtypes as at
 from ikt_ros.errors import ConfigError
-
-
-def _int_list(text: str) -> list[int]:
-    try:
-        values = [int(v) for v in text.split(",") if v.strip()]
-    except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"expected comma-separated integers, got {text!r}") from None
-    if not values:
-        raise argparse.ArgumentTypeError("expected at least one integer")
-    return values
-
-
-def _str_list(text: str) -> list[str]:
-    return [v.strip() for v in text.split(",") if v.strip()]
+from ikt_ros.limits import MAX_AUGMENT
 
 
 def add_parser(sub: Any) -> argparse.ArgumentParser:
@@ -39,13 +25,16 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     p.add_argument("--source-robot", default=None, help="robot in the source dataset")
     p.add_argument("--task", required=True, choices=("weight", "content", "object"))
     p.add_argument("--protocol", default="property", choices=("property", "identity"))
-    p.add_argument("--methods", type=_str_list, default=["baseline"],
+    p.add_argument("--methods", type=at.choice_list(("baseline", "kema", "edn", "gated")),
+                   default=["baseline"],
                    help="comma-separated: baseline,kema,edn,gated (default baseline)")
-    p.add_argument("--gate-methods", type=_str_list, default=["baseline", "kema"],
+    p.add_argument("--gate-methods", type=at.choice_list(("baseline", "kema", "edn")),
+                   default=["baseline", "kema"],
                    help="candidates the gated method weighs per context (comma-separated "
                    "among baseline,kema,edn; default baseline,kema)")
     p.add_argument("--classifier", default="default", choices=("default", "upstream"))
-    p.add_argument("--correspondence", type=_str_list, default=["object"],
+    p.add_argument("--correspondence", type=at.choice_list(("object", "property")),
+                   default=["object"],
                    help="object and/or property (comma-separated; transfer methods)")
     p.add_argument("--source-context", default=None, metavar="B-M[,B-M...]",
                    help="source context(s) for --target-context; several, comma-separated, "
@@ -55,21 +44,23 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     p.add_argument("--source-sees-test-objects", action="store_true",
                    help="let the source robot's data of the target's test objects be used "
                    "(the original paper's setting; reported separately)")
-    p.add_argument("--counts", type=_int_list, default=None,
+    p.add_argument("--counts", type=at.integer_list(1, 10_000), default=None,
                    help="object counts (property) or trial counts (identity); default: paper's")
     p.add_argument("--folds", default=None, metavar="FOLDS.json", help="object folds to use")
-    p.add_argument("--repeats", type=int, default=10, help="number of seeded folds/repetitions")
-    p.add_argument("--augment", type=int, default=0,
+    p.add_argument("--repeats", type=at.integer(1, 1000), default=10,
+                   help="number of seeded folds/repetitions")
+    p.add_argument("--augment", type=at.integer(0, MAX_AUGMENT), default=0,
                    help="Gaussian trials added per training object (paper: 5; default 0)")
     p.add_argument("--kema", dest="kema_preset", default="scaled", choices=("scaled", "paper"),
                    help="KEMA configuration: scaled (default: standardised inputs, 10 "
                    "components) or paper (raw inputs, up to 100 components)")
-    p.add_argument("--edn-epochs", type=int, default=1000)
-    p.add_argument("--device", default="cpu", help="torch device for EDN: cpu, cuda or auto")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--jobs", type=int, default=None,
+    p.add_argument("--edn-epochs", type=at.integer(1, 1_000_000), default=1000)
+    p.add_argument("--device", default="cpu", choices=("cpu", "cuda", "auto"),
+                   help="torch device for EDN: cpu, cuda or auto")
+    p.add_argument("--seed", type=at.integer(0, 2**32 - 1), default=0)
+    p.add_argument("--jobs", type=at.integer(1, 4096), default=None,
                    help="parallel workers (default: all cores; with dask all worker threads)")
-    p.add_argument("--backend", default="loky",
+    p.add_argument("--backend", default="loky", choices=at.BACKENDS,
                    help="joblib backend: loky, threading, sequential, dask, ray, ...")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS",
                    help="Dask scheduler for --backend dask, e.g. tcp://host:8786 (default: "
@@ -85,6 +76,7 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
 def run(args: argparse.Namespace) -> int:
     """Load data, build folds, run the protocol, write JSON (+ plot), print a summary table."""
     from ikt_ros.dataset import FeatureDataset
+    from ikt_ros.errors import OutputError
     from ikt_ros.evaluation.backends import backend_session
     from ikt_ros.evaluation.folds import load_folds, make_folds
     from ikt_ros.evaluation.identity import IDENTITY_COUNTS, run_identity_protocol
@@ -92,13 +84,14 @@ def run(args: argparse.Namespace) -> int:
     from ikt_ros.evaluation.property import PROPERTY_COUNTS, run_property_protocol
     from ikt_ros.evaluation.runner import default_jobs
     from ikt_ros.evaluation.setup import EvalSetup, resolve_pairs
-    from ikt_ros.io.outputs import claim_file, write_file_atomic
+    from ikt_ros.io.outputs import check_plot_suffix, claim_file, json_report, write_file_atomic
 
-    if args.repeats < 1:
-        raise ConfigError("--repeats must be >= 1")
+    if all(m == "baseline" for m in args.methods):
+        at.refuse_unused(args, {"source": "--source", "source_robot": "--source-robot"},
+                         "by --methods baseline (it uses the target only)")
     claim_file(args.json, overwrite=args.overwrite, flag="--json")
     if args.plot:
-        claim_file(args.plot, overwrite=args.overwrite, flag="--plot")
+        claim_file(check_plot_suffix(args.plot), overwrite=args.overwrite, flag="--plot")
     target = FeatureDataset.load(args.target)
     target_robot = args.target_robot or target.single_robot()
     source = FeatureDataset.load(args.source) if args.source else None
@@ -144,7 +137,8 @@ def run(args: argparse.Namespace) -> int:
     }
     out = Path(args.json)
     out.parent.mkdir(parents=True, exist_ok=True)
-    write_file_atomic(out, json.dumps(document, indent=1) + "\n")
+    write_file_atomic(out, json_report(
+        document, reason="no repetition produced a value (e.g. no test trial for a count)"))
     for report in reports:
         print_table(report)
         if args.plot:
@@ -152,7 +146,10 @@ def run(args: argparse.Namespace) -> int:
             if len(reports) > 1:
                 plot_path = plot_path.with_name(
                     f"{plot_path.stem}-{report['correspondence']}{plot_path.suffix}")
-            plot_report(report, plot_path)
+            try:
+                plot_report(report, plot_path)
+            except OutputError as err:
+                raise OutputError(f"{err} (the report {out} is written)") from err
             print(f"plot: {plot_path}")
     print(f"report: {out}")
     return 0
