@@ -121,7 +121,7 @@ class FeatureConfig:
 
 @dataclass(frozen=True)
 class TopicConfig:
-    """Topic names of a robot's streams."""
+    """Topic names of a robot's streams; an empty name turns a sensor stream off."""
 
     joint_states: str = "/joint_states"
     wrench: str = "/wrench"
@@ -312,7 +312,10 @@ def validate_profile_dict(data: Any, where: str) -> RobotProfile:
         feats["joints"] = d["joints"]
     features = validate_feature_dict(feats, where)
     t = _mapping(_get(d, "topics", {}), where, "topics", [f.name for f in fields(TopicConfig)])
-    topics = TopicConfig(**{k: _text(v, where, f"topics.{k}", _TOPIC, "a ROS topic name")
+    # An empty sensor topic turns that stream off (``ikt profile init`` writes one for a stream
+    # the robot's bags lack); the events topic is always needed.
+    topics = TopicConfig(**{k: v if v == "" and k != "events" else
+                            _text(v, where, f"topics.{k}", _TOPIC, "a ROS topic name")
                             for k, v in t.items()})
     r = _mapping(_get(d, "rates_hz", {}), where, "rates_hz", STREAMS)
     rates = {k: _float(v, where, f"rates_hz.{k}", 0.0, MAX_STREAM_RATE_HZ)
