@@ -74,6 +74,10 @@ class ContextClassifier:
     combination uses), ``temperature_`` (``default``) or the per-class Platt sigmoid
     ``platt_a_``, ``platt_b_`` (``upstream``: ``p_k ~ 1 / (1 + exp(a_k s_k + b_k))`` on the
     one-vs-rest score ``s_k``, normalised over classes, as scikit-learn's calibration does).
+    ``oof_proba_`` ``(n, len(classes_))``: the calibrated out-of-fold probabilities of the
+    training rows (``default`` only; what the object belief fits its fusion on) and
+    ``oof_valid_`` ``(n,)``: whether the row's class was among its fold's training rows.
+    Neither is stored in a bundle.
     """
 
     kind: str = "default"
@@ -90,6 +94,8 @@ class ContextClassifier:
     cv_accuracy_: float = float("nan")
     train_accuracy_: float = float("nan")
     weight_: float = 1.0
+    oof_proba_: F64Array | None = None
+    oof_valid_: npt.NDArray[np.bool_] | None = None
 
     def __post_init__(self) -> None:
         if self.kind not in CLASSIFIERS:
@@ -124,6 +130,7 @@ class ContextClassifier:
                                   weight)
         self.scaler_ = ScalerState.fit(x)
         self.svm_ = _fit_svm(self.scaler_.transform(x), y, self.C, "scale", weight)
+        self.oof_proba_ = self.oof_valid_ = None
         if oof is None:
             self.cv_accuracy_ = float("nan")
             self.temperature_ = 1.0
@@ -140,6 +147,8 @@ class ContextClassifier:
                 self.cv_accuracy_ = float("nan")
                 self.temperature_ = 1.0
             self.weight_ = 0.0 if np.isnan(self.cv_accuracy_) else self.cv_accuracy_
+            self.oof_proba_ = _softmax(self.temperature_ * oof)
+            self.oof_valid_ = valid
         self.train_accuracy_ = float(np.mean(self.predict_index(x) == y))
 
     def _fit_upstream(self, x: F64Array, y: npt.NDArray[np.intp]) -> None:
@@ -302,11 +311,32 @@ def _fit_temperature(scores: F64Array, y: npt.NDArray[np.intp]) -> float:
 
 @dataclass
 class ContextData:
-    """Training rows of one context: ``X`` ``(n, D)``, labels ``y`` and object names ``groups``."""
+    """Training rows of one context: ``X`` ``(n, D)``, labels ``y`` and object names ``groups``.
+
+    ``trials`` ``(n,)``: the target robot's trial index of each row, ``-1`` for rows that are
+    not one of its real trials (source rows, generated rows); ``None``: not known.
+    """
 
     X: F64Array
     y: StrArray
     groups: StrArray
+    trials: npt.NDArray[np.int64] | None = None
+
+
+@dataclass(frozen=True)
+class OutOfFold:
+    """One context's out-of-fold view of its training rows (grouped CV by object).
+
+    ``proba`` ``(n, n_classes)`` in the recogniser's class order; ``y``, ``groups`` ``(n,)``;
+    ``trials`` ``(n,)`` as in :class:`ContextData` (all ``-1`` when unknown); ``valid`` ``(n,)``:
+    the row's class was among its fold's training rows.
+    """
+
+    proba: F64Array
+    y: StrArray
+    groups: StrArray
+    trials: npt.NDArray[np.int64]
+    valid: npt.NDArray[np.bool_]
 
 
 @dataclass
@@ -324,6 +354,7 @@ class CombinedRecognizer:
     classifiers_: dict[str, ContextClassifier] = field(default_factory=dict)
     classes_: tuple[str, ...] = ()
     weights_: dict[str, float] = field(default_factory=dict)
+    oof_: dict[str, OutOfFold] = field(default_factory=dict)
 
     def fit(self, data: Mapping[str, ContextData]) -> CombinedRecognizer:
         """Fit one classifier per context key."""
@@ -346,6 +377,19 @@ class CombinedRecognizer:
             raw = dict.fromkeys(raw, 1.0)
             total = float(len(raw))
         self.weights_ = {k: w / total for k, w in raw.items()}
+        self.oof_ = {}
+        for key, d in data.items():
+            clf = self.classifiers_[key]
+            if clf.oof_proba_ is None or clf.oof_valid_ is None:
+                continue
+            proba = np.zeros((len(d.y), len(self.classes_)))
+            proba[:, np.searchsorted(np.asarray(self.classes_),
+                                     np.asarray(clf.classes_))] = clf.oof_proba_
+            trials = (np.full(len(d.y), -1, dtype=np.int64) if d.trials is None
+                      else np.asarray(d.trials, dtype=np.int64))
+            self.oof_[key] = OutOfFold(proba, np.asarray(d.y, dtype=np.str_),
+                                       np.asarray(d.groups, dtype=np.str_), trials,
+                                       clf.oof_valid_)
         return self
 
     def context_proba(self, key: str, X: npt.ArrayLike) -> F64Array:

@@ -180,7 +180,7 @@ def train_transfer(
         )
         t_rows = _augmented(t_rows, options.augment, options.task, rng)
         if not needs_source:
-            data[t_ctx.key] = ContextData(t_rows.X, t_rows.y, t_rows.groups)
+            data[t_ctx.key] = ContextData(t_rows.X, t_rows.y, t_rows.groups, t_rows.trials)
             continue
         assert source is not None and source_robot is not None
         s_rows = labeled_rows(source, source_robot, s_ctx, source_objects, options.task)
@@ -287,7 +287,8 @@ def _fit_kema(
     if fitted is not None:
         Z = np.vstack([fitted.transform(s_rows.X, domain=0), fitted.transform(t_rows.X, domain=1)])
         return fitted, ContextData(Z, np.concatenate([s_rows.y, t_rows.y]),
-                                   np.concatenate([s_rows.groups, t_rows.groups]))
+                                   np.concatenate([s_rows.groups, t_rows.groups]),
+                                   _target_trials(s_rows, t_rows))
 
     params = {**KEMA_PRESETS[options.kema_preset], **options.kema_params}
     params.setdefault("random_state", options.seed)
@@ -310,7 +311,7 @@ def _fit_kema(
     Z = np.vstack([kema.transform(s_rows.X, domain=0), kema.transform(t_rows.X, domain=1)])
     y = np.concatenate([s_rows.y, t_rows.y])
     groups = np.concatenate([s_rows.groups, t_rows.groups])
-    return kema, ContextData(Z, y, groups)
+    return kema, ContextData(Z, y, groups, _target_trials(s_rows, t_rows))
 
 
 def _fit_edn(
@@ -337,4 +338,11 @@ def _fit_edn(
     X = np.vstack([t_rows.X, generated])
     y = np.concatenate([t_rows.y, s_rows.y])
     groups = np.concatenate([t_rows.groups, s_rows.groups])
-    return edn, ContextData(X, y, groups)
+    trials = np.concatenate([t_rows.trials, np.full(len(s_rows.y), -1, dtype=np.int64)])
+    return edn, ContextData(X, y, groups, trials)
+
+
+def _target_trials(s_rows: LabeledRows, t_rows: LabeledRows) -> npt.NDArray[np.int64]:
+    """Trial index of each ``[source; target]`` row for the belief fit: -1 on source rows."""
+    return np.concatenate([np.full(len(s_rows.y), -1, dtype=np.int64),
+                           np.asarray(t_rows.trials, dtype=np.int64)])

@@ -1,13 +1,19 @@
 """How the trials' per-context distributions become one posterior per property.
 
-Rule (default): a weighted product of the calibrated per-context probabilities (log-linear
-pooling), tempered::
+Rule: a weighted product of the calibrated per-context probabilities (log-linear pooling),
+tempered::
 
-    log p(c | trials) = (1 / T) * sum_trials sum_contexts w_ctx * log(eps + p_ctx(c)) + const
+    log p(c | trials) = (1 / T) * sum_contexts w_ctx * mean_{trials of ctx} log(eps + p_ctx(c))
+                        + const
 
-``w_ctx`` are the per-context weights (grouped-CV evidence of how informative a context is),
-``T`` a temperature fitted so that the fused posterior is calibrated. With one trial of one
-context and ``w = T = 1`` it is that context's own distribution.
+``w_ctx`` >= 0 are the per-context weights and ``T`` a temperature. Bundles trained by ikt
+carry weights fitted by maximising the fused out-of-fold log-likelihood of the training objects
+(:mod:`ikt_ros.belief.fit`), with an L1 penalty that sets uninformative contexts to exactly 0
+(context pruning), so the fused posterior is calibrated and a weak context cannot dilute it.
+Repeated trials of one context are averaged in log space: a repeat refines that context's
+estimate but does not count as new, independent evidence (trials of one object in one context
+are strongly correlated), so a repeated behavior cannot make the belief overconfident.
+With one trial of one context and ``w = T = 1`` it is that context's own distribution.
 """
 
 from __future__ import annotations
@@ -46,12 +52,37 @@ class TaskFusion:
 
     def log_scores(self, evidence: Sequence[TrialEvidence], task: str) -> F64Array:
         """Unnormalised log posterior ``(n_classes,)`` of ``task`` from every trial seen."""
-        total = np.zeros(len(self.classes))
+        sums: dict[str, F64Array] = {}
+        counts: dict[str, int] = {}
         for trial in evidence:
             for key, p in trial.probabilities.get(task, {}).items():
-                w = float(self.context_weights.get(key, 0.0))
-                if w > 0:
-                    total += w * np.log(EPS + np.asarray(p, dtype=np.float64))
+                if float(self.context_weights.get(key, 0.0)) <= 0:
+                    continue
+                arr = np.asarray(p, dtype=np.float64)
+                if arr.shape != (len(self.classes),):
+                    raise ModelError(f"evidence {task}/{key}: {arr.shape[0]} classes, the "
+                                     f"fusion expects {len(self.classes)}")
+                sums[key] = sums.get(key, 0.0) + np.log(EPS + arr)
+                counts[key] = counts.get(key, 0) + 1
+        total = np.zeros(len(self.classes))
+        for key, s in sums.items():
+            total += float(self.context_weights[key]) * s / counts[key]
+        return total / self.temperature
+
+    def pooled_log_scores(self, log_p: Mapping[str, F64Array]) -> F64Array:
+        """Vectorised :meth:`log_scores` for one trial per context.
+
+        ``log_p[key]`` ``(n, n_classes)`` holds ``log(eps + p)`` of ``n`` episodes; returns
+        ``(n, n_classes)`` unnormalised log posteriors (contexts without weight ignored).
+        """
+        total: F64Array | None = None
+        for key, lp in log_p.items():
+            w = float(self.context_weights.get(key, 0.0))
+            if w > 0:
+                total = w * lp if total is None else total + w * lp
+        if total is None:
+            n = next(iter(log_p.values())).shape[0] if log_p else 0
+            return np.zeros((n, len(self.classes)))
         return total / self.temperature
 
     def posterior(self, evidence: Sequence[TrialEvidence], task: str) -> F64Array:
@@ -60,6 +91,13 @@ class TaskFusion:
         z = z - z.max()
         p = np.exp(z)
         return p / p.sum()  # type: ignore[no-any-return]
+
+
+def softmax_rows(z: F64Array) -> F64Array:
+    """Row-wise softmax of ``(n, n_classes)`` log scores."""
+    z = z - z.max(axis=1, keepdims=True)
+    e = np.exp(z)
+    return e / e.sum(axis=1, keepdims=True)  # type: ignore[no-any-return]
 
 
 @dataclass(frozen=True)

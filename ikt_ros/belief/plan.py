@@ -1,8 +1,18 @@
 """Which behavior to do next on an object, and when to stop.
 
-Default plan (until a learned one is stored in the bundle): the behaviors in a fixed order
-(the paper's: grasp, pick, hold, shake, lower, drop, push), each done once; stop when every
-property's posterior maximum reaches ``threshold`` or no behavior is left.
+Policies: ``fixed`` and ``learned`` walk ``order`` (the paper's order, or one learned greedily
+from the training objects' out-of-fold evidence, :mod:`ikt_ros.belief.learn`); ``active``
+ranks the behaviors not yet done by expected information gain per robot second. The gain of a
+behavior ``b`` on a property with posterior ``pi`` uses ``b``'s confusion matrix ``C_b[c, j]``
+(how often ``b`` alone says ``j`` when the truth is ``c``, out of fold)::
+
+    gain_b = H(pi) - sum_j P(j) H(pi * C_b[:, j] / P(j)),   P(j) = sum_c pi_c C_b[c, j]
+
+in bits, summed over properties. Stop when every property's posterior maximum reaches its
+threshold (``thresholds[task]``, else ``threshold``), when no behavior is left, or (``active``)
+when the best gain per second is below ``min_gain_per_s``. A behavior already done is not
+proposed again: repeats are averaged by the fusion, so they refine but add no new evidence.
+Bundles without a stored plan get the fixed order over their behaviors.
 """
 
 from __future__ import annotations
@@ -10,6 +20,8 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
+
+import numpy as np
 
 from ikt_ros.belief.object_belief import ObjectBelief
 from ikt_ros.errors import ModelError
@@ -33,7 +45,11 @@ class ExplorationPlan:
     ``order``: behaviors in the order to try; ``durations_s``: typical robot seconds per
     behavior (from the data); ``threshold``: posterior maximum at which a property is settled;
     ``policy``: ``"fixed"``, ``"learned"`` or ``"active"``; ``statistics``: ``"target"`` or
-    ``"source"`` (whose per-context estimates chose the order).
+    ``"source"`` (whose per-context estimates chose the order); ``gain``: unit of
+    ``expected_gain`` (``"bits"`` with confusions, else ``"none"``: gain NaN);
+    ``thresholds``: per-property thresholds (learned), overriding ``threshold``;
+    ``confusions[task][behavior]``: ``(n_classes, n_classes)`` rows = true class, in the
+    fusion's class order; ``min_gain_per_s``: the ``active`` policy stops below it.
     """
 
     order: Sequence[str] = BEHAVIORS
@@ -42,25 +58,73 @@ class ExplorationPlan:
     policy: str = "fixed"
     statistics: str = "target"
     gain: str = "none"
+    thresholds: Mapping[str, float] = field(default_factory=dict)
+    confusions: Mapping[str, Mapping[str, Sequence[Sequence[float]]]] = field(
+        default_factory=dict)
+    min_gain_per_s: float = 0.0
 
     def __post_init__(self) -> None:
-        if not 0.0 < self.threshold <= 1.0:
-            raise ModelError(f"plan: threshold must be in (0, 1], got {self.threshold}")
+        for name, t in [("threshold", self.threshold), *self.thresholds.items()]:
+            if not 0.0 < t <= 1.0:
+                raise ModelError(f"plan: threshold {name} must be in (0, 1], got {t}")
+        if self.policy not in POLICIES:
+            raise ModelError(f"plan: policy {self.policy!r}: expected one of "
+                             f"{', '.join(POLICIES)}")
+
+    def threshold_of(self, task: str) -> float:
+        """The posterior maximum at which ``task`` is settled."""
+        return float(self.thresholds.get(task, self.threshold))
 
     def settled(self, belief: ObjectBelief) -> bool:
-        """Every property's posterior maximum is at least ``threshold``."""
+        """Every property's posterior maximum is at least its threshold."""
         return bool(belief.evidence) and all(
-            e.probability >= self.threshold for e in belief.estimates().values())
+            e.probability >= self.threshold_of(task) for task, e in belief.estimates().items())
+
+    def expected_gain(self, belief: ObjectBelief, behavior: str) -> float:
+        """Expected information gain (bits, summed over properties) of doing ``behavior``;
+        NaN when the plan carries no confusions for it."""
+        total, known = 0.0, False
+        for task in belief.fusion.tasks:
+            matrix = self.confusions.get(task, {}).get(behavior)
+            if matrix is None:
+                continue
+            C = np.asarray(matrix, dtype=np.float64)
+            pi = np.asarray(belief.posterior(task).probabilities)
+            if C.shape != (len(pi), len(pi)):
+                continue
+            known = True
+            total += _information_gain(pi, C)
+        return total if known else float("nan")
+
+    def ranked(self, belief: ObjectBelief) -> list[PlanStep]:
+        """The behaviors not yet done, best first (``done`` False on every step)."""
+        seen = set(belief.behaviors)
+        steps = [PlanStep(b, self.expected_gain(belief, b), False)
+                 for b in self.order if b not in seen]
+        if self.policy == "active":
+            def rate(step: PlanStep) -> float:
+                g = step.expected_gain
+                return -1.0 if np.isnan(g) else g / self._duration(str(step.behavior))
+            steps.sort(key=rate, reverse=True)  # stable: ties keep ``order``
+        return steps
+
+    def _duration(self, behavior: str) -> float:
+        return max(float(self.durations_s.get(behavior, 1.0)), 1e-3)
 
     def next_step(self, belief: ObjectBelief) -> PlanStep:
         """The next behavior to do on this object, or ``done`` (settled or nothing left)."""
         if self.settled(belief):
             return PlanStep(behavior=None, expected_gain=0.0, done=True)
-        seen = set(belief.behaviors)
-        for behavior in self.order:
-            if behavior not in seen:
-                return PlanStep(behavior=behavior, expected_gain=float("nan"), done=False)
-        return PlanStep(behavior=None, expected_gain=0.0, done=True)
+        steps = self.ranked(belief)
+        if not steps:
+            return PlanStep(behavior=None, expected_gain=0.0, done=True)
+        best = steps[0]
+        if (self.policy == "active" and self.min_gain_per_s > 0 and belief.evidence
+                and not np.isnan(best.expected_gain)
+                and best.expected_gain / self._duration(str(best.behavior))
+                < self.min_gain_per_s):
+            return PlanStep(behavior=None, expected_gain=0.0, done=True)
+        return best
 
     @classmethod
     def from_bundle(cls, bundle: Any) -> ExplorationPlan:
@@ -76,7 +140,12 @@ class ExplorationPlan:
         """JSON-ready form (inverse of :meth:`from_dict`)."""
         return {"order": list(self.order), "durations_s": dict(self.durations_s),
                 "threshold": self.threshold, "policy": self.policy,
-                "statistics": self.statistics, "gain": self.gain}
+                "statistics": self.statistics, "gain": self.gain,
+                "thresholds": dict(self.thresholds),
+                "confusions": {t: {b: [[round(float(v), 6) for v in row] for row in m]
+                                   for b, m in per.items()}
+                               for t, per in self.confusions.items()},
+                "min_gain_per_s": self.min_gain_per_s}
 
     @classmethod
     def from_dict(cls, doc: Mapping[str, Any]) -> ExplorationPlan:
@@ -88,6 +157,30 @@ class ExplorationPlan:
                        threshold=float(doc.get("threshold", 0.9)),
                        policy=str(doc.get("policy", "fixed")),
                        statistics=str(doc.get("statistics", "target")),
-                       gain=str(doc.get("gain", "none")))
-        except (KeyError, TypeError, ValueError) as err:
+                       gain=str(doc.get("gain", "none")),
+                       thresholds={str(k): float(v) for k, v in
+                                   dict(doc.get("thresholds") or {}).items()},
+                       confusions={str(t): {str(b): tuple(tuple(float(v) for v in row)
+                                                          for row in m)
+                                            for b, m in dict(per).items()}
+                                   for t, per in dict(doc.get("confusions") or {}).items()},
+                       min_gain_per_s=float(doc.get("min_gain_per_s", 0.0)))
+        except (KeyError, TypeError, ValueError, AttributeError) as err:
             raise ModelError(f"belief plan: malformed parameters ({err!r})") from err
+
+
+POLICIES: tuple[str, ...] = ("fixed", "learned", "active")
+
+
+def _entropy_bits(p: Any) -> Any:
+    q = np.clip(p, 1e-300, None)
+    return -np.sum(p * np.log2(q), axis=-1)
+
+
+def _information_gain(pi: Any, C: Any) -> float:
+    """``H(pi) - E_j H(pi | j)`` in bits for an observation with confusion ``C[c, j]``."""
+    joint = pi[:, None] * C  # (true, said)
+    said = joint.sum(axis=0)
+    keep = said > 0
+    post = (joint[:, keep] / said[keep]).T
+    return float(_entropy_bits(pi) - np.sum(said[keep] * _entropy_bits(post)))

@@ -1,0 +1,126 @@
+"""Fit the belief's fusion weights on out-of-fold episodes (never on test objects).
+
+The weights ``w >= 0`` of :class:`~ikt_ros.belief.fusion.TaskFusion` maximise the fused
+log-likelihood of the training episodes, averaged over the behavior subsets a robot may have
+done (every single behavior, every behavior, and seeded random subsets), minus an L1 penalty::
+
+    minimise  mean_S mean_e [ logsumexp_c z_eS(c) - z_eS(y_e) ] + l1 * sum_k w_k,
+    z_eS(c) = sum_{k in S} w_k log(eps + p_ek(c))
+
+The problem is convex in ``w`` (log-sum-exp of a linear map minus a linear term); L-BFGS-B
+with bounds ``w >= 0`` solves it. On ``w >= 0`` the L1 term is linear, so it is smooth there and
+sets contexts that do not add likelihood to exactly 0 (pruning). Averaging over subsets makes
+the same weights calibrated after one behavior and after all of them; the overall scale
+absorbs the temperature (``T = 1``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from scipy.optimize import minimize, minimize_scalar
+
+from ikt_ros.belief.fusion import TaskFusion, softmax_rows
+from ikt_ros.belief.tables import EpisodeTable
+from ikt_ros.records import F64Array
+
+L1 = 0.002
+"""L1 penalty per unit of weight (nats per episode); pruning strength."""
+
+
+def behavior_subsets(behaviors: Sequence[str], *, n_random: int = 14,
+                     seed: int = 0) -> list[tuple[str, ...]]:
+    """Every single behavior, all of them, and ``n_random`` seeded subsets of 2..B-1."""
+    subsets = [(b,) for b in behaviors] + [tuple(behaviors)]
+    rng = np.random.default_rng(seed)
+    n = len(behaviors)
+    if n > 2:
+        for _ in range(n_random):
+            size = int(rng.integers(2, n))
+            pick = sorted(rng.choice(n, size=size, replace=False).tolist())
+            subsets.append(tuple(behaviors[i] for i in pick))
+    return subsets
+
+
+def _stack(table: EpisodeTable, keys: Sequence[str]) -> F64Array:
+    return np.stack([table.log_p[k] for k in keys], axis=1)  # (n, K, C)
+
+
+def _masks(table: EpisodeTable, keys: Sequence[str],
+           subsets: Sequence[Sequence[str]]) -> F64Array:
+    from ikt_ros.records import Context
+
+    behavior = [Context.parse(k).behavior for k in keys]
+    return np.asarray([[1.0 if b in set(s) else 0.0 for b in behavior] for s in subsets])
+
+
+def fused_nll(table: EpisodeTable, fusion: TaskFusion, keys: Sequence[str]) -> float:
+    """Mean negative log-likelihood of the true classes, fusing the contexts ``keys``."""
+    valid = table.y >= 0
+    if not np.any(valid):
+        return float("nan")
+    z = fusion.pooled_log_scores({k: table.log_p[k][valid] for k in keys})
+    p = softmax_rows(z)
+    return float(-np.mean(np.log(np.clip(p[np.arange(len(p)), table.y[valid]], 1e-12, None))))
+
+
+def fit_weights(table: EpisodeTable, *, l1: float = L1, seed: int = 0,
+                subsets: Sequence[Sequence[str]] | None = None) -> dict[str, float]:
+    """Context weights maximising the subset-averaged fused log-likelihood (module docstring)."""
+    valid = table.y >= 0
+    keys = sorted(table.log_p)
+    if not keys or not np.any(valid):
+        return dict.fromkeys(keys, 0.0)
+    L = _stack(table.subset(valid), keys)
+    y = table.y[valid]
+    subs = list(subsets) if subsets is not None else behavior_subsets(table.behaviors, seed=seed)
+    M = _masks(table, keys, subs)  # (S, K)
+    n = L.shape[0]
+    Ly = L[np.arange(n), :, y]  # (n, K): log p_k(true class)
+
+    def objective(w: F64Array) -> tuple[float, F64Array]:
+        total, grad = 0.0, np.zeros_like(w)
+        for m in M:
+            wm = w * m
+            z = np.einsum("nkc,k->nc", L, wm)
+            zmax = z.max(axis=1, keepdims=True)
+            e = np.exp(z - zmax)
+            s = e.sum(axis=1, keepdims=True)
+            p = e / s
+            total += float(np.mean(np.log(s[:, 0]) + zmax[:, 0] - z[np.arange(n), y]))
+            expected = np.einsum("nc,nkc->nk", p, L)  # E_p[log p_k]
+            grad += m * np.mean(expected - Ly, axis=0)
+        k = len(M)
+        return total / k + l1 * float(w.sum()), grad / k + l1
+
+    w0 = np.full(len(keys), 1.0 / len(keys))
+    result = minimize(objective, w0, jac=True, method="L-BFGS-B",
+                      bounds=[(0.0, None)] * len(keys))
+    w = np.where(result.x < 1e-4, 0.0, result.x)
+    return {k: float(v) for k, v in zip(keys, w, strict=True)}
+
+
+def fit_scale(table: EpisodeTable, weights: dict[str, float], *,
+              subsets: Sequence[Sequence[str]] | None = None) -> float:
+    """One factor ``s`` for borrowed weights, so ``s * w`` is calibrated on this table."""
+    valid = table.y >= 0
+    keys = [k for k in sorted(weights) if k in table.log_p]
+    if not keys or not np.any(valid):
+        return 1.0
+    L = _stack(table.subset(valid), keys)
+    y = table.y[valid]
+    subs = list(subsets) if subsets is not None else behavior_subsets(table.behaviors)
+    M = _masks(table, keys, subs)
+    w = np.asarray([weights[k] for k in keys])
+    zs = [np.einsum("nkc,k->nc", L, w * m) for m in M]
+
+    def nll(log_s: float) -> float:
+        out = 0.0
+        for z in zs:
+            p = softmax_rows(np.exp(log_s) * z)
+            out += float(-np.mean(np.log(np.clip(p[np.arange(len(y)), y], 1e-12, None))))
+        return out / len(zs)
+
+    res = minimize_scalar(nll, bounds=(np.log(0.05), np.log(20.0)), method="bounded")
+    return float(np.exp(res.x))

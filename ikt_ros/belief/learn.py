@@ -1,0 +1,246 @@
+"""Learn the whole belief (fusion, order, stopping thresholds, confusions) from episodes.
+
+Everything is estimated on out-of-fold episodes of the training objects (:mod:`.tables`):
+
+- fusion weights: :func:`ikt_ros.belief.fit.fit_weights`;
+- learned order: greedy, each step adds the behavior whose contexts most raise the fused
+  log-likelihood of the true classes (normalised by ``log n_classes`` and summed over tasks);
+- per-task threshold: the smallest posterior maximum on a grid at which stopping along the
+  learned order keeps the out-of-fold accuracy within ``margin`` points of using every behavior;
+- per-behavior confusions (for the information-gain policy): how often a behavior's own
+  contexts, fused, say ``j`` when the truth is ``c`` (add-0.5 smoothing).
+
+``statistics="source"`` (a target with too few objects): weights, order, thresholds and
+confusions come from the source robot's episodes (its context keys renamed to the target's);
+only one overall scale of the weights is fitted on the target's own episodes, when it has any.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+
+from ikt_ros.belief.fit import L1, fit_scale, fit_weights
+from ikt_ros.belief.fusion import EPS, FusionModel, TaskFusion, softmax_rows
+from ikt_ros.belief.plan import ExplorationPlan
+from ikt_ros.belief.tables import EpisodeTable, table_from_oof
+from ikt_ros.records import BEHAVIORS, F64Array
+
+THRESHOLDS: tuple[float, ...] = (0.5, 0.6, 0.7, 0.8, 0.85, 0.9, 0.93, 0.95, 0.97, 0.98, 0.99,
+                                 0.995, 0.999, 1.0)
+"""Candidate stopping thresholds (1.0: never stop early)."""
+
+MARGIN = 0.5
+"""Accuracy points an early stop may lose, out of fold, when learning a threshold."""
+
+BORROW_BELOW = 20
+"""``auto`` statistics: borrow the source's when the target explored fewer objects."""
+
+
+def prefix_posteriors(table: EpisodeTable, fusion: TaskFusion,
+                      order: Sequence[str]) -> F64Array:
+    """Fused posteriors after the first 1..B behaviors of ``order`` ``(B, n, n_classes)``."""
+    out = []
+    z = np.zeros((len(table), len(table.classes)))
+    for behavior in order:
+        for key in table.contexts_of([behavior]):
+            w = float(fusion.context_weights.get(key, 0.0))
+            if w > 0:
+                z = z + w * table.log_p[key] / fusion.temperature
+        out.append(softmax_rows(z))
+    return np.stack(out) if out else np.zeros((0, len(table), len(table.classes)))
+
+
+def _score(table: EpisodeTable, fusion: TaskFusion, behaviors: Sequence[str]) -> float:
+    valid = table.y >= 0
+    post = prefix_posteriors(table.subset(valid), fusion, behaviors)
+    if post.shape[0] == 0 or not np.any(valid):
+        return -np.inf
+    p = post[-1][np.arange(int(valid.sum())), table.y[valid]]
+    return float(np.mean(np.log(np.clip(p, 1e-12, None))) / np.log(max(len(table.classes), 2)))
+
+
+def learn_order(tables: Mapping[str, EpisodeTable], fusions: Mapping[str, TaskFusion],
+                behaviors: Sequence[str]) -> tuple[str, ...]:
+    """Greedy order over ``behaviors`` (module docstring); ties keep the paper's order."""
+    chosen: list[str] = []
+    left = list(behaviors)
+    while left:
+        scores = [sum(_score(tables[t], fusions[t], [*chosen, b]) for t in tables)
+                  for b in left]
+        best = left[int(np.argmax(scores))]
+        chosen.append(best)
+        left.remove(best)
+    return tuple(chosen)
+
+
+def stop_index(posteriors: Sequence[F64Array], thresholds: Sequence[float]) -> Any:
+    """Per episode, the index of the first prefix at which every task is settled (else last).
+
+    ``posteriors[t]`` ``(B, n, n_classes_t)``; returns ``(n,)`` ints in ``0..B-1``.
+    """
+    settled = np.ones(posteriors[0].shape[:2], dtype=bool)
+    for post, tau in zip(posteriors, thresholds, strict=True):
+        settled &= post.max(axis=2) >= tau
+    settled[-1] = True
+    return np.argmax(settled, axis=0)
+
+
+def learn_threshold(table: EpisodeTable, fusion: TaskFusion, order: Sequence[str], *,
+                    margin: float = MARGIN) -> float:
+    """Smallest threshold of :data:`THRESHOLDS` that loses at most ``margin`` points."""
+    valid = table.y >= 0
+    if not np.any(valid):
+        return 1.0
+    post = prefix_posteriors(table.subset(valid), fusion, order)
+    y = table.y[valid]
+    right = post.argmax(axis=2) == y[None, :]  # (B, n)
+    full = 100.0 * float(right[-1].mean())
+    for tau in THRESHOLDS:
+        k = stop_index([post], [tau])
+        if 100.0 * float(right[k, np.arange(len(y))].mean()) >= full - margin:
+            return tau
+    return 1.0
+
+
+def behavior_confusions(table: EpisodeTable, fusion: TaskFusion,
+                        behaviors: Sequence[str]) -> dict[str, tuple[tuple[float, ...], ...]]:
+    """Row-normalised confusion ``C[true, said]`` of each behavior's own fused contexts."""
+    n_cls = len(table.classes)
+    valid = table.y >= 0
+    out = {}
+    for b in behaviors:
+        counts = np.full((n_cls, n_cls), 0.5)
+        keys = [k for k in table.contexts_of([b]) if fusion.context_weights.get(k, 0.0) > 0]
+        if keys:
+            said = softmax_rows(fusion.pooled_log_scores(
+                {k: table.log_p[k][valid] for k in keys})).argmax(axis=1)
+            np.add.at(counts, (table.y[valid], said), 1.0)
+        else:
+            counts[:] = 1.0  # no informative context: says nothing
+        C = counts / counts.sum(axis=1, keepdims=True)
+        out[b] = tuple(tuple(round(float(v), 6) for v in row) for row in C)
+    return out
+
+
+def align(table: EpisodeTable, classes: Sequence[str]) -> EpisodeTable:
+    """The table with its class columns in ``classes``' order (missing classes get p = 0)."""
+    cls = tuple(classes)
+    if cls == table.classes:
+        return table
+    src = {c: i for i, c in enumerate(table.classes)}
+    floor = np.log(EPS)
+    log_p = {}
+    for k, lp in table.log_p.items():
+        out = np.full((len(table), len(cls)), floor)
+        for j, c in enumerate(cls):
+            if c in src:
+                out[:, j] = lp[:, src[c]]
+        log_p[k] = out
+    index = {c: i for i, c in enumerate(cls)}
+    y = np.asarray([index.get(table.classes[i], -1) if i >= 0 else -1 for i in table.y],
+                   dtype=np.intp)
+    return EpisodeTable(cls, y, table.objects, table.trials, log_p)
+
+
+@dataclass(frozen=True)
+class BeliefFit:
+    """A fitted fusion and plan, and how they were obtained (``info``)."""
+
+    fusion: FusionModel
+    plan: ExplorationPlan
+    info: Mapping[str, Any] = field(default_factory=dict)
+
+    def to_manifest(self) -> dict[str, Any]:
+        """``manifest["belief"]`` of a bundle."""
+        return {"fusion": self.fusion.to_dict(), "plan": self.plan.to_dict(),
+                "statistics": self.fusion.statistics, **dict(self.info)}
+
+
+def fit_belief(
+    tables: Mapping[str, EpisodeTable | None],
+    classes: Mapping[str, Sequence[str]],
+    *,
+    durations_s: Mapping[str, float],
+    durations_from: str,
+    source_tables: Mapping[str, EpisodeTable] | None = None,
+    fallback_weights: Mapping[str, Mapping[str, float]] | None = None,
+    behaviors: Sequence[str] | None = None,
+    seed: int = 0,
+) -> BeliefFit:
+    """Fit the belief of every task (``tables[task]``: the target's out-of-fold episodes).
+
+    With ``source_tables`` the statistics are the source's (module docstring). A task
+    without episodes on either side keeps ``fallback_weights[task]`` (the recognisers' own).
+    """
+    statistics = "source" if source_tables else "target"
+    fit_on: dict[str, EpisodeTable] = {}
+    for task in classes:
+        chosen = (source_tables or {}).get(task) if source_tables else tables.get(task)
+        if chosen is not None and len(chosen):
+            fit_on[task] = align(chosen, classes[task])
+    present = sorted({b for t in fit_on.values() for b in t.behaviors},
+                     key=lambda b: (BEHAVIORS.index(b) if b in BEHAVIORS else 99, b))
+    behaviors = tuple(behaviors) if behaviors is not None else tuple(present)
+    tasks: dict[str, TaskFusion] = {}
+    scales: dict[str, float] = {}
+    for task, cls in classes.items():
+        if task in fit_on:
+            weights = fit_weights(fit_on[task], seed=seed)
+            own = tables.get(task)
+            if statistics == "source" and own is not None and len(own):
+                scales[task] = round(fit_scale(align(own, cls), weights), 6)
+                weights = {k: w * scales[task] for k, w in weights.items()}
+        else:
+            weights = dict((fallback_weights or {}).get(task, {}))
+        tasks[task] = TaskFusion(classes=tuple(cls), context_weights=weights)
+    fusion = FusionModel(tasks=tasks, statistics=statistics,
+                         meta={"fit": "out-of-fold log-likelihood, L1", "l1": L1})
+    fitted = {t: tasks[t] for t in fit_on}
+    if fit_on:
+        order = learn_order(fit_on, fitted, behaviors)
+        thresholds = {t: learn_threshold(fit_on[t], fitted[t], order) for t in fit_on}
+        confusions = {t: behavior_confusions(fit_on[t], fitted[t], behaviors) for t in fit_on}
+        plan = ExplorationPlan(order=order, durations_s=dict(durations_s), threshold=0.9,
+                               policy="learned", statistics=statistics, gain="bits",
+                               thresholds=thresholds, confusions=confusions)
+    else:
+        plan = ExplorationPlan(order=tuple(b for b in BEHAVIORS if b in behaviors)
+                               or BEHAVIORS, durations_s=dict(durations_s),
+                               statistics=statistics)
+    info = {"durations_from": durations_from,
+            "episodes": {t: len(v) for t, v in fit_on.items()},
+            "scale": scales}
+    return BeliefFit(fusion=fusion, plan=plan, info=info)
+
+
+def belief_from_models(
+    models: Mapping[str, Any],
+    *,
+    durations_s: Mapping[str, float],
+    durations_from: str,
+    source_tables: Mapping[str, EpisodeTable] | None = None,
+    seed: int = 0,
+) -> BeliefFit:
+    """:func:`fit_belief` on trained :class:`~ikt_ros.transfer.TransferModel` s (per task)."""
+    tables = {t: table_from_oof(m.recognizer) for t, m in models.items()}
+    behaviors = sorted({k.split("-", 1)[0] for m in models.values()
+                        for k in m.recognizer.classifiers_},
+                       key=lambda b: (BEHAVIORS.index(b) if b in BEHAVIORS else 99, b))
+    return fit_belief(tables, {t: tuple(m.classes) for t, m in models.items()},
+                      durations_s=durations_s, durations_from=durations_from,
+                      source_tables=source_tables,
+                      fallback_weights={t: dict(m.recognizer.weights_)
+                                        for t, m in models.items()},
+                      behaviors=behaviors, seed=seed)
+
+
+def with_policy(plan: ExplorationPlan, policy: str) -> ExplorationPlan:
+    """The same plan under another policy (``fixed`` also resets the order to the paper's)."""
+    if policy == "fixed":
+        return replace(plan, policy="fixed",
+                       order=tuple(b for b in BEHAVIORS if b in set(plan.order)))
+    return replace(plan, policy=policy)

@@ -1,0 +1,309 @@
+"""The anytime protocol: object-level recognition after 1..B behaviors, early stopping, ECE.
+
+For every method, target object count ``n`` and fold, the target's model is trained on the
+first ``n`` training objects (as in the property protocol); its belief (fusion weights, learned
+order, thresholds, confusions) is fitted on those objects' out-of-fold evidence only
+(:mod:`ikt_ros.belief.learn`). Each test *episode* is one test object explored with trial ``t``
+of every behavior (the rows the property protocol scores with all contexts at once). Each order
+(``fixed``: the paper's, ``learned``, ``active``: information gain per second) is walked with
+:class:`~ikt_ros.belief.ObjectBelief` and :class:`~ikt_ros.belief.ExplorationPlan`, the very
+classes the live node uses: accuracy after k behaviors, and where the plan's stopping rule
+stops (behaviors, robot seconds, accuracy). With a source dataset, the same is repeated with
+the source robot's statistics (``borrowed``). ``property_accuracy`` is the property protocol's
+weighted sum of every context on the same models and test rows.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ikt_ros.belief import ExplorationPlan, FusionModel, ObjectBelief, TrialEvidence
+from ikt_ros.belief.durations import DURATIONS_FROM, behavior_durations
+from ikt_ros.belief.fusion import EPS
+from ikt_ros.belief.learn import BeliefFit, fit_belief, with_policy
+from ikt_ros.belief.tables import EpisodeTable, table_from_oof, table_from_rows
+from ikt_ros.dataset import labeled_rows
+from ikt_ros.errors import EvaluationError
+from ikt_ros.evaluation.folds import Fold
+from ikt_ros.evaluation.runner import run_units
+from ikt_ros.evaluation.setup import EvalSetup
+from ikt_ros.records import F64Array
+from ikt_ros.transfer import TransferModel, TransferOptions, train_transfer
+
+ORDERS: tuple[str, ...] = ("fixed", "learned", "active")
+ECE_BINS = 15
+
+
+@dataclass(frozen=True)
+class PlanRun:
+    """One plan walked over a fold's test episodes (``n`` episodes, ``B`` behaviors).
+
+    ``right`` ``(B, n)``: correct after k+1 behaviors; ``confidence`` ``(B, n)``: posterior
+    maximum; ``used`` ``(n,)`` behaviors at the stop, ``seconds`` ``(n,)``, ``right_stop``
+    ``(n,)``.
+    """
+
+    right: F64Array
+    confidence: F64Array
+    used: F64Array
+    seconds: F64Array
+    right_stop: F64Array
+
+
+@dataclass(frozen=True)
+class AnytimeUnit:
+    """Result of one (method, fold, count): per statistics (``target``/``source``) and order."""
+
+    method: str
+    fold: str
+    count: int
+    runs: Mapping[str, Mapping[str, PlanRun]]
+    orders: Mapping[str, tuple[str, ...]]
+    property_right: F64Array
+
+
+def walk(table: EpisodeTable, fusion: FusionModel, plan: ExplorationPlan, task: str,
+         behaviors: Sequence[str]) -> PlanRun:
+    """Walk ``plan`` over every episode of ``table`` (see :class:`PlanRun`)."""
+    B, n = len(behaviors), len(table)
+    right = np.zeros((B, n))
+    confidence = np.zeros((B, n))
+    used, seconds, right_stop = np.zeros(n), np.zeros(n), np.zeros(n)
+    contexts = {b: table.contexts_of([b]) for b in behaviors}
+    for e in range(n):
+        belief = ObjectBelief(f"{table.objects[e]}#{table.trials[e]}", fusion)
+        stopped = False
+        for k in range(B):
+            if k > 0 and not stopped and plan.next_step(belief).done:
+                stopped = True
+                used[e], right_stop[e] = k, right[k - 1, e]
+            steps = plan.ranked(belief)
+            behavior = str(steps[0].behavior) if steps else next(
+                b for b in behaviors if b not in belief.behaviors)
+            probs = {key: np.clip(np.exp(table.log_p[key][e]) - EPS, 0.0, None)
+                     for key in contexts[behavior]}
+            belief.update(TrialEvidence(behavior, k, {task: probs}, int(table.trials[e])))
+            if not stopped:
+                seconds[e] += float(plan.durations_s.get(behavior, 0.0))
+            estimate = belief.posterior(task)
+            right[k, e] = float(estimate.label == table.classes[table.y[e]]
+                                if table.y[e] >= 0 else 0.0)
+            confidence[k, e] = estimate.probability
+        if not stopped:
+            used[e], right_stop[e] = B, right[B - 1, e]
+    return PlanRun(right, confidence, used, seconds, right_stop)
+
+
+def _options(setup: EvalSetup, method: str, count: int) -> TransferOptions:
+    return TransferOptions(
+        method=method, task=setup.task, correspondence=setup.correspondence,
+        classifier=setup.classifier, augment=setup.augment, seed=setup.seed + 7919 * count,
+        edn_epochs=setup.edn_epochs, device=setup.device, torch_threads=setup.torch_threads,
+        kema_preset=setup.kema_preset,
+    )
+
+
+def _source_objects(setup: EvalSetup, fold: Fold) -> list[str]:
+    assert setup.source is not None and setup.source_robot is not None
+    forbidden = set() if setup.source_sees_test_objects else set(fold.test)
+    return [o for o in setup.source.objects(setup.source_robot) if o not in forbidden]
+
+
+def source_table(setup: EvalSetup, fold: Fold) -> EpisodeTable | None:
+    """The source robot's own out-of-fold episodes (a baseline on its objects), renamed to
+    the target's context keys."""
+    assert setup.source is not None and setup.source_robot is not None
+    options = TransferOptions(method="baseline", task=setup.task, classifier=setup.classifier,
+                              seed=setup.seed)
+    model = train_transfer(options, setup.source, setup.source_robot,
+                           _source_objects(setup, fold), [(s, s) for s, _ in setup.pairs])
+    table = table_from_oof(model.recognizer)
+    if table is None:
+        return None
+    return table.rename({s.key: t.key for s, t in setup.pairs})
+
+
+def held_out_table(setup: EvalSetup, model: TransferModel,
+               tests: Sequence[str]) -> tuple[EpisodeTable, F64Array]:
+    """The test episodes' per-context distributions, and the property protocol's combined
+    prediction being right ``(n,)``."""
+    Xs, ref = {}, None
+    for _, t_ctx in setup.pairs:
+        rows = labeled_rows(setup.target, setup.target_robot, t_ctx, tests, setup.task)
+        Xs[t_ctx.key] = rows.X
+        if ref is None:
+            ref = rows
+        elif not (np.array_equal(ref.groups, rows.groups)
+                  and np.array_equal(ref.trials, rows.trials)):
+            raise EvaluationError(
+                f"test rows of {t_ctx.key} do not line up with the other contexts "
+                "(every context needs the same trials of every test object)")
+    assert ref is not None
+    proba = {k: model.context_proba(k, X) for k, X in Xs.items()}
+    table = table_from_rows(model.classes, ref.y, ref.groups, ref.trials, proba)
+    classes = np.asarray(model.classes, dtype=np.str_)
+    combined = classes[np.argmax(model.predict_proba(Xs), axis=1)] == ref.y
+    return table, combined.astype(np.float64)
+
+
+def _anytime_unit(setup: EvalSetup, method: str, fold: Fold, count: int,
+                  borrow: bool) -> AnytimeUnit:
+    source_objects = _source_objects(setup, fold) if method != "baseline" else []
+    model = train_transfer(
+        _options(setup, method, count), setup.target, setup.target_robot,
+        list(fold.train[:count]), setup.pairs, source=setup.source,
+        source_robot=setup.source_robot, source_objects=source_objects)
+    table, property_right = held_out_table(setup, model, fold.test)
+    behaviors = table.behaviors
+    durations = behavior_durations(behaviors)
+    own = table_from_oof(model.recognizer)
+    variants: dict[str, Mapping[str, EpisodeTable] | None] = {"target": None}
+    if borrow:
+        src = source_table(setup, fold)
+        if src is not None:
+            variants["source"] = {setup.task: src}
+    runs: dict[str, dict[str, PlanRun]] = {}
+    orders: dict[str, tuple[str, ...]] = {}
+    for name, source_tables in variants.items():
+        fitted: BeliefFit = fit_belief(
+            {setup.task: own}, {setup.task: model.classes}, durations_s=durations,
+            durations_from=DURATIONS_FROM, source_tables=source_tables,
+            fallback_weights={setup.task: dict(model.recognizer.weights_)},
+            behaviors=behaviors, seed=setup.seed)
+        orders[name] = tuple(fitted.plan.order)
+        runs[name] = {order: walk(table, fitted.fusion, with_policy(fitted.plan, order),
+                                  setup.task, behaviors) for order in ORDERS}
+    return AnytimeUnit(method, fold.name, count, runs, orders, property_right)
+
+
+def run_anytime_protocol(
+    setup: EvalSetup,
+    methods: Sequence[str],
+    folds: Sequence[Fold],
+    counts: Sequence[int],
+    *,
+    borrow: bool | None = None,
+    jobs: int = 1,
+    backend: str = "loky",
+    progress: bool = True,
+) -> dict[str, Any]:
+    """Run every (method, fold, count) unit; return the JSON report (README, "Anytime")."""
+    setup.check(tuple(methods))
+    if setup.task not in ("weight", "content"):
+        raise EvaluationError("the anytime protocol needs --task weight or content")
+    n_train = min(len(f.train) for f in folds)
+    bad = [c for c in counts if not 1 <= c <= n_train]
+    if bad:
+        raise EvaluationError(f"counts {bad} outside 1..{n_train} training objects per fold")
+    borrow = setup.source is not None if borrow is None else borrow
+    if borrow and setup.source is None:
+        raise EvaluationError("borrowing source statistics needs --source DATASET")
+    started = time.perf_counter()
+    units: list[tuple[Any, ...]] = [(setup, m, f, c, borrow) for m in methods for f in folds
+                                     for c in counts]
+    results = run_units(_anytime_unit, units, jobs=jobs, backend=backend,
+                        desc=f"{setup.task} anytime protocol", progress=progress)
+    return anytime_report(setup, methods, folds, counts, results,
+                          time.perf_counter() - started)
+
+
+def expected_calibration_error(confidence: F64Array, right: F64Array,
+                               bins: int = ECE_BINS) -> tuple[float, dict[str, list[float]]]:
+    """ECE (fraction) of top-label confidences, equal-width bins, and the reliability table."""
+    edges = np.linspace(0.0, 1.0, bins + 1)
+    index = np.clip(np.digitize(confidence, edges[1:-1]), 0, bins - 1)
+    ece = 0.0
+    table: dict[str, list[float]] = {"confidence": [], "accuracy": [], "count": []}
+    for b in range(bins):
+        m = index == b
+        if not np.any(m):
+            continue
+        conf, acc = float(confidence[m].mean()), float(right[m].mean())
+        ece += m.mean() * abs(conf - acc)
+        table["confidence"].append(round(conf, 4))
+        table["accuracy"].append(round(acc, 4))
+        table["count"].append(int(m.sum()))
+    return float(ece), table
+
+
+def _pct(x: float) -> float:
+    return round(100.0 * float(x), 3)
+
+
+def _order_summary(runs: Sequence[PlanRun]) -> dict[str, Any]:
+    right = np.concatenate([r.right for r in runs], axis=1)
+    per_fold = [100.0 * r.right.mean(axis=1) for r in runs]
+    return {
+        "accuracy_by_k": [_pct(v) for v in right.mean(axis=1)],
+        "std_by_k": [round(float(v), 3) for v in np.std(per_fold, axis=0)],
+        "stopping": {
+            "mean_behaviors": round(float(np.concatenate([r.used for r in runs]).mean()), 3),
+            "mean_seconds": round(float(np.concatenate([r.seconds for r in runs]).mean()), 3),
+            "accuracy": _pct(np.concatenate([r.right_stop for r in runs]).mean()),
+        },
+    }
+
+
+def _statistics_summary(units: Sequence[AnytimeUnit], stats: str) -> dict[str, Any]:
+    runs = {o: [u.runs[stats][o] for u in units] for o in ORDERS}
+    learned = runs["learned"]
+    conf = np.concatenate([r.confidence[-1] for r in learned])
+    right = np.concatenate([r.right[-1] for r in learned])
+    ece, reliability = expected_calibration_error(conf, right)
+    ece_by_k = [round(expected_calibration_error(
+        np.concatenate([r.confidence[k] for r in learned]),
+        np.concatenate([r.right[k] for r in learned]))[0], 4)
+        for k in range(learned[0].right.shape[0])]
+    orders = [list(u.orders[stats]) for u in units]
+    return {
+        "orders": {o: _order_summary(rs) for o, rs in runs.items()},
+        "all_behaviors_accuracy": _pct(right.mean()),
+        "all_behaviors_per_fold": [_pct(r.right[-1].mean()) for r in learned],
+        "ece": round(ece, 4),
+        "ece_by_k": ece_by_k,
+        "reliability": reliability,
+        "learned_orders": orders,
+    }
+
+
+def anytime_report(setup: EvalSetup, methods: Sequence[str], folds: Sequence[Fold],
+                   counts: Sequence[int], results: Sequence[AnytimeUnit],
+                   elapsed_s: float) -> dict[str, Any]:
+    """Aggregate unit results into the report document (README, "Anytime report")."""
+    report: dict[str, Any] = {
+        "protocol": "anytime", "task": setup.task, "counts": list(counts),
+        "orders": list(ORDERS), "classifier": setup.classifier, "augment": setup.augment,
+        "seed": setup.seed, "target_robot": setup.target_robot,
+        "source_robot": setup.source_robot,
+        "pairs": [f"{s.key}->{t.key}" for s, t in setup.pairs],
+        "correspondence": setup.correspondence,
+        "source_sees_test_objects": setup.source_sees_test_objects,
+        "folds": [f.name for f in folds],
+        "durations_s": behavior_durations(), "durations_from": DURATIONS_FROM,
+        "ece_bins": ECE_BINS, "methods": {}, "elapsed_s": round(elapsed_s, 2),
+    }
+    for method in methods:
+        per_count: dict[str, Any] = {}
+        for c in counts:
+            us = [u for u in results if u.method == method and u.count == c]
+            entry = _statistics_summary(us, "target")
+            entry["statistics"] = "target"
+            entry["property_accuracy"] = _pct(np.concatenate([u.property_right
+                                                              for u in us]).mean())
+            if all("source" in u.runs for u in us) and us:
+                borrowed = _statistics_summary(us, "source")
+                borrowed["statistics"] = "source"
+                borrowed["gain_by_k"] = {
+                    o: [round(b - a, 3) for a, b in zip(
+                        entry["orders"][o]["accuracy_by_k"],
+                        borrowed["orders"][o]["accuracy_by_k"], strict=True)]
+                    for o in ORDERS}
+                entry["borrowed"] = borrowed
+            per_count[str(c)] = entry
+        report["methods"][method] = per_count
+    return report
