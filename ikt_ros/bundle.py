@@ -13,7 +13,10 @@ A bundle is a folder::
 ``target_objects``, ``files`` (name -> SHA-256) and ``tasks``: per task (``weight``,
 ``content``, ``object``) its ``classes`` (the label map: class index = position) and
 ``contexts``: per target context its ``source_context``, ``projection`` (``none``/``kema``),
-``weight``, ``dim``, ``cv_accuracy`` and ``train_accuracy``.
+``weight``, ``dim``, ``cv_accuracy`` and ``train_accuracy``; ``belief``: the object belief's
+fitted fusion and exploration plan (``{"fusion", "plan", "statistics": "target"|"source",
+"durations_from", "episodes", "temperatures_from"}``, :mod:`ikt_ros.belief`; bundles written
+before it existed lack the key and get the fallback fusion and the fixed order).
 
 Loading checks, in order: the manifest parses and has our format and version, every listed file
 exists and matches its SHA-256, the arrays are complete. :meth:`Bundle.check_features` refuses
@@ -289,10 +292,27 @@ def build_bundle(
     source_robot: str | None,
     source_config: FeatureConfig | None,
     target_objects: Sequence[str],
+    belief: Mapping[str, Any] | None = None,
+    source_tables: Mapping[str, Any] | None = None,
 ) -> Bundle:
-    """Wrap trained task models (all of one method) in a :class:`Bundle` with its manifest."""
+    """Wrap trained task models (all of one method) in a :class:`Bundle` with its manifest.
+
+    ``belief``: ``manifest["belief"]`` as given; by default it is fitted on the models' own
+    out-of-fold evidence (:func:`ikt_ros.belief.learn.belief_from_models`), with the source
+    robot's statistics when ``source_tables`` (:func:`ikt_ros.belief.source.source_tables`)
+    are given.
+    """
     if not models:
         raise ModelError("build_bundle: no task models")
+    if belief is None:
+        from ikt_ros.belief.durations import DURATIONS_FROM, behavior_durations
+        from ikt_ros.belief.learn import belief_from_models
+
+        first_options = next(iter(models.values())).options
+        belief = belief_from_models(models, durations_s=behavior_durations(),
+                                    durations_from=DURATIONS_FROM,
+                                    source_tables=source_tables,
+                                    seed=first_options.seed).to_manifest()
     first = next(iter(models.values())).options
     tasks: dict[str, Any] = {}
     for task, model in models.items():
@@ -327,6 +347,7 @@ def build_bundle(
         "source_feature_config_hash": source_config.config_hash() if source_config else None,
         "target_objects": list(target_objects),
         "tasks": tasks,
+        "belief": dict(belief),
     }
     return Bundle(manifest=manifest, models=dict(models))
 

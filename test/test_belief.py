@@ -125,3 +125,139 @@ def test_bundle_context_probabilities_match_predict(world: tuple, tmp_path: Path
         for p in per_context.values():
             assert p.shape == (len(bundle.models[task].classes),)
             assert abs(p.sum() - 1.0) < 1e-9
+
+
+# -- fitted belief in the bundle --------------------------------------------------------------
+def test_bundle_carries_a_fitted_belief_that_round_trips(world: tuple) -> None:
+    bundle, _ = world
+    stored = bundle.manifest["belief"]
+    assert stored["statistics"] == "target"
+    assert stored["durations_from"].startswith("simulator")
+    fusion = FusionModel.from_bundle(bundle)
+    plan = ExplorationPlan.from_bundle(bundle)
+    assert fusion.statistics == "target" and plan.statistics == "target"
+    assert plan.policy == "learned" and sorted(plan.order) == sorted(BEHAVIORS)
+    assert plan.gain == "bits" and set(plan.confusions) == {"weight", "content"}
+    assert all(0.0 < t <= 1.0 for t in plan.thresholds.values())
+    weights = fusion.tasks["weight"].context_weights
+    assert weights != bundle.models["weight"].recognizer.weights_  # fitted, not the fallback
+    assert len(fusion.tasks["weight"].temperatures) == len(BEHAVIORS)
+    assert ExplorationPlan.from_dict(plan.to_dict()) == plan
+    again = FusionModel.from_dict(fusion.to_dict())
+    assert again.tasks["content"].temperatures == fusion.tasks["content"].temperatures
+    assert again.tasks["content"].context_weights == fusion.tasks["content"].context_weights
+
+
+def test_a_bundle_without_belief_falls_back(world: tuple) -> None:
+    bundle, (ds, test) = world
+    old = Bundle(manifest={k: v for k, v in bundle.manifest.items() if k != "belief"},
+                 models=bundle.models)
+    fusion = FusionModel.from_bundle(old)
+    plan = ExplorationPlan.from_bundle(old)
+    assert dict(fusion.tasks["weight"].context_weights) == \
+        bundle.models["weight"].recognizer.weights_
+    assert plan.policy == "fixed" and list(plan.order) == ["hold", "shake", "drop"]
+    belief = ObjectBelief("old", fusion)
+    belief.update(_evidence(old, ds, test[0], "shake", 0))
+    assert plan.next_step(belief).behavior == "hold"
+
+
+def test_fitted_fusion_beats_the_fallback_on_novel_objects(world: tuple) -> None:
+    from ikt_ros.belief.fit import fused_nll
+    from ikt_ros.belief.tables import table_from_rows
+
+    bundle, (ds, test) = world
+    fitted = FusionModel.from_bundle(bundle)
+    fallback = FusionModel.from_bundle(
+        Bundle(manifest={k: v for k, v in bundle.manifest.items() if k != "belief"},
+               models=bundle.models))
+    for task in ("weight", "content"):
+        proba: dict[str, list[np.ndarray]] = {}
+        labels, objs, trials = [], [], []
+        for obj in test:
+            for t in range(3):
+                for b in BEHAVIORS:
+                    ev = _evidence(bundle, ds, obj, b, t)
+                    for key, p in ev.probabilities[task].items():
+                        proba.setdefault(key, []).append(p)
+                labels.append(task_label(obj, task))
+                objs.append(obj)
+                trials.append(t)
+        table = table_from_rows(bundle.models[task].classes, labels, objs, trials,
+                                {k: np.stack(v) for k, v in proba.items()})
+        keys = sorted(table.log_p)
+        assert fused_nll(table, fitted.tasks[task], keys) < \
+            fused_nll(table, fallback.tasks[task], keys)
+
+
+def test_l1_fit_prunes_a_context_that_carries_no_information() -> None:
+    from ikt_ros.belief.fit import fit_weights
+    from ikt_ros.belief.tables import table_from_rows
+
+    rng = np.random.default_rng(0)
+    n, c = 300, 4
+    y = rng.integers(0, c, n)
+    good = np.full((n, c), 0.1)
+    good[np.arange(n), y] = 0.7
+    flip = rng.random(n) < 0.2  # 20 % confidently wrong
+    good[flip] = np.roll(good[flip], 1, axis=1)
+    noise = rng.dirichlet(np.ones(c), size=n)
+    classes = tuple("abcd")
+    table = table_from_rows(classes, [classes[i] for i in y], [f"o{i}" for i in range(n)],
+                            np.zeros(n, dtype=np.int64),
+                            {"shake-effort": good, "hold-audio": noise})
+    w = fit_weights(table)
+    assert w["hold-audio"] == 0.0
+    assert w["shake-effort"] > 0.3
+
+
+def test_repeats_are_averaged_not_counted_twice(world: tuple) -> None:
+    bundle, (ds, test) = world
+    fusion = FusionModel.from_bundle(bundle)
+    once, twice = ObjectBelief("a", fusion), ObjectBelief("b", fusion)
+    ev = _evidence(bundle, ds, test[4], "shake", 0)
+    once.update(ev)
+    twice.update(ev)
+    twice.update(ev)
+    assert twice.behaviors == ["shake", "shake"]
+    assert np.allclose(once.posterior("weight").probabilities,
+                       twice.posterior("weight").probabilities)
+
+
+def test_temperature_follows_the_behaviors_done() -> None:
+    from ikt_ros.belief import TaskFusion
+
+    f = TaskFusion(("a", "b"), {"shake-audio": 1.0, "hold-audio": 1.0},
+                   temperatures=(2.0, 1.0))
+    assert f.temperature_after(1) == 2.0 and f.temperature_after(5) == 1.0
+    p = np.array([0.8, 0.2])
+    one = f.posterior([TrialEvidence("shake", 0, {"x": {"shake-audio": p}})], "x")
+    assert np.allclose(one, np.sqrt(p + 1e-6) / np.sqrt(p + 1e-6).sum())
+    with pytest.raises(ModelError, match="temperatures"):
+        TaskFusion(("a",), {}, temperatures=(0.0,))
+
+
+def test_active_policy_ranks_by_information_gain_per_second() -> None:
+    from ikt_ros.belief import TaskFusion
+
+    fusion = FusionModel(tasks={"w": TaskFusion(("a", "b"), {"hold-effort": 1.0,
+                                                             "shake-effort": 1.0})})
+    eye = ((1.0, 0.0), (0.0, 1.0))
+    blind = ((0.5, 0.5), (0.5, 0.5))
+    plan = ExplorationPlan(order=("hold", "shake"), policy="active", gain="bits",
+                           durations_s={"hold": 1.0, "shake": 2.0},
+                           confusions={"w": {"hold": blind, "shake": eye}})
+    belief = ObjectBelief("x", fusion)
+    step = plan.next_step(belief)
+    assert step.behavior == "shake" and step.expected_gain == pytest.approx(1.0)  # 1 bit
+    assert plan.expected_gain(belief, "hold") == pytest.approx(0.0)
+    learned = ExplorationPlan(order=("hold", "shake"), policy="learned",
+                              confusions=plan.confusions)
+    assert learned.next_step(belief).behavior == "hold"
+    belief.update(TrialEvidence("hold", 0, {"w": {"hold-effort": np.array([0.6, 0.4])}}))
+    stingy = ExplorationPlan(order=("hold", "shake"), policy="active", min_gain_per_s=0.6,
+                             durations_s={"hold": 1.0, "shake": 2.0},
+                             confusions=plan.confusions)
+    assert stingy.next_step(belief).done  # < 1 bit in 2 s left to gain
+    with pytest.raises(ModelError, match="policy"):
+        ExplorationPlan(policy="greedy")

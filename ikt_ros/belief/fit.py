@@ -101,26 +101,40 @@ def fit_weights(table: EpisodeTable, *, l1: float = L1, seed: int = 0,
     return {k: float(v) for k, v in zip(keys, w, strict=True)}
 
 
-def fit_scale(table: EpisodeTable, weights: dict[str, float], *,
-              subsets: Sequence[Sequence[str]] | None = None) -> float:
-    """One factor ``s`` for borrowed weights, so ``s * w`` is calibrated on this table."""
+def fit_temperatures(table: EpisodeTable, weights: dict[str, float], *, max_subsets: int = 21,
+                     seed: int = 0) -> tuple[float, ...]:
+    """Temperature ``T_m`` after ``m`` = 1..B behaviors: minimises the NLL of the fused
+    posterior over (up to ``max_subsets`` seeded) subsets of ``m`` behaviors."""
+    import itertools
+
     valid = table.y >= 0
-    keys = [k for k in sorted(weights) if k in table.log_p]
+    behaviors = table.behaviors
+    keys = [k for k in sorted(weights) if k in table.log_p and weights[k] > 0]
     if not keys or not np.any(valid):
-        return 1.0
+        return ()
     L = _stack(table.subset(valid), keys)
     y = table.y[valid]
-    subs = list(subsets) if subsets is not None else behavior_subsets(table.behaviors)
-    M = _masks(table, keys, subs)
+    rng = np.random.default_rng(seed)
     w = np.asarray([weights[k] for k in keys])
-    zs = [np.einsum("nkc,k->nc", L, w * m) for m in M]
+    out = []
+    for m in range(1, len(behaviors) + 1):
+        combos = list(itertools.combinations(behaviors, m))
+        if len(combos) > max_subsets:
+            combos = [combos[i] for i in sorted(rng.choice(len(combos), max_subsets,
+                                                           replace=False))]
+        M = _masks(table, keys, combos)
+        zs = [np.einsum("nkc,k->nc", L, w * mask) for mask in M if mask.any()]
+        if not zs:
+            out.append(1.0)
+            continue
 
-    def nll(log_s: float) -> float:
-        out = 0.0
-        for z in zs:
-            p = softmax_rows(np.exp(log_s) * z)
-            out += float(-np.mean(np.log(np.clip(p[np.arange(len(y)), y], 1e-12, None))))
-        return out / len(zs)
+        def nll(log_t: float, zs: list[F64Array] = zs) -> float:
+            total = 0.0
+            for z in zs:
+                p = softmax_rows(z / np.exp(log_t))
+                total += float(-np.mean(np.log(np.clip(p[np.arange(len(y)), y], 1e-12, None))))
+            return total / len(zs)
 
-    res = minimize_scalar(nll, bounds=(np.log(0.05), np.log(20.0)), method="bounded")
-    return float(np.exp(res.x))
+        res = minimize_scalar(nll, bounds=(np.log(0.05), np.log(20.0)), method="bounded")
+        out.append(round(float(np.exp(res.x)), 6))
+    return tuple(out)

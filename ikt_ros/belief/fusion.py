@@ -37,18 +37,29 @@ class TaskFusion:
     """Fusion parameters of one property.
 
     ``classes``: labels (the bundle's order); ``context_weights``: context key -> weight >= 0
-    (a context not listed gets weight 0, i.e. is ignored); ``temperature`` > 0.
+    (a context not listed gets weight 0, i.e. is ignored); ``temperature`` > 0;
+    ``temperatures``: optional temperature after ``m`` distinct behaviors (index ``m - 1``;
+    the last one beyond), fitted so the belief is calibrated after one behavior as after all
+    of them; empty: ``temperature`` always.
     """
 
     classes: tuple[str, ...]
     context_weights: Mapping[str, float]
     temperature: float = 1.0
+    temperatures: tuple[float, ...] = ()
 
     def __post_init__(self) -> None:
         if not self.classes:
             raise ModelError("fusion: a task needs at least one class")
-        if not self.temperature > 0:
-            raise ModelError(f"fusion: temperature must be > 0, got {self.temperature}")
+        if not self.temperature > 0 or not all(t > 0 for t in self.temperatures):
+            raise ModelError(f"fusion: temperatures must be > 0, got {self.temperature}, "
+                             f"{self.temperatures}")
+
+    def temperature_after(self, behaviors: int) -> float:
+        """The temperature used once ``behaviors`` distinct behaviors were fused."""
+        if not self.temperatures or behaviors < 1:
+            return self.temperature
+        return self.temperatures[min(behaviors, len(self.temperatures)) - 1]
 
     def log_scores(self, evidence: Sequence[TrialEvidence], task: str) -> F64Array:
         """Unnormalised log posterior ``(n_classes,)`` of ``task`` from every trial seen."""
@@ -67,13 +78,15 @@ class TaskFusion:
         total = np.zeros(len(self.classes))
         for key, s in sums.items():
             total += float(self.context_weights[key]) * s / counts[key]
-        return total / self.temperature
+        done = {trial.behavior for trial in evidence}
+        return total / self.temperature_after(len(done))
 
     def pooled_log_scores(self, log_p: Mapping[str, F64Array]) -> F64Array:
         """Vectorised :meth:`log_scores` for one trial per context.
 
         ``log_p[key]`` ``(n, n_classes)`` holds ``log(eps + p)`` of ``n`` episodes; returns
         ``(n, n_classes)`` unnormalised log posteriors (contexts without weight ignored).
+        Context keys are ``behavior-modality``; the temperature follows the behaviors given.
         """
         total: F64Array | None = None
         for key, lp in log_p.items():
@@ -83,7 +96,8 @@ class TaskFusion:
         if total is None:
             n = next(iter(log_p.values())).shape[0] if log_p else 0
             return np.zeros((n, len(self.classes)))
-        return total / self.temperature
+        done = {key.split("-", 1)[0] for key in log_p}
+        return total / self.temperature_after(len(done))
 
     def posterior(self, evidence: Sequence[TrialEvidence], task: str) -> F64Array:
         """Normalised posterior ``(n_classes,)``; uniform before any informative trial."""
@@ -135,7 +149,8 @@ class FusionModel:
             "rule": self.rule, "statistics": self.statistics, "meta": dict(self.meta),
             "tasks": {t: {"classes": list(f.classes),
                           "context_weights": {k: float(w) for k, w in f.context_weights.items()},
-                          "temperature": float(f.temperature)}
+                          "temperature": float(f.temperature),
+                          "temperatures": [float(t) for t in f.temperatures]}
                       for t, f in self.tasks.items()},
         }
 
@@ -147,7 +162,9 @@ class FusionModel:
                 str(t): TaskFusion(classes=tuple(str(c) for c in f["classes"]),
                                    context_weights={str(k): float(w) for k, w in
                                                     f["context_weights"].items()},
-                                   temperature=float(f.get("temperature", 1.0)))
+                                   temperature=float(f.get("temperature", 1.0)),
+                                   temperatures=tuple(float(t) for t in
+                                                      f.get("temperatures") or ()))
                 for t, f in doc["tasks"].items()
             }
             return cls(tasks=tasks, rule=str(doc.get("rule", "log-linear")),

@@ -5,14 +5,17 @@ Everything is estimated on out-of-fold episodes of the training objects (:mod:`.
 - fusion weights: :func:`ikt_ros.belief.fit.fit_weights`;
 - learned order: greedy, each step adds the behavior whose contexts most raise the fused
   log-likelihood of the true classes (normalised by ``log n_classes`` and summed over tasks);
-- per-task threshold: the smallest posterior maximum on a grid at which stopping along the
-  learned order keeps the out-of-fold accuracy within ``margin`` points of using every behavior;
+- per-task threshold: the smallest posterior maximum on a grid from which on (it and every
+  larger one) stopping along the learned order keeps the out-of-fold accuracy within
+  ``margin`` points of using every behavior (requiring every larger threshold too keeps a
+  lucky dip of the noisy out-of-fold curve from choosing a threshold that stops too early);
 - per-behavior confusions (for the information-gain policy): how often a behavior's own
   contexts, fused, say ``j`` when the truth is ``c`` (add-0.5 smoothing).
 
 ``statistics="source"`` (a target with too few objects): weights, order, thresholds and
 confusions come from the source robot's episodes (its context keys renamed to the target's);
-only one overall scale of the weights is fitted on the target's own episodes, when it has any.
+only the temperatures (one per number of behaviors done) are fitted on the target's own
+episodes, when it has any: the target's recognisers, trained on fewer objects, are less sure.
 """
 
 from __future__ import annotations
@@ -23,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from ikt_ros.belief.fit import L1, fit_scale, fit_weights
+from ikt_ros.belief.fit import L1, fit_temperatures, fit_weights
 from ikt_ros.belief.fusion import EPS, FusionModel, TaskFusion, softmax_rows
 from ikt_ros.belief.plan import ExplorationPlan
 from ikt_ros.belief.tables import EpisodeTable, table_from_oof
@@ -45,12 +48,12 @@ def prefix_posteriors(table: EpisodeTable, fusion: TaskFusion,
     """Fused posteriors after the first 1..B behaviors of ``order`` ``(B, n, n_classes)``."""
     out = []
     z = np.zeros((len(table), len(table.classes)))
-    for behavior in order:
+    for m, behavior in enumerate(order, start=1):
         for key in table.contexts_of([behavior]):
             w = float(fusion.context_weights.get(key, 0.0))
             if w > 0:
-                z = z + w * table.log_p[key] / fusion.temperature
-        out.append(softmax_rows(z))
+                z = z + w * table.log_p[key]
+        out.append(softmax_rows(z / fusion.temperature_after(m)))
     return np.stack(out) if out else np.zeros((0, len(table), len(table.classes)))
 
 
@@ -91,7 +94,8 @@ def stop_index(posteriors: Sequence[F64Array], thresholds: Sequence[float]) -> A
 
 def learn_threshold(table: EpisodeTable, fusion: TaskFusion, order: Sequence[str], *,
                     margin: float = MARGIN) -> float:
-    """Smallest threshold of :data:`THRESHOLDS` that loses at most ``margin`` points."""
+    """Smallest threshold of :data:`THRESHOLDS` from which on at most ``margin`` points are
+    lost (module docstring)."""
     valid = table.y >= 0
     if not np.any(valid):
         return 1.0
@@ -99,11 +103,13 @@ def learn_threshold(table: EpisodeTable, fusion: TaskFusion, order: Sequence[str
     y = table.y[valid]
     right = post.argmax(axis=2) == y[None, :]  # (B, n)
     full = 100.0 * float(right[-1].mean())
-    for tau in THRESHOLDS:
+    chosen = 1.0
+    for tau in reversed(THRESHOLDS):
         k = stop_index([post], [tau])
-        if 100.0 * float(right[k, np.arange(len(y))].mean()) >= full - margin:
-            return tau
-    return 1.0
+        if 100.0 * float(right[k, np.arange(len(y))].mean()) < full - margin:
+            break
+        chosen = tau
+    return chosen
 
 
 def behavior_confusions(table: EpisodeTable, fusion: TaskFusion,
@@ -186,17 +192,21 @@ def fit_belief(
                      key=lambda b: (BEHAVIORS.index(b) if b in BEHAVIORS else 99, b))
     behaviors = tuple(behaviors) if behaviors is not None else tuple(present)
     tasks: dict[str, TaskFusion] = {}
-    scales: dict[str, float] = {}
+    calibrated_on: dict[str, str] = {}
     for task, cls in classes.items():
+        temperatures: tuple[float, ...] = ()
         if task in fit_on:
             weights = fit_weights(fit_on[task], seed=seed)
             own = tables.get(task)
+            calibrate = fit_on[task]
+            calibrated_on[task] = statistics
             if statistics == "source" and own is not None and len(own):
-                scales[task] = round(fit_scale(align(own, cls), weights), 6)
-                weights = {k: w * scales[task] for k, w in weights.items()}
+                calibrate, calibrated_on[task] = align(own, cls), "target"
+            temperatures = fit_temperatures(calibrate, weights, seed=seed)
         else:
             weights = dict((fallback_weights or {}).get(task, {}))
-        tasks[task] = TaskFusion(classes=tuple(cls), context_weights=weights)
+        tasks[task] = TaskFusion(classes=tuple(cls), context_weights=weights,
+                                 temperatures=temperatures)
     fusion = FusionModel(tasks=tasks, statistics=statistics,
                          meta={"fit": "out-of-fold log-likelihood, L1", "l1": L1})
     fitted = {t: tasks[t] for t in fit_on}
@@ -213,7 +223,7 @@ def fit_belief(
                                statistics=statistics)
     info = {"durations_from": durations_from,
             "episodes": {t: len(v) for t, v in fit_on.items()},
-            "scale": scales}
+            "temperatures_from": calibrated_on}
     return BeliefFit(fusion=fusion, plan=plan, info=info)
 
 

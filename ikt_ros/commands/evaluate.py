@@ -38,7 +38,13 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     p.add_argument("--source", default=None, metavar="DATASET", help="source robot's dataset")
     p.add_argument("--source-robot", default=None, help="robot in the source dataset")
     p.add_argument("--task", required=True, choices=("weight", "content", "object"))
-    p.add_argument("--protocol", default="property", choices=("property", "identity"))
+    p.add_argument("--protocol", default="property", choices=("property", "identity", "anytime"),
+                   help="property, identity, or anytime (object-level belief after 1..B "
+                   "behaviors, early stopping, calibration; README 'Anytime report')")
+    p.add_argument("--statistics", default="auto", choices=("auto", "target", "both"),
+                   help="anytime: the belief's context statistics: target (its own), both "
+                   "(also borrowed from --source, reported under 'borrowed'), auto (both "
+                   "when --source is given)")
     p.add_argument("--methods", type=_str_list, default=["baseline"],
                    help="comma-separated: baseline,kema,edn (default baseline)")
     p.add_argument("--classifier", default="default", choices=("default", "upstream"))
@@ -79,6 +85,8 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
 def run(args: argparse.Namespace) -> int:
     """Load data, build folds, run the protocol, write JSON (+ plot), print a summary table."""
     from ikt_ros.dataset import FeatureDataset
+    from ikt_ros.evaluation.anytime import run_anytime_protocol
+    from ikt_ros.evaluation.anytime_plots import plot_anytime, print_anytime
     from ikt_ros.evaluation.backends import backend_session
     from ikt_ros.evaluation.folds import load_folds, make_folds
     from ikt_ros.evaluation.identity import IDENTITY_COUNTS, run_identity_protocol
@@ -93,6 +101,11 @@ def run(args: argparse.Namespace) -> int:
     claim_file(args.json, overwrite=args.overwrite, flag="--json")
     if args.plot:
         claim_file(args.plot, overwrite=args.overwrite, flag="--plot")
+        if args.protocol == "anytime":
+            from ikt_ros.evaluation.anytime_plots import reliability_path
+
+            claim_file(reliability_path(Path(args.plot)), overwrite=args.overwrite,
+                       flag="--plot (reliability)")
     target = FeatureDataset.load(args.target)
     target_robot = args.target_robot or target.single_robot()
     source = FeatureDataset.load(args.source) if args.source else None
@@ -116,7 +129,21 @@ def run(args: argparse.Namespace) -> int:
                 edn_epochs=args.edn_epochs, device=args.device,
                 torch_threads=1 if jobs != 1 else 0, kema_preset=args.kema_preset,
             )
-            if args.protocol == "property":
+            if args.protocol == "anytime":
+                if args.task == "object":
+                    raise ConfigError("the anytime protocol needs --task weight or content")
+                objects = target.objects(target_robot)
+                folds = (load_folds(args.folds, objects) if args.folds else
+                         make_folds(objects, args.task, n_folds=args.repeats, seed=args.seed))
+                counts = args.counts or [min(len(f.train) for f in folds)]
+                if args.statistics == "both" and source is None:
+                    raise ConfigError("--statistics both needs --source DATASET")
+                borrow = source is not None if args.statistics == "auto" else (
+                    args.statistics == "both")
+                report = run_anytime_protocol(setup, methods, folds, counts, borrow=borrow,
+                                              jobs=jobs, backend=args.backend,
+                                              progress=not args.quiet)
+            elif args.protocol == "property":
                 if args.task == "object":
                     raise ConfigError("the property protocol needs --task weight or content")
                 objects = target.objects(target_robot)
@@ -139,6 +166,12 @@ def run(args: argparse.Namespace) -> int:
     out.parent.mkdir(parents=True, exist_ok=True)
     write_file_atomic(out, json.dumps(document, indent=1) + "\n")
     for report in reports:
+        if report["protocol"] == "anytime":
+            print_anytime(report)
+            if args.plot:
+                for written in plot_anytime(report, Path(args.plot)):
+                    print(f"plot: {written}")
+            continue
         print_table(report)
         if args.plot:
             plot_path = Path(args.plot)

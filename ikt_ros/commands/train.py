@@ -39,6 +39,11 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     p.add_argument("--edn-epochs", type=int, default=1000)
     p.add_argument("--device", default="cpu")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--belief-statistics", default="auto", choices=("auto", "target", "source"),
+                   help="context statistics of the object belief stored in the bundle: the "
+                   "target's own out-of-fold evidence, or the source robot's (needs --source); "
+                   "auto: source when --source is given and the target explored fewer than "
+                   "20 objects (docs/belief.md)")
     p.add_argument("-o", "--output", required=True, metavar="BUNDLE",
                    help="bundle folder to write (must not exist, or be empty)")
     p.add_argument("--overwrite", action="store_true",
@@ -79,6 +84,8 @@ def resolve_target_objects(
 
 def run(args: argparse.Namespace) -> int:
     """Train every task and write the bundle."""
+    from ikt_ros.belief.learn import BORROW_BELOW
+    from ikt_ros.belief.source import source_tables
     from ikt_ros.bundle import build_bundle
     from ikt_ros.catalogue import check_task
     from ikt_ros.dataset import FeatureDataset
@@ -116,13 +123,26 @@ def run(args: argparse.Namespace) -> int:
             source=source, source_robot=source_robot, source_objects=source_objects,
             projection_cache=cache,
         )
+    statistics = args.belief_statistics
+    if statistics == "source" and source is None:
+        raise ConfigError("--belief-statistics source needs --source DATASET")
+    if statistics == "auto":
+        statistics = "source" if source is not None and len(objects) < BORROW_BELOW else "target"
+    borrowed = None
+    if statistics == "source" and source is not None and source_robot is not None:
+        print(f"object belief: borrowing {source_robot}'s context statistics "
+              f"({len(source_objects)} source objects)")
+        borrowed = source_tables(source, source_robot, pairs, source_objects, tasks,
+                                 classifier=args.classifier, seed=args.seed)
     bundle = build_bundle(
         models, target_robot=target_robot, target_config=target.feature_config(target_robot),
         source_robot=source_robot,
         source_config=source.feature_config(source_robot) if source and source_robot else None,
-        target_objects=objects,
+        target_objects=objects, source_tables=borrowed,
     )
     path = bundle.save(args.output)
+    plan = bundle.manifest["belief"]["plan"]
     print(f"wrote bundle {path} ({', '.join(tasks)}; feature config "
-          f"{bundle.feature_config_hash[:12]})")
+          f"{bundle.feature_config_hash[:12]}; belief: {bundle.manifest['belief']['statistics']} "
+          f"statistics, order {' '.join(plan['order'])})")
     return 0

@@ -26,6 +26,7 @@ from ikt_ros.belief import ExplorationPlan, FusionModel, ObjectBelief, TrialEvid
 from ikt_ros.belief.durations import DURATIONS_FROM, behavior_durations
 from ikt_ros.belief.fusion import EPS
 from ikt_ros.belief.learn import BeliefFit, fit_belief, with_policy
+from ikt_ros.belief.source import source_tables
 from ikt_ros.belief.tables import EpisodeTable, table_from_oof, table_from_rows
 from ikt_ros.dataset import labeled_rows
 from ikt_ros.errors import EvaluationError
@@ -115,17 +116,12 @@ def _source_objects(setup: EvalSetup, fold: Fold) -> list[str]:
 
 
 def source_table(setup: EvalSetup, fold: Fold) -> EpisodeTable | None:
-    """The source robot's own out-of-fold episodes (a baseline on its objects), renamed to
-    the target's context keys."""
+    """The source robot's own out-of-fold episodes, keyed by the target's contexts."""
     assert setup.source is not None and setup.source_robot is not None
-    options = TransferOptions(method="baseline", task=setup.task, classifier=setup.classifier,
-                              seed=setup.seed)
-    model = train_transfer(options, setup.source, setup.source_robot,
-                           _source_objects(setup, fold), [(s, s) for s, _ in setup.pairs])
-    table = table_from_oof(model.recognizer)
-    if table is None:
-        return None
-    return table.rename({s.key: t.key for s, t in setup.pairs})
+    tables = source_tables(setup.source, setup.source_robot, setup.pairs,
+                           _source_objects(setup, fold), [setup.task],
+                           classifier=setup.classifier, seed=setup.seed)
+    return tables.get(setup.task)
 
 
 def held_out_table(setup: EvalSetup, model: TransferModel,
@@ -169,10 +165,10 @@ def _anytime_unit(setup: EvalSetup, method: str, fold: Fold, count: int,
             variants["source"] = {setup.task: src}
     runs: dict[str, dict[str, PlanRun]] = {}
     orders: dict[str, tuple[str, ...]] = {}
-    for name, source_tables in variants.items():
+    for name, borrowed in variants.items():
         fitted: BeliefFit = fit_belief(
             {setup.task: own}, {setup.task: model.classes}, durations_s=durations,
-            durations_from=DURATIONS_FROM, source_tables=source_tables,
+            durations_from=DURATIONS_FROM, source_tables=borrowed,
             fallback_weights={setup.task: dict(model.recognizer.weights_)},
             behaviors=behaviors, seed=setup.seed)
         orders[name] = tuple(fitted.plan.order)
