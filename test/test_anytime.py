@@ -1,0 +1,144 @@
+"""The anytime protocol (object-level belief after 1..B behaviors) on seeded synthetic robots.
+
+Real small models: baseline recognisers trained per fold; the belief is fitted on their
+out-of-fold evidence and walked with the same ObjectBelief / ExplorationPlan the live node uses.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import synthetic_dataset
+
+from ikt_ros.belief.durations import behavior_durations
+from ikt_ros.belief.learn import fit_belief, prefix_posteriors, with_policy
+from ikt_ros.belief.tables import table_from_oof
+from ikt_ros.bundle import load_bundle
+from ikt_ros.cli import main
+from ikt_ros.dataset import FeatureDataset
+from ikt_ros.errors import EXIT_CODES
+from ikt_ros.evaluation.anytime import (
+    ORDERS,
+    _options,
+    expected_calibration_error,
+    held_out_table,
+    run_anytime_protocol,
+    walk,
+)
+from ikt_ros.evaluation.folds import make_folds
+from ikt_ros.evaluation.setup import EvalSetup, resolve_pairs
+from ikt_ros.transfer import train_transfer
+
+BEHAVIORS = ("hold", "shake", "drop")
+
+
+@pytest.fixture(scope="module")
+def robots() -> tuple[FeatureDataset, FeatureDataset]:
+    target = synthetic_dataset("tgt", trials=2, behaviors=BEHAVIORS, noise=2.5, seed=3,
+                               mixing_seed=3)
+    source = synthetic_dataset("src", trials=2, behaviors=BEHAVIORS, noise=1.5, seed=4,
+                               mixing_seed=4)
+    return target, source
+
+
+def _setup(robots: tuple[FeatureDataset, FeatureDataset], task: str) -> EvalSetup:
+    target, source = robots
+    pairs = resolve_pairs(target, "tgt", source, "src", None, None)
+    return EvalSetup(target=target, target_robot="tgt", task=task, pairs=pairs,
+                     source=source, source_robot="src")
+
+
+def test_report_has_the_issue_keys_and_consistent_numbers(robots: tuple) -> None:
+    setup = _setup(robots, "weight")
+    folds = make_folds(setup.target.objects("tgt"), "weight", n_folds=2, seed=0)
+    report = run_anytime_protocol(setup, ["baseline"], folds, [10, 40], progress=False)
+    assert report["protocol"] == "anytime" and report["task"] == "weight"
+    assert report["counts"] == [10, 40]
+    total_s = sum(behavior_durations(BEHAVIORS).values())
+    for count in ("10", "40"):
+        entry = report["methods"]["baseline"][count]
+        assert set(entry["orders"]) == set(ORDERS)
+        assert 0.0 <= entry["ece"] <= 1.0
+        for block in (entry, entry["borrowed"]):
+            for order in ORDERS:
+                res = block["orders"][order]
+                acc = res["accuracy_by_k"]
+                assert len(acc) == len(BEHAVIORS)
+                # every order ends with every behavior done: the same fused posterior
+                assert acc[-1] == pytest.approx(block["all_behaviors_accuracy"])
+                stop = res["stopping"]
+                assert set(stop) == {"mean_behaviors", "mean_seconds", "accuracy"}
+                assert 1.0 <= stop["mean_behaviors"] <= len(BEHAVIORS)
+                assert 0.0 < stop["mean_seconds"] <= total_s + 1e-9
+                assert 0.0 <= stop["accuracy"] <= 100.0
+        assert entry["borrowed"]["statistics"] == "source"
+        gain = entry["borrowed"]["gain_by_k"]["learned"]
+        assert gain == pytest.approx([b - a for a, b in zip(
+            entry["orders"]["learned"]["accuracy_by_k"],
+            entry["borrowed"]["orders"]["learned"]["accuracy_by_k"], strict=True)], abs=1e-3)
+        for order in entry["learned_orders"]:
+            assert sorted(order) == sorted(BEHAVIORS)
+    full = report["methods"]["baseline"]["40"]
+    assert full["all_behaviors_accuracy"] > 60.0  # chance is 25 %
+    assert full["all_behaviors_accuracy"] >= full["orders"]["fixed"]["accuracy_by_k"][0]
+    json.dumps(report)
+
+
+def test_walking_the_api_matches_the_vectorised_fusion(robots: tuple) -> None:
+    setup = _setup(robots, "content")
+    fold = make_folds(setup.target.objects("tgt"), "content", n_folds=1, seed=1)[0]
+    model = train_transfer(_options(setup, "baseline", 40), setup.target, "tgt",
+                           list(fold.train[:40]), setup.pairs)
+    table, _ = held_out_table(setup, model, fold.test)
+    own = table_from_oof(model.recognizer)
+    assert own is not None and len(own) == 80  # 40 objects x 2 trials, all out of fold
+    fitted = fit_belief({"content": own}, {"content": model.classes},
+                        durations_s=behavior_durations(), durations_from="test",
+                        behaviors=table.behaviors)
+    plan = with_policy(fitted.plan, "learned")
+    run = walk(table, fitted.fusion, plan, "content", table.behaviors)
+    post = prefix_posteriors(table, fitted.fusion.tasks["content"], plan.order)
+    assert np.allclose(run.confidence, post.max(axis=2), atol=1e-6)
+    assert np.array_equal(run.right, (post.argmax(axis=2) == table.y[None]).astype(float))
+
+
+def test_expected_calibration_error() -> None:
+    conf = np.array([0.9] * 10 + [0.6] * 10)
+    right = np.array([1.0] * 9 + [0.0] + [1.0] * 6 + [0.0] * 4)
+    ece, table = expected_calibration_error(conf, right)
+    assert ece == pytest.approx(0.0)
+    ece, _ = expected_calibration_error(conf, np.ones(20))
+    assert ece == pytest.approx(0.5 * 0.1 + 0.5 * 0.4)
+    assert table["count"] == [10, 10]
+
+
+def test_cli_anytime_and_train_with_borrowed_statistics(tmp_path: Path, robots: tuple,
+                                                        capsys: pytest.CaptureFixture[str]
+                                                        ) -> None:
+    target, source = robots
+    target.save(tmp_path / "tgt")
+    source.save(tmp_path / "src")
+    out = tmp_path / "any.json"
+    plot = tmp_path / "any.png"
+    assert main(["evaluate", "--protocol", "anytime", "--target", str(tmp_path / "tgt"),
+                 "--task", "weight", "--repeats", "1", "--counts", "20", "--jobs", "1",
+                 "--quiet", "--json", str(out), "--plot", str(plot)]) == 0
+    report = json.loads(out.read_text())
+    assert "borrowed" not in report["methods"]["baseline"]["20"]
+    assert plot.is_file() and (tmp_path / "any-reliability.png").is_file()
+    assert "learned:" in capsys.readouterr().out
+    assert main(["evaluate", "--protocol", "anytime", "--target", str(tmp_path / "tgt"),
+                 "--task", "object", "--json", str(tmp_path / "x.json")]) == \
+        EXIT_CODES["ConfigError"]
+    assert main(["train", "--target", str(tmp_path / "tgt"), "--source", str(tmp_path / "src"),
+                 "--method", "baseline", "--target-objects", "10",
+                 "-o", str(tmp_path / "b")]) == 0
+    belief = load_bundle(tmp_path / "b").manifest["belief"]
+    assert belief["statistics"] == "source" and belief["plan"]["statistics"] == "source"
+    assert belief["temperatures_from"] == {"weight": "target", "content": "target"}
+    assert main(["train", "--target", str(tmp_path / "tgt"), "--method", "baseline",
+                 "--belief-statistics", "source", "-o", str(tmp_path / "c")]) == \
+        EXIT_CODES["ConfigError"]
