@@ -13,6 +13,7 @@ import pytest
 from conftest import synthetic_dataset
 
 from ikt_ros.belief import ExplorationPlan, FusionModel, ObjectBelief, TrialEvidence
+from ikt_ros.belief.fusion import EPS
 from ikt_ros.bundle import Bundle, build_bundle, load_bundle
 from ikt_ros.catalogue import task_label
 from ikt_ros.errors import ModelError
@@ -61,7 +62,7 @@ def test_one_trial_of_one_context_is_that_contexts_distribution(world: tuple) ->
     belief.update(single)
     p = np.asarray(belief.posterior("weight").probabilities)
     q = ev.probabilities["weight"][key]
-    assert np.allclose(p, (q + 1e-6) / (q + 1e-6).sum(), atol=1e-6)
+    assert np.allclose(p, (q + EPS) / (q + EPS).sum(), atol=1e-6)
 
 
 def test_fusing_more_behaviors_is_more_accurate_than_one(world: tuple) -> None:
@@ -232,7 +233,7 @@ def test_temperature_follows_the_behaviors_done() -> None:
     assert f.temperature_after(1) == 2.0 and f.temperature_after(5) == 1.0
     p = np.array([0.8, 0.2])
     one = f.posterior([TrialEvidence("shake", 0, {"x": {"shake-audio": p}})], "x")
-    assert np.allclose(one, np.sqrt(p + 1e-6) / np.sqrt(p + 1e-6).sum())
+    assert np.allclose(one, np.sqrt(p + EPS) / np.sqrt(p + EPS).sum())
     with pytest.raises(ModelError, match="temperatures"):
         TaskFusion(("a",), {}, temperatures=(0.0,))
 

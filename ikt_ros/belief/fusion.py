@@ -28,8 +28,12 @@ from ikt_ros.belief.evidence import TrialEvidence
 from ikt_ros.errors import ModelError
 from ikt_ros.records import F64Array
 
-EPS = 1e-6
-"""Floor added to every probability before the log, so a 0 from one context is not a veto."""
+EPS = 0.01
+"""Floor added to every probability before the log, so a 0 from one context is not a veto.
+
+On the real UR5 features (folds 0-3, all behaviors) floors of 1e-6, 1e-4, 1e-3, 0.01 and 0.03
+gave 93.2 / 93.2 / 93.4 / 93.4 / 94.2 % weight and 85.0 / 85.0 / 85.0 / 85.3 / 84.7 % contents:
+a floor keeps one confidently wrong context from vetoing the truth (docs/belief.md)."""
 
 
 @dataclass(frozen=True)
