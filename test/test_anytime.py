@@ -142,3 +142,25 @@ def test_cli_anytime_and_train_with_borrowed_statistics(tmp_path: Path, robots: 
     assert main(["train", "--target", str(tmp_path / "tgt"), "--method", "baseline",
                  "--belief-statistics", "source", "-o", str(tmp_path / "c")]) == \
         EXIT_CODES["ConfigError"]
+
+
+@pytest.mark.parametrize("method", ["kema", "edn"])
+def test_transfer_models_fit_the_belief_on_target_trials_only(robots: tuple,
+                                                              method: str) -> None:
+    from ikt_ros.belief.learn import belief_from_models
+    from ikt_ros.transfer import TransferOptions
+
+    target, source = robots
+    objects = make_folds(target.objects("tgt"), "weight", n_folds=1, seed=2)[0].train[:12]
+    pairs = [(c, c) for c in target.contexts("tgt") if c.behavior in ("shake", "hold")]
+    model = train_transfer(TransferOptions(method=method, task="weight", edn_epochs=5), target,
+                           "tgt", list(objects), pairs, source=source, source_robot="src",
+                           source_objects=source.objects("src"))
+    table = table_from_oof(model.recognizer)
+    assert table is not None
+    assert set(table.objects) <= set(objects) and set(table.trials) <= {0, 1}
+    fitted = belief_from_models({"weight": model}, durations_s=behavior_durations(),
+                                durations_from="test")
+    assert fitted.fusion.statistics == "target"
+    assert sorted(fitted.plan.order) == ["hold", "shake"]
+    assert any(w > 0 for w in fitted.fusion.tasks["weight"].context_weights.values())

@@ -180,7 +180,9 @@ def fit_belief(
     """Fit the belief of every task (``tables[task]``: the target's out-of-fold episodes).
 
     With ``source_tables`` the statistics are the source's (module docstring). A task
-    without episodes on either side keeps ``fallback_weights[task]`` (the recognisers' own).
+    without episodes on either side, or whose fit gives every context weight 0 (nothing beats
+    the prior out of fold), keeps ``fallback_weights[task]`` (the recognisers' own; listed in
+    ``info["fallback_weights"]``).
     """
     statistics = "source" if source_tables else "target"
     fit_on: dict[str, EpisodeTable] = {}
@@ -193,10 +195,15 @@ def fit_belief(
     behaviors = tuple(behaviors) if behaviors is not None else tuple(present)
     tasks: dict[str, TaskFusion] = {}
     calibrated_on: dict[str, str] = {}
+    fallbacks: list[str] = []
     for task, cls in classes.items():
         temperatures: tuple[float, ...] = ()
         if task in fit_on:
             weights = fit_weights(fit_on[task], seed=seed)
+            if not any(w > 0 for w in weights.values()) and fallback_weights:
+                # no context beat the prior out of fold: keep the recognisers' own weights
+                weights = dict(fallback_weights.get(task, {}))
+                fallbacks.append(task)
             own = tables.get(task)
             calibrate = fit_on[task]
             calibrated_on[task] = statistics
@@ -223,7 +230,7 @@ def fit_belief(
                                statistics=statistics)
     info = {"durations_from": durations_from,
             "episodes": {t: len(v) for t, v in fit_on.items()},
-            "temperatures_from": calibrated_on}
+            "temperatures_from": calibrated_on, "fallback_weights": fallbacks}
     return BeliefFit(fusion=fusion, plan=plan, info=info)
 
 
