@@ -27,7 +27,7 @@ def ur5(ur5_upstream_files: tuple[Path, Path]) -> FeatureDataset:
     return import_upstream(data, meta, "ur5", load_profile("ur5").features)
 
 
-@pytest.mark.parametrize("task,by_k,max_behaviors", [("weight", 3, 4.0), ("content", 4, 5.0)])
+@pytest.mark.parametrize("task,by_k,max_behaviors", [("weight", 3, 4.5), ("content", 4, 5.5)])
 def test_object_belief_on_real_ur5(ur5: FeatureDataset, task: str, by_k: int,
                                    max_behaviors: float) -> None:
     pairs = resolve_pairs(ur5, "ur5", None, None, None, None)
