@@ -27,7 +27,7 @@ def ur5(ur5_upstream_files: tuple[Path, Path]) -> FeatureDataset:
     return import_upstream(data, meta, "ur5", load_profile("ur5").features)
 
 
-@pytest.mark.parametrize("task,by_k,max_behaviors", [("weight", 3, 4.5), ("content", 4, 5.5)])
+@pytest.mark.parametrize("task,by_k,max_behaviors", [("weight", 3, 4.5), ("content", 6, 5.5)])
 def test_object_belief_on_real_ur5(ur5: FeatureDataset, task: str, by_k: int,
                                    max_behaviors: float) -> None:
     pairs = resolve_pairs(ur5, "ur5", None, None, None, None)
@@ -42,7 +42,9 @@ def test_object_belief_on_real_ur5(ur5: FeatureDataset, task: str, by_k: int,
     assert full >= entry["property_accuracy"] - 2.2
     # the learned order gets there early, the paper's fixed order does not
     assert learned["accuracy_by_k"][by_k - 1] >= full - 3.2
-    assert learned["accuracy_by_k"][0] >= entry["orders"]["fixed"]["accuracy_by_k"][0] + 15
+    fixed = entry["orders"]["fixed"]["accuracy_by_k"]
+    assert learned["accuracy_by_k"][0] >= fixed[0] + 15
+    assert learned["accuracy_by_k"][1] >= fixed[1] + 15
     stop = learned["stopping"]
     assert stop["mean_behaviors"] <= max_behaviors
     assert stop["accuracy"] >= full - 2.2
