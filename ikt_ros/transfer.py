@@ -274,7 +274,7 @@ def train_transfer(
         _check_trainable(t_rows.X, t_rows.y, f"target {target_robot} {t_ctx.key}", options.task)
         t_rows = _augmented(t_rows, options.augment, options.task, rng)
         if not needs_source:
-            data[t_ctx.key] = ContextData(t_rows.X, t_rows.y, t_rows.groups)
+            data[t_ctx.key] = ContextData(t_rows.X, t_rows.y, t_rows.groups, t_rows.trials)
             continue
         assert source is not None and source_robot is not None
         s_rows = []
@@ -395,7 +395,7 @@ def _fit_kema(
     groups = np.concatenate([r.groups for r in domains])
     if fitted is not None:
         Z = np.vstack([fitted.transform(r.X, domain=d) for d, r in enumerate(domains)])
-        return fitted, ContextData(Z, y, groups)
+        return fitted, ContextData(Z, y, groups, _target_trials(domains))
 
     params = {**KEMA_PRESETS[options.kema_preset], **options.kema_params}
     params.setdefault("random_state", options.seed)
@@ -413,7 +413,7 @@ def _fit_kema(
         std[std < 1e-12] = 1.0
         kema.latent = (raw.mean(axis=0), std)
     Z = np.vstack([kema.transform(r.X, domain=d) for d, r in enumerate(domains)])
-    return kema, ContextData(Z, y, groups)
+    return kema, ContextData(Z, y, groups, _target_trials(domains))
 
 
 def _fit_edn(
@@ -438,6 +438,8 @@ def _fit_edn(
             np.vstack([t_rows.X] + [p.X[n_t:] for p in parts]),
             np.concatenate([t_rows.y] + [p.y[n_t:] for p in parts]),
             np.concatenate([t_rows.groups] + [p.groups[n_t:] for p in parts]),
+            np.concatenate([np.asarray(t_rows.trials, dtype=np.int64)]
+                           + [np.full(len(p.y) - n_t, -1, dtype=np.int64) for p in parts]),
         )
     from ikt_ros.projection.edn import EDN, set_torch_threads
 
@@ -460,4 +462,13 @@ def _fit_edn(
     X = np.vstack([t_rows.X, generated])
     y = np.concatenate([t_rows.y, s_rows.y])
     groups = np.concatenate([t_rows.groups, s_rows.groups])
-    return edn, ContextData(X, y, groups)
+    trials = np.concatenate([t_rows.trials, np.full(len(s_rows.y), -1, dtype=np.int64)])
+    return edn, ContextData(X, y, groups, trials)
+
+
+def _target_trials(domains: Sequence[LabeledRows]) -> npt.NDArray[np.int64]:
+    """Trial index of each ``[source_0; ...; target]`` row for the belief fit: -1 on source
+    rows (the target is the last domain)."""
+    *sources, target = domains
+    return np.concatenate([np.full(len(r.y), -1, dtype=np.int64) for r in sources]
+                          + [np.asarray(target.trials, dtype=np.int64)])
