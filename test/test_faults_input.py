@@ -113,7 +113,7 @@ def test_a_flag_the_method_does_not_use_is_refused(
     toy: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     code = main(["train", "--target", str(toy), "--source", str(toy), "--method", "baseline",
-                 "--task", "weight", "-o", str(tmp_path / "b")])
+                 "--belief-statistics", "target", "--task", "weight", "-o", str(tmp_path / "b")])
     assert code == ConfigError.exit_code
     assert "--source: not used by --method baseline" in capsys.readouterr().err
     code = main(["evaluate", "--target", str(toy), "--source", str(toy), "--task", "weight",

@@ -94,7 +94,9 @@ def run(args: argparse.Namespace) -> int:
     from ikt_ros.evaluation.setup import EvalSetup, resolve_pairs
     from ikt_ros.io.outputs import check_plot_suffix, claim_file, json_report, write_file_atomic
 
-    if all(m == "baseline" for m in args.methods):
+    if all(m == "baseline" for m in args.methods) and (
+            args.protocol != "anytime" or args.statistics == "target"):
+        # The anytime protocol reads --source for the borrowed belief statistics.
         at.refuse_unused(args, {"source": "--source", "source_robot": "--source-robot"},
                          "by --methods baseline (it uses the target only)")
     claim_file(args.json, overwrite=args.overwrite, flag="--json")

@@ -111,9 +111,10 @@ def run(args: argparse.Namespace) -> int:
     tasks = [check_task(t.strip()) for t in args.task.split(",") if t.strip()]
     if not tasks:
         raise ConfigError("--task: give at least one task")
-    if args.method == "baseline":
-        at.refuse_unused(args, _SOURCE_FLAGS,
-                         "by --method baseline (it trains on the target only)")
+    if args.method == "baseline" and args.belief_statistics == "target":
+        # A baseline's recognisers never see the source; only a borrowed belief reads it.
+        at.refuse_unused(args, _SOURCE_FLAGS, "by --method baseline with --belief-statistics "
+                         "target (it trains on the target only)")
     claim_folder(args.output, BUNDLE, overwrite=args.overwrite)
     target = FeatureDataset.load(args.target)
     target_robot = args.target_robot or target.single_robot()
