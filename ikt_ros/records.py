@@ -160,6 +160,7 @@ class Trial:
     ``audio``: ``(S,)`` float32 mono samples at ``audio_rate_hz`` starting at ``audio_t_ns``.
     A modality that was not recorded has zero rows; ``missing`` names such modalities.
     ``gaps`` lists stretches without samples longer than the segmenter's gap threshold.
+    ``object_id``: the object-instance key the behavior events carried (empty: none).
     """
 
     robot: str
@@ -177,6 +178,7 @@ class Trial:
     audio_t_ns: int
     missing: tuple[str, ...] = ()
     gaps: tuple[StreamGap, ...] = ()
+    object_id: str = ""
 
     @property
     def duration_s(self) -> float:
@@ -186,7 +188,10 @@ class Trial:
 
 @dataclass(frozen=True)
 class TrialFeatures:
-    """The feature vectors of one trial: ``features[modality]`` has shape ``(D,)``."""
+    """The feature vectors of one trial: ``features[modality]`` has shape ``(D,)``.
+
+    ``object_id``: the object-instance key of the trial's exploration session (empty: none).
+    """
 
     robot: str
     behavior: str
@@ -195,6 +200,7 @@ class TrialFeatures:
     start_ns: int
     end_ns: int
     features: Mapping[str, F64Array] = field(default_factory=dict)
+    object_id: str = ""
 
 
 @dataclass(frozen=True)

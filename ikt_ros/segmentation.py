@@ -45,8 +45,9 @@ Outcomes. Every trial-level decision is an :class:`Outcome` (``report.counts``, 
                       timeline stays aligned); both are also counted in the report.
 ``restarted``         a second START while a trial is open: the open trial is discarded (its
                       extent is unknown: the robot restarted the behavior), the new one begins.
-``mismatched_end``    END whose behavior, object or trial index differs from the open START:
-                      the labels contradict each other, so the trial is discarded and closed.
+``mismatched_end``    END whose behavior, object (label or ``object_id``) or trial index differs
+                      from the open START: the labels contradict each other, so the trial is
+                      discarded and closed.
 ``aborted``           ABORT while a trial is open: the trial is discarded.
 ``zero_length``       END at the START stamp: discarded.
 ``overlong``          no END within ``max_trial_s`` of START: closed and discarded (a never
@@ -221,7 +222,13 @@ class _Open:
         return len(self.effort) + len(self.force) + len(self.audio)
 
 
-def _identity(event: BehaviorEventRecord) -> tuple[str, str, int]:
+_Identity = tuple[str | int, ...]
+"""(behavior, object_label, trial index[, object_id when set]) of a trial's events."""
+
+
+def _identity(event: BehaviorEventRecord) -> _Identity:
+    if event.object_id:
+        return (event.behavior, event.object_label, int(event.trial), event.object_id)
     return (event.behavior, event.object_label, int(event.trial))
 
 
@@ -307,7 +314,7 @@ class Segmenter:
         self._watermark: int | None = None
         self._core_ns: int | None = None
         self._open: _Open | None = None
-        self._discarded: tuple[str, str, int] | None = None
+        self._discarded: _Identity | None = None
         self._audio_tail: deque[_Chunk] = deque()
 
     @classmethod
@@ -615,7 +622,7 @@ class Segmenter:
             object_label=opened.start.object_label, trial=int(opened.start.trial),
             start_ns=start, end_ns=end, effort_t_ns=effort_t, effort=effort, force_t_ns=force_t,
             force=force, audio=audio, audio_rate_hz=rate, audio_t_ns=audio_t, missing=missing,
-            gaps=gaps,
+            gaps=gaps, object_id=opened.start.object_id,
         )
         self.report.missing_modalities.update(missing)
         self.report.gap_trials.update({g.modality for g in gaps})

@@ -12,6 +12,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/TrialFeatures.msg"
   "msg/PropertyEstimate.msg"
   "msg/PropertyPrediction.msg"
+  "msg/ObjectBelief.msg"
   "srv/PredictProperties.srv"
   DEPENDENCIES std_msgs builtin_interfaces
 )

@@ -66,6 +66,7 @@ def trial_features(seed: int) -> Any:
             )
             for name, k in (("effort", 6), ("force", 3))
         ],
+        object_id="obj-3",
     )
 
 
@@ -92,6 +93,19 @@ def prediction() -> Any:
     )
 
 
+def object_belief() -> Any:
+    estimate = cls("ikt_ros_msgs/msg/PropertyEstimate")
+    return cls("ikt_ros_msgs/msg/ObjectBelief")(
+        header=convert.header_msg(T0 + 5), robot="ur5", object_key="obj-3", object_label="",
+        behaviors=["shake", "pick", "shake"],
+        properties=[estimate(property="content", label="rice", probability=0.5,
+                             classes=["rice", "pasta"],
+                             probabilities=np.array([0.5, 0.5], dtype=np.float32),
+                             low_confidence=False)],
+        next_behavior="push", expected_gain=0.25, gain_unit="bits", done=False,
+    )
+
+
 def every_message() -> list[tuple[str, str, int, Any]]:
     """One message of every type we use, at distinct log times."""
     joints = ("shoulder_pan_joint", "elbow_joint")
@@ -100,10 +114,11 @@ def every_message() -> list[tuple[str, str, int, Any]]:
     event = BehaviorEventRecord(T0 + 2, "ur5", "shake", "red-rice-50g", 3, EventPhase.END)
     fmt = AudioFormat(channels=2, rate_hz=16000, sample_format="S16LE", coding_format="wave")
     request = cls("ikt_ros_msgs/srv/PredictProperties_Request")(
-        mode=0, features=trial_features(1), behavior="shake", trial=3, object_label=""
+        mode=0, features=trial_features(1), behavior="shake", trial=3, object_label="",
+        object_key="obj-3",
     )
     response = cls("ikt_ros_msgs/srv/PredictProperties_Response")(
-        success=True, message="ok", prediction=prediction()
+        success=True, message="ok", prediction=prediction(), belief=object_belief()
     )
     return [
         ("/joint_states", "sensor_msgs/msg/JointState", T0,
@@ -118,6 +133,7 @@ def every_message() -> list[tuple[str, str, int, Any]]:
         ("/prediction", "ikt_ros_msgs/msg/PropertyPrediction", T0 + 6, prediction()),
         ("/request", "ikt_ros_msgs/srv/PredictProperties_Request", T0 + 7, request),
         ("/response", "ikt_ros_msgs/srv/PredictProperties_Response", T0 + 8, response),
+        ("/beliefs", "ikt_ros_msgs/msg/ObjectBelief", T0 + 9, object_belief()),
     ]
 
 
@@ -145,7 +161,7 @@ def test_every_type_round_trips(tmp_path: Path, storage: str) -> None:
         assert bag.format == f"rosbag2-{storage}"
         assert bag.message_count == len(written)
         assert bag.start_ns == T0
-        assert bag.end_ns == T0 + 8
+        assert bag.end_ns == T0 + 9
         assert {t: i.msgtype for t, i in bag.topics.items()} == {w[0]: w[1] for w in written}
         got = list(bag.messages())
     assert [(m.topic, m.msgtype, m.t_ns) for m in got] == [w[:3] for w in written]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import sys
 from pathlib import Path
 
@@ -15,6 +16,7 @@ REPO = Path(__file__).resolve().parents[1]
 OUR_TYPES = [
     "ikt_ros_msgs/msg/BehaviorEvent",
     "ikt_ros_msgs/msg/ModalityFeatures",
+    "ikt_ros_msgs/msg/ObjectBelief",
     "ikt_ros_msgs/msg/PropertyEstimate",
     "ikt_ros_msgs/msg/PropertyPrediction",
     "ikt_ros_msgs/msg/TrialFeatures",
@@ -37,6 +39,15 @@ def test_every_msg_file_is_registered() -> None:
     assert names <= set(schemas.typestore().fielddefs)
 
 
+def test_every_interface_file_is_in_cmakelists() -> None:
+    """rosidl generates only what CMakeLists.txt names: a forgotten file is missing under ROS."""
+    text = (REPO / "msg_schemas" / "CMakeLists.txt").read_text(encoding="utf-8")
+    listed = set(re.findall(r'"((?:msg|srv)/\w+\.(?:msg|srv))"', text))
+    files = {f"{p.parent.name}/{p.name}" for kind in ("msg", "srv")
+             for p in (REPO / "msg_schemas" / kind).glob(f"*.{kind}")}
+    assert listed == files
+
+
 def test_field_names_follow_the_msg_files() -> None:
     fields = [f for f, _ in schemas.typestore().fielddefs["ikt_ros_msgs/msg/BehaviorEvent"][1]]
     assert fields == ["header", "robot", "behavior", "object_label", "trial", "phase", "object_id"]
@@ -45,7 +56,17 @@ def test_field_names_follow_the_msg_files() -> None:
     info = [f for f, _ in schemas.typestore().fielddefs["audio_common_msgs/msg/AudioInfo"][1]]
     assert info == ["channels", "sample_rate", "sample_format", "bitrate", "coding_format"]
     request = schemas.msg_class("ikt_ros_msgs/srv/PredictProperties_Request")
-    assert (request.GIVEN, request.LATEST, request.NAMED) == (0, 1, 2)
+    assert (request.GIVEN, request.LATEST, request.NAMED, request.BELIEF) == (0, 1, 2, 3)
+    # fields are only ever appended: older bags and clients keep their layout
+    fields = [f for f, _ in schemas.typestore().fielddefs["ikt_ros_msgs/msg/TrialFeatures"][1]]
+    assert fields[-2:] == ["modalities", "object_id"]
+    request_fields = [f for f, _ in schemas.typestore().fielddefs[
+        "ikt_ros_msgs/srv/PredictProperties_Request"][1]]
+    assert request_fields == ["mode", "features", "behavior", "trial", "object_label",
+                              "object_key"]
+    response = [f for f, _ in schemas.typestore().fielddefs[
+        "ikt_ros_msgs/srv/PredictProperties_Response"][1]]
+    assert response == ["success", "message", "prediction", "belief"]
 
 
 def test_msg_class_normalises_and_refuses_unknown() -> None:

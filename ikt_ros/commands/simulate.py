@@ -64,6 +64,9 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
         help="seed of the objects' physical variation; keep it equal across robots and sessions "
         "so they explore the same objects (default 0)",
     )
+    p.add_argument("--unlabeled", action="store_true",
+                   help="leave BehaviorEvent.object_label empty (events keep the instance key "
+                        "object_id obj-<n>)")
     p.add_argument("--storage", default="mcap", help="bag storage: mcap (default) or sqlite3")
     p.add_argument(
         "--no-compress",
@@ -106,7 +109,8 @@ def run(args: argparse.Namespace) -> int:
             output,
             robot.profile,
             simulate(
-                robot, objects, behaviors, args.trials, args.seed, world_seed=args.world_seed
+                robot, objects, behaviors, args.trials, args.seed, world_seed=args.world_seed,
+                labeled=not args.unlabeled,
             ),
             storage=args.storage,
             compress=not args.no_compress,

@@ -141,4 +141,5 @@ def _features(trial: Trial, features: Mapping[str, F64Array]) -> TrialFeatures:
         start_ns=trial.start_ns,
         end_ns=trial.end_ns,
         features=vectors,
+        object_id=trial.object_id,
     )

@@ -34,7 +34,9 @@ a definition -- see :func:`ikt_ros.io.schemas.bag_typestore`)::
   :attr:`BagReader.losses` (:attr:`BagReader.lost_messages` in all).
 - A topic recorded with two types has both in ``TopicInfo.types``; messages keep their own
   type. Empty embedded definitions fall back to the built-in type (a warning), and ROS 1
-  definitions that use the legacy ``roslib/Header`` read as ``std_msgs/Header``.
+  definitions that use the legacy ``roslib/Header`` read as ``std_msgs/Header``. Messages
+  recorded, without a definition, before ``object_id`` was appended to ``BehaviorEvent`` /
+  ``TrialFeatures`` decode with the older layout (:func:`~ikt_ros.io.schemas.legacy_typestore`).
 
 Writing: :class:`BagWriter` and :func:`write_bag` live in :mod:`ikt_ros.io.bag_writer` and are
 re-exported here::
@@ -413,13 +415,21 @@ class BagReader:
 
         Raises :class:`DataLossError` (no file name) when the bytes do not decode.
         """
-        store = self._store
         try:
-            if self._is2:
-                return store.deserialize_cdr(raw, msgtype)
-            return store.deserialize_ros1(raw, msgtype)
-        except Exception as err:  # any failure means a damaged payload.
+            return self._decode(self._store, raw, msgtype)
+        except Exception as err:  # any failure means a damaged payload (or an older layout).
+            legacy = schemas.legacy_typestore(msgtype, self._is2)
+            if legacy is not None:
+                try:  # recorded before fields were appended, without a definition of its own
+                    return self._decode(legacy, raw, msgtype)
+                except Exception:  # noqa: BLE001 - report the first failure below
+                    pass
             raise DataLossError(f"cannot be decoded as {msgtype}: {error_reason(err)}") from err
+
+    def _decode(self, store: Typestore, raw: bytes | memoryview, msgtype: str) -> Any:
+        if self._is2:
+            return store.deserialize_cdr(raw, msgtype)
+        return store.deserialize_ros1(raw, msgtype)
 
     def raw_messages(
         self,

@@ -25,6 +25,7 @@ Public API::
     extra_types() -> Typesdict               # the parsed extra definitions
     type_closure(store, name) -> Typesdict   # a type and every type it refers to
     bag_typestore(key, is2) -> (Typestore, warnings)   # the types embedded in a bag (cached)
+    legacy_typestore(msgtype, is2) -> Typestore | None # msgtype before fields were appended
 
 Type names are always the normalised ROS 2 form ``pkg/msg/Name`` (``pkg/srv/Name_Request``).
 """
@@ -225,6 +226,34 @@ def type_closure(store: Typestore, name: str) -> Typesdict:
 
 
 # -- typestores of bags ------------------------------------------------------------------------
+
+APPENDED_FIELDS: dict[str, tuple[str, ...]] = {
+    f"{MSG_PACKAGE}/msg/BehaviorEvent": ("object_id",),
+    f"{MSG_PACKAGE}/msg/TrialFeatures": ("object_id",),
+}
+"""Fields added at the end of a type after bags had been recorded with it.
+
+A bag that embeds its own definition decodes by that; one that holds none (or an empty one)
+falls back to ours, which such old bytes do not fill: :func:`legacy_typestore` decodes them
+with the definition before the fields were appended (the messages then lack the fields, and
+the converters read them as empty).
+"""
+
+
+@functools.lru_cache(maxsize=16)
+def legacy_typestore(msgtype: str, is2: bool) -> Typestore | None:
+    """A typestore in which ``msgtype`` lacks its :data:`APPENDED_FIELDS` (``None``: none)."""
+    appended = APPENDED_FIELDS.get(msgtype)
+    if not appended:
+        return None
+    default = typestore() if is2 else ros1_typestore()
+    types = type_closure(default, msgtype)
+    consts, fields = types[msgtype]
+    types[msgtype] = (consts, [f for f in fields if f[0] not in appended])
+    store = get_typestore(Stores.EMPTY)
+    store.register(types)
+    return store
+
 
 
 def complete_types(store: Typestore, names: Iterable[str], default: Typestore) -> None:

@@ -7,6 +7,8 @@
     prediction_msg(prediction, lookup=...)             # records.Prediction -> PropertyPrediction
     prediction_from_msg(msg) -> Prediction
     prediction_to_dict(prediction) -> dict             # the JSON line of ``ikt replay``
+    belief_msg(report, gain_unit=..., lookup=...)      # belief.BeliefReport -> ObjectBelief
+    belief_from_msg(msg) -> BeliefReport               # (its .to_dict(): ``--beliefs`` line)
 
 A modality's features travel as ``ModalityFeatures``: ``shape`` ``[bins, channels]`` (audio:
 time bins x frequency bins; effort: time bins x joints; force: time bins x axes), ``data`` the
@@ -24,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from ikt_ros.belief.report import BeliefReport
 from ikt_ros.config import FeatureConfig
 from ikt_ros.errors import MessageError
 from ikt_ros.io import convert, schemas
@@ -34,6 +37,8 @@ from ikt_ros.runtime.messages import primitive_sequence
 __all__ = [
     "METHODS",
     "ReceivedFeatures",
+    "belief_from_msg",
+    "belief_msg",
     "modality_shape",
     "prediction_from_msg",
     "prediction_msg",
@@ -93,6 +98,7 @@ def trial_features_msg(
         end=convert.time_msg(features.end_ns, lookup),
         feature_config_hash=config.config_hash(),
         modalities=entries,
+        object_id=features.object_id,
     )
 
 
@@ -139,6 +145,8 @@ def trial_features_from_msg(msg: Any) -> ReceivedFeatures:
         robot, behavior = str(msg.robot), str(msg.behavior)
         label, trial = str(msg.object_label), int(msg.trial)
         config_hash = str(msg.feature_config_hash)
+        # Messages recorded before the field existed decode with their own definition, without it.
+        object_id = str(getattr(msg, "object_id", "") or "")
     except AttributeError as err:
         raise MessageError(f"TrialFeatures: missing field ({err})") from None
     vectors: dict[str, F64Array] = {}
@@ -151,16 +159,13 @@ def trial_features_from_msg(msg: Any) -> ReceivedFeatures:
         data.setflags(write=False)
         vectors[name], shapes[name], methods[name] = data, shape, method
     record = TrialFeatures(robot=robot, behavior=behavior, object_label=label, trial=trial,
-                           start_ns=start, end_ns=end, features=vectors)
+                           start_ns=start, end_ns=end, features=vectors, object_id=object_id)
     return ReceivedFeatures(record, config_hash, methods, shapes)
 
 
-def prediction_msg(
-    prediction: Prediction, *, frame_id: str = "", lookup: MsgLookup = schemas.msg_class
-) -> Any:
-    """:class:`Prediction` -> ``ikt_ros_msgs/PropertyPrediction`` (stamp = ``stamp_ns``)."""
+def _estimate_msgs(properties: Mapping[str, PropertyEstimate], lookup: MsgLookup) -> list[Any]:
     estimate_cls = lookup("ikt_ros_msgs/msg/PropertyEstimate")
-    estimates = [
+    return [
         estimate_cls(
             property=name,
             label=est.label,
@@ -169,8 +174,63 @@ def prediction_msg(
             probabilities=primitive_sequence(estimate_cls, est.probabilities, "float32"),
             low_confidence=bool(est.low_confidence),
         )
-        for name, est in prediction.properties.items()
+        for name, est in properties.items()
     ]
+
+
+def _estimates_from(msgs: Any) -> dict[str, PropertyEstimate]:
+    return {
+        str(est.property): PropertyEstimate(
+            label=str(est.label),
+            probability=float(est.probability),
+            classes=tuple(str(c) for c in est.classes),
+            probabilities=tuple(float(p) for p in est.probabilities),
+            low_confidence=bool(est.low_confidence),
+        )
+        for est in msgs
+    }
+
+
+def belief_msg(
+    report: BeliefReport, *, gain_unit: str = "", frame_id: str = "",
+    lookup: MsgLookup = schemas.msg_class,
+) -> Any:
+    """:class:`~ikt_ros.belief.BeliefReport` -> ``ikt_ros_msgs/ObjectBelief`` (stamp: the
+    latest trial's END; ``next_behavior`` empty when ``done``)."""
+    return lookup("ikt_ros_msgs/msg/ObjectBelief")(
+        header=convert.header_msg(report.stamp_ns, frame_id, lookup),
+        robot=report.robot,
+        object_key=report.object_key,
+        object_label=report.object_label,
+        behaviors=list(report.behaviors),
+        properties=_estimate_msgs(report.properties, lookup),
+        next_behavior=report.next_behavior or "",
+        expected_gain=float(report.expected_gain),
+        gain_unit=gain_unit,
+        done=bool(report.done),
+    )
+
+
+def belief_from_msg(msg: Any) -> BeliefReport:
+    """``ikt_ros_msgs/ObjectBelief`` -> :class:`~ikt_ros.belief.BeliefReport`."""
+    return BeliefReport(
+        stamp_ns=convert.header_ns(msg),
+        robot=str(msg.robot),
+        object_key=str(msg.object_key),
+        object_label=str(msg.object_label),
+        behaviors=tuple(str(b) for b in msg.behaviors),
+        properties=_estimates_from(msg.properties),
+        next_behavior=str(msg.next_behavior) or None,
+        expected_gain=float(msg.expected_gain),
+        done=bool(msg.done),
+    )
+
+
+def prediction_msg(
+    prediction: Prediction, *, frame_id: str = "", lookup: MsgLookup = schemas.msg_class
+) -> Any:
+    """:class:`Prediction` -> ``ikt_ros_msgs/PropertyPrediction`` (stamp = ``stamp_ns``)."""
+    estimates = _estimate_msgs(prediction.properties, lookup)
     return lookup("ikt_ros_msgs/msg/PropertyPrediction")(
         header=convert.header_msg(prediction.stamp_ns, frame_id, lookup),
         robot=prediction.robot,
@@ -185,15 +245,7 @@ def prediction_msg(
 
 def prediction_from_msg(msg: Any) -> Prediction:
     """``ikt_ros_msgs/PropertyPrediction`` -> :class:`Prediction`."""
-    properties = {}
-    for est in msg.properties:
-        properties[str(est.property)] = PropertyEstimate(
-            label=str(est.label),
-            probability=float(est.probability),
-            classes=tuple(str(c) for c in est.classes),
-            probabilities=tuple(float(p) for p in est.probabilities),
-            low_confidence=bool(est.low_confidence),
-        )
+    properties = _estimates_from(msg.properties)
     return Prediction(
         robot=str(msg.robot),
         behavior=str(msg.behavior),

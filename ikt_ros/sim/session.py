@@ -3,9 +3,10 @@
 The robot explores each object in turn; for every trial index it performs the chosen behaviors in
 the paper's order (grasp, pick, hold, shake, lower, drop, push). Each trial is followed by a gap
 (:data:`~ikt_ros.sim.behaviors.DEFAULT_GAP_S`) in which the arm moves to the next start pose, so
-the streams are continuous. :func:`simulate` yields one :class:`SimSegment` (the trial and the gap
-after it) at a time, with integer-nanosecond stamps on the sensor clock; nothing here knows about
-bags (see :mod:`ikt_ros.sim.bag`).
+the streams are continuous. Every event carries the object's instance key ``obj-<n>`` (its
+place in the session, :func:`object_key`; never the label). :func:`simulate` yields one
+:class:`SimSegment` (the trial and the gap after it) at a time, with integer-nanosecond stamps on
+the sensor clock; nothing here knows about bags (see :mod:`ikt_ros.sim.bag`).
 
 Public API::
 
@@ -17,6 +18,7 @@ Public API::
 
 from __future__ import annotations
 
+import dataclasses
 from collections import Counter
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
@@ -66,6 +68,8 @@ class SimSegment:
     ``joint_names``; ``wrench_t_ns`` ``(W,)`` with ``force`` (N) and ``torque`` (N m) ``(W, 3)`` in
     frame ``wrench_frame``; ``audio`` ``(S,)`` int16 mono at ``audio_rate_hz``, first sample at
     ``audio_t_ns``. The behavior runs from ``start_ns`` to ``end_ns``; the gap until ``stop_ns``.
+    ``object_id``: the object-instance key the robot's own code gives the object in front of it
+    (:func:`object_key`: a per-session counter, never the label).
     """
 
     robot: str
@@ -87,13 +91,14 @@ class SimSegment:
     audio: npt.NDArray[np.int16]
     audio_rate_hz: int
     audio_t_ns: int
+    object_id: str = ""
 
     def events(self) -> tuple[BehaviorEventRecord, BehaviorEventRecord]:
         """The START and END events of the trial."""
         common = (self.robot, self.behavior, self.object_label, self.trial)
         return (
-            BehaviorEventRecord(self.start_ns, *common, EventPhase.START),
-            BehaviorEventRecord(self.end_ns, *common, EventPhase.END),
+            BehaviorEventRecord(self.start_ns, *common, EventPhase.START, self.object_id),
+            BehaviorEventRecord(self.end_ns, *common, EventPhase.END, self.object_id),
         )
 
     def to_trial(self) -> Trial:
@@ -117,6 +122,7 @@ class SimSegment:
             audio=audio,
             audio_rate_hz=self.audio_rate_hz,
             audio_t_ns=self.start_ns,
+            object_id=self.object_id,
         )
 
 
@@ -146,6 +152,15 @@ def count_trials(objects: Sequence[str], behaviors: Sequence[str], trials: int) 
     return len(objects) * len(behaviors) * trials
 
 
+def object_key(index: int) -> str:
+    """The object-instance key of the ``index``-th (0-based) object of a session: ``obj-1``, ...
+
+    What a robot's own code would call the object in front of it: it says which trials belong
+    to one object, not what the object is.
+    """
+    return f"obj-{index + 1}"
+
+
 def simulate_segment(
     robot: SimRobot,
     obj: ObjectPhysics,
@@ -153,6 +168,7 @@ def simulate_segment(
     following: TrialPlan | None,
     start_ns: int,
     gap_s: float,
+    object_id: str = "",
 ) -> SimSegment:
     """Simulate one trial (and the gap after it) starting at ``start_ns`` on the sensor clock."""
     joint_hz = robot.rate_hz("joint_states")
@@ -198,6 +214,7 @@ def simulate_segment(
         audio=audio,
         audio_rate_hz=round(audio_hz),
         audio_t_ns=start_ns,
+        object_id=object_id,
     )
 
 
@@ -211,6 +228,7 @@ def simulate(
     start_ns: int = DEFAULT_START_NS,
     gap_s: float = DEFAULT_GAP_S,
     world_seed: int = 0,
+    labeled: bool = True,
 ) -> Iterator[SimSegment]:
     """Simulate a session; yields segments in time order (object, trial, behavior).
 
@@ -218,8 +236,9 @@ def simulate(
     (:func:`~ikt_ros.sim.objects.object_physics`), so sessions with different seeds, on either
     robot, explore the same physical objects. Deterministic in its arguments; a given (robot,
     object, behavior, trial, seed) trial does not depend on which other objects or behaviors are
-    simulated (only its gap's target pose does). Raises ConfigError on bad arguments before
-    simulating anything.
+    simulated (only its gap's target pose does). ``labeled=False``: the events carry no object
+    label (an unlabeled run; the instance key ``obj-<n>`` is still there). Raises ConfigError
+    on bad arguments before simulating anything.
     """
     model = _as_robot(robot)
     names = check_objects(objects)
@@ -232,23 +251,23 @@ def simulate(
     for stream in ("joint_states", "wrench", "audio"):
         model.rate_hz(stream)
 
-    def plans() -> Iterator[tuple[ObjectPhysics, TrialPlan]]:
-        for name in names:
+    def plans() -> Iterator[tuple[ObjectPhysics, TrialPlan, str]]:
+        for index, name in enumerate(names):
             obj = object_physics(name, world_seed)
             for trial in range(trials):
                 for behavior in chosen:
-                    yield obj, plan_trial(model, obj, behavior, trial, seed)
+                    yield obj, plan_trial(model, obj, behavior, trial, seed), object_key(index)
 
     queue = plans()
     current = next(queue, None)
     t_ns = start_ns
     while current is not None:
         following = next(queue, None)
-        obj, plan = current
+        obj, plan, key = current
         segment = simulate_segment(
-            model, obj, plan, None if following is None else following[1], t_ns, gap_s
+            model, obj, plan, None if following is None else following[1], t_ns, gap_s, key
         )
-        yield segment
+        yield segment if labeled else dataclasses.replace(segment, object_label="")
         t_ns = segment.stop_ns
         current = following
 

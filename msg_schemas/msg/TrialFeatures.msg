@@ -9,3 +9,4 @@ builtin_interfaces/Time start
 builtin_interfaces/Time end
 string feature_config_hash   # SHA-256 of the feature configuration that produced the data
 ModalityFeatures[] modalities
+string object_id             # the object-instance key the behavior events carried (empty: none)
