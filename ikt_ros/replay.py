@@ -2,9 +2,11 @@
 
 ::
 
-    result = replay("run1/", "bundle/", "ur5", out="predictions.jsonl", mcap="replay.mcap")
+    result = replay("run1/", "bundle/", "ur5", out="predictions.jsonl", mcap="replay.mcap",
+                    beliefs="beliefs.jsonl")
     print(result.summary())
     result.predictions          # [records.Prediction], one per completed trial, in bag order
+    result.beliefs              # [belief.BeliefReport], one per trial per object, in bag order
 
     pipe = pipeline("run1/", "bundle/")     # the same, step by step: pipe.run(), then e.g.
     pipe.host.call_service("/predict_properties", request)
@@ -13,8 +15,10 @@ The three nodes are the ROS nodes themselves, run by an :class:`~ikt_ros.runtime
 on the bag's clock (``use_sim_time`` for the consumers, ``/clock`` from bag_replay, ``rate`` 0
 by default: as fast as possible). A recorder node collects every ``PropertyPrediction``
 (``out``: one JSON line each, see :func:`~ikt_ros.runtime.interfaces.prediction_to_dict`), the
-``TrialFeatures`` and ``PropertyPrediction`` messages (``mcap``: a bare ``.mcap`` file when the
-name ends so, else a rosbag2 folder; viewable in Foxglove) and the nodes' ``/diagnostics``.
+``TrialFeatures``, ``PropertyPrediction`` and ``ObjectBelief`` messages (``mcap``: a bare
+``.mcap`` file when the name ends so, else a rosbag2 folder; viewable in Foxglove), every
+``ObjectBelief`` (``beliefs``: one JSON line each, :meth:`~ikt_ros.belief.BeliefReport.to_dict`)
+and the nodes' ``/diagnostics``.
 
 Parameters: the ``params`` file (``ros__parameters`` per node, as for ``ros2 run``), then
 ``parameters`` (per node name), then what the arguments fix (bag, bundle, robot, rate, clocks).
@@ -33,15 +37,17 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from ikt_ros.belief import BeliefReport
 from ikt_ros.catalogue import task_label
 from ikt_ros.errors import BagError, BundleError, ConfigError
 from ikt_ros.io.bags import BagWriter
+from ikt_ros.io.outputs import atomic_file
 from ikt_ros.nodes.bag_replay import BagReplay
 from ikt_ros.nodes.feature_extractor import FeatureExtractor
 from ikt_ros.nodes.transfer_node import TransferNode
 from ikt_ros.records import Prediction
 from ikt_ros.runtime.health import DIAGNOSTICS_TOPIC
-from ikt_ros.runtime.interfaces import prediction_from_msg, prediction_to_dict
+from ikt_ros.runtime.interfaces import belief_from_msg, prediction_from_msg, prediction_to_dict
 from ikt_ros.runtime.messages import msgtype_of
 from ikt_ros.runtime.node import NodeBase
 from ikt_ros.runtime.offline import OfflineHost
@@ -62,13 +68,16 @@ class Recorder(NodeBase):
         self.features_topic = self.declare_parameter("features_topic", "/ikt/trial_features").value
         self.predictions_topic = self.declare_parameter("predictions_topic",
                                                         "/ikt/predictions").value
+        self.beliefs_topic = self.declare_parameter("beliefs_topic", "/ikt/object_beliefs").value
         self.features: list[Any] = []
         self.predictions: list[Any] = []
+        self.beliefs: list[Any] = []
         self.diagnostics: dict[str, Any] = {}
         self.writer: BagWriter | None = None
         for topic, msgtype, store in (
             (self.features_topic, "ikt_ros_msgs/msg/TrialFeatures", self.features),
             (self.predictions_topic, "ikt_ros_msgs/msg/PropertyPrediction", self.predictions),
+            (self.beliefs_topic, "ikt_ros_msgs/msg/ObjectBelief", self.beliefs),
         ):
             self.create_subscription(self.get_message(msgtype), topic,
                                      self._keeper(topic, store), reliable(1000))
@@ -112,6 +121,8 @@ class ReplayResult:
     out: Path | None = None
     mcap: Path | None = None
     diagnostics: dict[str, dict[str, str]] = field(default_factory=dict)
+    beliefs: list[BeliefReport] = field(default_factory=list)
+    beliefs_out: Path | None = None
 
     def summary(self) -> str:
         """A few lines for the terminal."""
@@ -135,7 +146,13 @@ class ReplayResult:
                 f"{k} {n}" for k, n in self.dropped.items()))
         if not self.trials:
             lines.append(f"  no trial completed; segmentation: {self.segmentation or 'nothing'}")
-        for label, path in (("predictions", self.out), ("mcap", self.mcap)):
+        if self.beliefs:
+            keys = {b.object_key for b in self.beliefs}
+            done = {b.object_key for b in self.beliefs if b.done}
+            lines.append(f"  object beliefs: {len(self.beliefs)} for {len(keys)} objects "
+                         f"({len(done)} done)")
+        for label, path in (("predictions", self.out), ("mcap", self.mcap),
+                            ("beliefs", self.beliefs_out)):
             if path is not None:
                 lines.append(f"  wrote {label}: {path}")
         return "\n".join(lines)
@@ -216,6 +233,10 @@ class Pipeline:
         """The predictions published so far, in order."""
         return [prediction_from_msg(m) for m in self.recorder.predictions]
 
+    def beliefs(self) -> list[BeliefReport]:
+        """The object beliefs published so far, in order (one per trial per object)."""
+        return [belief_from_msg(m) for m in self.recorder.beliefs]
+
 
 def pipeline(
     bag: PathLike,
@@ -249,6 +270,7 @@ def pipeline(
     recorder = host.add_node(Recorder, parameters={
         "features_topic": extractor.get_parameter("features_topic").value,
         "predictions_topic": transfer.get_parameter("predictions_topic").value,
+        "beliefs_topic": transfer.get_parameter("beliefs_topic").value,
         "use_sim_time": True,
     })
     player = host.add_node(BagReplay)
@@ -269,6 +291,7 @@ def replay(
     params: PathLike | None = None,
     parameters: dict[str, dict[str, Any]] | None = None,
     rate: float = 0.0,
+    beliefs: PathLike | None = None,
 ) -> ReplayResult:
     """Replay ``bag`` through the three nodes with ``bundle``; see the module docstring.
 
@@ -296,6 +319,13 @@ def replay(
         with out_path.open("w", encoding="utf-8") as handle:
             for pred in predictions:
                 handle.write(json.dumps(prediction_to_dict(pred)) + "\n")
+    reports = pipe.beliefs()
+    beliefs_path = Path(beliefs) if beliefs is not None else None
+    if beliefs_path is not None:
+        beliefs_path.parent.mkdir(parents=True, exist_ok=True)
+        with atomic_file(beliefs_path) as handle:
+            for belief in reports:
+                handle.write(json.dumps(belief.to_dict()) + "\n")
     accuracy, labeled = _accuracy(predictions)
     extractor, player = pipe.extractor, pipe.player
     report = extractor.segmenter.report
@@ -309,6 +339,7 @@ def replay(
         elapsed_s=time.perf_counter() - started, out=out_path, mcap=mcap_path,
         diagnostics={name: {kv.key: kv.value for kv in status.values}
                      for name, status in sorted(recorder.diagnostics.items())},
+        beliefs=reports, beliefs_out=beliefs_path,
     )
     pipe.host.shutdown()
     return result

@@ -80,7 +80,8 @@ def test_one_prediction_per_trial_stamped_with_bag_time(bag: Path, bundle_dir: P
 
     with BagReader(mcap) as written:
         counts = {t: i.count for t, i in written.topics.items()}
-        assert counts == {"/ikt/trial_features": 12, "/ikt/predictions": 12}
+        assert counts == {"/ikt/trial_features": 12, "/ikt/predictions": 12,
+                          "/ikt/object_beliefs": 12}
         features = [trial_features_from_msg(m.msg) for m in
                     written.messages(["/ikt/trial_features"])]
         assert [m.t_ns for m in written.messages(["/ikt/predictions"])] == ends

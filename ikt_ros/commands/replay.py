@@ -31,7 +31,11 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
                    help="robot profile name or YAML path (default: the bundle's target robot)")
     p.add_argument("--out", metavar="PREDICTIONS.jsonl", help="write the predictions here")
     p.add_argument("--mcap", metavar="OUT.mcap",
-                   help="write the TrialFeatures and PropertyPrediction messages (Foxglove)")
+                   help="write the TrialFeatures, PropertyPrediction and ObjectBelief messages "
+                        "(Foxglove)")
+    p.add_argument("--beliefs", metavar="OUT.jsonl",
+                   help="write one JSON line per trial per object: the object's fused belief, "
+                        "next behavior and done flag (see docs/nodes.md)")
     p.add_argument("--params", metavar="FILE",
                    help="node parameters file (<node>: ros__parameters: ...), e.g. "
                         "config/ur5_nodes.yaml")
@@ -50,7 +54,8 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"--rate {args.rate}: expected >= 0")
     parameters = {"bag_replay": {"recover": True}} if args.recover else None
     result = replay(args.bag, args.bundle, args.robot, out=args.out, mcap=args.mcap,
-                    params=args.params, rate=args.rate, parameters=parameters)
+                    params=args.params, rate=args.rate, parameters=parameters,
+                    beliefs=args.beliefs)
     print(result.summary())
     lost = max((int(values.get(LOST_KEY, 0)) for values in result.diagnostics.values()),
                default=0)

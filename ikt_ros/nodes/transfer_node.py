@@ -11,15 +11,27 @@ probability is below ``confidence_threshold`` is flagged ``low_confidence``. Fea
 cannot take (another feature configuration, an unknown behavior, wrong dimensions) are counted
 and logged per cause; the node goes on.
 
+Object beliefs: every trial is also fused into its object's session
+(:class:`~ikt_ros.belief.SessionTable`: keyed by the trial's ``object_id``, else its
+``object_label``, else one rolling session per robot; at most ``max_sessions`` open, closed after
+``session_idle_timeout_s`` of sensor time without a trial) and the session's belief is published
+on ``beliefs_topic`` (``ikt_ros_msgs/ObjectBelief``: behaviors fused, fused distributions, the
+next behavior with its expected gain, ``done``), one message per trial. Sessions opened, idled
+out, evicted and open are counted on ``/diagnostics``; a new bundle closes every session.
+
 Service ``predict_properties`` (``ikt_ros_msgs/srv/PredictProperties``; ``/predict_properties``
 in the root namespace): mode GIVEN predicts ``request.features``; LATEST the latest trial
 received; NAMED the latest trial received with ``request.behavior`` and ``request.trial`` (and
-``request.object_label`` when it is not empty; the last ``cache_size`` trials are kept). Any
-problem is answered with ``success=false`` and a human-readable ``message``.
+``request.object_label`` when it is not empty; the last ``cache_size`` trials are kept); BELIEF
+returns in ``response.belief`` the current belief of the session ``request.object_key`` (else
+the latest session of ``request.object_label``; both empty: the latest session). Any problem
+(an unknown object included) is answered with ``success=false`` and a human-readable
+``message``.
 
 Parameters: ``bundle_path`` (""), ``confidence_threshold`` (0.5), ``features_topic``
-(/ikt/trial_features), ``predictions_topic`` (/ikt/predictions), ``service_name``
-(predict_properties), ``cache_size`` (256), ``diagnostics_period_s`` (1.0).
+(/ikt/trial_features), ``predictions_topic`` (/ikt/predictions), ``beliefs_topic``
+(/ikt/object_beliefs), ``service_name`` (predict_properties), ``cache_size`` (256),
+``max_sessions`` (64), ``session_idle_timeout_s`` (300.0), ``diagnostics_period_s`` (1.0).
 """
 
 from __future__ import annotations
@@ -27,22 +39,24 @@ from __future__ import annotations
 from collections import OrderedDict
 from typing import Any
 
+from ikt_ros.belief import ExplorationPlan, FusionModel, SessionTable, TrialEvidence
 from ikt_ros.bundle import Bundle, load_bundle
 from ikt_ros.errors import BundleError, ConfigError, IktError, ModelError
 from ikt_ros.records import Context, Prediction, TrialFeatures
 from ikt_ros.runtime.health import NodeHealth
 from ikt_ros.runtime.interfaces import (
     ReceivedFeatures,
+    belief_msg,
     prediction_msg,
     trial_features_from_msg,
 )
 from ikt_ros.runtime.node import NodeBase
 from ikt_ros.runtime.qos import reliable
 
-__all__ = ["GIVEN", "LATEST", "NAMED", "TransferNode", "main"]
+__all__ = ["BELIEF", "GIVEN", "LATEST", "NAMED", "TransferNode", "main"]
 
-GIVEN, LATEST, NAMED = 0, 1, 2
-MODES = {GIVEN: "GIVEN", LATEST: "LATEST", NAMED: "NAMED"}
+GIVEN, LATEST, NAMED, BELIEF = 0, 1, 2, 3
+MODES = {GIVEN: "GIVEN", LATEST: "LATEST", NAMED: "NAMED", BELIEF: "BELIEF"}
 
 
 class TransferNode(NodeBase):
@@ -59,11 +73,19 @@ class TransferNode(NodeBase):
         predictions_topic = param("predictions_topic", "/ikt/predictions")
         service_name = param("service_name", "predict_properties")
         self.cache_size = max(1, param("cache_size", 256))
+        beliefs_topic = param("beliefs_topic", "/ikt/object_beliefs")
+        self.max_sessions = int(param("max_sessions", 64))
+        self.idle_timeout_s = float(param("session_idle_timeout_s", 300.0))
+        if self.max_sessions < 1:
+            raise ConfigError(f"max_sessions {self.max_sessions}: expected >= 1")
+        if not self.idle_timeout_s > 0:
+            raise ConfigError(f"session_idle_timeout_s {self.idle_timeout_s}: expected > 0")
         period = param("diagnostics_period_s", 1.0)
 
         self.health = NodeHealth(self, period_s=period)
         self.health.sources.append(self._report)
         self.bundle: Bundle | None = None
+        self.sessions: SessionTable | None = None
         self.latest: ReceivedFeatures | None = None
         self.cache: OrderedDict[tuple[str, int, str], ReceivedFeatures] = OrderedDict()
         self._result_cls = self.get_message("rcl_interfaces/msg/SetParametersResult")
@@ -79,6 +101,8 @@ class TransferNode(NodeBase):
 
         prediction_cls = self.get_message("ikt_ros_msgs/msg/PropertyPrediction")
         self.publisher = self.create_publisher(prediction_cls, predictions_topic, reliable(10))
+        self.belief_publisher = self.create_publisher(
+            self.get_message("ikt_ros_msgs/msg/ObjectBelief"), beliefs_topic, reliable(10))
         self.subscription = self.create_subscription(
             self.get_message("ikt_ros_msgs/msg/TrialFeatures"), features_topic,
             self.health.guard(features_topic, self._on_features), reliable(10))
@@ -101,6 +125,14 @@ class TransferNode(NodeBase):
 
     def _load(self, path: str) -> None:
         bundle = load_bundle(path)
+        fusion, plan = FusionModel.from_bundle(bundle), ExplorationPlan.from_bundle(bundle)
+        if self.sessions is None:
+            self.sessions = SessionTable(fusion, plan, max_sessions=self.max_sessions,
+                                         idle_timeout_s=self.idle_timeout_s,
+                                         threshold=self.threshold)
+        else:  # beliefs fused with the old bundle's classes and weights do not carry over
+            closed = self.sessions.reset(fusion, plan, f"a new bundle was loaded ({path})")
+            self.health.counters["object sessions closed (new bundle)"] += closed
         self.bundle = bundle
         self.health.clear_error()
         self.health.counters["bundle loads"] += 1
@@ -118,6 +150,8 @@ class TransferNode(NodeBase):
                     self._load(str(p.value))
                 elif p.name == "confidence_threshold":
                     self.threshold = self._check_threshold(float(p.value))
+                    if self.sessions is not None:
+                        self.sessions.threshold = self.threshold
                 elif p.name != "use_sim_time":
                     raise ConfigError(f"{p.name}: read at start-up; restart the node")
             except IktError as err:
@@ -165,10 +199,28 @@ class TransferNode(NodeBase):
         self.health.counters["predictions published"] += 1
         if any(e.low_confidence for e in prediction.properties.values()):
             self.health.counters["low confidence predictions"] += 1
+        self._fuse(received)
+
+    def _fuse(self, received: ReceivedFeatures) -> None:
+        """Fuse the trial into its object's session and publish the session's belief."""
+        bundle, sessions = self.bundle, self.sessions
+        assert bundle is not None and sessions is not None  # predict() succeeded
+        f = received.features
+        probabilities = bundle.context_probabilities(f.behavior, f.features,
+                                                     config_hash=received.config_hash)
+        evidence = TrialEvidence(behavior=f.behavior, t_ns=f.end_ns,
+                                 probabilities=probabilities, trial=f.trial)
+        session = sessions.add(evidence, object_id=f.object_id, object_label=f.object_label,
+                               robot=f.robot)
+        self.belief_publisher.publish(belief_msg(session.report(), gain_unit=sessions.plan.gain,
+                                                 lookup=self.get_message))
+        self.health.counters["beliefs published"] += 1
 
     # -- service ---------------------------------------------------------------------------------
 
     def _on_request(self, request: Any, response: Any) -> Any:
+        if int(request.mode) == BELIEF:
+            return self._on_belief_request(request, response)
         try:
             received = self._requested(request)
             prediction = self.predict(received)
@@ -184,6 +236,29 @@ class TransferNode(NodeBase):
         self.health.counters["service requests answered"] += 1
         return response
 
+    def _on_belief_request(self, request: Any, response: Any) -> Any:
+        key = str(getattr(request, "object_key", "") or "")
+        label = str(request.object_label)
+        try:
+            if self.sessions is None:
+                raise BundleError("no bundle loaded (set the bundle_path parameter)")
+            session = self.sessions.find(key, label)
+        except IktError as err:
+            response.success = False
+            response.message = f"BELIEF: {err}"
+            self.health.counters["service requests refused"] += 1
+            return response
+        report = session.report()
+        response.success = True
+        response.message = (f"BELIEF: object {report.object_key} after "
+                            f"{len(report.behaviors)} trials ({', '.join(report.behaviors)})"
+                            + ("; done" if report.done else
+                               f"; next {report.next_behavior}"))
+        response.belief = belief_msg(report, gain_unit=self.sessions.plan.gain,
+                                     lookup=self.get_message)
+        self.health.counters["service requests answered"] += 1
+        return response
+
     def _requested(self, request: Any) -> ReceivedFeatures:
         mode = int(request.mode)
         if mode == GIVEN:
@@ -192,7 +267,8 @@ class TransferNode(NodeBase):
                 f = received.features
                 record = TrialFeatures(robot=f.robot, behavior=str(request.behavior),
                                        object_label=f.object_label, trial=f.trial,
-                                       start_ns=f.start_ns, end_ns=f.end_ns, features=f.features)
+                                       start_ns=f.start_ns, end_ns=f.end_ns, features=f.features,
+                                       object_id=f.object_id)
                 received = ReceivedFeatures(record, received.config_hash, received.methods,
                                             received.shapes)
             return received
@@ -210,14 +286,22 @@ class TransferNode(NodeBase):
             raise ModelError(f"no trial {behavior}/{trial}" + (f"/{label}" if label else "")
                              + f" among the last {len(self.cache)} received"
                              + (f" ({known})" if known and len(self.cache) <= 10 else ""))
-        raise ModelError(f"mode {mode}: expected GIVEN (0), LATEST (1) or NAMED (2)")
+        raise ModelError(f"mode {mode}: expected GIVEN (0), LATEST (1), NAMED (2) or BELIEF (3)")
 
     def _report(self) -> list[tuple[str, object]]:
         bundle = self.bundle
         if bundle is None:
             return [("bundle", "none")]
-        return [("bundle", str(bundle.path)), ("bundle target robot",
-                                                bundle.manifest.get("target_robot"))]
+        out: list[tuple[str, object]] = [
+            ("bundle", str(bundle.path)),
+            ("bundle target robot", bundle.manifest.get("target_robot"))]
+        if self.sessions is not None:
+            counts = self.sessions.counts
+            out += [("object sessions open", len(self.sessions)),
+                    ("object sessions opened", counts["opened"]),
+                    ("object sessions idled out", counts["idled out"]),
+                    ("object sessions evicted (cap)", counts["evicted"])]
+        return out
 
 
 def main(args: list[str] | None = None) -> None:
