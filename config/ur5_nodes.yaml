@@ -25,6 +25,9 @@ transfer_node:
     predictions_topic: /ikt/predictions
     service_name: predict_properties
     cache_size: 256
+    beliefs_topic: /ikt/object_beliefs  # one ObjectBelief per trial per object session
+    max_sessions: 64                  # object sessions open at once (the least recent closes)
+    session_idle_timeout_s: 300.0     # sensor seconds without a trial before a session closes
 
 bag_replay:
   ros__parameters:

@@ -6,9 +6,11 @@
 3. Train three UR5 bundles for weight and content: target-only baseline, KEMA, EDN.
 4. Simulate a UR5 session on novel objects (one per content-weight pair, none of them explored
    by the target) and replay it through bag_replay -> feature_extractor -> transfer_node once
-   per bundle, exactly as ``ikt replay`` does.
-5. Print the accuracy table and write a report folder: ``report.md``, ``results.json``, plots,
-   the predictions (JSON lines) and the bundles.
+   per bundle, exactly as ``ikt replay --beliefs`` does: per-trial predictions and, per object,
+   the fused belief after every trial (:mod:`ikt_ros.demo_objects`: all behaviors fused, and
+   early stopping when the robot follows the plan).
+5. Print the accuracy tables and write a report folder: ``report.md``, ``results.json``, plots,
+   the predictions and beliefs (JSON lines) and the bundles.
 
 The source robot has explored every object, including the target's novel ones: that is the
 deployment setting the paper studies (a fleet robot knows the objects, the new robot does not).
@@ -27,6 +29,7 @@ import numpy as np
 
 from ikt_ros.catalogue import catalogue, parse_object
 from ikt_ros.config import load_profile
+from ikt_ros.demo_objects import ObjectLevel
 from ikt_ros.errors import ConfigError
 from ikt_ros.records import BEHAVIORS
 
@@ -99,6 +102,41 @@ class DemoResult:
     timings_s: dict[str, float]
     out: Path
     extraction: dict[str, Any] = field(default_factory=dict)
+    objects: dict[str, ObjectLevel] = field(default_factory=dict)
+
+    def object_table(self) -> str:
+        """Plain-text object-level table: all trials fused, and early stopping per method."""
+        head = (f"{'method':<10}" + "".join(f"{'all ' + t:>13}" for t in TASKS)
+                + "".join(f"{'stop ' + t:>13}" for t in TASKS) + f"{'behaviors':>11}")
+        rows = [head]
+        for method in METHODS:
+            level = self.objects.get(method)
+            if level is None:
+                continue
+            rows.append(f"{method:<10}"
+                        + "".join(f"{100 * level.all_fused[t]:>12.1f}%" for t in TASKS)
+                        + "".join(f"{100 * level.stopped[t]:>12.1f}%" for t in TASKS)
+                        + f"{level.mean_distinct:>6.2f} / {len(self.plan.behaviors)}")
+        return "\n".join(rows)
+
+    def floors(self) -> dict[str, Any]:
+        """The issue's demo floors, checked on the best method (highest mean all-fused)."""
+        if not self.objects:
+            return {}
+        best = max(self.objects, key=lambda m: np.mean(list(self.objects[m].all_fused.values())))
+        level = self.objects[best]
+        half = len(self.plan.behaviors) / 2
+        lost = {t: round(100 * (level.all_fused[t] - level.stopped[t]), 1) for t in TASKS}
+        return {
+            "best_method": best,
+            "weight_all_fused": round(100 * level.all_fused["weight"], 1),
+            "weight_ok": bool(level.all_fused["weight"] >= 0.8),
+            "content_all_fused": round(100 * level.all_fused["content"], 1),
+            "content_ok": bool(level.all_fused["content"] >= 0.5),
+            "stop_mean_behaviors": round(level.mean_distinct, 2),
+            "stop_points_lost": lost,
+            "stop_ok": bool(level.mean_distinct < half and max(lost.values()) <= 2.0),
+        }
 
     def table(self) -> str:
         """Plain-text table: one row per property, one column per method."""
@@ -121,7 +159,8 @@ def run_demo(out: Path, *, quick: bool = False, seed: int = 0, n_target: int | N
     """Run every step (module docstring) and write the report folder ``out``."""
     from tqdm import tqdm
 
-    from ikt_ros.bundle import build_bundle
+    from ikt_ros.bundle import build_bundle, load_bundle
+    from ikt_ros.demo_objects import object_level
     from ikt_ros.extract import extract_bags
     from ikt_ros.replay import replay
     from ikt_ros.sim.bag import write_bag
@@ -160,11 +199,11 @@ def run_demo(out: Path, *, quick: bool = False, seed: int = 0, n_target: int | N
                       on_segment=advance)
     _step(log, timings, "simulate", t0)
 
-    log("2/5 extracting features from the source and target bags")
+    log("2/5 extracting features from the source, target and novel bags")
     t0 = time.perf_counter()
     datasets = {}
     extraction = {}
-    for name, profile in (("baxter_source", baxter), ("ur5_target", ur5)):
+    for name, profile in (("baxter_source", baxter), ("ur5_target", ur5), ("ur5_novel", ur5)):
         with tqdm(desc=f"extract {name}", unit="msg", disable=not progress, leave=False) as bar:
             ds, summary = extract_bags([bags / name], profile, progress=bar)
         ds.save(out / "datasets" / name)
@@ -200,17 +239,26 @@ def run_demo(out: Path, *, quick: bool = False, seed: int = 0, n_target: int | N
     t0 = time.perf_counter()
     accuracy: dict[str, dict[str, float]] = {}
     counts: dict[str, int] = {}
+    levels: dict[str, ObjectLevel] = {}
     for method, bundle_path in bundle_paths.items():
         replayed = replay(bags / "ur5_novel", bundle_path, "ur5",
-                          out=out / "predictions" / f"{method}.jsonl")
+                          out=out / "predictions" / f"{method}.jsonl",
+                          beliefs=out / "beliefs" / f"{method}.jsonl")
         accuracy[method] = dict(replayed.accuracy)
         counts[method] = len(replayed.predictions)
+        levels[method] = object_level(method, replayed.beliefs, load_bundle(bundle_path),
+                                      datasets["ur5_novel"], "ur5", TASKS)
+        level = levels[method]
         log(f"  {method}: {len(replayed.predictions)} predictions, " + ", ".join(
-            f"{task} {100 * acc:.1f}%" for task, acc in replayed.accuracy.items()))
+            f"{task} {100 * acc:.1f}%" for task, acc in replayed.accuracy.items())
+            + "; objects, all fused: " + ", ".join(
+            f"{t} {100 * level.all_fused[t]:.1f}%" for t in TASKS)
+            + f"; early stop after {level.mean_distinct:.2f} behaviors: " + ", ".join(
+            f"{t} {100 * level.stopped[t]:.1f}%" for t in TASKS))
     _step(log, timings, "replay", t0)
 
     timings["total"] = round(time.perf_counter() - started_all, 2)
-    result = DemoResult(plan, accuracy, counts, timings, out, extraction)
+    result = DemoResult(plan, accuracy, counts, timings, out, extraction, levels)
     log("5/5 writing the report")
     write_report(result)
     return result
@@ -221,9 +269,13 @@ def write_report(result: DemoResult) -> None:
     out = result.out
     doc = {"plan": result.plan.to_dict(), "accuracy": result.accuracy,
            "predictions": result.predictions, "timings_s": result.timings_s,
-           "extraction": result.extraction}
+           "extraction": result.extraction,
+           "objects": {m: level.to_dict() for m, level in result.objects.items()},
+           "floors": result.floors()}
     (out / "results.json").write_text(json.dumps(doc, indent=1) + "\n", encoding="utf-8")
     _plot_accuracy(result, out / "accuracy.png")
+    if result.objects:
+        _plot_objects(result, out / "objects.png")
     plan = result.plan
     lines = [
         "# ikt demo report",
@@ -245,11 +297,94 @@ def write_report(result: DemoResult) -> None:
     for task in TASKS:
         lines.append(f"| {task} | " + " | ".join(
             f"{100 * result.accuracy[m].get(task, float('nan')):.1f} %" for m in METHODS) + " |")
-    lines += ["", "![accuracy](accuracy.png)", "",
-              "Timings (s): " + ", ".join(f"{k} {v}" for k, v in result.timings_s.items()),
+    lines += ["", "![accuracy](accuracy.png)", ""]
+    lines += _object_lines(result)
+    lines += ["Timings (s): " + ", ".join(f"{k} {v}" for k, v in result.timings_s.items()),
               "", "Files: `bags/`, `datasets/`, `bundles/`, `predictions/*.jsonl`, "
-              "`results.json`.", ""]
+              "`beliefs/*.jsonl`, `results.json`.", ""]
     (out / "report.md").write_text("\n".join(lines), encoding="utf-8")
+
+
+def _object_lines(result: DemoResult) -> list[str]:
+    """The object-level section of report.md."""
+    if not result.objects:
+        return []
+    plan = result.plan
+    n_trials = plan.novel_trials * len(plan.behaviors)
+    lines = [
+        "Object-level accuracy on the same novel objects (transfer_node's ObjectBelief: every "
+        "trial of an object fused). *All fused*: the belief after all "
+        f"{n_trials} trials ({plan.novel_trials} per behavior) in the robot's order. *Early "
+        "stop*: the robot does the behavior the plan suggests, one recorded trial at a time, "
+        "and stops when the belief says `done`; *behaviors*: how many it did, on average.",
+        "",
+        "| method | all fused: weight | all fused: content | early stop: weight | "
+        "early stop: content | behaviors |",
+        "|---|---|---|---|---|---|",
+    ]
+    for method, level in result.objects.items():
+        lines.append(
+            f"| {method} | " + " | ".join(f"{100 * level.all_fused[t]:.1f} %" for t in TASKS)
+            + " | " + " | ".join(f"{100 * level.stopped[t]:.1f} %" for t in TASKS)
+            + f" | {level.mean_distinct:.2f} of {len(plan.behaviors)} |")
+    floors = result.floors()
+    best = result.objects[floors["best_method"]]
+    lines += ["", "![objects](objects.png)", "",
+              f"Floors (best method: {floors['best_method']}): weight all fused "
+              f"{floors['weight_all_fused']} % (>= 80: {_yes(floors['weight_ok'])}), content "
+              f"{floors['content_all_fused']} % (>= 50: {_yes(floors['content_ok'])}), early "
+              f"stop {floors['stop_mean_behaviors']} behaviors (< {len(plan.behaviors) / 2:g}) "
+              f"losing {floors['stop_points_lost']} points (<= 2): {_yes(floors['stop_ok'])}.",
+              ""]
+    if not floors["content_ok"]:
+        ranked = sorted(best.context_accuracy["content"].items(), key=lambda kv: -kv[1])
+        lines += [
+            "Why content stays low: each context alone recognises the content of a novel "
+            "object's trial at " + ", ".join(f"{k} {v:.0f} %" for k, v in
+                                             [(k, 100 * v) for k, v in ranked[:4]])
+            + f" (best four of {len(ranked)}; chance {100 / 7:.0f} %), and fusing all "
+            f"{n_trials} trials reaches {100 * best.all_fused['content']:.1f} %: the simulated "
+            "contents differ too little in the UR5's effort, force and sound for "
+            f"{len(plan.target_objects)} target objects to separate them (see "
+            "docs/simulator.md).", ""]
+    agree = ", ".join(f"{m} {lv.live_agrees}/{lv.objects}" for m, lv in result.objects.items())
+    lines += [f"Live beliefs agree with the core fusion of the same trials on: {agree} objects.",
+              ""]
+    return lines
+
+
+def _yes(flag: bool) -> str:
+    return "yes" if flag else "**no**"
+
+
+def _plot_objects(result: DemoResult, path: Path) -> None:
+    """Accuracy vs trials fused (live, robot's order) per method; a cross at each early stop."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from ikt_ros.evaluation.plots import COLORS
+
+    fig, axes = plt.subplots(1, len(TASKS), figsize=(9.0, 3.6), dpi=110, sharey=True)
+    chance = {"weight": 25.0, "content": 100 / 7}
+    for ax, task in zip(axes, TASKS, strict=True):
+        for method, level in result.objects.items():
+            curve = [100 * v for v in level.curve[task]]
+            color = COLORS.get(method)
+            ax.plot(range(1, len(curve) + 1), curve, marker="o", ms=3, label=method,
+                    color=color)
+            ax.plot([level.mean_behaviors], [100 * level.stopped[task]], marker="X", ms=9,
+                    color=color, ls="none")
+        ax.axhline(chance[task], color="gray", ls=":", lw=1)
+        ax.set_title(f"{task.capitalize()} (X: early stop, following the plan)", fontsize=9)
+        ax.set_xlabel("trials fused (robot's order)")
+        ax.set_ylim(0, 105)
+    axes[0].set_ylabel("% of novel objects right")
+    axes[0].legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
 
 
 def _plot_accuracy(result: DemoResult, path: Path) -> None:

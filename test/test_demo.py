@@ -36,5 +36,31 @@ def test_quick_demo_runs_end_to_end(tmp_path: Path, capsys: pytest.CaptureFixtur
             assert results["accuracy"][method][task] > chance
         lines = (out / "predictions" / f"{method}.jsonl").read_text().splitlines()
         assert len(lines) == expected
-    assert (out / "report.md").read_text().startswith("# ikt demo report")
+        # object level: one belief line per trial, per object; the live beliefs are the core
+        # fusion of the same trials; early stopping follows the plan over recorded trials
+        beliefs = [json.loads(x) for x in
+                   (out / "beliefs" / f"{method}.jsonl").read_text().splitlines()]
+        assert len(beliefs) == expected
+        assert {b["object"] for b in beliefs} == set(plan["novel_objects"])
+        assert {b["object_key"] for b in beliefs} == {
+            f"obj-{i + 1}" for i in range(len(plan["novel_objects"]))}
+        objects = results["objects"][method]
+        assert objects["objects"] == len(plan["novel_objects"])
+        assert objects["live_agrees_with_core"] == len(plan["novel_objects"])
+        assert objects["trials_per_object"] == plan["novel_trials"] * len(plan["behaviors"])
+        assert len(objects["accuracy_by_trials"]["weight"]) == objects["trials_per_object"]
+        used = objects["behaviors_used"]
+        assert set(used) == set(plan["novel_objects"])
+        assert all(1 <= len(v) <= objects["trials_per_object"] for v in used.values())
+        stop = objects["stopping"]
+        assert stop["mean_behaviors"] == pytest.approx(
+            sum(len(v) for v in used.values()) / len(used), abs=0.01)
+        for task in ("weight", "content"):
+            assert 0 <= objects["all_behaviors_accuracy"][task] <= 100
+            assert 0 <= stop["accuracy"][task] <= 100
+    assert set(results["floors"]) >= {"best_method", "weight_ok", "content_ok", "stop_ok"}
+    report = (out / "report.md").read_text()
+    assert report.startswith("# ikt demo report") and "Object-level accuracy" in report
+    assert "Object-level" in printed
     assert (out / "accuracy.png").stat().st_size > 5_000
+    assert (out / "objects.png").stat().st_size > 5_000

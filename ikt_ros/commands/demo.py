@@ -39,5 +39,10 @@ def run(args: argparse.Namespace) -> int:
     print(f"Accuracy on {len(result.plan.novel_objects)} novel objects "
           f"(UR5 target explored {len(result.plan.target_objects)}; per trial):")
     print(result.table())
+    if result.objects:
+        print(f"\nObject-level (all {result.plan.novel_trials * len(result.plan.behaviors)} "
+              "trials fused; early stop: following the plan, behaviors done of "
+              f"{len(result.plan.behaviors)}):")
+        print(result.object_table())
     print(f"\nreport: {out / 'report.md'} ({result.timings_s['total']:.0f} s in all)")
     return 0
