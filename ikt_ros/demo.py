@@ -126,7 +126,8 @@ class DemoResult:
         best = max(self.objects, key=lambda m: np.mean(list(self.objects[m].all_fused.values())))
         level = self.objects[best]
         half = len(self.plan.behaviors) / 2
-        lost = {t: round(100 * (level.all_fused[t] - level.stopped[t]), 1) for t in TASKS}
+        # the plan proposes each behavior at most once: compare its stop with all of them once
+        lost = {t: round(100 * (level.once[t] - level.stopped[t]), 1) for t in TASKS}
         return {
             "best_method": best,
             "weight_all_fused": round(100 * level.all_fused["weight"], 1),
@@ -316,15 +317,18 @@ def _object_lines(result: DemoResult) -> list[str]:
         "trial of an object fused). *All fused*: the belief after all "
         f"{n_trials} trials ({plan.novel_trials} per behavior) in the robot's order. *Early "
         "stop*: the robot does the behavior the plan suggests, one recorded trial at a time, "
-        "and stops when the belief says `done`; *behaviors*: how many it did, on average.",
+        "and stops when the belief says `done`; *behaviors*: how many it did, on average. The "
+        "plan never proposes a behavior twice, so its stop is compared with *each behavior "
+        "once* (one recorded trial of every behavior fused).",
         "",
-        "| method | all fused: weight | all fused: content | early stop: weight | "
-        "early stop: content | behaviors |",
-        "|---|---|---|---|---|---|",
+        "| method | all fused: weight | all fused: content | each behavior once: weight | "
+        "each once: content | early stop: weight | early stop: content | behaviors |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for method, level in result.objects.items():
         lines.append(
             f"| {method} | " + " | ".join(f"{100 * level.all_fused[t]:.1f} %" for t in TASKS)
+            + " | " + " | ".join(f"{100 * level.once[t]:.1f} %" for t in TASKS)
             + " | " + " | ".join(f"{100 * level.stopped[t]:.1f} %" for t in TASKS)
             + f" | {level.mean_distinct:.2f} of {len(plan.behaviors)} |")
     floors = result.floors()
@@ -334,7 +338,8 @@ def _object_lines(result: DemoResult) -> list[str]:
               f"{floors['weight_all_fused']} % (>= 80: {_yes(floors['weight_ok'])}), content "
               f"{floors['content_all_fused']} % (>= 50: {_yes(floors['content_ok'])}), early "
               f"stop {floors['stop_mean_behaviors']} behaviors (< {len(plan.behaviors) / 2:g}) "
-              f"losing {floors['stop_points_lost']} points (<= 2): {_yes(floors['stop_ok'])}.",
+              f"losing {floors['stop_points_lost']} points against each behavior once (<= 2): "
+              f"{_yes(floors['stop_ok'])}.",
               ""]
     if not floors["content_ok"]:
         ranked = sorted(best.context_accuracy["content"].items(), key=lambda kv: -kv[1])

@@ -35,9 +35,11 @@ class ObjectLevel:
 
     ``all_fused[task]``: accuracy with every recorded trial fused (live, final belief);
     ``curve[task][k - 1]``: live accuracy after ``k`` trials (robot's order);
-    ``stopped[task]``: accuracy at the plan's stop; ``used[object]``: behaviors done until the
-    stop, in order; ``context_accuracy[task][context]``: each context alone, per trial (why a
-    property is hard: the best single context bounds what one behavior can say).
+    ``stopped[task]``: accuracy at the plan's stop; ``once[task]``: accuracy with every behavior
+    fused once (one recorded trial each: what the plan can reach, as it proposes no repeats);
+    ``used[object]``: behaviors done until the stop, in order;
+    ``context_accuracy[task][context]``: each context alone, per trial (why a property is hard:
+    the best single context bounds what one behavior can say).
     """
 
     method: str
@@ -47,6 +49,7 @@ class ObjectLevel:
     stopped: dict[str, float]
     used: dict[str, list[str]]
     trials_per_object: float
+    once: dict[str, float] = field(default_factory=dict)
     context_accuracy: dict[str, dict[str, float]] = field(default_factory=dict)
     live_agrees: int = 0
 
@@ -67,6 +70,7 @@ class ObjectLevel:
             "objects": self.objects,
             "trials_per_object": self.trials_per_object,
             "all_behaviors_accuracy": pct,
+            "each_behavior_once_accuracy": {t: round(100 * v, 1) for t, v in self.once.items()},
             "accuracy_by_trials": {t: [round(100 * v, 1) for v in c]
                                    for t, c in self.curve.items()},
             "stopping": {"accuracy": {t: round(100 * v, 1) for t, v in self.stopped.items()},
@@ -155,6 +159,7 @@ def object_level(method: str, beliefs: Sequence[BeliefReport], bundle: Any, data
     evidence = trial_evidence(bundle, dataset, robot)
     used: dict[str, list[str]] = {}
     stopped_right: dict[str, list[bool]] = {t: [] for t in tasks}
+    once_right: dict[str, list[bool]] = {t: [] for t in tasks}
     agrees = 0
     labels = {b.object_label: b for b in final.values()}
     for obj, per_behavior in sorted(evidence.items()):
@@ -163,9 +168,13 @@ def object_level(method: str, beliefs: Sequence[BeliefReport], bundle: Any, data
         for task in tasks:
             stopped_right[task].append(belief.posterior(task).label == task_label(obj, task))
         everything = ObjectBelief(obj, fusion, label=obj)
+        once = ObjectBelief(obj, fusion, label=obj)
         for recorded in per_behavior.values():
+            once.update(recorded[0])
             for ev in recorded:
                 everything.update(ev)
+        for task in tasks:
+            once_right[task].append(once.posterior(task).label == task_label(obj, task))
         live = labels.get(obj)
         if live is not None and all(live.properties[t].label == everything.posterior(t).label
                                     for t in tasks):
@@ -176,6 +185,7 @@ def object_level(method: str, beliefs: Sequence[BeliefReport], bundle: Any, data
         all_fused={t: float(np.mean([_right(b, t) for b in final.values()])) for t in tasks},
         curve=curve,
         stopped={t: float(np.mean(v)) for t, v in stopped_right.items()},
+        once={t: float(np.mean(v)) for t, v in once_right.items()},
         used=used, trials_per_object=float(np.mean(depths)) if depths else 0.0,
         context_accuracy=_context_accuracy(evidence, fusion, tasks), live_agrees=agrees,
     )
