@@ -205,6 +205,8 @@ def belief_msg(
         behaviors=list(report.behaviors),
         properties=_estimate_msgs(report.properties, lookup),
         next_behavior=report.next_behavior or "",
+        # NaN is a valid float32 under rclpy too: the generated setters check
+        # ``not (v < -3.4e38 or v > 3.4e38)``, which NaN passes (rosidl_generator_py _msg.py.em)
         expected_gain=float(report.expected_gain),
         gain_unit=gain_unit,
         done=bool(report.done),
