@@ -69,6 +69,9 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
         help="seed of the objects' physical variation; keep it equal across robots and sessions "
         "so they explore the same objects (default 0)",
     )
+    p.add_argument("--unlabeled", action="store_true",
+                   help="leave BehaviorEvent.object_label empty (events keep the instance key "
+                        "object_id obj-<n>)")
     p.add_argument("--storage", default="mcap", help="bag storage: mcap (default) or sqlite3")
     p.add_argument(
         "--no-compress",
@@ -111,7 +114,7 @@ def run(args: argparse.Namespace) -> int:
                 robot.profile,
                 simulate(
                     robot, objects, behaviors, args.trials, args.seed,
-                    world_seed=args.world_seed,
+                    world_seed=args.world_seed, labeled=not args.unlabeled,
                 ),
                 storage=args.storage,
                 compress=not args.no_compress,
