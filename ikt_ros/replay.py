@@ -180,7 +180,9 @@ def _lost(result: ReplayResult) -> int:
     started = sum(result.segmentation.get(k, 0) for k in TRIAL_OUTCOMES)
     if not started:  # every event of another robot (a bundle or --robot for the wrong one)
         return result.segmentation.get("foreign_robot", 0)
-    predicted = len({(p.behavior, p.object_label, p.trial) for p in result.predictions})
+    # The END stamp tells trials apart where labels and indices repeat (an unlabeled run).
+    predicted = len({(p.behavior, p.object_label, p.trial, p.stamp_ns)
+                     for p in result.predictions})
     return max(0, started - predicted)
 
 

@@ -346,7 +346,8 @@ def test_interrupted_replay_leaves_neither_mcap_nor_jsonl(
     result = replay(bag, bundle_dir, "ur5", out=out, mcap=mcap)
     assert len(out.read_text(encoding="utf-8").splitlines()) == len(result.predictions)
     with BagReader(mcap) as reader:
-        assert reader.message_count == result.features + len(result.predictions)
+        assert reader.message_count == (result.features + len(result.predictions)
+                                        + len(result.beliefs))
 
 
 def _limited(*argv: str, max_bytes: int) -> subprocess.CompletedProcess[str]:
