@@ -25,6 +25,7 @@ from ikt_ros.io.outputs import (
     claim_file,
     claim_folder,
     foreign_entries,
+    write_file_atomic,
     write_folder,
 )
 
@@ -146,3 +147,17 @@ def test_atomic_file_leaves_the_old_file_on_failure(tmp_path: Path) -> None:
     with atomic_file(out) as fh:
         fh.write("new\n")
     assert out.read_text(encoding="utf-8") == "new\n"
+
+
+def test_outputs_get_the_modes_a_plain_write_would_give(toy: Path, tmp_path: Path) -> None:
+    """Staging names come from mkstemp/mkdtemp (0600/0700); the outputs must not keep that
+    (a bundle copied to the robot must be readable by the ROS user)."""
+    umask = os.umask(0o022)
+    try:
+        report = write_file_atomic(tmp_path / "r.json", "{}\n")
+        folder = write_folder(tmp_path / "ds", {"index.json": b"{}", "arrays.npz": b""}, DATASET)
+    finally:
+        os.umask(umask)
+    assert report.stat().st_mode & 0o777 == 0o644
+    assert folder.stat().st_mode & 0o777 == 0o755
+    assert (folder / "index.json").stat().st_mode & 0o777 == 0o644

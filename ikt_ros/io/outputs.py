@@ -65,6 +65,13 @@ DATASET = FolderKind(
 )
 
 
+def _default_mode(base: int) -> int:
+    """``base`` less the process umask: the mode ``open`` / ``mkdir`` would have given."""
+    umask = os.umask(0)
+    os.umask(umask)
+    return base & ~umask
+
+
 def _describe(path: Path) -> str:
     if path.is_symlink():
         return "a symbolic link"
@@ -161,7 +168,9 @@ def staging_folder(target: PathLike) -> Path:
     final = Path(target)
     try:
         final.parent.mkdir(parents=True, exist_ok=True)
-        return Path(tempfile.mkdtemp(dir=final.parent, prefix=f".{final.name}.partial-"))
+        staged = Path(tempfile.mkdtemp(dir=final.parent, prefix=f".{final.name}.partial-"))
+        os.chmod(staged, _default_mode(0o777))  # mkdtemp's 0700 would stay on the output
+        return staged
     except OSError as err:
         raise OutputError(f"{final}: cannot create the output folder ({error_reason(err)})"
                           ) from err
@@ -226,6 +235,7 @@ def atomic_file(path: PathLike, *, binary: bool = False) -> Iterator[IO[Any]]:
     final = Path(path)
     try:
         fd, tmp = tempfile.mkstemp(dir=final.parent, prefix=f".{final.name}.partial-")
+        os.chmod(tmp, _default_mode(0o666))  # mkstemp's 0600 would stay on the output
     except OSError as err:
         raise OutputError(f"{final}: cannot write ({error_reason(err)})") from err
     try:
