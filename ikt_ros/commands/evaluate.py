@@ -120,6 +120,13 @@ def run(args: argparse.Namespace) -> int:
     reports = []
     methods = tuple(args.methods)
     correspondences = args.correspondence if any(m != "baseline" for m in methods) else ["object"]
+    def object_folds(objects: list[str]) -> list[Any]:
+        """The protocol's folds over the target's objects: ``--folds`` or seeded, balanced."""
+        if args.task == "object":
+            raise ConfigError(f"the {args.protocol} protocol needs --task weight or content")
+        return (load_folds(args.folds, objects) if args.folds else
+                make_folds(objects, args.task, n_folds=args.repeats, seed=args.seed))
+
     with backend_session(args.backend, args.scheduler):
         for correspondence in correspondences:
             setup = EvalSetup(
@@ -132,11 +139,7 @@ def run(args: argparse.Namespace) -> int:
                 gate_methods=tuple(args.gate_methods),
             )
             if args.protocol == "anytime":
-                if args.task == "object":
-                    raise ConfigError("the anytime protocol needs --task weight or content")
-                objects = target.objects(target_robot)
-                folds = (load_folds(args.folds, objects) if args.folds else
-                         make_folds(objects, args.task, n_folds=args.repeats, seed=args.seed))
+                folds = object_folds(target.objects(target_robot))
                 counts = args.counts or [min(len(f.train) for f in folds)]
                 if args.statistics == "both" and source is None:
                     raise ConfigError("--statistics both needs --source DATASET")
@@ -146,11 +149,7 @@ def run(args: argparse.Namespace) -> int:
                                               jobs=jobs, backend=args.backend,
                                               progress=not args.quiet)
             elif args.protocol == "property":
-                if args.task == "object":
-                    raise ConfigError("the property protocol needs --task weight or content")
-                objects = target.objects(target_robot)
-                folds = (load_folds(args.folds, objects) if args.folds else
-                         make_folds(objects, args.task, n_folds=args.repeats, seed=args.seed))
+                folds = object_folds(target.objects(target_robot))
                 counts = args.counts or list(PROPERTY_COUNTS[args.task])
                 report = run_property_protocol(setup, methods, folds, counts, jobs=jobs,
                                                backend=args.backend, progress=not args.quiet)
