@@ -9,7 +9,8 @@ of :mod:`ikt_ros.io.convert`.
 from __future__ import annotations
 
 import enum
-from collections.abc import Mapping
+import re
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -24,6 +25,24 @@ IntArray = npt.NDArray[np.integer]
 
 BEHAVIORS: tuple[str, ...] = ("grasp", "pick", "hold", "shake", "lower", "drop", "push")
 """The seven interactive behaviors, in the paper's order (``look`` is visual and unused)."""
+
+OBJECT_LABEL = re.compile(r"[a-z0-9_]+-[a-z0-9_]+-[0-9]+g")
+"""An object label: ``color-content-weight`` (``blue-rice-100g``), lower case, digits and ``_``;
+the one rule for labels from bag events, trial tables, datasets and training (issue 13, class
+12). An empty label is an unlabeled trial."""
+
+
+def label_problem(behavior: str, object_label: str,
+                  behaviors: Sequence[str] = BEHAVIORS) -> str | None:
+    """Why a trial's behavior or object label is unusable, or None when both are fine."""
+    if behavior not in behaviors:
+        return (f"unknown behavior {behavior[:60]!r} (expected one of "
+                f"{', '.join(behaviors)})")
+    if object_label and not OBJECT_LABEL.fullmatch(object_label):
+        return (f"object label {object_label[:60]!r} is not 'color-content-weight' (lower-case "
+                "letters, digits and '_', e.g. 'blue-rice-100g')")
+    return None
+
 
 MODALITIES: tuple[str, ...] = ("audio", "effort", "force")
 """The three non-visual modalities, in the paper's order."""
@@ -183,6 +202,7 @@ class Trial:
     ``audio``: ``(S,)`` float32 mono samples at ``audio_rate_hz`` starting at ``audio_t_ns``.
     A modality that was not recorded has zero rows; ``missing`` names such modalities.
     ``gaps`` lists stretches without samples longer than the segmenter's gap threshold.
+    ``object_id``: the object-instance key the behavior events carried (empty: none).
     """
 
     robot: str
@@ -200,6 +220,7 @@ class Trial:
     audio_t_ns: int
     missing: tuple[str, ...] = ()
     gaps: tuple[StreamGap, ...] = ()
+    object_id: str = ""
 
     @property
     def duration_s(self) -> float:
@@ -209,7 +230,10 @@ class Trial:
 
 @dataclass(frozen=True)
 class TrialFeatures:
-    """The feature vectors of one trial: ``features[modality]`` has shape ``(D,)``."""
+    """The feature vectors of one trial: ``features[modality]`` has shape ``(D,)``.
+
+    ``object_id``: the object-instance key of the trial's exploration session (empty: none).
+    """
 
     robot: str
     behavior: str
@@ -218,6 +242,7 @@ class TrialFeatures:
     start_ns: int
     end_ns: int
     features: Mapping[str, F64Array] = field(default_factory=dict)
+    object_id: str = ""
 
 
 @dataclass(frozen=True)

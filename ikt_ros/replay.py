@@ -2,9 +2,11 @@
 
 ::
 
-    result = replay("run1/", "bundle/", "ur5", out="predictions.jsonl", mcap="replay.mcap")
+    result = replay("run1/", "bundle/", "ur5", out="predictions.jsonl", mcap="replay.mcap",
+                    beliefs="beliefs.jsonl")
     print(result.summary())
     result.predictions          # [records.Prediction], one per completed trial, in bag order
+    result.beliefs              # [belief.BeliefReport], one per trial per object, in bag order
 
     pipe = pipeline("run1/", "bundle/")     # the same, step by step: pipe.run(), then e.g.
     pipe.host.call_service("/predict_properties", request)
@@ -13,8 +15,10 @@ The three nodes are the ROS nodes themselves, run by an :class:`~ikt_ros.runtime
 on the bag's clock (``use_sim_time`` for the consumers, ``/clock`` from bag_replay, ``rate`` 0
 by default: as fast as possible). A recorder node collects every ``PropertyPrediction``
 (``out``: one JSON line each, see :func:`~ikt_ros.runtime.interfaces.prediction_to_dict`), the
-``TrialFeatures`` and ``PropertyPrediction`` messages (``mcap``: a bare ``.mcap`` file when the
-name ends so, else a rosbag2 folder; viewable in Foxglove) and the nodes' ``/diagnostics``.
+``TrialFeatures``, ``PropertyPrediction`` and ``ObjectBelief`` messages (``mcap``: a bare
+``.mcap`` file when the name ends so, else a rosbag2 folder; viewable in Foxglove), every
+``ObjectBelief`` (``beliefs``: one JSON line each, :meth:`~ikt_ros.belief.BeliefReport.to_dict`)
+and the nodes' ``/diagnostics``.
 
 Parameters: the ``params`` file (``ros__parameters`` per node, as for ``ros2 run``), then
 ``parameters`` (per node name), then what the arguments fix (bag, bundle, robot, rate, clocks).
@@ -23,25 +27,29 @@ The robot profile defaults to the bundle's target robot.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import shutil
-import tempfile
 import time
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from ikt_ros.belief import BeliefReport
 from ikt_ros.catalogue import task_label
 from ikt_ros.errors import BagError, BundleError, ConfigError
+from ikt_ros.files import read_bounded
 from ikt_ros.io.bags import BagWriter
+from ikt_ros.io.outputs import claim_file, staged_path, write_file_atomic
+from ikt_ros.limits import MAX_JSON_BYTES
 from ikt_ros.nodes.bag_replay import BagReplay
 from ikt_ros.nodes.feature_extractor import FeatureExtractor
 from ikt_ros.nodes.transfer_node import TransferNode
 from ikt_ros.records import Prediction
 from ikt_ros.runtime.health import DIAGNOSTICS_TOPIC
-from ikt_ros.runtime.interfaces import prediction_from_msg, prediction_to_dict
+from ikt_ros.runtime.interfaces import belief_from_msg, prediction_from_msg, prediction_to_dict
 from ikt_ros.runtime.messages import msgtype_of
 from ikt_ros.runtime.node import NodeBase
 from ikt_ros.runtime.offline import OfflineHost
@@ -62,13 +70,16 @@ class Recorder(NodeBase):
         self.features_topic = self.declare_parameter("features_topic", "/ikt/trial_features").value
         self.predictions_topic = self.declare_parameter("predictions_topic",
                                                         "/ikt/predictions").value
+        self.beliefs_topic = self.declare_parameter("beliefs_topic", "/ikt/object_beliefs").value
         self.features: list[Any] = []
         self.predictions: list[Any] = []
+        self.beliefs: list[Any] = []
         self.diagnostics: dict[str, Any] = {}
         self.writer: BagWriter | None = None
         for topic, msgtype, store in (
             (self.features_topic, "ikt_ros_msgs/msg/TrialFeatures", self.features),
             (self.predictions_topic, "ikt_ros_msgs/msg/PropertyPrediction", self.predictions),
+            (self.beliefs_topic, "ikt_ros_msgs/msg/ObjectBelief", self.beliefs),
         ):
             self.create_subscription(self.get_message(msgtype), topic,
                                      self._keeper(topic, store), reliable(1000))
@@ -112,6 +123,17 @@ class ReplayResult:
     out: Path | None = None
     mcap: Path | None = None
     diagnostics: dict[str, dict[str, str]] = field(default_factory=dict)
+    beliefs: list[BeliefReport] = field(default_factory=list)
+    beliefs_out: Path | None = None
+
+    @property
+    def lost_trials(self) -> int:
+        """Started trials (behavior START events) that gave no prediction."""
+        return _lost(self)
+
+    def lost_description(self) -> str:
+        """``"3 of 32 trials gave no prediction (overlong 2; ...)"``."""
+        return _lost_description(self)
 
     def summary(self) -> str:
         """A few lines for the terminal."""
@@ -133,12 +155,50 @@ class ReplayResult:
         if self.dropped:
             lines.append("  dropped from full queues: " + ", ".join(
                 f"{k} {n}" for k, n in self.dropped.items()))
-        if not self.trials:
-            lines.append(f"  no trial completed; segmentation: {self.segmentation or 'nothing'}")
-        for label, path in (("predictions", self.out), ("mcap", self.mcap)):
+        lines.append("  segmentation: " + (", ".join(
+            f"{k} {n}" for k, n in self.segmentation.items()) or "no behavior event"))
+        if self.lost_trials:
+            lines.append(f"  lost: {self.lost_description()}")
+        if self.beliefs:
+            keys = {b.object_key for b in self.beliefs}
+            done = {b.object_key for b in self.beliefs if b.done}
+            lines.append(f"  object beliefs: {len(self.beliefs)} for {len(keys)} objects "
+                         f"({len(done)} done)")
+        for label, path in (("predictions", self.out), ("mcap", self.mcap),
+                            ("beliefs", self.beliefs_out)):
             if path is not None:
                 lines.append(f"  wrote {label}: {path}")
         return "\n".join(lines)
+
+
+TRIAL_OUTCOMES = ("emitted", "restarted", "mismatched_end", "zero_length", "overlong",
+                  "oversized", "unfinished", "reset")
+"""Segmentation outcomes that end a started trial (``aborted``: the robot gave it up)."""
+
+
+def _lost(result: ReplayResult) -> int:
+    started = sum(result.segmentation.get(k, 0) for k in TRIAL_OUTCOMES)
+    if not started:  # every event of another robot (a bundle or --robot for the wrong one)
+        return result.segmentation.get("foreign_robot", 0)
+    # The END stamp tells trials apart where labels and indices repeat (an unlabeled run).
+    predicted = len({(p.behavior, p.object_label, p.trial, p.stamp_ns)
+                     for p in result.predictions})
+    return max(0, started - predicted)
+
+
+def _lost_description(result: ReplayResult) -> str:
+    started = sum(result.segmentation.get(k, 0) for k in TRIAL_OUTCOMES)
+    if not started:
+        return (f"no trial of robot {result.robot}: all {_lost(result)} behavior events are of "
+                "another robot (give the bag's robot profile with --robot, and its bundle)")
+    causes = [f"{k} {result.segmentation[k]}" for k in TRIAL_OUTCOMES[1:]
+              if result.segmentation.get(k)]
+    unpredicted = result.trials - len(result.predictions)
+    if unpredicted > 0:
+        causes.append(f"{unpredicted} cut trials without a prediction (features or model "
+                      "refused them: see the rejected messages)")
+    return (f"{_lost(result)} of {started} trials gave no prediction"
+            + (f" ({'; '.join(causes)})" if causes else ""))
 
 
 def _accuracy(predictions: list[Prediction]) -> tuple[dict[str, float], dict[str, int]]:
@@ -165,27 +225,22 @@ def _merge_rejected(*healths: Any) -> dict[str, dict[str, int]]:
     return {t: dict(sorted(c.items())) for t, c in sorted(merged.items())}
 
 
-def _open_mcap(path: Path) -> tuple[BagWriter, Path]:
-    """A writer for ``path``: a temporary rosbag2 folder when a bare .mcap file is wanted."""
-    if path.exists():
-        raise BagError(f"{path}: exists already; not overwriting")
-    if path.suffix == ".mcap":
-        path.parent.mkdir(parents=True, exist_ok=True)
-        folder = Path(tempfile.mkdtemp(prefix=f".{path.stem}.", dir=path.parent)) / "bag"
-        writer = BagWriter(folder, "mcap")
-    else:
-        writer = BagWriter(path, "mcap")
+def _open_mcap(staged: Path) -> BagWriter:
+    """A writer for the staged output: a rosbag2 folder beside it for a bare .mcap file."""
+    folder = staged.with_name(f"{staged.name}.bag") if staged.suffix == ".mcap" else staged
+    writer = BagWriter(folder, "mcap")
     writer.open()
-    return writer, path
+    return writer
 
 
-def _finish_mcap(writer: BagWriter, path: Path) -> None:
+def _finish_mcap(writer: BagWriter, staged: Path) -> None:
+    """Close ``writer`` (the MCAP gets its summary) and leave the result at ``staged``."""
     writer.close()
-    if writer.path == path:
+    if writer.path == staged:
         return
     (inner,) = writer.path.glob("*.mcap")
-    shutil.move(str(inner), path)
-    shutil.rmtree(writer.path.parent, ignore_errors=True)
+    os.replace(inner, staged)
+    shutil.rmtree(writer.path, ignore_errors=True)
 
 
 @dataclass
@@ -215,6 +270,10 @@ class Pipeline:
     def predictions(self) -> list[Prediction]:
         """The predictions published so far, in order."""
         return [prediction_from_msg(m) for m in self.recorder.predictions]
+
+    def beliefs(self) -> list[BeliefReport]:
+        """The object beliefs published so far, in order (one per trial per object)."""
+        return [belief_from_msg(m) for m in self.recorder.beliefs]
 
 
 def pipeline(
@@ -249,6 +308,7 @@ def pipeline(
     recorder = host.add_node(Recorder, parameters={
         "features_topic": extractor.get_parameter("features_topic").value,
         "predictions_topic": transfer.get_parameter("predictions_topic").value,
+        "beliefs_topic": transfer.get_parameter("beliefs_topic").value,
         "use_sim_time": True,
     })
     player = host.add_node(BagReplay)
@@ -269,6 +329,7 @@ def replay(
     params: PathLike | None = None,
     parameters: dict[str, dict[str, Any]] | None = None,
     rate: float = 0.0,
+    beliefs: PathLike | None = None,
 ) -> ReplayResult:
     """Replay ``bag`` through the three nodes with ``bundle``; see the module docstring.
 
@@ -276,26 +337,34 @@ def replay(
     bundle, the profile or a parameter is unusable (before anything is played).
     """
     started = time.perf_counter()
-    mcap_path = Path(mcap) if mcap is not None else None
-    if mcap_path is not None and mcap_path.exists():
-        raise BagError(f"{mcap_path}: exists already; not overwriting")
+    # Both outputs are claimed before anything is played and appear only when complete
+    # (the MCAP with its summary): an interrupted replay leaves neither (io/outputs.py).
+    mcap_path = claim_file(mcap, overwrite=False, flag="--mcap") if mcap is not None else None
+    out_path = claim_file(out, overwrite=False, flag="--out") if out is not None else None
+    beliefs_path = (claim_file(beliefs, overwrite=False, flag="--beliefs")
+                    if beliefs is not None else None)
     pipe = pipeline(bag, bundle, profile, params=params, parameters=parameters, rate=rate)
     recorder = pipe.recorder
-    if mcap_path is not None:
-        recorder.writer, mcap_path = _open_mcap(mcap_path)
-    try:
+    with contextlib.ExitStack() as outputs:
+        if mcap_path is not None:
+            mcap_path.parent.mkdir(parents=True, exist_ok=True)
+            staged = outputs.enter_context(staged_path(mcap_path, flag="--mcap"))
+            recorder.writer = _open_mcap(staged)
+            outputs.callback(_close_quietly, recorder)
         pipe.run()
-    finally:
-        if recorder.writer is not None and mcap_path is not None:
-            _finish_mcap(recorder.writer, mcap_path)
+        if recorder.writer is not None:
+            _finish_mcap(recorder.writer, staged)
             recorder.writer = None
     predictions = pipe.predictions()
-    out_path = Path(out) if out is not None else None
     if out_path is not None:
         out_path.parent.mkdir(parents=True, exist_ok=True)
-        with out_path.open("w", encoding="utf-8") as handle:
-            for pred in predictions:
-                handle.write(json.dumps(prediction_to_dict(pred)) + "\n")
+        write_file_atomic(out_path, "".join(json.dumps(prediction_to_dict(pred)) + "\n"
+                                            for pred in predictions))
+    reports = pipe.beliefs()
+    if beliefs_path is not None:
+        beliefs_path.parent.mkdir(parents=True, exist_ok=True)
+        write_file_atomic(beliefs_path, "".join(json.dumps(belief.to_dict()) + "\n"
+                                                for belief in reports))
     accuracy, labeled = _accuracy(predictions)
     extractor, player = pipe.extractor, pipe.player
     report = extractor.segmenter.report
@@ -309,16 +378,28 @@ def replay(
         elapsed_s=time.perf_counter() - started, out=out_path, mcap=mcap_path,
         diagnostics={name: {kv.key: kv.value for kv in status.values}
                      for name, status in sorted(recorder.diagnostics.items())},
+        beliefs=reports, beliefs_out=beliefs_path,
     )
     pipe.host.shutdown()
     return result
 
 
+def _close_quietly(recorder: Recorder) -> None:
+    """Close an MCAP writer left open by a failed run (its staged file is discarded)."""
+    writer, recorder.writer = recorder.writer, None
+    if writer is not None:
+        with contextlib.suppress(Exception):
+            writer.close()
+
+
 def _bundle_robot(bundle: Path) -> str:
     """The target robot named in a bundle's manifest (the default profile)."""
     try:
-        manifest = json.loads((bundle / "manifest.json").read_text(encoding="utf-8"))
+        manifest = json.loads(read_bounded(bundle / "manifest.json", MAX_JSON_BYTES,
+                                           error=BundleError, what="bundle manifest"))
         robot = manifest["target_robot"]
+    except BundleError:
+        raise
     except (OSError, ValueError, KeyError, TypeError) as err:
         raise BundleError(f"{bundle}: cannot read the target robot from its manifest ({err}); "
                           "give the robot profile") from err

@@ -45,8 +45,9 @@ Outcomes. Every trial-level decision is an :class:`Outcome` (``report.counts``, 
                       timeline stays aligned); both are also counted in the report.
 ``restarted``         a second START while a trial is open: the open trial is discarded (its
                       extent is unknown: the robot restarted the behavior), the new one begins.
-``mismatched_end``    END whose behavior, object or trial index differs from the open START:
-                      the labels contradict each other, so the trial is discarded and closed.
+``mismatched_end``    END whose behavior, object (label or ``object_id``) or trial index differs
+                      from the open START: the labels contradict each other, so the trial is
+                      discarded and closed.
 ``aborted``           ABORT while a trial is open: the trial is discarded.
 ``zero_length``       END at the START stamp: discarded.
 ``overlong``          no END within ``max_trial_s`` of START: closed and discarded (a never
@@ -74,6 +75,9 @@ filled with zeros), anchored at the median of the chunks' stamp offsets (robust 
 jitter), cut at the first sample at or after START and
 before END: sample ``k`` is at ``audio_t_ns + k * 1e9 / audio_rate_hz``. Chunks at another rate
 than the trial's first chunk are dropped (``report.bad_samples['audio']``).
+
+Duplicates. A sample stamped exactly as the previous sample of its modality (a message recorded
+or published twice) is used once; the repeats are counted (``report.duplicate_samples``).
 """
 
 from __future__ import annotations
@@ -173,6 +177,7 @@ class SegmentationReport:
     outside_samples: Counter[str] = field(default_factory=Counter)
     missing_modalities: Counter[str] = field(default_factory=Counter)
     gap_trials: Counter[str] = field(default_factory=Counter)
+    duplicate_samples: Counter[str] = field(default_factory=Counter)
     time_jumps: int = 0
 
     def __post_init__(self) -> None:
@@ -187,8 +192,8 @@ class SegmentationReport:
         out = {kind.value: n for kind, n in self.counts.items() if n}
         if self.time_jumps:
             out["time_jumps"] = self.time_jumps
-        for name in ("late_samples", "bad_samples", "outside_samples", "missing_modalities",
-                     "gap_trials"):
+        for name in ("late_samples", "bad_samples", "outside_samples", "duplicate_samples",
+                     "missing_modalities", "gap_trials"):
             counter: Counter[str] = getattr(self, name)
             out.update({f"{name}.{key}": n for key, n in sorted(counter.items()) if n})
         return out
@@ -276,7 +281,13 @@ class _Pending:
                 _Pending(self.stamps[k:], self.values[k:], self.seq0 + k, self.times[k:]))
 
 
-def _identity(event: BehaviorEventRecord) -> tuple[str, str, int]:
+_Identity = tuple[str | int, ...]
+"""(behavior, object_label, trial index[, object_id when set]) of a trial's events."""
+
+
+def _identity(event: BehaviorEventRecord) -> _Identity:
+    if event.object_id:
+        return (event.behavior, event.object_label, int(event.trial), event.object_id)
     return (event.behavior, event.object_label, int(event.trial))
 
 
@@ -374,7 +385,8 @@ class Segmenter:
         self._watermark: int | None = None
         self._core_ns: int | None = None
         self._open: _Open | None = None
-        self._discarded: tuple[str, str, int] | None = None
+        self._discarded: _Identity | None = None
+        self._last_stamp: dict[str, int] = {}
         self._audio_tail: deque[_Chunk] = deque()
         self._blocks: dict[str, deque[_Pending]] = {"effort": deque(), "force": deque()}
         self._block_rows = 0
@@ -695,6 +707,13 @@ class Segmenter:
             if trial is not None:
                 trials.append(trial)
             return
+        # Records come out of the heap in stamp order, so a sample stamped exactly as the
+        # previous one of its modality is a duplicate (a message recorded twice): used once.
+        modality = "audio" if isinstance(item, _Chunk) else _modality(item)
+        if self._last_stamp.get(modality) == t:
+            self.report.duplicate_samples[modality] += 1
+            return
+        self._last_stamp[modality] = t
         opened = self._open
         if isinstance(item, _Chunk):
             if opened is None:
@@ -814,7 +833,7 @@ class Segmenter:
             object_label=opened.start.object_label, trial=int(opened.start.trial),
             start_ns=start, end_ns=end, effort_t_ns=effort_t, effort=effort, force_t_ns=force_t,
             force=force, audio=audio, audio_rate_hz=rate, audio_t_ns=audio_t, missing=missing,
-            gaps=gaps,
+            gaps=gaps, object_id=opened.start.object_id,
         )
         self.report.missing_modalities.update(missing)
         self.report.gap_trials.update({g.modality for g in gaps})

@@ -10,10 +10,20 @@ bundle. For every context pair ``(source context, target context)``:
     correspondence (object names for ``object``, property classes for ``property``); the
     recogniser is trained on ``[Z_source; Z_target]`` and new target trials are projected with
     the target's projection (METHOD.md, KEMA step 5-6).
+``gated``
+    the candidates of ``gate_methods`` trained on the same rows, mixed per context by weights
+    chosen from training-time evidence only (:mod:`ikt_ros.gating`).
 ``edn``
     an encoder-decoder network maps source rows to the target's feature space, trained on
     pairs with equal correspondence label; the recogniser is trained on the target's real rows
     plus rows generated from the source's rows of every source object.
+
+Several sources at once: the source side of a pair may be a tuple of source contexts (several
+contexts of the source robot, ``shake-force+shake-audio -> shake-effort``). KEMA then aligns
+all of them and the target in one latent space (domains ``0..S-1`` the sources, ``S`` the
+target) and the recogniser is trained on the pooled projected rows; EDN trains one network per
+source context (each maps its own feature space into the target's) and pools the generated
+rows.
 
 Which source objects may be used is the caller's decision (``source_objects``): the strict
 setting excludes the target's test objects; the original paper's setting includes them.
@@ -37,7 +47,21 @@ from ikt_ros.errors import ConfigError, ModelError
 from ikt_ros.recognition import CombinedRecognizer, ContextData, ScalerState
 from ikt_ros.records import Context, F64Array
 
-TRANSFER_METHODS: tuple[str, ...] = ("baseline", "kema", "edn")
+SourceSide = Context | tuple[Context, ...]
+"""One source context, or several whose rows are pooled for one target context."""
+
+
+def source_contexts(side: SourceSide) -> tuple[Context, ...]:
+    """The source contexts of a pair's source side."""
+    return side if isinstance(side, tuple) else (side,)
+
+
+def source_key(side: SourceSide) -> str:
+    """``shake-force`` or, for several source contexts, ``shake-force+shake-audio``."""
+    return "+".join(c.key for c in source_contexts(side))
+
+
+TRANSFER_METHODS: tuple[str, ...] = ("baseline", "kema", "edn", "gated")
 
 KEMA_PRESETS: dict[str, dict[str, Any]] = {
     "paper": {"standardize": False, "max_components": 100, "latent_scaling": "domain"},
@@ -66,6 +90,8 @@ class TransferOptions:
     kema_preset: str = "scaled"
     kema_params: Mapping[str, Any] = field(default_factory=dict)
     edn_params: Mapping[str, Any] = field(default_factory=dict)
+    gate_methods: tuple[str, ...] = ("baseline", "kema")
+    gate_params: Mapping[str, float] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.method not in TRANSFER_METHODS:
@@ -79,6 +105,12 @@ class TransferOptions:
         if self.correspondence not in ("object", "property"):
             raise ConfigError(
                 f"correspondence {self.correspondence!r}: expected 'object' or 'property'"
+            )
+        bad = [m for m in self.gate_methods if m not in TRANSFER_METHODS[:3]]
+        if bad or not self.gate_methods or len(set(self.gate_methods)) != len(self.gate_methods):
+            raise ConfigError(
+                f"gate methods {','.join(self.gate_methods)!r}: expected distinct names "
+                "among baseline, kema, edn"
             )
 
 
@@ -108,7 +140,8 @@ class TransferModel:
         projection = self.projections.get(key)
         if projection is None:
             return x
-        return np.asarray(projection.transform(x, domain=1), dtype=np.float64)
+        return np.asarray(projection.transform(x, domain=projection.target_domain),
+                          dtype=np.float64)
 
     def predict_proba(self, Xs: Mapping[str, npt.ArrayLike]) -> F64Array:
         """Combined class probabilities ``(n, n_classes)`` for target rows keyed by context."""
@@ -124,6 +157,33 @@ class TransferModel:
             np.argmax(self.predict_proba(Xs), axis=1)
         ]
         return labels
+
+
+def context_notes(target: Sequence[Context], source: Sequence[Context]) -> list[str]:
+    """What a transfer between these contexts leaves out, one note per kind.
+
+    Contexts are matched by name (``<behavior>-<modality>``), so a target robot the simulator
+    does not know shares with a source every context both explored. Source behaviors or
+    modalities the target lacks are skipped; target contexts the source lacks are not trained
+    by a transfer method (``--method baseline`` trains them target-only).
+    """
+    t_set, s_set = set(target), set(source)
+    notes = []
+    for kind, attr in (("behavior", "behavior"), ("modality", "modality")):
+        t_names = {getattr(c, attr) for c in t_set}
+        missing = sorted({getattr(c, attr) for c in s_set} - t_names)
+        if missing:
+            notes.append(f"source {kind}(s) {', '.join(missing)} not in the target: skipped")
+    t_names_b, t_names_m = {c.behavior for c in t_set}, {c.modality for c in t_set}
+    rest = sorted(c.key for c in s_set - t_set
+                  if c.behavior in t_names_b and c.modality in t_names_m)
+    if rest:
+        notes.append(f"source context(s) {', '.join(rest)} not in the target: skipped")
+    untrained = sorted(c.key for c in t_set - s_set)
+    if untrained:
+        notes.append(f"target context(s) {', '.join(untrained)} not in the source: not trained "
+                     "(--method baseline trains them from the target alone)")
+    return notes
 
 
 def _augmented(rows: LabeledRows, k: int, task: str, rng: np.random.Generator) -> LabeledRows:
@@ -145,12 +205,39 @@ def _correspondence_labels(rows: LabeledRows, correspondence: str, task: str) ->
     return np.asarray(task_labels([str(g) for g in rows.groups], task), dtype=np.str_)
 
 
+MAX_FEATURE_MAGNITUDE = 1e12
+"""Largest feature magnitude trained on: far above any real log-mel or effort feature, far below
+where squaring in the kernels and scalers overflows (float64 overflows past about 1e154)."""
+
+
+def _check_trainable(X: F64Array, y: npt.NDArray[Any], where: str, task: str) -> None:
+    """:class:`ModelError` for rows a model cannot be trained on (issue 13, classes 7 and 9).
+
+    Non-finite or absurd features would overflow and give a meaningless model; one class
+    would give a model that always answers that class with probability 1.
+    """
+    finite = np.isfinite(X)
+    if not finite.all():
+        raise ModelError(f"{where}: {int((~finite).sum())} non-finite feature values in "
+                         f"{X.shape[0]} rows; refusing to train (re-extract the data)")
+    peak = float(np.abs(X).max()) if X.size else 0.0
+    if peak > MAX_FEATURE_MAGNITUDE:
+        raise ModelError(f"{where}: a feature value of magnitude {peak:.3g} (more than "
+                         f"{MAX_FEATURE_MAGNITUDE:g}); refusing to train on implausible data")
+    classes = np.unique(y)
+    if classes.size < 2:
+        raise ModelError(f"{where}: the training objects hold {classes.size} {task} class"
+                         f"{'es' if classes.size != 1 else ''}; a recogniser needs at least two "
+                         "(it would answer that class with probability 1.0); give objects of "
+                         "more classes")
+
+
 def train_transfer(
     options: TransferOptions,
     target: FeatureDataset,
     target_robot: str,
     target_objects: Sequence[str],
-    pairs: Sequence[tuple[Context, Context]],
+    pairs: Sequence[tuple[SourceSide, Context]],
     *,
     source: FeatureDataset | None = None,
     source_robot: str | None = None,
@@ -167,6 +254,12 @@ def train_transfer(
     With object correspondence the projection (KEMA or EDN) does not depend on the task, so it
     is fitted once per context pair and reused; only the recognisers are trained per task.
     """
+    if options.method == "gated":
+        from ikt_ros.gating.model import train_gated  # gating builds on this module
+
+        return train_gated(options, target, target_robot, target_objects, pairs, source=source,
+                           source_robot=source_robot, source_objects=source_objects,
+                           target_trials=target_trials, projection_cache=projection_cache)
     rng = np.random.default_rng(options.seed)
     needs_source = options.method != "baseline"
     if needs_source and (source is None or source_robot is None or not source_objects):
@@ -178,13 +271,17 @@ def train_transfer(
         t_rows = labeled_rows(
             target, target_robot, t_ctx, target_objects, options.task, trial_subset=target_trials
         )
+        _check_trainable(t_rows.X, t_rows.y, f"target {target_robot} {t_ctx.key}", options.task)
         t_rows = _augmented(t_rows, options.augment, options.task, rng)
         if not needs_source:
-            data[t_ctx.key] = ContextData(t_rows.X, t_rows.y, t_rows.groups)
+            data[t_ctx.key] = ContextData(t_rows.X, t_rows.y, t_rows.groups, t_rows.trials)
             continue
         assert source is not None and source_robot is not None
-        s_rows = labeled_rows(source, source_robot, s_ctx, source_objects, options.task)
-        s_rows = _augmented(s_rows, options.augment, options.task, rng)
+        s_rows = []
+        for c in source_contexts(s_ctx):
+            rows = labeled_rows(source, source_robot, c, source_objects, options.task)
+            _check_trainable(rows.X, rows.y, f"source {source_robot} {c.key}", options.task)
+            s_rows.append(_augmented(rows, options.augment, options.task, rng))
         key: tuple[Any, ...] | None = None
         if projection_cache is not None and options.correspondence == "object":
             key = (options.method, s_ctx, t_ctx, tuple(target_objects), tuple(source_objects),
@@ -208,7 +305,7 @@ def train_transfer(
                                     balanced=options.method == "baseline").fit(data)
     return TransferModel(
         options=options,
-        pairs={t.key: s.key for s, t in pairs},
+        pairs={t.key: source_key(s) for s, t in pairs},
         recognizer=recognizer,
         projections=projections,
         generators=generators,
@@ -234,6 +331,11 @@ class ScaledKEMA:
         self.kema = kema
         self.scalers = scalers
         self.latent = latent
+
+    @property
+    def target_domain(self) -> int:
+        """Index of the target's domain: the last (1 with one source)."""
+        return len(self.scalers) - 1
 
     def raw_latent(self, X: npt.ArrayLike, domain: int) -> F64Array:
         """``K_d(X_d, x) E_d`` before any z-scoring ``(n, n_components)``."""
@@ -280,42 +382,65 @@ class ScaledKEMA:
 
 
 def _fit_kema(
-    options: TransferOptions, s_rows: LabeledRows, t_rows: LabeledRows, fitted: Any = None
+    options: TransferOptions, s_rows: LabeledRows | Sequence[LabeledRows], t_rows: LabeledRows,
+    fitted: Any = None,
 ) -> tuple[Any, ContextData]:
+    """KEMA over the source rows (one or several domains) and the target's (the last domain);
+    the recogniser's rows are ``[Z_source_0; ...; Z_target]``."""
     from ikt_ros.projection.kema import KEMA
 
+    domains = [s_rows] if isinstance(s_rows, LabeledRows) else list(s_rows)
+    domains.append(t_rows)
+    y = np.concatenate([r.y for r in domains])
+    groups = np.concatenate([r.groups for r in domains])
     if fitted is not None:
-        Z = np.vstack([fitted.transform(s_rows.X, domain=0), fitted.transform(t_rows.X, domain=1)])
-        return fitted, ContextData(Z, np.concatenate([s_rows.y, t_rows.y]),
-                                   np.concatenate([s_rows.groups, t_rows.groups]))
+        Z = np.vstack([fitted.transform(r.X, domain=d) for d, r in enumerate(domains)])
+        return fitted, ContextData(Z, y, groups, _target_trials(domains))
 
     params = {**KEMA_PRESETS[options.kema_preset], **options.kema_params}
     params.setdefault("random_state", options.seed)
     standardize = bool(params.pop("standardize"))
     joint_latent = params.pop("latent_scaling") == "joint"
     kema = ScaledKEMA(KEMA(**params), [
-        ScalerState.fit(s_rows.X) if standardize else ScalerState.identity(s_rows.X.shape[1]),
-        ScalerState.fit(t_rows.X) if standardize else ScalerState.identity(t_rows.X.shape[1]),
+        ScalerState.fit(r.X) if standardize else ScalerState.identity(r.X.shape[1])
+        for r in domains
     ])
-    ys = [
-        _correspondence_labels(s_rows, options.correspondence, options.task),
-        _correspondence_labels(t_rows, options.correspondence, options.task),
-    ]
-    kema.kema.fit([kema.scalers[0].transform(s_rows.X), kema.scalers[1].transform(t_rows.X)], ys)
+    ys = [_correspondence_labels(r, options.correspondence, options.task) for r in domains]
+    kema.kema.fit([kema.scalers[d].transform(r.X) for d, r in enumerate(domains)], ys)
     if joint_latent:
-        raw = np.vstack([kema.raw_latent(s_rows.X, 0), kema.raw_latent(t_rows.X, 1)])
+        raw = np.vstack([kema.raw_latent(r.X, d) for d, r in enumerate(domains)])
         std = raw.std(axis=0)
         std[std < 1e-12] = 1.0
         kema.latent = (raw.mean(axis=0), std)
-    Z = np.vstack([kema.transform(s_rows.X, domain=0), kema.transform(t_rows.X, domain=1)])
-    y = np.concatenate([s_rows.y, t_rows.y])
-    groups = np.concatenate([s_rows.groups, t_rows.groups])
-    return kema, ContextData(Z, y, groups)
+    Z = np.vstack([kema.transform(r.X, domain=d) for d, r in enumerate(domains)])
+    return kema, ContextData(Z, y, groups, _target_trials(domains))
 
 
 def _fit_edn(
-    options: TransferOptions, s_rows: LabeledRows, t_rows: LabeledRows, fitted: Any = None
+    options: TransferOptions, s_rows: LabeledRows | Sequence[LabeledRows], t_rows: LabeledRows,
+    fitted: Any = None,
 ) -> tuple[Any, ContextData]:
+    """One EDN per source domain; the recogniser's rows are ``[X_target; generated_0; ...]``.
+
+    Returns the EDN for one source, else the list of EDNs (one per source, in order).
+    """
+    if not isinstance(s_rows, LabeledRows):
+        sources = list(s_rows)
+        if len(sources) == 1:
+            return _fit_edn(options, sources[0], t_rows, fitted)
+        edns, parts = [], []
+        for i, rows in enumerate(sources):
+            edn, part = _fit_edn(options, rows, t_rows, None if fitted is None else fitted[i])
+            edns.append(edn)
+            parts.append(part)
+        n_t = len(t_rows.y)
+        return edns, ContextData(
+            np.vstack([t_rows.X] + [p.X[n_t:] for p in parts]),
+            np.concatenate([t_rows.y] + [p.y[n_t:] for p in parts]),
+            np.concatenate([t_rows.groups] + [p.groups[n_t:] for p in parts]),
+            np.concatenate([np.asarray(t_rows.trials, dtype=np.int64)]
+                           + [np.full(len(p.y) - n_t, -1, dtype=np.int64) for p in parts]),
+        )
     from ikt_ros.projection.edn import EDN, set_torch_threads
 
     if options.torch_threads:
@@ -337,4 +462,13 @@ def _fit_edn(
     X = np.vstack([t_rows.X, generated])
     y = np.concatenate([t_rows.y, s_rows.y])
     groups = np.concatenate([t_rows.groups, s_rows.groups])
-    return edn, ContextData(X, y, groups)
+    trials = np.concatenate([t_rows.trials, np.full(len(s_rows.y), -1, dtype=np.int64)])
+    return edn, ContextData(X, y, groups, trials)
+
+
+def _target_trials(domains: Sequence[LabeledRows]) -> npt.NDArray[np.int64]:
+    """Trial index of each ``[source_0; ...; target]`` row for the belief fit: -1 on source
+    rows (the target is the last domain)."""
+    *sources, target = domains
+    return np.concatenate([np.full(len(r.y), -1, dtype=np.int64) for r in sources]
+                          + [np.asarray(target.trials, dtype=np.int64)])

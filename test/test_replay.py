@@ -12,7 +12,7 @@ import test_nodes_support as support
 from ikt_ros.bundle import load_bundle
 from ikt_ros.cli import main
 from ikt_ros.config import load_profile
-from ikt_ros.errors import BagError, BundleError
+from ikt_ros.errors import BagError, BundleError, OutputError
 from ikt_ros.features.extractor import extract_features
 from ikt_ros.io.bags import BagReader
 from ikt_ros.nodes.transfer_node import GIVEN, LATEST
@@ -80,7 +80,8 @@ def test_one_prediction_per_trial_stamped_with_bag_time(bag: Path, bundle_dir: P
 
     with BagReader(mcap) as written:
         counts = {t: i.count for t, i in written.topics.items()}
-        assert counts == {"/ikt/trial_features": 12, "/ikt/predictions": 12}
+        assert counts == {"/ikt/trial_features": 12, "/ikt/predictions": 12,
+                          "/ikt/object_beliefs": 12}
         features = [trial_features_from_msg(m.msg) for m in
                     written.messages(["/ikt/trial_features"])]
         assert [m.t_ns for m in written.messages(["/ikt/predictions"])] == ends
@@ -106,7 +107,7 @@ def test_malformed_messages_are_counted_and_the_pipeline_goes_on(
     assert values["rejected /audio/audio_info MessageError"] == "1"
     assert values["rejected /ikt/behavior_events MessageError"] == "1"
     assert values["trials published"] == "12"
-    for text in ("7 values for 6 names", "'mp3' audio cannot be decoded", "NaN/Inf",
+    for text in ("7 values for 6 names", "'opus' audio cannot be decoded", "NaN/Inf",
                  "BehaviorEvent.phase"):
         assert text in caplog.text
     summary = result.summary()
@@ -176,7 +177,7 @@ def test_errors_before_playing(bag: Path, bundle_dir: Path, tmp_path: Path) -> N
         replay(bag, tmp_path, "ur5")
     taken = tmp_path / "taken.mcap"
     taken.write_bytes(b"")
-    with pytest.raises(BagError, match="exists already"):
+    with pytest.raises(OutputError, match="exists already"):
         replay(bag, bundle_dir, "ur5", mcap=taken)
 
 

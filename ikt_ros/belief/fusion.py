@@ -1,13 +1,19 @@
 """How the trials' per-context distributions become one posterior per property.
 
-Rule (default): a weighted product of the calibrated per-context probabilities (log-linear
-pooling), tempered::
+Rule: a weighted product of the calibrated per-context probabilities (log-linear pooling),
+tempered::
 
-    log p(c | trials) = (1 / T) * sum_trials sum_contexts w_ctx * log(eps + p_ctx(c)) + const
+    log p(c | trials) = (1 / T) * sum_contexts w_ctx * mean_{trials of ctx} log(eps + p_ctx(c))
+                        + const
 
-``w_ctx`` are the per-context weights (grouped-CV evidence of how informative a context is),
-``T`` a temperature fitted so that the fused posterior is calibrated. With one trial of one
-context and ``w = T = 1`` it is that context's own distribution.
+``w_ctx`` >= 0 are the per-context weights and ``T`` a temperature. Bundles trained by ikt
+carry weights fitted by maximising the fused out-of-fold log-likelihood of the training objects
+(:mod:`ikt_ros.belief.fit`), with an L1 penalty that sets uninformative contexts to exactly 0
+(context pruning), so the fused posterior is calibrated and a weak context cannot dilute it.
+Repeated trials of one context are averaged in log space: a repeat refines that context's
+estimate but does not count as new, independent evidence (trials of one object in one context
+are strongly correlated), so a repeated behavior cannot make the belief overconfident.
+With one trial of one context and ``w = T = 1`` it is that context's own distribution.
 """
 
 from __future__ import annotations
@@ -22,8 +28,12 @@ from ikt_ros.belief.evidence import TrialEvidence
 from ikt_ros.errors import ModelError
 from ikt_ros.records import F64Array
 
-EPS = 1e-6
-"""Floor added to every probability before the log, so a 0 from one context is not a veto."""
+EPS = 0.01
+"""Floor added to every probability before the log, so a 0 from one context is not a veto.
+
+On the real UR5 features (folds 0-3, all behaviors) floors of 1e-6, 1e-4, 1e-3, 0.01 and 0.03
+gave 93.2 / 93.2 / 93.4 / 93.4 / 94.2 % weight and 85.0 / 85.0 / 85.0 / 85.3 / 84.7 % contents:
+a floor keeps one confidently wrong context from vetoing the truth (docs/belief.md)."""
 
 
 @dataclass(frozen=True)
@@ -31,28 +41,67 @@ class TaskFusion:
     """Fusion parameters of one property.
 
     ``classes``: labels (the bundle's order); ``context_weights``: context key -> weight >= 0
-    (a context not listed gets weight 0, i.e. is ignored); ``temperature`` > 0.
+    (a context not listed gets weight 0, i.e. is ignored); ``temperature`` > 0;
+    ``temperatures``: optional temperature after ``m`` distinct behaviors (index ``m - 1``;
+    the last one beyond), fitted so the belief is calibrated after one behavior as after all
+    of them; empty: ``temperature`` always.
     """
 
     classes: tuple[str, ...]
     context_weights: Mapping[str, float]
     temperature: float = 1.0
+    temperatures: tuple[float, ...] = ()
 
     def __post_init__(self) -> None:
         if not self.classes:
             raise ModelError("fusion: a task needs at least one class")
-        if not self.temperature > 0:
-            raise ModelError(f"fusion: temperature must be > 0, got {self.temperature}")
+        if not self.temperature > 0 or not all(t > 0 for t in self.temperatures):
+            raise ModelError(f"fusion: temperatures must be > 0, got {self.temperature}, "
+                             f"{self.temperatures}")
+
+    def temperature_after(self, behaviors: int) -> float:
+        """The temperature used once ``behaviors`` distinct behaviors were fused."""
+        if not self.temperatures or behaviors < 1:
+            return self.temperature
+        return self.temperatures[min(behaviors, len(self.temperatures)) - 1]
 
     def log_scores(self, evidence: Sequence[TrialEvidence], task: str) -> F64Array:
         """Unnormalised log posterior ``(n_classes,)`` of ``task`` from every trial seen."""
-        total = np.zeros(len(self.classes))
+        sums: dict[str, F64Array] = {}
+        counts: dict[str, int] = {}
         for trial in evidence:
             for key, p in trial.probabilities.get(task, {}).items():
-                w = float(self.context_weights.get(key, 0.0))
-                if w > 0:
-                    total += w * np.log(EPS + np.asarray(p, dtype=np.float64))
-        return total / self.temperature
+                if float(self.context_weights.get(key, 0.0)) <= 0:
+                    continue
+                arr = np.asarray(p, dtype=np.float64)
+                if arr.shape != (len(self.classes),):
+                    raise ModelError(f"evidence {task}/{key}: {arr.shape[0]} classes, the "
+                                     f"fusion expects {len(self.classes)}")
+                sums[key] = sums.get(key, 0.0) + np.log(EPS + arr)
+                counts[key] = counts.get(key, 0) + 1
+        total = np.zeros(len(self.classes))
+        for key, s in sums.items():
+            total += float(self.context_weights[key]) * s / counts[key]
+        done = {trial.behavior for trial in evidence}
+        return total / self.temperature_after(len(done))
+
+    def pooled_log_scores(self, log_p: Mapping[str, F64Array]) -> F64Array:
+        """Vectorised :meth:`log_scores` for one trial per context.
+
+        ``log_p[key]`` ``(n, n_classes)`` holds ``log(eps + p)`` of ``n`` episodes; returns
+        ``(n, n_classes)`` unnormalised log posteriors (contexts without weight ignored).
+        Context keys are ``behavior-modality``; the temperature follows the behaviors given.
+        """
+        total: F64Array | None = None
+        for key, lp in log_p.items():
+            w = float(self.context_weights.get(key, 0.0))
+            if w > 0:
+                total = w * lp if total is None else total + w * lp
+        if total is None:
+            n = next(iter(log_p.values())).shape[0] if log_p else 0
+            return np.zeros((n, len(self.classes)))
+        done = {key.split("-", 1)[0] for key in log_p}
+        return total / self.temperature_after(len(done))
 
     def posterior(self, evidence: Sequence[TrialEvidence], task: str) -> F64Array:
         """Normalised posterior ``(n_classes,)``; uniform before any informative trial."""
@@ -60,6 +109,13 @@ class TaskFusion:
         z = z - z.max()
         p = np.exp(z)
         return p / p.sum()  # type: ignore[no-any-return]
+
+
+def softmax_rows(z: F64Array) -> F64Array:
+    """Row-wise softmax of ``(n, n_classes)`` log scores."""
+    z = z - z.max(axis=1, keepdims=True)
+    e = np.exp(z)
+    return e / e.sum(axis=1, keepdims=True)  # type: ignore[no-any-return]
 
 
 @dataclass(frozen=True)
@@ -97,7 +153,8 @@ class FusionModel:
             "rule": self.rule, "statistics": self.statistics, "meta": dict(self.meta),
             "tasks": {t: {"classes": list(f.classes),
                           "context_weights": {k: float(w) for k, w in f.context_weights.items()},
-                          "temperature": float(f.temperature)}
+                          "temperature": float(f.temperature),
+                          "temperatures": [float(t) for t in f.temperatures]}
                       for t, f in self.tasks.items()},
         }
 
@@ -109,7 +166,9 @@ class FusionModel:
                 str(t): TaskFusion(classes=tuple(str(c) for c in f["classes"]),
                                    context_weights={str(k): float(w) for k, w in
                                                     f["context_weights"].items()},
-                                   temperature=float(f.get("temperature", 1.0)))
+                                   temperature=float(f.get("temperature", 1.0)),
+                                   temperatures=tuple(float(t) for t in
+                                                      f.get("temperatures") or ()))
                 for t, f in doc["tasks"].items()
             }
             return cls(tasks=tasks, rule=str(doc.get("rule", "log-linear")),

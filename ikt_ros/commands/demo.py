@@ -6,12 +6,14 @@ import argparse
 from pathlib import Path
 from typing import Any
 
+from ikt_ros.commands import argtypes as at
+
 
 def add_parser(sub: Any) -> argparse.ArgumentParser:
     """Register the sub-command."""
     p: argparse.ArgumentParser = sub.add_parser(
         "demo",
-        help="simulate Baxter + UR5, extract, train baseline/KEMA/EDN, replay novel objects",
+        help="simulate Baxter + UR5, extract, train baseline/KEMA/EDN/gated, replay novel objects",
         description="End to end on simulated robots: a Baxter source that explored every "
         "object, a UR5 target that explored a few; bundles are trained and a UR5 session on "
         "novel objects is replayed through the ROS nodes (offline host). Prints the accuracy "
@@ -21,9 +23,9 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
                    help="3 behaviors, 3 trials, about 40 source objects (about 2 minutes)")
     p.add_argument("--out", default=None, metavar="DIR",
                    help="report folder (default out/demo-<time>)")
-    p.add_argument("--target-objects", type=int, default=None, metavar="N",
+    p.add_argument("--target-objects", type=at.integer(2, 95), default=None, metavar="N",
                    help="objects the UR5 target explored (default 10, quick 8)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=at.integer(0, 2**32 - 1), default=0)
     p.add_argument("--no-progress", action="store_true")
     return p
 
@@ -39,5 +41,10 @@ def run(args: argparse.Namespace) -> int:
     print(f"Accuracy on {len(result.plan.novel_objects)} novel objects "
           f"(UR5 target explored {len(result.plan.target_objects)}; per trial):")
     print(result.table())
+    if result.objects:
+        print(f"\nObject-level (all {result.plan.novel_trials * len(result.plan.behaviors)} "
+              "trials fused; early stop: following the plan, behaviors done of "
+              f"{len(result.plan.behaviors)}):")
+        print(result.object_table())
     print(f"\nreport: {out / 'report.md'} ({result.timings_s['total']:.0f} s in all)")
     return 0

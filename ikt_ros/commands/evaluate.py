@@ -3,26 +3,12 @@
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 from typing import Any
 
+from ikt_ros.commands import argtypes as at
 from ikt_ros.errors import ConfigError
-
-
-def _int_list(text: str) -> list[int]:
-    try:
-        values = [int(v) for v in text.split(",") if v.strip()]
-    except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"expected comma-separated integers, got {text!r}") from None
-    if not values:
-        raise argparse.ArgumentTypeError("expected at least one integer")
-    return values
-
-
-def _str_list(text: str) -> list[str]:
-    return [v.strip() for v in text.split(",") if v.strip()]
+from ikt_ros.limits import MAX_AUGMENT
 
 
 def add_parser(sub: Any) -> argparse.ArgumentParser:
@@ -38,32 +24,49 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     p.add_argument("--source", default=None, metavar="DATASET", help="source robot's dataset")
     p.add_argument("--source-robot", default=None, help="robot in the source dataset")
     p.add_argument("--task", required=True, choices=("weight", "content", "object"))
-    p.add_argument("--protocol", default="property", choices=("property", "identity"))
-    p.add_argument("--methods", type=_str_list, default=["baseline"],
-                   help="comma-separated: baseline,kema,edn (default baseline)")
+    p.add_argument("--protocol", default="property", choices=("property", "identity", "anytime"),
+                   help="property, identity, or anytime (object-level belief after 1..B "
+                   "behaviors, early stopping, calibration; README 'Anytime report')")
+    p.add_argument("--statistics", default="auto", choices=("auto", "target", "both"),
+                   help="anytime: the belief's context statistics: target (its own), both "
+                   "(also borrowed from --source, reported under 'borrowed'), auto (both "
+                   "when --source is given)")
+    p.add_argument("--methods", type=at.choice_list(("baseline", "kema", "edn", "gated")),
+                   default=["baseline"],
+                   help="comma-separated: baseline,kema,edn,gated (default baseline)")
+    p.add_argument("--gate-methods", type=at.choice_list(("baseline", "kema", "edn")),
+                   default=["baseline", "kema"],
+                   help="candidates the gated method weighs per context (comma-separated "
+                   "among baseline,kema,edn; default baseline,kema)")
     p.add_argument("--classifier", default="default", choices=("default", "upstream"))
-    p.add_argument("--correspondence", type=_str_list, default=["object"],
+    p.add_argument("--correspondence", type=at.choice_list(("object", "property")),
+                   default=["object"],
                    help="object and/or property (comma-separated; transfer methods)")
-    p.add_argument("--source-context", default=None, metavar="B-M")
+    p.add_argument("--source-context", default=None, metavar="B-M[,B-M...]",
+                   help="source context(s) for --target-context; several, comma-separated, "
+                   "are pooled: KEMA aligns them all with the target, EDN trains one network "
+                   "per source context")
     p.add_argument("--target-context", default=None, metavar="B-M")
     p.add_argument("--source-sees-test-objects", action="store_true",
                    help="let the source robot's data of the target's test objects be used "
                    "(the original paper's setting; reported separately)")
-    p.add_argument("--counts", type=_int_list, default=None,
+    p.add_argument("--counts", type=at.integer_list(1, 10_000), default=None,
                    help="object counts (property) or trial counts (identity); default: paper's")
     p.add_argument("--folds", default=None, metavar="FOLDS.json", help="object folds to use")
-    p.add_argument("--repeats", type=int, default=10, help="number of seeded folds/repetitions")
-    p.add_argument("--augment", type=int, default=0,
+    p.add_argument("--repeats", type=at.integer(1, 1000), default=10,
+                   help="number of seeded folds/repetitions")
+    p.add_argument("--augment", type=at.integer(0, MAX_AUGMENT), default=0,
                    help="Gaussian trials added per training object (paper: 5; default 0)")
     p.add_argument("--kema", dest="kema_preset", default="scaled", choices=("scaled", "paper"),
                    help="KEMA configuration: scaled (default: standardised inputs, 10 "
                    "components) or paper (raw inputs, up to 100 components)")
-    p.add_argument("--edn-epochs", type=int, default=1000)
-    p.add_argument("--device", default="cpu", help="torch device for EDN: cpu, cuda or auto")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--jobs", type=int, default=None,
+    p.add_argument("--edn-epochs", type=at.integer(1, 1_000_000), default=1000)
+    p.add_argument("--device", default="cpu", choices=("cpu", "cuda", "auto"),
+                   help="torch device for EDN: cpu, cuda or auto")
+    p.add_argument("--seed", type=at.integer(0, 2**32 - 1), default=0)
+    p.add_argument("--jobs", type=at.integer(1, 4096), default=None,
                    help="parallel workers (default: all cores; with dask all worker threads)")
-    p.add_argument("--backend", default="loky",
+    p.add_argument("--backend", default="loky", choices=at.BACKENDS,
                    help="joblib backend: loky, threading, sequential, dask, ray, ...")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS",
                    help="Dask scheduler for --backend dask, e.g. tcp://host:8786 (default: "
@@ -79,6 +82,9 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
 def run(args: argparse.Namespace) -> int:
     """Load data, build folds, run the protocol, write JSON (+ plot), print a summary table."""
     from ikt_ros.dataset import FeatureDataset
+    from ikt_ros.errors import OutputError
+    from ikt_ros.evaluation.anytime import run_anytime_protocol
+    from ikt_ros.evaluation.anytime_plots import plot_anytime, print_anytime
     from ikt_ros.evaluation.backends import backend_session
     from ikt_ros.evaluation.folds import load_folds, make_folds
     from ikt_ros.evaluation.identity import IDENTITY_COUNTS, run_identity_protocol
@@ -86,13 +92,21 @@ def run(args: argparse.Namespace) -> int:
     from ikt_ros.evaluation.property import PROPERTY_COUNTS, run_property_protocol
     from ikt_ros.evaluation.runner import default_jobs
     from ikt_ros.evaluation.setup import EvalSetup, resolve_pairs
-    from ikt_ros.io.outputs import claim_file, write_file_atomic
+    from ikt_ros.io.outputs import check_plot_suffix, claim_file, json_report, write_file_atomic
 
-    if args.repeats < 1:
-        raise ConfigError("--repeats must be >= 1")
+    if all(m == "baseline" for m in args.methods) and (
+            args.protocol != "anytime" or args.statistics == "target"):
+        # The anytime protocol reads --source for the borrowed belief statistics.
+        at.refuse_unused(args, {"source": "--source", "source_robot": "--source-robot"},
+                         "by --methods baseline (it uses the target only)")
     claim_file(args.json, overwrite=args.overwrite, flag="--json")
     if args.plot:
-        claim_file(args.plot, overwrite=args.overwrite, flag="--plot")
+        claim_file(check_plot_suffix(args.plot), overwrite=args.overwrite, flag="--plot")
+        if args.protocol == "anytime":
+            from ikt_ros.evaluation.anytime_plots import reliability_path
+
+            claim_file(reliability_path(Path(args.plot)), overwrite=args.overwrite,
+                       flag="--plot (reliability)")
     target = FeatureDataset.load(args.target)
     target_robot = args.target_robot or target.single_robot()
     source = FeatureDataset.load(args.source) if args.source else None
@@ -106,6 +120,13 @@ def run(args: argparse.Namespace) -> int:
     reports = []
     methods = tuple(args.methods)
     correspondences = args.correspondence if any(m != "baseline" for m in methods) else ["object"]
+    def object_folds(objects: list[str]) -> list[Any]:
+        """The protocol's folds over the target's objects: ``--folds`` or seeded, balanced."""
+        if args.task == "object":
+            raise ConfigError(f"the {args.protocol} protocol needs --task weight or content")
+        return (load_folds(args.folds, objects) if args.folds else
+                make_folds(objects, args.task, n_folds=args.repeats, seed=args.seed))
+
     with backend_session(args.backend, args.scheduler):
         for correspondence in correspondences:
             setup = EvalSetup(
@@ -115,13 +136,20 @@ def run(args: argparse.Namespace) -> int:
                 source_sees_test_objects=args.source_sees_test_objects,
                 edn_epochs=args.edn_epochs, device=args.device,
                 torch_threads=1 if jobs != 1 else 0, kema_preset=args.kema_preset,
+                gate_methods=tuple(args.gate_methods),
             )
-            if args.protocol == "property":
-                if args.task == "object":
-                    raise ConfigError("the property protocol needs --task weight or content")
-                objects = target.objects(target_robot)
-                folds = (load_folds(args.folds, objects) if args.folds else
-                         make_folds(objects, args.task, n_folds=args.repeats, seed=args.seed))
+            if args.protocol == "anytime":
+                folds = object_folds(target.objects(target_robot))
+                counts = args.counts or [min(len(f.train) for f in folds)]
+                if args.statistics == "both" and source is None:
+                    raise ConfigError("--statistics both needs --source DATASET")
+                borrow = source is not None if args.statistics == "auto" else (
+                    args.statistics == "both")
+                report = run_anytime_protocol(setup, methods, folds, counts, borrow=borrow,
+                                              jobs=jobs, backend=args.backend,
+                                              progress=not args.quiet)
+            elif args.protocol == "property":
+                folds = object_folds(target.objects(target_robot))
                 counts = args.counts or list(PROPERTY_COUNTS[args.task])
                 report = run_property_protocol(setup, methods, folds, counts, jobs=jobs,
                                                backend=args.backend, progress=not args.quiet)
@@ -137,15 +165,25 @@ def run(args: argparse.Namespace) -> int:
     }
     out = Path(args.json)
     out.parent.mkdir(parents=True, exist_ok=True)
-    write_file_atomic(out, json.dumps(document, indent=1) + "\n")
+    write_file_atomic(out, json_report(
+        document, reason="no repetition produced a value (e.g. no test trial for a count)"))
     for report in reports:
+        if report["protocol"] == "anytime":
+            print_anytime(report)
+            if args.plot:
+                for written in plot_anytime(report, Path(args.plot)):
+                    print(f"plot: {written}")
+            continue
         print_table(report)
         if args.plot:
             plot_path = Path(args.plot)
             if len(reports) > 1:
                 plot_path = plot_path.with_name(
                     f"{plot_path.stem}-{report['correspondence']}{plot_path.suffix}")
-            plot_report(report, plot_path)
+            try:
+                plot_report(report, plot_path)
+            except OutputError as err:
+                raise OutputError(f"{err} (the report {out} is written)") from err
             print(f"plot: {plot_path}")
     print(f"report: {out}")
     return 0
@@ -154,16 +192,23 @@ def run(args: argparse.Namespace) -> int:
 def print_table(report: dict[str, Any]) -> None:
     """Mean accuracy per count and method, A_all and mDA, as a plain-text table."""
     methods = list(report["methods"])
+    # a gated run also shows its candidates, scored on the same rows (``gated:kema``)
+    columns: list[tuple[str, str | None]] = [(m, None) for m in methods]
+    if "gated" in report["methods"]:
+        first = next(iter(report["methods"]["gated"].values()))
+        columns += [("gated", c) for c in first.get("components", {})]
     unit = "trials" if report["protocol"] == "identity" else "objects"
-    head = f"{unit:>8} " + " ".join(f"{m:>16}" for m in methods)
+    head = f"{unit:>8} " + " ".join(f"{m if c is None else m + ':' + c:>16}" for m, c in columns)
     print(f"{report['task']} ({report['protocol']}, {report['classifier']} classifier, "
           f"{report['correspondence']} correspondence) {', '.join(report['pairs'][:3])}"
           f"{' ...' if len(report['pairs']) > 3 else ''}")
     print(head)
     for c in report["counts"]:
         cells = []
-        for m in methods:
+        for m, comp in columns:
             e = report["methods"][m][str(c)]
+            if comp is not None:
+                e = e["components"][comp]
             cells.append(f"{e['mean']:7.1f} +- {e['std']:5.1f}")
         print(f"{c:>8} " + " ".join(f"{x:>16}" for x in cells))
     a = report["a_all"]

@@ -8,7 +8,10 @@ import time
 from pathlib import Path
 from typing import Any
 
+from ikt_ros.commands import argtypes as at
 from ikt_ros.errors import ConfigError
+from ikt_ros.io.outputs import staged_path
+from ikt_ros.limits import MAX_TRIALS
 from ikt_ros.records import BEHAVIORS
 from ikt_ros.sim.bag import write_bag
 from ikt_ros.sim.behaviors import check_behaviors
@@ -48,7 +51,8 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
         metavar="FILE",
         help="simulate the objects named in FILE (one 'color-content-weight' per line)",
     )
-    p.add_argument("--trials", type=int, default=5, help="trials per object and behavior (5)")
+    p.add_argument("--trials", type=at.integer(1, MAX_TRIALS), default=5,
+                   help="trials per object and behavior (5)")
     p.add_argument(
         "--behaviors",
         nargs="+",
@@ -56,14 +60,18 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
         metavar="B",
         help=f"behaviors to perform (default: all of {' '.join(BEHAVIORS)})",
     )
-    p.add_argument("--seed", type=int, default=0, help="random seed (same seed, same bag)")
+    p.add_argument("--seed", type=at.integer(0, 2**32 - 1), default=0,
+                   help="random seed (same seed, same bag)")
     p.add_argument(
         "--world-seed",
-        type=int,
+        type=at.integer(0, 2**32 - 1),
         default=0,
         help="seed of the objects' physical variation; keep it equal across robots and sessions "
         "so they explore the same objects (default 0)",
     )
+    p.add_argument("--unlabeled", action="store_true",
+                   help="leave BehaviorEvent.object_label empty (events keep the instance key "
+                        "object_id obj-<n>)")
     p.add_argument("--storage", default="mcap", help="bag storage: mcap (default) or sqlite3")
     p.add_argument(
         "--no-compress",
@@ -79,8 +87,6 @@ def run(args: argparse.Namespace) -> int:
     """Simulate and write the bag; prints a one-screen summary."""
     if args.storage not in STORAGES:
         raise ConfigError(f"--storage {args.storage!r}: expected one of {', '.join(STORAGES)}")
-    if args.trials < 1:
-        raise ConfigError(f"--trials {args.trials}: expected a number >= 1")
     behaviors = check_behaviors(list(args.behaviors))
     output = Path(args.output)
     if output.exists():
@@ -102,19 +108,21 @@ def run(args: argparse.Namespace) -> int:
         def advance(_segment: SimSegment) -> None:
             bar.update(1)
 
-        summary = write_bag(
-            output,
-            robot.profile,
-            simulate(
-                robot, objects, behaviors, args.trials, args.seed, world_seed=args.world_seed
-            ),
-            storage=args.storage,
-            compress=not args.no_compress,
-            on_segment=advance,
-        )
+        with staged_path(output, flag="-o") as staged:  # no half-written bag on Ctrl-C
+            summary = write_bag(
+                staged,
+                robot.profile,
+                simulate(
+                    robot, objects, behaviors, args.trials, args.seed,
+                    world_seed=args.world_seed, labeled=not args.unlabeled,
+                ),
+                storage=args.storage,
+                compress=not args.no_compress,
+                on_segment=advance,
+            )
     elapsed = time.perf_counter() - started
     print(
-        f"{summary.path}: {summary.storage}, {robot.name}, {len(objects)} objects x "
+        f"{output}: {summary.storage}, {robot.name}, {len(objects)} objects x "
         f"{len(behaviors)} behaviors x {args.trials} trials = {summary.trials} trials, "
         f"{summary.duration_s:.1f} s of sensor time, {summary.size_bytes / 1e6:.1f} MB, "
         f"written in {elapsed:.1f} s"

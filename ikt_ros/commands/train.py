@@ -6,7 +6,10 @@ import argparse
 from pathlib import Path
 from typing import Any
 
+from ikt_ros.commands import argtypes as at
 from ikt_ros.errors import ConfigError
+from ikt_ros.files import read_bounded
+from ikt_ros.limits import MAX_AUGMENT, MAX_TABLE_BYTES
 
 
 def add_parser(sub: Any) -> argparse.ArgumentParser:
@@ -23,28 +26,44 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     p.add_argument("--source", default=None, metavar="DS",
                    help="source robot's dataset (needed for kema and edn)")
     p.add_argument("--source-robot", default=None)
-    p.add_argument("--method", required=True, choices=("baseline", "kema", "edn"))
+    p.add_argument("--method", required=True, choices=("baseline", "kema", "edn", "gated"))
+    p.add_argument("--gate-methods", default="baseline,kema",
+                   help="gated: candidates weighed per context, comma-separated among "
+                   "baseline,kema,edn (default baseline,kema)")
     p.add_argument("--correspondence", default="object", choices=("object", "property"))
     p.add_argument("--task", default="weight,content",
                    help="comma-separated tasks: weight, content, object (default weight,content)")
-    p.add_argument("--source-context", default=None, metavar="B-M")
+    p.add_argument("--source-context", default=None, metavar="B-M[,B-M...]",
+                   help="source context(s) for --target-context; several, comma-separated, "
+                   "are pooled: KEMA aligns them all with the target, EDN trains one network "
+                   "per source context")
     p.add_argument("--target-context", default=None, metavar="B-M")
     p.add_argument("--target-objects", default=None, metavar="N|FILE",
                    help="objects the target explored: the first N of a seeded balanced order, "
                    "or a file with one object name per line (default: all)")
     p.add_argument("--classifier", default="default", choices=("default", "upstream"))
-    p.add_argument("--augment", type=int, default=0, help="Gaussian trials per object (paper: 5)")
+    p.add_argument("--augment", type=at.integer(0, MAX_AUGMENT), default=0,
+                   help="Gaussian trials per object (paper: 5)")
     p.add_argument("--kema", dest="kema_preset", default="scaled", choices=("scaled", "paper"),
                    help="KEMA configuration (see 'ikt evaluate --help')")
-    p.add_argument("--edn-epochs", type=int, default=1000)
-    p.add_argument("--device", default="cpu")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--edn-epochs", type=at.integer(1, 1_000_000), default=1000)
+    p.add_argument("--device", default="cpu", choices=("cpu", "cuda", "auto"))
+    p.add_argument("--seed", type=at.integer(0, 2**32 - 1), default=0)
+    p.add_argument("--belief-statistics", default="auto", choices=("auto", "target", "source"),
+                   help="context statistics of the object belief stored in the bundle: the "
+                   "target's own out-of-fold evidence, or the source robot's (needs --source); "
+                   "auto: source when --source is given and the target explored fewer than "
+                   "20 objects (docs/belief.md)")
     p.add_argument("-o", "--output", required=True, metavar="BUNDLE",
                    help="bundle folder to write (must not exist, or be empty)")
     p.add_argument("--overwrite", action="store_true",
                    help="replace an existing bundle folder written by ikt "
                    "(never a folder holding anything else)")
     return p
+
+
+_SOURCE_FLAGS = {"source": "--source", "source_robot": "--source-robot",
+                 "source_context": "--source-context"}
 
 
 def resolve_target_objects(
@@ -64,10 +83,11 @@ def resolve_target_objects(
         return balanced_order(objects, task, np.random.default_rng(seed))[:n]
     path = Path(spec)
     try:
-        names = [ln.strip() for ln in path.read_text(encoding="utf-8").splitlines()]
-    except OSError as err:
-        raise ConfigError(f"--target-objects {spec}: not a number and not a readable file "
-                          f"({err.strerror})") from err
+        text = read_bounded(path, MAX_TABLE_BYTES, error=ConfigError, what="object list")
+        names = [ln.strip() for ln in text.decode("utf-8").splitlines()]
+    except (ConfigError, UnicodeDecodeError) as err:
+        raise ConfigError(f"--target-objects {spec}: not a number and not a readable text "
+                          f"file ({err})") from err
     names = [n for n in names if n and not n.startswith("#")]
     unknown = sorted(set(names) - set(objects))
     if unknown:
@@ -79,6 +99,8 @@ def resolve_target_objects(
 
 def run(args: argparse.Namespace) -> int:
     """Train every task and write the bundle."""
+    from ikt_ros.belief.learn import BORROW_BELOW
+    from ikt_ros.belief.source import source_tables
     from ikt_ros.bundle import build_bundle
     from ikt_ros.catalogue import check_task
     from ikt_ros.dataset import FeatureDataset
@@ -89,13 +111,26 @@ def run(args: argparse.Namespace) -> int:
     tasks = [check_task(t.strip()) for t in args.task.split(",") if t.strip()]
     if not tasks:
         raise ConfigError("--task: give at least one task")
+    if args.method == "baseline" and args.belief_statistics == "target":
+        # A baseline's recognisers never see the source; only a borrowed belief reads it.
+        at.refuse_unused(args, _SOURCE_FLAGS, "by --method baseline with --belief-statistics "
+                         "target (it trains on the target only)")
     claim_folder(args.output, BUNDLE, overwrite=args.overwrite)
     target = FeatureDataset.load(args.target)
     target_robot = args.target_robot or target.single_robot()
     source = FeatureDataset.load(args.source) if args.source else None
-    if args.method != "baseline" and source is None:
+    gate_methods = tuple(m.strip() for m in args.gate_methods.split(",") if m.strip())
+    needs_source = args.method not in ("baseline", "gated") or (
+        args.method == "gated" and gate_methods != ("baseline",))
+    if needs_source and source is None:
         raise ConfigError(f"--method {args.method} needs --source DATASET")
     source_robot = (args.source_robot or source.single_robot()) if source else None
+    if source is not None and source_robot and args.method != "baseline" and \
+            args.source_context is None:
+        from ikt_ros.transfer import context_notes
+
+        for note in context_notes(target.contexts(target_robot), source.contexts(source_robot)):
+            print(f"note: {note}")
     pairs = resolve_pairs(target, target_robot, source, source_robot,
                           args.source_context, args.target_context)
     objects = resolve_target_objects(args.target_objects, target.objects(target_robot),
@@ -108,6 +143,7 @@ def run(args: argparse.Namespace) -> int:
             method=args.method, task=task, correspondence=args.correspondence,
             classifier=args.classifier, augment=args.augment, seed=args.seed,
             edn_epochs=args.edn_epochs, device=args.device, kema_preset=args.kema_preset,
+            gate_methods=gate_methods,
         )
         print(f"training {args.method} for {task}: {len(objects)} target objects, "
               f"{len(pairs)} context pair(s)")
@@ -116,13 +152,26 @@ def run(args: argparse.Namespace) -> int:
             source=source, source_robot=source_robot, source_objects=source_objects,
             projection_cache=cache,
         )
+    statistics = args.belief_statistics
+    if statistics == "source" and source is None:
+        raise ConfigError("--belief-statistics source needs --source DATASET")
+    if statistics == "auto":
+        statistics = "source" if source is not None and len(objects) < BORROW_BELOW else "target"
+    borrowed = None
+    if statistics == "source" and source is not None and source_robot is not None:
+        print(f"object belief: borrowing {source_robot}'s context statistics "
+              f"({len(source_objects)} source objects)")
+        borrowed = source_tables(source, source_robot, pairs, source_objects, tasks,
+                                 classifier=args.classifier, seed=args.seed)
     bundle = build_bundle(
         models, target_robot=target_robot, target_config=target.feature_config(target_robot),
         source_robot=source_robot,
         source_config=source.feature_config(source_robot) if source and source_robot else None,
-        target_objects=objects,
+        target_objects=objects, source_tables=borrowed,
     )
     path = bundle.save(args.output)
+    plan = bundle.manifest["belief"]["plan"]
     print(f"wrote bundle {path} ({', '.join(tasks)}; feature config "
-          f"{bundle.feature_config_hash[:12]})")
+          f"{bundle.feature_config_hash[:12]}; belief: {bundle.manifest['belief']['statistics']} "
+          f"statistics, order {' '.join(plan['order'])})")
     return 0

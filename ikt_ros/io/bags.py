@@ -34,7 +34,9 @@ a definition -- see :func:`ikt_ros.io.schemas.bag_typestore`)::
   :attr:`BagReader.losses` (:attr:`BagReader.lost_messages` in all).
 - A topic recorded with two types has both in ``TopicInfo.types``; messages keep their own
   type. Empty embedded definitions fall back to the built-in type (a warning), and ROS 1
-  definitions that use the legacy ``roslib/Header`` read as ``std_msgs/Header``.
+  definitions that use the legacy ``roslib/Header`` read as ``std_msgs/Header``. Messages
+  recorded, without a definition, before ``object_id`` was appended to ``BehaviorEvent`` /
+  ``TrialFeatures`` decode with the older layout (:func:`~ikt_ros.io.schemas.legacy_typestore`).
 
 Writing: :class:`BagWriter` and :func:`write_bag` live in :mod:`ikt_ros.io.bag_writer` and are
 re-exported here::
@@ -63,6 +65,7 @@ from rosbags.rosbag1 import Reader as Reader1
 from rosbags.rosbag2 import Reader as Reader2
 
 from ikt_ros.errors import BagError, DataLossError, IktError, error_reason
+from ikt_ros.files import check_regular, open_regular
 from ikt_ros.io import schemas
 from ikt_ros.io.bag_writer import QOS_PRESETS, BagWriter, PathLike, Storage, write_bag
 from ikt_ros.io.db3_recovery import Db3Recovery
@@ -128,7 +131,7 @@ def detect_format(path: Path) -> str:
     if not path.exists():
         raise BagError(f"{path}: no such file or directory")
     try:
-        with path.open("rb") as handle:
+        with open_regular(path, error=BagError, what="bag file") as handle:
             head = handle.read(16)
     except OSError as err:
         raise BagError(f"{path}: cannot read ({err.strerror})") from err
@@ -280,8 +283,12 @@ class BagReader:
 
     def _directory_files(self) -> tuple[list[Path], str]:
         files = self._storage_files()
+        for path in files:  # a FIFO or device named run_0.mcap: refused, never read
+            check_regular(path, error=BagError, what="bag storage file")
         storage = "mcap" if any(p.suffix == ".mcap" for p in files) else "sqlite3"
-        if (self.path / "metadata.yaml").is_file():
+        metadata = self.path / "metadata.yaml"
+        if metadata.exists() or metadata.is_symlink():
+            check_regular(metadata, error=BagError, what="bag metadata file")
             self.format = f"rosbag2-{storage}"
             return [self.path], "rosbag2"
         if not files:
@@ -423,13 +430,21 @@ class BagReader:
 
         Raises :class:`DataLossError` (no file name) when the bytes do not decode.
         """
-        store = self._store
         try:
-            if self._is2:
-                return store.deserialize_cdr(raw, msgtype)
-            return store.deserialize_ros1(raw, msgtype)
-        except Exception as err:  # any failure means a damaged payload.
+            return self._decode(self._store, raw, msgtype)
+        except Exception as err:  # any failure means a damaged payload (or an older layout).
+            legacy = schemas.legacy_typestore(msgtype, self._is2)
+            if legacy is not None:
+                try:  # recorded before fields were appended, without a definition of its own
+                    return self._decode(legacy, raw, msgtype)
+                except Exception:  # noqa: BLE001 - report the first failure below
+                    pass
             raise DataLossError(f"cannot be decoded as {msgtype}: {error_reason(err)}") from err
+
+    def _decode(self, store: Typestore, raw: bytes | memoryview, msgtype: str) -> Any:
+        if self._is2:
+            return store.deserialize_cdr(raw, msgtype)
+        return store.deserialize_ros1(raw, msgtype)
 
     def raw_messages(
         self,

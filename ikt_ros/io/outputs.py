@@ -15,6 +15,10 @@ did not create:
   none, never a mixture.
 - :func:`atomic_file` writes a file under a temporary name in the same folder and renames it
   into place only when the ``with`` block ends without an error.
+- :func:`staged_path` does the same for outputs that another library writes by path (a bag
+  folder, a bare ``.mcap``): it hands out a path inside a staging folder and moves what was
+  written there into place only when the block ends without an error.
+- :func:`check_plot_suffix` refuses a figure name matplotlib cannot write, at claim time.
 
 Errors are :class:`~ikt_ros.errors.OutputError` naming the flag and the path.
 """
@@ -23,6 +27,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import math
 import os
 import shutil
 import tempfile
@@ -31,7 +36,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any
 
-from ikt_ros.errors import OutputError, error_reason
+from ikt_ros.errors import IktError, OutputError, error_reason
 
 PathLike = str | os.PathLike[str]
 
@@ -52,11 +57,19 @@ class FolderKind:
 
 BUNDLE = FolderKind(
     "bundle", "manifest.json", "ikt_ros.bundle",
-    lambda doc: {"manifest.json", *(str(n) for n in dict(doc.get("files") or {}))},
+    lambda doc: {"manifest.json", "manifest.sha256",
+                 *(str(n) for n in dict(doc.get("files") or {}))},
 )
 DATASET = FolderKind(
     "dataset", "index.json", "ikt_ros.dataset", lambda doc: {"index.json", "arrays.npz"},
 )
+
+
+def _default_mode(base: int) -> int:
+    """``base`` less the process umask: the mode ``open`` / ``mkdir`` would have given."""
+    umask = os.umask(0)
+    os.umask(umask)
+    return base & ~umask
 
 
 def _describe(path: Path) -> str:
@@ -87,6 +100,24 @@ def foreign_entries(path: Path, kind: FolderKind) -> list[str]:
     )
 
 
+def _probe_writable(target: Path, flag: str) -> None:
+    """Refuse now, before any work, an output whose folder cannot take a new file (read-only,
+    no permission, a file where a folder should be): a temporary file is made and removed in
+    the nearest existing ancestor folder."""
+    folder = target.parent
+    while not folder.exists() and folder != folder.parent:
+        folder = folder.parent
+    if not folder.is_dir():
+        raise OutputError(f"{flag} {target}: {folder} is not a folder")
+    try:
+        fd, probe = tempfile.mkstemp(dir=folder, prefix=".ikt-probe-")
+    except OSError as err:
+        raise OutputError(f"{flag} {target}: cannot write in {folder} ({error_reason(err)})"
+                          ) from err
+    os.close(fd)
+    os.unlink(probe)
+
+
 def claim_folder(path: PathLike, kind: FolderKind, *, overwrite: bool, flag: str = "-o") -> Path:
     """Check that a ``kind`` folder may be written at ``path``; call before any work.
 
@@ -95,6 +126,7 @@ def claim_folder(path: PathLike, kind: FolderKind, *, overwrite: bool, flag: str
     """
     target = Path(path)
     if not target.exists() and not target.is_symlink():
+        _probe_writable(target, flag)
         return target
     if target.is_symlink() or not target.is_dir():
         raise OutputError(f"{flag} {target}: exists and is {_describe(target)}; "
@@ -120,6 +152,7 @@ def claim_file(path: PathLike, *, overwrite: bool, flag: str) -> Path:
     """
     target = Path(path)
     if not target.exists() and not target.is_symlink():
+        _probe_writable(target, flag)
         return target
     if target.is_symlink() or not target.is_file():
         raise OutputError(f"{flag} {target}: exists and is {_describe(target)}; "
@@ -135,7 +168,9 @@ def staging_folder(target: PathLike) -> Path:
     final = Path(target)
     try:
         final.parent.mkdir(parents=True, exist_ok=True)
-        return Path(tempfile.mkdtemp(dir=final.parent, prefix=f".{final.name}.partial-"))
+        staged = Path(tempfile.mkdtemp(dir=final.parent, prefix=f".{final.name}.partial-"))
+        os.chmod(staged, _default_mode(0o777))  # mkdtemp's 0700 would stay on the output
+        return staged
     except OSError as err:
         raise OutputError(f"{final}: cannot create the output folder ({error_reason(err)})"
                           ) from err
@@ -200,6 +235,7 @@ def atomic_file(path: PathLike, *, binary: bool = False) -> Iterator[IO[Any]]:
     final = Path(path)
     try:
         fd, tmp = tempfile.mkstemp(dir=final.parent, prefix=f".{final.name}.partial-")
+        os.chmod(tmp, _default_mode(0o666))  # mkstemp's 0600 would stay on the output
     except OSError as err:
         raise OutputError(f"{final}: cannot write ({error_reason(err)})") from err
     try:
@@ -222,3 +258,84 @@ def write_file_atomic(path: PathLike, payload: bytes | str) -> Path:
     with atomic_file(path, binary=isinstance(payload, bytes)) as fh:
         fh.write(payload)
     return Path(path)
+
+
+@contextlib.contextmanager
+def staged_path(path: PathLike, *, flag: str = "output") -> Iterator[Path]:
+    """A path to write ``path``'s content at (file or folder); moved into place at the end.
+
+    The yielded path does not exist yet; it lies in a hidden staging folder beside ``path``.
+    When the block ends without an error, what was written there replaces nothing: ``path``
+    must still be free (:class:`OutputError` otherwise) and is renamed into place atomically.
+    On any exception (Ctrl-C included) the staging folder is removed and ``path`` is untouched:
+    an interrupted run leaves no output, never one that looks complete. An ``OSError`` raised
+    in the block (a full disk while writing), also one a writer wrapped in its own error,
+    becomes :class:`OutputError` naming ``path``, not the staging name.
+    """
+    final = Path(path)
+    staging = staging_folder(final)
+    staged = staging / final.name
+    try:
+        try:
+            yield staged
+        except (OSError, IktError) as err:  # the writer hit a full disk, a size limit, ...
+            cause = err if isinstance(err, OSError) else err.__cause__
+            if not isinstance(cause, OSError) or isinstance(err, OutputError):
+                raise
+            raise OutputError(f"{flag} {final}: cannot write ({error_reason(cause)}); nothing "
+                              "was written") from err
+        if not (staged.exists() or staged.is_symlink()):
+            raise OutputError(f"{flag} {final}: nothing was written")
+        if final.exists() or final.is_symlink():
+            raise OutputError(f"{flag} {final}: appeared while this command ran; not replacing "
+                              "it")
+        os.replace(staged, final)
+    except OSError as err:
+        raise OutputError(f"{flag} {final}: cannot write ({error_reason(err)})") from err
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+
+
+PLOT_SUFFIXES = (".png", ".pdf", ".svg", ".jpg", ".jpeg", ".eps", ".ps", ".tif", ".tiff")
+"""Figure formats ``--plot`` accepts (written by matplotlib's Agg, PDF, SVG and PS back ends)."""
+
+
+def check_plot_suffix(path: PathLike, flag: str = "--plot") -> Path:
+    """``path`` if its extension is a figure format we can write, else :class:`OutputError`."""
+    target = Path(path)
+    if target.suffix.lower() not in PLOT_SUFFIXES:
+        raise OutputError(f"{flag} {target}: unknown figure format {target.suffix or '(none)'!r}"
+                          f"; use one of {', '.join(PLOT_SUFFIXES)}")
+    return target
+
+
+def save_figure(fig: Any, path: PathLike) -> Path:
+    """Save a matplotlib figure to ``path`` whole or not at all (format from the suffix)."""
+    target = check_plot_suffix(path, "figure")
+    with atomic_file(target, binary=True) as fh:
+        fig.savefig(fh, format=target.suffix.lower().lstrip("."))
+    return target
+
+
+def json_report(doc: Any, *, reason: str = "not computable") -> str:
+    """``doc`` as strict JSON text (RFC 8259: no ``NaN`` / ``Infinity`` tokens).
+
+    Every non-finite number becomes ``null``, and the document says why: a top-level
+    ``"null_values"`` entry lists the key paths (the first 50) with ``reason``.
+    """
+    nulls: list[str] = []
+
+    def clean(value: Any, path: str) -> Any:
+        if isinstance(value, float) and not math.isfinite(value):
+            nulls.append(path or "(top level)")
+            return None
+        if isinstance(value, Mapping):
+            return {str(k): clean(v, f"{path}.{k}" if path else str(k)) for k, v in value.items()}
+        if isinstance(value, (list, tuple)):
+            return [clean(v, f"{path}[{i}]") for i, v in enumerate(value)]
+        return value
+
+    cleaned = clean(doc, "")
+    if nulls and isinstance(cleaned, dict):
+        cleaned["null_values"] = {"reason": reason, "count": len(nulls), "paths": nulls[:50]}
+    return json.dumps(cleaned, indent=1, allow_nan=False) + "\n"
