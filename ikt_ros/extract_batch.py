@@ -29,6 +29,7 @@ from ikt_ros.errors import DataLossError, MessageError
 from ikt_ros.extract_stream import _PROGRESS_EVERY, AUDIO_INFO_WAIT_S, RecordStream
 from ikt_ros.io.batch_decode import AudioBlock, JointStateBlock, Single, WrenchBlock, decode_run
 from ikt_ros.io.convert import NS_PER_S, convert_joint_block
+from ikt_ros.limits import MAX_MESSAGE_BYTES
 from ikt_ros.records import SampleBlock
 from ikt_ros.segmentation import StreamItem
 
@@ -67,6 +68,12 @@ class BatchRecordStream(RecordStream):
             if unreported >= _PROGRESS_EVERY and self.progress is not None:
                 self.progress(unreported)
                 unreported = 0
+            if len(raw) > MAX_MESSAGE_BYTES:  # as RecordStream: refused before decoding
+                self.summary.failed_messages.add(
+                    handlers[id(conn)][0], f"a message of {len(raw)} bytes, more than the "
+                    f"{MAX_MESSAGE_BYTES}-byte cap (ikt_ros.limits.MAX_MESSAGE_BYTES); "
+                    "skipped undecoded")
+                continue
             if id(conn) in batched:
                 if run_start is None:
                     run_start = t_log
@@ -163,4 +170,8 @@ class BatchRecordStream(RecordStream):
         if bad.any():
             self._wrench_nonfinite += int(bad.any(axis=1).sum())
             force[bad] = np.nan
+        absurd = np.abs(force) > self._max_force  # as RecordStream._on_wrench (NaN: False)
+        if absurd.any():
+            self._wrench_implausible += int(absurd.any(axis=1).sum())
+            force[absurd] = np.nan
         return SampleBlock("force", stamps, force)

@@ -620,33 +620,64 @@ class Segmenter:
         if not parts:
             return
         last = max(p.times[-1] for _, p in parts)
+        # A sample stamped as the previous one of its modality is a duplicate (see _process):
+        # count them now, but change no state before the cap check may hand over to singles.
+        unique, dups, newest = self._without_duplicates(parts)
         opened = self._open
         if opened is None:
-            for m, p in parts:
-                self.report.outside_samples[m] += int(p.stamps.size)
+            for m, p in unique:
+                self.report.outside_samples[m] += len(p.times)
+            self._commit_duplicates(dups, newest)
             self._core_ns = max(last, self._core_ns or last)  # a deferred chunk may be newer
             return
         cut = opened.start.t_ns + self._max_trial_ns
-        inside = [(m, p, bisect.bisect_right(p.times, cut)) for m, p in parts]
+        inside = [(m, p, bisect.bisect_right(p.times, cut)) for m, p in unique]
         added = sum(k * (8 * (self.n_joints + 1) if m == "effort" else 32) for m, _, k in inside)
         if opened.nbytes + added > self._max_bytes:  # the cap falls inside: decide per sample
             self._process_singly(parts, trials)
             return
+        self._commit_duplicates(dups, newest)
         first_after: int | None = None
         for m, p, k in inside:
             if k:
                 opened.seal(m)
                 opened.blocks[m].append((p.stamps[:k], p.values[:k]))
-            if k < p.stamps.size:
-                first_after = int(p.stamps[k]) if first_after is None else min(
-                    first_after, int(p.stamps[k]))
+            if k < len(p.times):
+                first_after = p.times[k] if first_after is None else min(first_after, p.times[k])
         opened.nbytes += added
         if first_after is not None:  # as _process: the first sample past max_trial_s closes it
             self._core_ns = first_after
             self._check_overlong(first_after)
             for m, p, k in inside:
-                self.report.outside_samples[m] += int(p.stamps.size) - k
+                self.report.outside_samples[m] += len(p.times) - k
         self._core_ns = max(last, self._core_ns or last)
+
+    def _without_duplicates(self, parts: list[tuple[str, _Pending]]
+                            ) -> tuple[list[tuple[str, _Pending]], Counter[str], dict[str, int]]:
+        """``parts`` less the samples stamped as the previous sample of their modality; the
+        duplicates per modality; the last stamp per modality (``_last_stamp`` is not changed)."""
+        unique: list[tuple[str, _Pending]] = []
+        dups: Counter[str] = Counter()
+        newest: dict[str, int] = {}
+        for m, p in parts:
+            prev = newest.get(m, self._last_stamp.get(m))
+            times, stamps = p.times, p.stamps
+            newest[m] = times[-1]
+            if times[0] != prev and not np.any(stamps[1:] == stamps[:-1]):
+                unique.append((m, p))
+                continue
+            dup = np.empty(stamps.size, dtype=bool)
+            dup[0] = times[0] == prev
+            np.equal(stamps[1:], stamps[:-1], out=dup[1:])
+            keep = ~dup
+            dups[m] += int(dup.sum())
+            if keep.any():
+                unique.append((m, _Pending(stamps[keep], p.values[keep], p.seq0)))
+        return unique, dups, newest
+
+    def _commit_duplicates(self, dups: Counter[str], newest: dict[str, int]) -> None:
+        self.report.duplicate_samples.update(dups)
+        self._last_stamp.update(newest)
 
     def _process_singly(self, parts: list[tuple[str, _Pending]], trials: list[Trial]) -> None:
         rows = sorted((t, p.seq0 + i, m, p.values[i]) for m, p in parts

@@ -632,6 +632,7 @@ def test_absurd_finite_sensor_values_are_counted_and_dropped(tmp_path: Path) -> 
 def test_messages_above_the_size_cap_are_refused_undecoded(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
+    import ikt_ros.extract_batch as batch
     import ikt_ros.extract_stream as stream
 
     msgs = session(trials(2), audio=True)
@@ -645,6 +646,7 @@ def test_messages_above_the_size_cap_are_refused_undecoded(
 
     monkeypatch.setattr(BagReader, "deserialize", spy)
     monkeypatch.setattr(stream, "MAX_MESSAGE_BYTES", 1000)  # audio chunks are 1.3 kB here
+    monkeypatch.setattr(batch, "MAX_MESSAGE_BYTES", 1000)  # the batch path's own door
     dataset, summary = extract_bags([bag], UR5)
     n_audio = sum(m[0] == "/audio/audio_stamped" for m in msgs)
     assert summary.failed_messages.counts["/audio/audio_stamped"] == n_audio

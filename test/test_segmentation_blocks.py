@@ -46,6 +46,8 @@ def stream(seed: int, *, jitter_ms: int = 0) -> list[Any]:
         items.append(JointSample(t_ns=ts + j, position=NAN3, velocity=NAN3,
                                  effort=rng.normal(size=3)))
         items.append(WrenchSample(t_ns=ts + 5 * MS, force=rng.normal(size=3), torque=NAN3))
+        if rng.random() < 0.05:  # a message recorded twice: same stamp, used once
+            items.append(items[-1 - int(rng.integers(0, 2))])
     for ts in range(950 * MS, stop, 40 * MS):
         items.append(AudioFrames(t_ns=ts, samples=rng.normal(size=(160, 1)).astype(np.float32),
                                  rate_hz=4000))
@@ -110,6 +112,7 @@ def test_blocks_equal_singles(seed: int, kwargs: dict[str, Any]) -> None:
     singles, report = run(items, **kwargs)
     blocks, block_report = run(blocked(items, seed), **kwargs)
     assert report == block_report
+    assert report["duplicate_samples.force"] > 0
     same(singles, blocks)
     assert report.get("oversized" if kwargs.get("max_trial_mb") else "emitted", 0) > 0
 
