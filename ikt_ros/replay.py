@@ -53,11 +53,16 @@ from ikt_ros.runtime.interfaces import belief_from_msg, prediction_from_msg, pre
 from ikt_ros.runtime.messages import msgtype_of
 from ikt_ros.runtime.node import NodeBase
 from ikt_ros.runtime.offline import OfflineHost
+from ikt_ros.runtime.params import ParamEntry
 from ikt_ros.runtime.qos import reliable
 
 __all__ = ["Pipeline", "Recorder", "ReplayResult", "pipeline", "replay"]
 
 PathLike = str | os.PathLike[str]
+
+OFFLINE_STEP_S = 0.25
+"""Bag time per bag_replay tick in :func:`pipeline` (unless set; at most half the extractor's
+``reorder_window_s``)."""
 
 
 class Recorder(NodeBase):
@@ -311,6 +316,14 @@ def pipeline(
         "beliefs_topic": transfer.get_parameter("beliefs_topic").value,
         "use_sim_time": True,
     })
+    # As fast as possible, each tick plays a longer step of bag time than bag_replay's default
+    # (0.05 s): the per-tick work (clock, timers, one delivery per topic) is then paid ~5x less
+    # often. A tick may deliver the topics' messages in another order than their stamps, by up
+    # to a step, so the step stays at half the extractor's reorder window. Lowest precedence:
+    # a params file or ``parameters`` entry for bag_replay's step_s wins.
+    window = extractor.segmenter.reorder_window_s
+    host.param_entries.insert(0, ParamEntry(
+        BagReplay.NODE_NAME, {"step_s": min(OFFLINE_STEP_S, window / 2)}, "ikt_ros.replay"))
     player = host.add_node(BagReplay)
     if player.failure is not None:
         raise player.failure  # its class gives the exit code (a damaged bag: data lost, 6)

@@ -59,6 +59,7 @@ __all__ = [
     "AudioBlock",
     "Block",
     "JointStateBlock",
+    "Rows",
     "Single",
     "WrenchBlock",
     "decode_run",
@@ -159,6 +160,30 @@ class Single:
 
 
 Block = JointStateBlock | WrenchBlock | AudioBlock
+
+
+@dataclass(frozen=True, eq=False)
+class Rows:
+    """Messages ``start`` to ``stop - 1`` of a decoded ``block``, not copied (one delivery of a
+    batch: a consumer may work on the whole ``block`` once and take slices of the result)."""
+
+    block: Block
+    start: int
+    stop: int
+
+    @property
+    def n(self) -> int:
+        """Messages in the span."""
+        return self.stop - self.start
+
+    def __len__(self) -> int:
+        return self.stop - self.start
+
+    def view(self) -> Block:
+        """The span as a block of its own (views of the arrays)."""
+        if (self.start, self.stop) == (0, self.block.n):
+            return self.block
+        return self.block.rows(self.start, self.stop)  # type: ignore[no-any-return]
 
 
 def standard_layout(store: Typestore, msgtype: str) -> bool:

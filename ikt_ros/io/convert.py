@@ -247,16 +247,60 @@ class JointStateConverter:
         return out
 
 
+@dataclass
+class JointBlockCounts:
+    """What :func:`convert_joint_block` would add to :class:`JointStats` for ``n`` messages,
+    kept per row, so that a consumer handing the rows on in parts counts each part when it
+    hands it on (:meth:`add_to`)."""
+
+    n: int
+    foreign: bool = False
+    missing: tuple[str, ...] = ()
+    short: tuple[str, ...] = ()
+    nonfinite: npt.NDArray[np.int64] | None = None
+    """Cumulative NaN/Inf values before each row ``(n + 1,)``; None: none at all."""
+    implausible: npt.NDArray[np.int64] | None = None
+    """Cumulative implausible values before each row ``(n + 1,)``; None: none at all."""
+
+    def add_to(self, stats: JointStats, start: int = 0, stop: int | None = None) -> None:
+        """Count rows ``start..stop-1`` into ``stats``, as converting them one by one would."""
+        stop = self.n if stop is None else stop
+        m = stop - start
+        if m <= 0:
+            return
+        stats.messages += m
+        if self.foreign:
+            stats.foreign += m
+            return
+        for joint in self.missing:
+            stats.missing[joint] += m
+        for name in self.short:
+            stats.short[name] += m
+        if self.nonfinite is not None:
+            stats.nonfinite += int(self.nonfinite[stop] - self.nonfinite[start])
+        if self.implausible is not None:
+            stats.implausible += int(self.implausible[stop] - self.implausible[start])
+
+
+def _per_row(mask: npt.NDArray[np.bool_]) -> npt.NDArray[np.int64]:
+    out = np.zeros(mask.shape[0] + 1, dtype=np.int64)
+    np.cumsum(mask.sum(axis=1), out=out[1:])
+    return out
+
+
 def convert_joint_block(
-    conv: JointStateConverter, names: Sequence[str], values: Mapping[str, F64Array]
+    conv: JointStateConverter, names: Sequence[str], values: Mapping[str, F64Array],
+    *, counts: list[JointBlockCounts] | None = None,
 ) -> dict[str, F64Array] | None:
     """``n`` messages of one layout at once: what ``conv`` gives for each, stacked.
 
     ``values``: per field, ``(n, k)`` as in the messages (``k`` values for ``len(names)``
     names). Returns per field ``(n, J)`` in the profile's order, or ``None`` when the messages
     hold none of the profile's joints; the statistics count every message, as ``n`` calls of
-    ``conv`` would. Raises :class:`MessageError` (before counting anything) where ``conv`` would
-    raise for each message: repeated names, an array longer than ``names``.
+    ``conv`` would (with ``counts``, a list: not into ``conv.stats`` but into one
+    :class:`JointBlockCounts` appended to it). Raises :class:`MessageError` (before counting
+    anything) where ``conv`` would raise for each message: repeated names, an array longer than
+    ``names``.
     """
     names = tuple(names)
     if names != conv._names:
@@ -266,15 +310,12 @@ def convert_joint_block(
         if values[name].shape[1] > len(names):
             raise MessageError(f"JointState.{name}: {values[name].shape[1]} values for "
                                f"{len(names)} names")
-    stats = conv.stats
-    stats.messages += n
-    if conv._src.size == 0:
-        stats.foreign += n
-        return None
-    for joint in conv._missing:
-        stats.missing[joint] += n
+    rows = JointBlockCounts(n, foreign=conv._src.size == 0, missing=tuple(conv._missing))
     out: dict[str, F64Array] = {}
-    for name in _JOINT_FIELDS:
+    short: list[str] = []
+    nonfinite: list[npt.NDArray[np.bool_]] = []
+    implausible: list[npt.NDArray[np.bool_]] = []
+    for name in () if rows.foreign else _JOINT_FIELDS:
         if name not in conv.fields:
             out[name] = np.broadcast_to(conv._unconverted, (n, len(conv.joints)))
             continue
@@ -283,21 +324,31 @@ def convert_joint_block(
         if block.shape[1] < len(names):
             keep = src < block.shape[1]
             if not keep.all():
-                stats.short[name] += n
+                short.append(name)
             src, dst = src[keep], dst[keep]
         taken = block[:, src]
         bad = ~np.isfinite(taken)
         if bad.any():
-            stats.nonfinite += int(bad.sum())
+            nonfinite.append(bad)
             taken[bad] = np.nan
-        absurd = np.abs(taken) > stats.max_abs  # as _gather: NaN compares False
+        absurd = np.abs(taken) > conv.stats.max_abs  # as _gather: NaN compares False
         if absurd.any():
-            stats.implausible += int(absurd.sum())
+            implausible.append(absurd)
             taken[absurd] = np.nan
         result = np.full((n, len(conv.joints)), np.nan)
         result[:, dst] = taken
         out[name] = result
-    return out
+    rows.short = tuple(short)
+    if nonfinite:
+        rows.nonfinite = sum((_per_row(m) for m in nonfinite), np.zeros(n + 1, dtype=np.int64))
+    if implausible:
+        rows.implausible = sum((_per_row(m) for m in implausible),
+                               np.zeros(n + 1, dtype=np.int64))
+    if counts is None:
+        rows.add_to(conv.stats)
+    else:
+        counts.append(rows)
+    return None if rows.foreign else out
 
 
 def _float_array(values: Any, where: str) -> F64Array:

@@ -60,6 +60,8 @@ from typing import Any
 from ikt_ros.errors import BagError, ConfigError, DataLossError, IktError
 from ikt_ros.io import convert
 from ikt_ros.io.bags import BagReader
+from ikt_ros.io.batch_decode import Rows
+from ikt_ros.io.lookahead import DecodedChunk, decoded_chunks
 from ikt_ros.runtime.health import NodeHealth
 from ikt_ros.runtime.node import NodeBase
 from ikt_ros.runtime.qos import QosSpec, latched, reliable
@@ -67,19 +69,6 @@ from ikt_ros.runtime.qos import QosSpec, latched, reliable
 __all__ = ["BagReplay", "main"]
 
 _NS = 1_000_000_000
-_LOOKAHEAD = 2048
-"""Messages decoded ahead at a time offline (``batch``)."""
-
-
-class _Row:
-    """A message decoded ahead: row ``index`` of a batch-decoded ``block``, and its bytes."""
-
-    __slots__ = ("block", "index", "raw")
-
-    def __init__(self, block: Any, index: int, raw: bytes) -> None:
-        self.block, self.index, self.raw = block, index, raw
-
-
 LATCHED_TYPES = {"audio_common_msgs/msg/AudioInfo": 1, "ikt_ros_msgs/msg/BehaviorEvent": 10}
 """Message types always published transient local, with their history depth."""
 
@@ -134,6 +123,10 @@ class BagReplay(NodeBase):
         self.publishers_: dict[str, Any] = {}
         self._bag: BagReader | None = None
         self._source: Iterator[tuple[Any, int, bytes]] | None = None
+        self._chunked = False
+        self._chunks: Iterator[DecodedChunk] | None = None
+        self._chunk: DecodedChunk | None = None
+        self._pos = 0
         self._next: tuple[Any, int, bytes] | None = None
         self._connections: list[Any] = []
         self._start_ns = self._end_ns = 0
@@ -256,10 +249,17 @@ class BagReplay(NodeBase):
 
     def _restart(self) -> None:
         assert self._bag is not None
-        self._source = self._bag.raw_messages(self._connections)
-        if self.backend != "rclpy" and self.batch:
-            self._source = self._lookahead(self._source)
-        self._next = next(self._source, None)
+        self._chunked = self.backend != "rclpy" and self.batch
+        if self._chunked:
+            self._source = None
+            self._chunks = decoded_chunks(self._bag, self._connections, self._decodable_type)
+            self._chunk = None
+            self._pos = 0
+            self._load_chunk()
+            self._next = None
+        else:
+            self._source = self._bag.raw_messages(self._connections)
+            self._next = next(self._source, None)
         self._wall0 = None
         self._target = self._start_ns - self.step_ns
         self._ended = False
@@ -275,6 +275,7 @@ class BagReplay(NodeBase):
     def _close(self) -> None:
         bag, self._bag = self._bag, None
         self._source = None
+        self._chunks, self._chunk = None, None
         if bag is not None:
             bag.close()
 
@@ -326,9 +327,13 @@ class BagReplay(NodeBase):
             target = self._start_ns + round((now - self._wall0) * self.rate)
         else:
             target = self._target + self.step_ns
-            if self._next is not None and self._next[1] > target:
-                target = self._next[1]
+            upcoming = self._upcoming_ns()
+            if upcoming is not None and upcoming > target:
+                target = upcoming
         target = max(target, self._target)
+        if self._chunked:
+            self._tick_chunks(target)
+            return
         batch: list[tuple[Any, int, bytes]] = []
         while self._next is not None and self._next[1] <= target:
             if len(batch) == self.max_burst:
@@ -346,22 +351,27 @@ class BagReplay(NodeBase):
         if self.publish_clock:  # the clock leads, as with ros2 bag play
             self._clock_pub.publish(self._clock_cls(clock=convert.time_msg(target,
                                                                            self.get_message)))
-        if self.backend == "rclpy":
-            for item in batch:  # one failing message must not cost the rest of the batch
-                self._send_guarded(*item)
-        else:
-            self._send_offline(batch)
-        if self._next is None and not self._ended:
+        for item in batch:  # one failing message must not cost the rest of the batch
+            self._send_guarded(*item)
+        self._after_tick(target, self._next is None)
+
+    def _upcoming_ns(self) -> int | None:
+        """Log time of the next message to play (None: none left)."""
+        if self._chunked:
+            chunk = self._chunk
+            return None if chunk is None else int(chunk.times[self._pos])
+        return None if self._next is None else int(self._next[1])
+
+    def _after_tick(self, target: int, drained: bool) -> None:
+        if drained and not self._ended:
             self._ended = True
             if self._end_pub is not None:  # the consumers flush their last trial on it
                 self._end_pub.publish(self._end_cls(data=str(self.bag_path)))
                 self.health.counters["end-of-stream markers sent"] += 1
-        if self._next is None and target >= self._end_ns + self.tail_ns:
+        if drained and target >= self._end_ns + self.tail_ns:
             self._end_of_bag()
 
     def _send(self, conn: Any, t_ns: int, raw: Any) -> None:
-        if isinstance(raw, _Row):  # decoded ahead, but its subscribers take single messages
-            raw = raw.raw
         pub = self.publishers_.get(conn.topic)
         if pub is None:
             return
@@ -377,65 +387,75 @@ class BagReplay(NodeBase):
             pub.publish(msg)
         self.played[conn.topic] += 1
 
-    # -- offline batches (issue 16): runs of one connection decoded at once ----------------------
+    # -- offline batches (issue 16): the bag decoded a chunk ahead -----------------------------
 
-    def _send_offline(self, items: list[tuple[Any, int, Any]]) -> None:
-        """Publish one tick's messages; messages decoded ahead (:meth:`_lookahead`) of topics
-        whose subscribers all take batches go as one batch per decoded block (each topic in
-        stamp order); the others message by message, in log-time order."""
-        spans: dict[int, tuple[Any, Any, int, int]] = {}
-        for conn, t_ns, raw in items:
-            if isinstance(raw, _Row) and self._batchable(conn):
-                span = spans.get(id(raw.block))
-                spans[id(raw.block)] = ((conn, raw.block, raw.index, raw.index + 1) if span is None
-                                        else (conn, raw.block, span[2], raw.index + 1))
+    def _load_chunk(self) -> None:
+        """Make the next chunk with messages current (``_chunk`` None: the bag is played)."""
+        self._chunk, self._pos = None, 0
+        if self._chunks is None:
+            return
+        try:
+            chunk = next(self._chunks, None)
+        except DataLossError as err:
+            self.health.reject("bag", "DataLossError", str(err))
+            chunk = None
+        if chunk is None:
+            self._chunks = None
+        self._chunk = chunk
+
+    def _tick_chunks(self, target: int) -> None:
+        """One tick of the offline batch path: as :meth:`_tick`'s message loop (``max_burst``,
+        the clock leads), with the messages taken a span of a decoded chunk at a time."""
+        spans: list[tuple[Any, int, int]] = []
+        room = self.max_burst
+        while self._chunk is not None:
+            chunk, pos = self._chunk, self._pos
+            stop = chunk.upto(target)
+            if stop - pos > room:  # the clock waits for what is still to send
+                stop = pos + room
+                target = int(chunk.times[stop]) - 1
+            if stop > pos:
+                spans.append((chunk, pos, stop))
+                room -= stop - pos
+                self._pos = stop
+            if stop < chunk.n:
+                break
+            self._load_chunk()
+        self._target = target
+        if self.publish_clock:  # the clock leads, as with ros2 bag play
+            self._clock_pub.publish(self._clock_cls(clock=convert.time_msg(target,
+                                                                           self.get_message)))
+        for chunk, pos, stop in spans:
+            self._send_span(chunk, pos, stop)
+        self._after_tick(target, self._chunk is None)
+
+    def _send_span(self, chunk: DecodedChunk, start: int, stop: int) -> None:
+        """Publish messages ``start..stop-1`` of ``chunk``: each decoded run of a topic whose
+        subscribers all take batches as one :class:`~ikt_ros.io.batch_decode.Rows` delivery
+        (each topic in stamp order), the other messages one by one in log-time order first."""
+        rows: list[tuple[Any, Rows]] = []
+        singles = chunk.singles_in(start, stop)
+        extra = False
+        for run in chunk.runs:
+            lo, hi = run.rows_in(start, stop)
+            if lo == hi:
+                continue
+            if self._batchable(run.conn):
+                rows.append((run.conn, Rows(run.block, lo, hi)))
             else:
-                self._send_guarded(conn, t_ns, raw)
-        for conn, block, start, stop in spans.values():
-            self._publish_rows_guarded(conn, block, start, stop)
+                singles += run.index[lo:hi].tolist()
+                extra = True
+        if extra:
+            singles.sort()
+        conns, times, raws = chunk.conns, chunk.times, chunk.raws
+        for i in singles:
+            self._send_guarded(conns[i], int(times[i]), raws[i])
+        for conn, part in rows:
+            self._publish_rows_guarded(conn, part)
 
-    def _publish_rows(self, conn: Any, block: Any, start: int, stop: int) -> None:
-        part = block if (start, stop) == (0, block.n) else block.rows(start, stop)
+    def _publish_rows(self, conn: Any, part: Rows) -> None:
         self.publishers_[conn.topic].publish_batch(part)
-        self.played[conn.topic] += stop - start
-
-    def _lookahead(self, source: Iterator[tuple[Any, int, bytes]]
-                   ) -> Iterator[tuple[Any, int, Any]]:
-        """``source`` with the batch-decodable messages decoded a chunk at a time: those come
-        as :class:`_Row` (block, index, raw); the others unchanged."""
-        from ikt_ros.io.batch_decode import Single, decode_run
-
-        while True:
-            chunk: list[tuple[Any, int, Any]] = []
-            failure: Exception | None = None
-            try:
-                for item in source:
-                    chunk.append(item)
-                    if len(chunk) >= _LOOKAHEAD:
-                        break
-            except DataLossError as err:  # hand on what came before the damage first
-                failure = err
-            runs: dict[int, list[int]] = {}
-            for i, (conn, _, _) in enumerate(chunk):
-                if self._decodable_type(conn):
-                    runs.setdefault(id(conn), []).append(i)
-            for key, where in runs.items():
-                conn = chunk[where[0]][0]
-                at = 0
-                for block in decode_run(conn.msgtype, [chunk[i][2] for i in where],
-                                        self._templates.setdefault(key, [])):
-                    if isinstance(block, Single):
-                        at += 1
-                        continue
-                    for r in range(block.n):
-                        i = where[at + r]
-                        chunk[i] = (conn, chunk[i][1], _Row(block, r, chunk[i][2]))
-                    at += block.n
-            yield from chunk
-            if failure is not None:
-                raise failure
-            if len(chunk) < _LOOKAHEAD:
-                return
+        self.played[conn.topic] += part.n
 
     def _decodable_type(self, conn: Any) -> bool:
         known = self._decodable.get(id(conn))

@@ -53,12 +53,14 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from ikt_ros.config import RobotProfile, load_profile
 from ikt_ros.errors import ConfigError, IktError, MessageError
 from ikt_ros.features.extractor import extract_trial
 from ikt_ros.io import convert
 from ikt_ros.io.audio import AudioDecoder, decoder_for, sniff_decoder
+from ikt_ros.io.batch_decode import AudioBlock, JointStateBlock, Rows
 from ikt_ros.records import MODALITIES, BehaviorEventRecord, SampleBlock, Trial
 from ikt_ros.runtime.health import NodeHealth
 from ikt_ros.runtime.interfaces import trial_features_msg
@@ -76,6 +78,72 @@ class _Stamp:
 
     def __init__(self, sec: int, nanosec: int) -> None:
         self.sec, self.nanosec = sec, nanosec
+
+
+class _Converted:
+    """A decoded joint-state or wrench block after the per-message rules, for all its rows.
+
+    ``ok``: rows whose header stamp converts (the others are rejected when they arrive);
+    ``stamps``, ``values``: the ok rows (``values`` None for joint states of another robot);
+    ``error``: the MessageError every ok row gets (a malformed layout); ``counts``: the joint
+    statistics per row; ``finite`` / ``dropped``: wrench rows without NaN/Inf force / whether
+    any has some. Row ``i`` of the block is ok row ``okc[i]`` when ``ok[i]``.
+    """
+
+    def __init__(self, block: Any, node: FeatureExtractor) -> None:
+        self.block = block
+        ok = (block.nanosec >= 0) & (block.nanosec < _NS)
+        self.all_ok = bool(ok.all())
+        self.ok = ok
+        self.okc: npt.NDArray[np.intp] | None = None
+        if not self.all_ok:
+            self.okc = np.zeros(ok.size + 1, dtype=np.intp)
+            np.cumsum(ok, out=self.okc[1:])
+        self.stamps = block.t_ns if self.all_ok else block.t_ns[ok]
+        self.values: npt.NDArray[np.float64] | None = None
+        self.error: MessageError | None = None
+        self.counts: convert.JointBlockCounts | None = None
+        self.finite: npt.NDArray[np.bool_] | None = None
+        self.dropped = False
+        if isinstance(block, JointStateBlock):
+            values = {"position": block.position, "velocity": block.velocity,
+                      "effort": block.effort}
+            if not self.all_ok:
+                values = {k: v[ok] for k, v in values.items()}
+            counts: list[convert.JointBlockCounts] = []
+            try:
+                arrays = convert.convert_joint_block(node.joints, block.names, values,
+                                                     counts=counts)
+            except MessageError as err:
+                self.error = err
+                return
+            self.counts = counts[0]
+            self.values = None if arrays is None else arrays["effort"]
+        else:
+            force = np.array(block.force if self.all_ok else block.force[ok], dtype=np.float64)
+            bad = ~np.isfinite(force)
+            if bad.any():
+                force[bad] = np.nan
+            finite = np.logical_not(bad.any(axis=1))
+            self.finite = finite
+            self.dropped = not bool(finite.all())
+            self.values = force
+
+    def accept(self, node: FeatureExtractor, topic: str, where: str, start: int,
+               stop: int) -> tuple[int, int]:
+        """Count the arrival of rows ``start..stop-1`` (rejecting bad stamps); their ok rows."""
+        node.health.received[topic] += stop - start - 1  # the guard counted the span once
+        if self.all_ok:
+            return start, stop
+        assert self.okc is not None
+        block = self.block
+        for i in (start + np.flatnonzero(~self.ok[start:stop])).tolist():
+            try:
+                convert.stamp_to_ns(_Stamp(int(block.sec[i]), int(block.nanosec[i])),
+                                    f"{where}.header.stamp")
+            except MessageError as err:
+                node.health.reject(topic, type(err).__name__, str(err))
+        return int(self.okc[start]), int(self.okc[stop])
 
 
 def parse_modalities(text: str) -> tuple[str, ...]:
@@ -117,6 +185,7 @@ class FeatureExtractor(NodeBase):
                                                 max_gap_s=max_gap,
                                                 time_jump_s=self.time_jump_ns / _NS)
         self.joints = convert.JointStateConverter(self.profile.joints, fields=("effort",))
+        self._blocks: dict[str, _Converted] = {}  # per topic: the block batches come from
         self.decoder: AudioDecoder | None = None
         self._no_info: tuple[int, int] | None = None  # stamps of the first, last audio w/o info
         self.config_hash = self.profile.features.config_hash()
@@ -278,54 +347,63 @@ class FeatureExtractor(NodeBase):
         self._publish(self.segmenter.advance_to(estimate))
 
     # -- batches (offline host): the callbacks above applied to a block at once -------------------
+    # A batch is a span of a decoded block (batch_decode.Rows). The block is checked and
+    # converted once, the first time a span of it arrives (_Converted); each span then costs a
+    # few slices. Statistics and rejections are counted per span, when its messages arrive.
 
-    def _stamps_ok(self, block: Any, topic: str, where: str) -> Any:
-        """Rows whose header stamp converts; the others are rejected as the callbacks would."""
-        self.health.received[topic] += block.n - 1  # the guard counted the block once
-        ok = (block.nanosec >= 0) & (block.nanosec < _NS)
-        for i in np.flatnonzero(~ok).tolist():
-            try:
-                convert.stamp_to_ns(_Stamp(int(block.sec[i]), int(block.nanosec[i])),
-                                    f"{where}.header.stamp")
-            except MessageError as err:
-                self.health.reject(topic, type(err).__name__, str(err))
-        return ok
+    def _converted(self, part: Any, topic: str) -> tuple[_Converted, int, int]:
+        """The conversion of ``part``'s block (cached) and the span's rows in it."""
+        rows = part if isinstance(part, Rows) else Rows(part, 0, part.n)
+        cached = self._blocks.get(topic)
+        if cached is None or cached.block is not rows.block:
+            cached = self._blocks[topic] = _Converted(rows.block, self)
+        return cached, rows.start, rows.stop
 
-    def _on_joint_block(self, block: Any, topic: str) -> None:
-        ok = self._stamps_ok(block, topic, "JointState")
-        values = {"position": block.position[ok], "velocity": block.velocity[ok],
-                  "effort": block.effort[ok]}
-        n = int(ok.sum())
-        try:
-            arrays = convert.convert_joint_block(self.joints, block.names, values)
-        except MessageError as err:
-            for _ in range(n):
-                self.health.reject(topic, type(err).__name__, str(err))
+    def _on_joint_block(self, part: Any, topic: str) -> None:
+        conv, start, stop = self._converted(part, topic)
+        lo, hi = conv.accept(self, topic, "JointState", start, stop)
+        if hi == lo:
             return
-        if arrays is None:
-            self.health.counters[f"ignored {topic} (no profile joint)"] += n
+        if conv.error is not None:
+            for _ in range(hi - lo):
+                self.health.reject(topic, type(conv.error).__name__, str(conv.error))
             return
-        if n:
-            self._push(SampleBlock("effort", block.t_ns[ok], arrays["effort"]))
+        assert conv.counts is not None
+        conv.counts.add_to(self.joints.stats, lo, hi)
+        if conv.values is None:
+            self.health.counters[f"ignored {topic} (no profile joint)"] += hi - lo
+            return
+        self._push(SampleBlock("effort", conv.stamps[lo:hi], conv.values[lo:hi]))
 
-    def _on_wrench_block(self, block: Any, topic: str) -> None:
-        ok = self._stamps_ok(block, topic, "WrenchStamped")
-        force = block.force.copy()
-        force[~np.isfinite(force)] = np.nan
-        finite = np.isfinite(force).all(axis=1)
-        for i in np.flatnonzero(ok & ~finite).tolist():
-            self.health.reject(topic, "nonfinite",
-                               f"force {force[i].tolist()} holds NaN/Inf; sample dropped")
-        keep = ok & finite
-        if keep.any():
-            self._push(SampleBlock("force", block.t_ns[keep], force[keep]))
+    def _on_wrench_block(self, part: Any, topic: str) -> None:
+        conv, start, stop = self._converted(part, topic)
+        lo, hi = conv.accept(self, topic, "WrenchStamped", start, stop)
+        if hi == lo:
+            return
+        assert conv.values is not None and conv.finite is not None
+        if conv.dropped:  # rows with NaN/Inf force: rejected, as _on_wrench does
+            finite = conv.finite[lo:hi]
+            for i in (lo + np.flatnonzero(~finite)).tolist():
+                self.health.reject(topic, "nonfinite", f"force {conv.values[i].tolist()} "
+                                   "holds NaN/Inf; sample dropped")
+            if not finite.all():
+                stamps, values = conv.stamps[lo:hi][finite], conv.values[lo:hi][finite]
+                if stamps.size:
+                    self._push(SampleBlock("force", stamps, values))
+                return
+        self._push(SampleBlock("force", conv.stamps[lo:hi], conv.values[lo:hi]))
 
-    def _on_audio_block(self, block: Any, topic: str) -> None:
-        ok = self._stamps_ok(block, topic, "AudioDataStamped")
-        stamps = block.t_ns.tolist()
-        for i in np.flatnonzero(ok).tolist():
+    def _on_audio_block(self, part: Any, topic: str) -> None:
+        rows = part if isinstance(part, Rows) else Rows(part, 0, part.n)
+        block = rows.block
+        assert isinstance(block, AudioBlock)
+        self.health.received[topic] += rows.n - 1  # the guard counted the span once
+        for i in range(rows.start, rows.stop):
+            sec, nanosec = int(block.sec[i]), int(block.nanosec[i])
             try:  # a row is handled exactly as _on_audio handles one message
-                self._decode_audio(stamps[i], block.data[i].tobytes(), topic)
+                t_ns = (convert.stamp_to_ns(_Stamp(sec, nanosec), "AudioDataStamped.header.stamp")
+                        if block.stamped else None)
+                self._decode_audio(t_ns, block.data[i].tobytes(), topic)
             except IktError as err:
                 self.health.reject(topic, type(err).__name__, str(err))
 

@@ -1,0 +1,98 @@
+"""The chunk-level MCAP reader gives exactly rosbags' messages, in rosbags' order (issue 16)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from ikt_ros.config import load_profile
+from ikt_ros.errors import DataLossError
+from ikt_ros.io import convert
+from ikt_ros.io.bag_writer import BagWriter
+from ikt_ros.io.bags import BagReader
+from ikt_ros.io.lookahead import decoded_chunks
+from ikt_ros.io.mcap_chunks import read_chunks
+from ikt_ros.records import WrenchSample
+from ikt_ros.sim.bag import write_bag
+from ikt_ros.sim.session import simulate
+
+UR5 = load_profile("ur5")
+
+
+def flat(bag: BagReader) -> list[tuple[Any, int, bytes]]:
+    chunks = read_chunks(bag, list(bag.select(None)))
+    assert chunks is not None
+    return [(c, t, r) for conns, times, raws in chunks
+            for c, t, r in zip(conns, times, raws, strict=True)]
+
+
+def same_as_rosbags(bag: BagReader) -> int:
+    want = list(bag.raw_messages(list(bag.select(None))))
+    got = flat(bag)
+    assert len(got) == len(want)
+    for (c1, t1, r1), (c2, t2, r2) in zip(got, want, strict=True):
+        assert c1 is c2 and t1 == t2 and r1 == bytes(r2)
+    return len(got)
+
+
+@pytest.mark.parametrize("compress", [True, False])
+def test_simulated_session_reads_as_rosbags(tmp_path: Path, compress: bool) -> None:
+    write_bag(tmp_path / "bag", UR5, simulate("ur5", ["blue-rice-100g"], ["shake", "drop"], 1),
+              compress=compress)
+    with BagReader(tmp_path / "bag") as bag:
+        assert same_as_rosbags(bag) > 1000
+    (file,) = (tmp_path / "bag").glob("*.mcap")
+    with BagReader(file) as bare:  # a bare .mcap file: its channels are its connections
+        assert same_as_rosbags(bare) > 1000
+
+
+def test_overlapping_chunks_and_equal_stamps_keep_rosbags_order(tmp_path: Path) -> None:
+    """Messages written out of time order make chunks overlap; equal log times across topics
+    and chunks must come out as rosbags' heap merge gives them."""
+    rng = np.random.default_rng(3)
+    with BagWriter(tmp_path / "bag", "mcap") as writer:
+        writer.add_topic("/a", "geometry_msgs/msg/WrenchStamped")
+        writer.add_topic("/b", "geometry_msgs/msg/WrenchStamped")
+        for i in range(30_000):  # ~2.3 MB: three chunks of rosbags' 1 MB
+            t = int(rng.integers(0, 400)) * 1_000_000  # many equal stamps
+            sample = WrenchSample(t_ns=t, force=np.full(3, float(i)), torque=np.zeros(3))
+            writer.write("/a" if i % 3 else "/b", t, convert.wrench_msg(sample))
+    with BagReader(tmp_path / "bag") as bag:
+        assert same_as_rosbags(bag) == 30_000
+        some = [c for c in bag.select(None) if c.topic == "/b"]
+        want = [(t, r) for _, t, r in bag.raw_messages(some)]
+        chunks = read_chunks(bag, some)
+        assert chunks is not None
+        assert [(t, r) for _, times, raws in chunks for t, r in zip(times, raws,
+                                                                    strict=True)] == want
+
+
+def test_other_bags_are_left_to_rosbags(tmp_path: Path) -> None:
+    segments = list(simulate("ur5", ["blue-rice-100g"], ["shake"], 1))
+    write_bag(tmp_path / "db", UR5, segments, storage="sqlite3")
+    with BagReader(tmp_path / "db") as bag:
+        assert read_chunks(bag, list(bag.select(None))) is None
+        lookahead = [(c, int(t)) for chunk in decoded_chunks(bag, list(bag.select(None)),
+                                                             lambda conn: True)
+                     for c, t in zip(chunk.conns, chunk.times, strict=True)]
+        assert lookahead == [(c, t) for c, t, _ in bag.raw_messages(list(bag.select(None)))]
+    write_bag(tmp_path / "mcap", UR5, segments)
+    with BagReader(tmp_path / "mcap", recover=True) as bag:
+        assert read_chunks(bag, list(bag.select(None))) is None
+
+
+def test_a_damaged_chunk_is_data_loss(tmp_path: Path) -> None:
+    write_bag(tmp_path / "bag", UR5, simulate("ur5", ["blue-rice-100g"], ["shake"], 1))
+    (file,) = (tmp_path / "bag").glob("*.mcap")
+    data = bytearray(file.read_bytes())
+    middle = len(data) // 3
+    data[middle:middle + 64] = bytes(64)  # inside the first chunk: zstd can no longer read it
+    file.write_bytes(bytes(data))
+    with BagReader(tmp_path / "bag") as bag:
+        with pytest.raises(Exception):  # noqa: B017 - rosbags: its own ReaderError kinds
+            list(bag.raw_messages(list(bag.select(None))))
+        with pytest.raises(DataLossError, match="damaged MCAP chunk"):
+            flat(bag)
