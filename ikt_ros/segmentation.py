@@ -85,6 +85,7 @@ from __future__ import annotations
 import bisect
 import enum
 import heapq
+import itertools
 import math
 from collections import Counter, deque
 from collections.abc import Callable, Iterable, Iterator
@@ -468,6 +469,44 @@ class Segmenter:
             self._process_oldest(done)
         return done
 
+    def push_all(self, items: list[StreamItem]) -> list[Trial]:
+        """Feed several records at once: the same trials and outcomes as :meth:`push` on each.
+
+        Sensor records (no events, no blocks) in stamp order that none of the releases between
+        them could make late are put in the reorder stage together and released once (one
+        release instead of one per record: each record then costs a heap insertion); any other
+        list is pushed record by record.
+        """
+        stamps = [int(item.t_ns) for item in items]
+        if not stamps:
+            return []
+        first = stamps[0]
+        window = self._window_ns
+        if (any(isinstance(item, BehaviorEventRecord | SampleBlock) for item in items)
+                or any(b < a for a, b in itertools.pairwise(stamps))
+                or (self._core_ns is not None and first < self._core_ns)
+                or (self._watermark is not None and first < self._watermark - window)
+                or self.pending + len(items) > self.max_pending):
+            done: list[Trial] = []
+            for item in items:
+                done += self.push(item)
+            return done
+        # Each release between two of these records would process only records stamped below
+        # (the newest stamp so far - window) <= the next record's stamp: none of them is late,
+        # every record is processed in the same (stamp, rank, arrival) order, and an overlong
+        # trial is closed by the first record past max_trial_s either way.
+        heap = self._heap
+        for t, item in zip(stamps, items, strict=True):
+            checked = self._check_sample(item)
+            if checked is None:
+                continue
+            heapq.heappush(heap, (t, 1, self._seq, checked))
+            self._seq += 1
+            self._watermark = t if self._watermark is None else max(self._watermark, t)
+        if self._watermark is None:
+            return []
+        return self._release(self._watermark - window)
+
     def _may_defer(self, item: StreamItem | _Chunk) -> bool:
         """Whether block samples sorted before ``item`` may be processed after it, same result.
 
@@ -694,8 +733,9 @@ class Segmenter:
         elif isinstance(item, AudioFrames):
             samples = np.asarray(item.samples)
             ok = samples.ndim in (1, 2) and item.rate_hz > 0 and samples.size > 0
-            if ok:
-                mono = samples if samples.ndim == 1 else samples.mean(axis=1)
+            if ok:  # one channel: the mean over it is the channel itself
+                mono = (samples if samples.ndim == 1 else samples[:, 0]
+                        if samples.shape[1] == 1 else samples.mean(axis=1))
                 return _Chunk(int(item.t_ns), np.asarray(mono, dtype=np.float32),
                               int(item.rate_hz))
         else:

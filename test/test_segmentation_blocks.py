@@ -127,3 +127,45 @@ def test_bad_and_late_blocks_are_counted() -> None:
     assert summary["bad_samples.effort"] == 2
     assert summary["outside_samples.force"] == 3  # 100, 200, then 250; 50 and 150 were late
     assert summary["late_samples.force"] == 2
+
+
+@pytest.mark.parametrize("seed", range(4))
+@pytest.mark.parametrize("kwargs", [{}, {"max_trial_mb": 0.012}, {"max_pending": 40},
+                                    {"reorder_window_s": 0.0}])
+def test_push_all_equals_pushing_one_by_one(seed: int, kwargs: dict[str, Any]) -> None:
+    """Runs of records handed over together (audio of one delivery, say) decide the same."""
+    items = stream(seed, jitter_ms=15 if seed % 2 else 0)
+    options = {"reorder_window_s": 0.2, **kwargs}
+
+    class Counting(Segmenter):
+        singly = 0
+
+        def push(self, item: Any) -> list[Any]:
+            self.singly += 1
+            return super().push(item)
+
+    def segmenter() -> Counting:
+        return Counting(robot="toy", n_joints=3, max_trial_s=2.0, **options)
+
+    one, together = segmenter(), segmenter()
+    singles, groups = [], []
+    rng = np.random.default_rng(seed)
+    at = 0
+    while at < len(items):
+        group = items[at:at + int(rng.integers(1, 9))]
+        at += len(group)
+        if rng.random() < 0.8:  # most in stamp order, as one delivery's are
+            group.sort(key=lambda item: int(item.t_ns))
+        for item in group:
+            singles += one.push(item)
+        groups += together.push_all(group)
+    singles += one.finish()
+    groups += together.finish()
+    assert one.report.summary() == together.report.summary()
+    same(singles, groups)
+    if "max_pending" not in kwargs and options["reorder_window_s"]:
+        assert 0 < together.singly < len(items) / 2  # most groups went in at once
+    audio_runs = [it for it in items if isinstance(it, AudioFrames)]
+    fast = segmenter()
+    assert fast.push_all(audio_runs[:5]) == []
+    assert fast.pending == (5 if options["reorder_window_s"] else 0)  # 160 ms < the window

@@ -280,8 +280,10 @@ class FeatureExtractor(NodeBase):
         t_ns, data = convert.audio_payload(msg)
         self._decode_audio(t_ns, data, topic)
 
-    def _decode_audio(self, t_ns: int | None, data: bytes, topic: str) -> None:
-        """One audio chunk (raw bytes, stamp or None) -> frames pushed, or a counted reject."""
+    def _decode_audio(self, t_ns: int | None, data: bytes, topic: str,
+                      out: list[StreamItem] | None = None) -> None:
+        """One audio chunk (raw bytes, stamp or None) -> frames pushed (appended to ``out``
+        when given), or a counted reject."""
         if self.decoder is None:
             self.decoder = sniff_decoder(data)  # MP3 needs no AudioInfo; MessageError if
             if self.decoder is not None:       # it cannot be decoded here
@@ -295,7 +297,11 @@ class FeatureExtractor(NodeBase):
                                " yet; audio dropped")
             return
         frames = self.decoder.decode(data, t_ns)
-        if frames is not None:
+        if frames is None:
+            return
+        if out is not None:
+            out.append(frames)
+        else:
             self._push(frames)
 
     def _audio_info_warning(self) -> str | None:
@@ -398,14 +404,17 @@ class FeatureExtractor(NodeBase):
         block = rows.block
         assert isinstance(block, AudioBlock)
         self.health.received[topic] += rows.n - 1  # the guard counted the span once
+        frames: list[StreamItem] = []
         for i in range(rows.start, rows.stop):
             sec, nanosec = int(block.sec[i]), int(block.nanosec[i])
             try:  # a row is handled exactly as _on_audio handles one message
                 t_ns = (convert.stamp_to_ns(_Stamp(sec, nanosec), "AudioDataStamped.header.stamp")
                         if block.stamped else None)
-                self._decode_audio(t_ns, block.data[i].tobytes(), topic)
+                self._decode_audio(t_ns, block.data[i].tobytes(), topic, frames)
             except IktError as err:
                 self.health.reject(topic, type(err).__name__, str(err))
+        if frames:  # decoding does not depend on the segmenter: push them together
+            self._push_all(frames)
 
     # -- trials --------------------------------------------------------------------------------
 
@@ -415,6 +424,14 @@ class FeatureExtractor(NodeBase):
             self._newest_ns = t_ns
             self._newest_at_ns = self.get_clock().now().nanoseconds
         self._publish(self.segmenter.push(item))
+
+    def _push_all(self, items: list[StreamItem]) -> None:
+        """:meth:`_push` on each of ``items`` (records, not blocks), in one segmenter call."""
+        newest = max(int(item.t_ns) for item in items)
+        if self._newest_ns is None or newest > self._newest_ns:
+            self._newest_ns = newest
+            self._newest_at_ns = self.get_clock().now().nanoseconds
+        self._publish(self.segmenter.push_all(items))
 
     def flush(self) -> None:
         """End of stream (bag end, shutdown): emit what the segmenter still holds."""
