@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import io
+import struct
 from pathlib import Path
 from typing import Any
 
@@ -10,7 +12,7 @@ import pytest
 
 from ikt_ros.config import load_profile
 from ikt_ros.errors import DataLossError
-from ikt_ros.io import convert
+from ikt_ros.io import convert, mcap_chunks
 from ikt_ros.io.bag_writer import BagWriter
 from ikt_ros.io.bags import BagReader
 from ikt_ros.io.lookahead import decoded_chunks
@@ -38,8 +40,12 @@ def same_as_rosbags(bag: BagReader) -> int:
     return len(got)
 
 
+@pytest.mark.parametrize("indexed", [True, False])
 @pytest.mark.parametrize("compress", [True, False])
-def test_simulated_session_reads_as_rosbags(tmp_path: Path, compress: bool) -> None:
+def test_simulated_session_reads_as_rosbags(tmp_path: Path, compress: bool, indexed: bool,
+                                            monkeypatch: pytest.MonkeyPatch) -> None:
+    if not indexed:  # the record-by-record walk (a chunk whose message index does not serve)
+        monkeypatch.setattr(mcap_chunks, "_indexed", lambda *args: None)
     write_bag(tmp_path / "bag", UR5, simulate("ur5", ["blue-rice-100g"], ["shake", "drop"], 1),
               compress=compress)
     with BagReader(tmp_path / "bag") as bag:
@@ -96,3 +102,33 @@ def test_a_damaged_chunk_is_data_loss(tmp_path: Path) -> None:
             list(bag.raw_messages(list(bag.select(None))))
         with pytest.raises(DataLossError, match="damaged MCAP chunk"):
             flat(bag)
+
+
+def test_an_incomplete_message_index_falls_back_to_the_walk(tmp_path: Path) -> None:
+    """A message the chunk's index does not list is found between the indexed records."""
+    write_bag(tmp_path / "bag", UR5, simulate("ur5", ["blue-rice-100g"], ["shake"], 1),
+              compress=False)
+    with BagReader(tmp_path / "bag") as bag:
+        storage = bag._readers[0].storage.storages[0]
+        chunk = storage.chunks[0]
+        bio = storage.bio
+        bio.seek(chunk.chunk_start_offset + 9 + 40 + len(chunk.compression))
+        records = bio.read(chunk.compressed_size)
+        bio.seek(min(chunk.message_index_offsets.values()))
+        index = bio.read(chunk.message_index_length)
+        channels = {c.id: c for c in storage.connections}
+        full = mcap_chunks._indexed(io.BytesIO(index), chunk._replace(
+            message_index_offsets={0: 0}), records, channels)
+        assert full is not None and full == mcap_chunks._walk(chunk, records, channels)
+        # Re-serialise the index with the last entry of the first channel left out.
+        out, pos = bytearray(), 0
+        while pos < len(index):
+            op, length = struct.unpack_from("<BQ", index, pos)
+            channel, size = struct.unpack_from("<HI", index, pos + 9)
+            pairs = index[pos + 15:pos + 15 + size]
+            if not out:
+                pairs = pairs[:-16]
+            out += struct.pack("<BQHI", op, 6 + len(pairs), channel, len(pairs)) + pairs
+            pos += 9 + length
+        partial = chunk._replace(message_index_offsets={0: 0}, message_index_length=len(out))
+        assert mcap_chunks._indexed(io.BytesIO(bytes(out)), partial, records, channels) is None

@@ -36,6 +36,9 @@ import struct
 from collections.abc import Iterator, Sequence
 from typing import Any
 
+import numpy as np
+import numpy.typing as npt
+
 from ikt_ros.errors import DataLossError, error_reason
 
 __all__ = ["Chunk", "read_chunks"]
@@ -44,6 +47,8 @@ Chunk = tuple[list[Any], list[int], list[bytes]]
 """(connections, log times ns, raw messages) of one chunk, in rosbags' order."""
 
 _MESSAGE = 0x05
+_INDEX = 0x07
+_INDEX_HEAD = struct.Struct("<HI")  # channel id, bytes of (log time, offset) pairs
 _RECORD = struct.Struct("<BQ")  # opcode, record length
 _MESSAGE_HEAD = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
 _CRC = struct.Struct("<I")
@@ -154,32 +159,109 @@ def _parse(bag: Any, storage: Any, decompress: Any, chunk: Any,
         if len(compressed) != chunk.compressed_size:
             raise ValueError(f"truncated chunk at offset {chunk.chunk_start_offset}")
         data = decompress(compressed, chunk.compression, chunk.uncompressed_size, crc)
-        found: list[tuple[int, Any, bytes]] = []
-        pos, end = 0, len(data)
-        unpack_record, unpack_head = _RECORD.unpack_from, _MESSAGE_HEAD.unpack_from
-        get = channels.get
-        while pos < end:
-            op, length = unpack_record(data, pos)
-            body = pos + 9
-            pos = body + length
-            if pos > end:
-                raise ValueError(f"a record runs past the end of the chunk at offset "
-                                 f"{chunk.chunk_start_offset}")
-            if op != _MESSAGE:
-                continue
-            channel, _, log_time, _ = unpack_head(data, body)
-            conn = get(channel)
-            if conn is not None and chunk.message_start_time <= log_time \
-                    <= chunk.message_end_time:
-                found.append((log_time, conn, data[body + 22:pos]))
+        found = _indexed(bio, chunk, data, channels)
+        return found if found is not None else _walk(chunk, data, channels)
     except DataLossError:
         raise
     except Exception as err:  # damage: what rosbags would raise as a ReaderError
         raise DataLossError(f"{bag.path}: a damaged MCAP chunk: {error_reason(err)}; read what "
                             "is intact with recover=True (ikt inspect / extract --recover)"
                             ) from err
+
+
+def _walk(chunk: Any, data: bytes, channels: dict[int, Any]) -> Chunk:
+    """Every record of the chunk in turn (rosbags' way; used when the index does not serve)."""
+    found: list[tuple[int, Any, bytes]] = []
+    pos, end = 0, len(data)
+    unpack_record, unpack_head = _RECORD.unpack_from, _MESSAGE_HEAD.unpack_from
+    get = channels.get
+    while pos < end:
+        op, length = unpack_record(data, pos)
+        body = pos + 9
+        pos = body + length
+        if pos > end:
+            raise ValueError(f"a record runs past the end of the chunk at offset "
+                             f"{chunk.chunk_start_offset}")
+        if op != _MESSAGE:
+            continue
+        channel, _, log_time, _ = unpack_head(data, body)
+        conn = get(channel)
+        if conn is not None and chunk.message_start_time <= log_time <= chunk.message_end_time:
+            found.append((log_time, conn, data[body + 22:pos]))
     found.sort(key=_first)  # stable: equal log times keep their file order
     if not found:
         return [], [], []
     times, conns, raws = zip(*found, strict=True)
     return list(conns), list(times), list(raws)
+
+
+def _gather(raw: npt.NDArray[np.uint8], at: npt.NDArray[np.int64], width: int,
+            dtype: str) -> npt.NDArray[Any]:
+    """The little-endian integers of ``width`` bytes at byte offsets ``at`` of ``raw``."""
+    out: npt.NDArray[Any] = raw[at[:, None] + np.arange(width)].copy().view(dtype).ravel()
+    return out
+
+
+def _indexed(bio: Any, chunk: Any, data: bytes, channels: dict[int, Any]) -> Chunk | None:
+    """The chunk's messages located by its MessageIndex records (MCAP spec: one per channel,
+    after the chunk, (log time, offset) per message), read as arrays instead of record by
+    record. Every indexed record is checked (opcode, channel, log time, bounds) and the bytes
+    between them are walked: a message record there (an incomplete index) or anything that
+    does not add up gives None, and the caller walks the whole chunk."""
+    offsets = getattr(chunk, "message_index_offsets", None)
+    if not offsets or not getattr(chunk, "message_index_length", 0):
+        return None
+    first = min(offsets.values())
+    bio.seek(first)
+    index = bio.read(chunk.message_index_length)
+    times_l, offs_l, ids_l = [], [], []
+    pos = 0
+    while pos + 9 <= len(index):
+        op, length = _RECORD.unpack_from(index, pos)
+        body, pos = pos + 9, pos + 9 + length
+        if op != _INDEX or pos > len(index):
+            return None
+        channel, size = _INDEX_HEAD.unpack_from(index, body)
+        if size % 16 or 6 + size > length:
+            return None
+        pairs = np.frombuffer(index, dtype="<u8", count=size // 8, offset=body + 6)
+        times_l.append(pairs[0::2])
+        offs_l.append(pairs[1::2])
+        ids_l.append(np.full(size // 16, channel, dtype=np.int64))
+    if not times_l:
+        return None
+    times = np.concatenate(times_l).astype(np.int64)
+    offs = np.concatenate(offs_l).astype(np.int64)
+    ids = np.concatenate(ids_l)
+    end = len(data)
+    order = np.argsort(offs, kind="stable")
+    times, offs, ids = times[order], offs[order], ids[order]
+    if offs.size and (offs[0] < 0 or offs[-1] + 31 > end):
+        return None
+    raw = np.frombuffer(data, dtype=np.uint8)
+    lengths = _gather(raw, offs + 1, 8, "<u8").astype(np.int64)
+    stops = offs + 9 + lengths
+    if (np.any(raw[offs] != _MESSAGE) or np.any(lengths < 22) or np.any(stops > end)
+            or np.any(_gather(raw, offs + 9, 2, "<u2") != ids)
+            or np.any(_gather(raw, offs + 15, 8, "<u8").astype(np.int64) != times)
+            or np.any(stops[:-1] > offs[1:])):
+        return None
+    gaps = [(0, int(offs[0]) if offs.size else end)]
+    between = np.flatnonzero(stops[:-1] < offs[1:])
+    gaps += list(zip(stops[between].tolist(), offs[between + 1].tolist(), strict=True))
+    gaps.append((int(stops[-1]) if offs.size else end, end))
+    for a, b in gaps:  # schemas and channels sit there; a message would mean a partial index
+        while a < b:
+            if a + 9 > b:
+                return None
+            op, length = _RECORD.unpack_from(data, a)
+            a += 9 + length
+            if op == _MESSAGE or a > b:
+                return None
+    wanted = np.isin(ids, np.fromiter(channels, dtype=np.int64, count=len(channels)))
+    wanted &= (times >= chunk.message_start_time) & (times <= chunk.message_end_time)
+    pick = np.flatnonzero(wanted)
+    pick = pick[np.argsort(times[pick], kind="stable")]  # by time, file order among equals
+    starts, stops_l = (offs[pick] + 31).tolist(), stops[pick].tolist()
+    return ([channels[c] for c in ids[pick].tolist()], times[pick].tolist(),
+            [data[a:b] for a, b in zip(starts, stops_l, strict=True)])
