@@ -62,7 +62,8 @@ PathLike = str | os.PathLike[str]
 
 OFFLINE_STEP_S = 0.25
 """Bag time per bag_replay tick in :func:`pipeline` (unless set; at most half the extractor's
-``reorder_window_s``)."""
+``reorder_window_s``, at least bag_replay's default :data:`DEFAULT_STEP_S`)."""
+DEFAULT_STEP_S = 0.05
 
 
 class Recorder(NodeBase):
@@ -319,11 +320,11 @@ def pipeline(
     # As fast as possible, each tick plays a longer step of bag time than bag_replay's default
     # (0.05 s): the per-tick work (clock, timers, one delivery per topic) is then paid ~5x less
     # often. A tick may deliver the topics' messages in another order than their stamps, by up
-    # to a step, so the step stays at half the extractor's reorder window. Lowest precedence:
-    # a params file or ``parameters`` entry for bag_replay's step_s wins.
-    window = extractor.segmenter.reorder_window_s
-    host.param_entries.insert(0, ParamEntry(
-        BagReplay.NODE_NAME, {"step_s": min(OFFLINE_STEP_S, window / 2)}, "ikt_ros.replay"))
+    # to a step, so the step stays at half the extractor's reorder window (never below the
+    # default). Lowest precedence: a params file or ``parameters`` entry for step_s wins.
+    step = max(DEFAULT_STEP_S, min(OFFLINE_STEP_S, extractor.segmenter.reorder_window_s / 2))
+    host.param_entries.insert(0, ParamEntry(BagReplay.NODE_NAME, {"step_s": step},
+                                            "ikt_ros.replay"))
     player = host.add_node(BagReplay)
     if player.failure is not None:
         raise player.failure  # its class gives the exit code (a damaged bag: data lost, 6)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 from pathlib import Path
 
 import pytest
@@ -195,3 +196,72 @@ def test_batch_delivery_equals_message_by_message(bad_bag: Path, bundle_dir: Pat
     b = single.diagnostics["ikt_ros: feature_extractor"]
     assert {k: v for k, v in a.items() if "received" in k or "rejected" in k} == {
         k: v for k, v in b.items() if "received" in k or "rejected" in k}
+
+
+def hostile_messages(bag: Path) -> list[tuple[str, str, int, object]]:
+    """Inside the third trial: bad stamps, repeated messages, absurd efforts, NaN/Inf forces,
+    another robot's joints -- the per-message rules the batch path must apply the same way."""
+    import numpy as np
+
+    from ikt_ros.io import convert, schemas
+    from ikt_ros.records import JointSample, WrenchSample
+
+    prof = load_profile("ur5")
+    topics, names = prof.topics, list(prof.joints)
+    events = support.events_of(bag)
+    start, end = events[4].t_ns, events[5].t_ns
+    joint = schemas.msg_class("sensor_msgs/msg/JointState")
+    out: list[tuple[str, str, int, object]] = []
+    js, ws = "sensor_msgs/msg/JointState", "geometry_msgs/msg/WrenchStamped"
+    for k in range(12):
+        t = start + (end - start) * (k + 1) // 14
+        sample = JointSample(t_ns=t, position=np.zeros(6), velocity=np.zeros(6),
+                             effort=np.full(6, 1e300 if k % 3 == 0 else 0.5))
+        msg = convert.joint_state_msg(sample, names)
+        if k % 4 == 1:
+            msg.header.stamp.nanosec = 2_000_000_000  # not a valid stamp
+        out.append((topics.joint_states, js, t, msg))
+        out.append((topics.joint_states, js, t, convert.joint_state_msg(sample, names)))  # twice
+        gripper = joint(header=convert.header_msg(t), name=["finger"], position=np.zeros(1),
+                        velocity=np.zeros(1), effort=np.zeros(1))
+        out.append((topics.joint_states, js, t + 1, gripper))
+        force = np.array([math.inf if k % 2 else math.nan, 0.0, 0.0])
+        out.append((topics.wrench, ws, t + 2, convert.wrench_msg(
+            WrenchSample(t_ns=t + 2, force=force, torque=np.zeros(3)))))
+    return out
+
+
+def test_batch_delivery_equals_message_by_message_on_hostile_input(
+        bag: Path, bundle_dir: Path, tmp_path: Path) -> None:
+    hostile = support.copy_bag_with(bag, tmp_path / "hostile", hostile_messages(bag))
+    runs = {name: replay(hostile, bundle_dir, parameters={"bag_replay": params})
+            for name, params in (("batch", {}), ("single", {"batch": False}),
+                                 ("short_steps", {"step_s": 0.05}))}
+    batched = runs["batch"]
+    assert batched.segmentation.get("duplicate_samples.effort", 0) > 0
+    assert batched.rejected["/joint_states"]  # the bad stamps
+    for other in (runs["single"], runs["short_steps"]):
+        assert batched.played == other.played and batched.rejected == other.rejected
+        assert batched.segmentation == other.segmentation
+        assert [p.stamp_ns for p in batched.predictions] == [
+            p.stamp_ns for p in other.predictions]
+        a = batched.diagnostics["ikt_ros: feature_extractor"]
+        b = other.diagnostics["ikt_ros: feature_extractor"]
+        keys = [k for k in a if k.startswith(("segmentation", "joint states", "received",
+                                              "rejected", "ignored"))]
+        assert keys and {k: a[k] for k in keys} == {k: b.get(k) for k in keys}
+
+
+def test_offline_replay_steps(bag: Path, bundle_dir: Path) -> None:
+    """0.25 s of bag time per tick by default, half a smaller reorder window, or as set."""
+    def step(**parameters: dict[str, object]) -> float:
+        pipe = pipeline(bag, bundle_dir, parameters=parameters)
+        try:
+            return pipe.player.step_ns / 1e9
+        finally:
+            pipe.host.shutdown()
+
+    assert step() == 0.25
+    assert step(feature_extractor={"reorder_window_s": 0.3}) == 0.15
+    assert step(feature_extractor={"reorder_window_s": 0.0}) == 0.05
+    assert step(bag_replay={"step_s": 0.5}) == 0.5

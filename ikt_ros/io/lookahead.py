@@ -85,33 +85,39 @@ class DecodedChunk:
 
 def _decode(conns: list[Any], times: list[int], raws: list[bytes],
             decodable: Callable[[Any], bool], templates: dict[int, list[Any]]) -> DecodedChunk:
-    groups: dict[int, list[int]] = {}
-    verdict: dict[int, bool] = {}
-    singles: list[int] = []
-    for i, conn in enumerate(conns):
-        key = id(conn)
-        ok = verdict.get(key)
-        if ok is None:
-            ok = verdict[key] = decodable(conn)
-        if ok:
-            groups.setdefault(key, []).append(i)
-        else:
-            singles.append(i)
+    number: dict[int, int] = {}
+    firsts: list[Any] = []
+    for conn in conns:  # usually a handful of connections: one pass to number them
+        if id(conn) not in number:
+            number[id(conn)] = len(firsts)
+            firsts.append(conn)
+    if len(firsts) == 1:
+        codes = np.zeros(len(conns), dtype=np.intp)
+    else:
+        get = number.__getitem__
+        codes = np.fromiter((get(id(c)) for c in conns), dtype=np.intp, count=len(conns))
     runs: list[Run] = []
-    for key, where in groups.items():
-        conn = conns[where[0]]
+    singles: list[npt.NDArray[np.intp]] = []
+    for k, conn in enumerate(firsts):
+        where = np.flatnonzero(codes == k) if len(firsts) > 1 else np.arange(len(conns))
+        if not decodable(conn):
+            singles.append(where)
+            continue
         at = 0
-        for block in decode_run(conn.msgtype, [raws[i] for i in where],
-                                templates.setdefault(key, [])):
+        positions = where.tolist()
+        lone: list[int] = []
+        for block in decode_run(conn.msgtype, [raws[i] for i in positions],
+                                templates.setdefault(id(conn), [])):
             if isinstance(block, Single):
-                singles.append(where[at])
+                lone.append(positions[at])
                 at += 1
                 continue
-            runs.append(Run(conn, block, np.asarray(where[at:at + block.n], dtype=np.intp)))
+            runs.append(Run(conn, block, where[at:at + block.n]))
             at += block.n
-    singles.sort()
-    return DecodedChunk(conns, np.asarray(times, dtype=np.int64), raws, runs,
-                        np.asarray(singles, dtype=np.intp))
+        if lone:
+            singles.append(np.asarray(lone, dtype=np.intp))
+    alone = np.sort(np.concatenate(singles)) if singles else np.empty(0, dtype=np.intp)
+    return DecodedChunk(conns, np.asarray(times, dtype=np.int64), raws, runs, alone)
 
 
 def _grouped(bag: Any, connections: Sequence[Any]) -> Iterator[tuple[list[Any], list[int],
