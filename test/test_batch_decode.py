@@ -149,6 +149,25 @@ def test_joint_states_odd_shapes(little: bool) -> None:
     assert blocks[0].t_ns[0] == T0
 
 
+def test_interleaved_layouts_and_long_runs() -> None:
+    """Two publishers on one topic (same length, other names), then one long run: each message
+    goes with its own layout; a run is cut exactly where the layout changes."""
+    rng = np.random.default_rng(1)
+    arm, hand = [f"joint_{i}" for i in range(6)], [f"finger{i}" for i in range(6)]
+    msgs = [joint_state(T0 + i, arm if i % 3 else hand, [], [], rng.normal(size=6).tolist())
+            for i in range(40)]
+    msgs += [joint_state(T0 + 100 + i, arm, [], [], rng.normal(size=6).tolist())
+             for i in range(300)]  # longer than the first windows: the run is one block
+    msgs.append(joint_state(T0 + 500, arm, [], [], [1.0] * 5))  # same names, other length
+    raws = [ser(m, JOINT_STATE) for m in msgs]
+    templates: list[Any] = []
+    blocks = decode_run(JOINT_STATE, raws, templates)
+    assert_same(raws, JOINT_STATE)
+    sizes = [b.n for b in blocks]
+    assert sum(sizes) == len(raws) and sizes[:3] == [1, 2, 1] and sizes[-2:] == [300, 1]
+    assert len(templates) == 3
+
+
 @pytest.mark.parametrize("little", [True, False])
 def test_wrench_and_audio(little: bool) -> None:
     rng = np.random.default_rng(1)

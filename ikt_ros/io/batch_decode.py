@@ -356,36 +356,62 @@ def decode_run(msgtype: str, raws: Sequence[bytes | memoryview],
         return [Single(r) for r in raws]
     out: list[Block | Single] = []
     templates = [] if templates is None else templates
-    members: list[bytes] = []
-    current: _Template | None = None
-    for item in raws:
-        raw = item if isinstance(item, bytes) else bytes(item)
-        if current is not None and current.matches(raw):
-            members.append(raw)
-            continue
-        if current is not None:
-            out += _decode(msgtype, current, members)
-            members = []
+    items = [r if isinstance(r, bytes) else bytes(r) for r in raws]
+    lengths = np.fromiter(map(len, items), dtype=np.int64, count=len(items))
+    at, n = 0, len(items)
+    while at < n:
+        raw = items[at]
         current = next((t for t in templates if t.matches(raw)), None)
         if current is None:
             try:
                 current = _template(msgtype, raw)
             except _Unsupported:
                 out.append(Single(raw))
+                at += 1
                 continue
             templates.append(current)
             if len(templates) > _MAX_TEMPLATES:
                 templates.pop(0)
-        members.append(raw)
-    if current is not None and members:
-        out += _decode(msgtype, current, members)
+        stop, matrix = _same_layout(current, items, lengths, at)
+        out += _decode(msgtype, current, items[at:stop], matrix)
+        at = stop
     return out
 
 
-def _decode(msgtype: str, tpl: _Template, raws: list[bytes]) -> list[Block | Single]:
-    """Messages known to share ``tpl``'s fixed part -> blocks (rows failing a check: singles)."""
+def _same_layout(tpl: _Template, items: list[bytes], lengths: npt.NDArray[np.int64],
+                 start: int) -> tuple[int, U8]:
+    """How far from ``start`` (which matches) the messages match ``tpl`` -- what
+    :meth:`_Template.matches` says of each, decided on byte matrices of growing windows (so a
+    run costs its own length, however the layouts alternate) -- and the run's byte matrix."""
+    fixed = np.frombuffer(tpl.fixed, dtype=np.uint8)
+    parts: list[U8] = []
+    at, window, n = start, 16, len(items)
+    while at < n:
+        same = lengths[at:at + window] == tpl.length
+        upto = at + (int(np.argmin(same)) if not same.all() else same.size)
+        matrix = np.frombuffer(b"".join(items[at:upto]), dtype=np.uint8).reshape(
+            upto - at, tpl.length)
+        differs = (matrix[:, :2] != fixed[:2]).any(axis=1)
+        if tpl.fixed_end > 12:
+            differs |= (matrix[:, 12:tpl.fixed_end] != fixed[2:]).any(axis=1)
+        if differs.any():
+            upto = at + int(np.argmax(differs))
+            matrix = matrix[:upto - at]
+        parts.append(matrix)
+        if upto < at + window:  # the run ended inside this window
+            at = upto
+            break
+        at, window = upto, window * 2
+    return at, parts[0] if len(parts) == 1 else np.concatenate(parts)
+
+
+def _decode(msgtype: str, tpl: _Template, raws: list[bytes],
+            matrix: U8 | None = None) -> list[Block | Single]:
+    """Messages known to share ``tpl``'s fixed part -> blocks (rows failing a check: singles).
+    ``matrix``: their bytes as ``(n, length)``, when the caller has it already."""
     n = len(raws)
-    matrix = np.frombuffer(b"".join(raws), dtype=np.uint8).reshape(n, tpl.length)
+    if matrix is None:
+        matrix = np.frombuffer(b"".join(raws), dtype=np.uint8).reshape(n, tpl.length)
     ok = np.ones(n, dtype=bool)
     for offset, word in tpl.words:  # sequence counts after the first array's data
         ok &= (matrix[:, offset:offset + 4] == np.frombuffer(word, dtype=np.uint8)).all(axis=1)
