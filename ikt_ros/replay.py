@@ -321,7 +321,10 @@ def pipeline(
     # (0.05 s): the per-tick work (clock, timers, one delivery per topic) is then paid ~5x less
     # often. A tick may deliver the topics' messages in another order than their stamps, by up
     # to a step, so the step stays at half the extractor's reorder window (never below the
-    # default). Lowest precedence: a params file or ``parameters`` entry for step_s wins.
+    # default). The sim-time timers (the extractor's advance) then fire once per tick, as rcl's
+    # do when the clock jumps past several periods (rcl/src/rcl/timer.c, rcl_timer_call: the
+    # next call time moves ahead by as many periods as were missed). Lowest precedence: a
+    # params file or ``parameters`` entry for step_s wins.
     step = max(DEFAULT_STEP_S, min(OFFLINE_STEP_S, extractor.segmenter.reorder_window_s / 2))
     host.param_entries.insert(0, ParamEntry(BagReplay.NODE_NAME, {"step_s": step},
                                             "ikt_ros.replay"))
