@@ -119,3 +119,66 @@ def measure(workspace: Workspace) -> dict[str, Any]:
             "threads": 1,
         },
     }
+
+
+def build_session(root: Path, seed: int = 0) -> tuple[Path, Path]:
+    """The full-size bench session bag and KEMA bundle in ``root`` (as :func:`measure`)."""
+    from ikt_ros.config import load_profile
+    from ikt_ros.records import BEHAVIORS
+    from ikt_ros.sim.bag import write_bag
+    from ikt_ros.sim.session import select_objects, simulate
+
+    workspace = Workspace(behaviors=BEHAVIORS, quick=False, seed=seed, root=root)
+    bag = root / "replay-session"
+    if not bag.exists():
+        write_bag(bag, load_profile("ur5"),
+                  simulate("ur5", select_objects(10, seed + 3), BEHAVIORS, 2, seed))
+    bundle = root / "bundle-kema"
+    return bag, bundle if bundle.exists() else workspace.bundle("kema")
+
+
+def compare(bag: Path, bundle: Path, rounds: int = 3) -> dict[str, Any]:
+    """Bare decode, replay and replay with ``batch: false``, interleaved ``1 + rounds`` times
+    on one core; medians of the rounds after the first, wall and CPU, and the load average."""
+    import os
+
+    from ikt_ros.replay import replay
+
+    jobs: dict[str, Callable[[], Any]] = {
+        "bare_decode": lambda: bare_decode(bag),
+        "replay": lambda: replay(bag, bundle, "ur5"),
+        "replay_no_batch": lambda: replay(bag, bundle, "ur5",
+                                          parameters={"bag_replay": {"batch": False}}),
+    }
+    wall: dict[str, list[float]] = {k: [] for k in jobs}
+    cpu: dict[str, list[float]] = {k: [] for k in jobs}
+    loads = [os.getloadavg()[0]]
+    with one_core():
+        for _ in range(1 + rounds):
+            for name, job in jobs.items():
+                w, c, _ = _timed(job)
+                wall[name].append(w)
+                cpu[name].append(c)
+            loads.append(os.getloadavg()[0])
+    med = {k: float(np.median(v[1:])) for k, v in wall.items()}
+    med_cpu = {k: float(np.median(v[1:])) for k, v in cpu.items()}
+    return {
+        "median_wall_s": {k: round(v, 3) for k, v in med.items()},
+        "median_cpu_s": {k: round(v, 3) for k, v in med_cpu.items()},
+        "replay_vs_bare_decode_ratio": round(med["replay"] / med["bare_decode"], 2),
+        "replay_no_batch_vs_bare_decode_ratio": round(med["replay_no_batch"]
+                                                      / med["bare_decode"], 2),
+        "cpu_ratio": round(med_cpu["replay"] / med_cpu["bare_decode"], 2),
+        "load_average_1min": [round(min(loads), 2), round(max(loads), 2)],
+    }
+
+
+if __name__ == "__main__":  # python -m ikt_ros.bench.replay FOLDER [ROUNDS]
+    import json
+    import sys
+
+    folder = Path(sys.argv[1])
+    folder.mkdir(parents=True, exist_ok=True)
+    session, kema = build_session(folder)
+    print(json.dumps(compare(session, kema, int(sys.argv[2]) if len(sys.argv) > 2 else 3),
+                     indent=1))
