@@ -71,6 +71,8 @@ from ikt_ros.segmentation import Segmenter, StreamItem, flat_modalities
 __all__ = ["FeatureExtractor", "main"]
 
 _NS = 1_000_000_000
+_KEPT_BLOCKS = 4
+"""Converted blocks kept per topic (offline batches)."""
 
 
 class _Stamp:
@@ -185,7 +187,7 @@ class FeatureExtractor(NodeBase):
                                                 max_gap_s=max_gap,
                                                 time_jump_s=self.time_jump_ns / _NS)
         self.joints = convert.JointStateConverter(self.profile.joints, fields=("effort",))
-        self._blocks: dict[str, _Converted] = {}  # per topic: the block batches come from
+        self._blocks: dict[str, list[_Converted]] = {}  # per topic: blocks batches come from
         self.decoder: AudioDecoder | None = None
         self._no_info: tuple[int, int] | None = None  # stamps of the first, last audio w/o info
         self.config_hash = self.profile.features.config_hash()
@@ -360,9 +362,13 @@ class FeatureExtractor(NodeBase):
     def _converted(self, part: Any, topic: str) -> tuple[_Converted, int, int]:
         """The conversion of ``part``'s block (cached) and the span's rows in it."""
         rows = part if isinstance(part, Rows) else Rows(part, 0, part.n)
-        cached = self._blocks.get(topic)
-        if cached is None or cached.block is not rows.block:
-            cached = self._blocks[topic] = _Converted(rows.block, self)
+        recent = self._blocks.setdefault(topic, [])
+        cached = next((c for c in recent if c.block is rows.block), None)
+        if cached is None:  # a few kept: two connections of one topic interleave their blocks
+            cached = _Converted(rows.block, self)
+            recent.append(cached)
+            if len(recent) > _KEPT_BLOCKS:
+                recent.pop(0)
         return cached, rows.start, rows.stop
 
     def _on_joint_block(self, part: Any, topic: str) -> None:
