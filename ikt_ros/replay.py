@@ -53,11 +53,17 @@ from ikt_ros.runtime.interfaces import belief_from_msg, prediction_from_msg, pre
 from ikt_ros.runtime.messages import msgtype_of
 from ikt_ros.runtime.node import NodeBase
 from ikt_ros.runtime.offline import OfflineHost
+from ikt_ros.runtime.params import ParamEntry
 from ikt_ros.runtime.qos import reliable
 
 __all__ = ["Pipeline", "Recorder", "ReplayResult", "pipeline", "replay"]
 
 PathLike = str | os.PathLike[str]
+
+OFFLINE_STEP_S = 0.25
+"""Bag time per bag_replay tick in :func:`pipeline` (unless set; at most half the extractor's
+``reorder_window_s``, at least bag_replay's default :data:`DEFAULT_STEP_S`)."""
+DEFAULT_STEP_S = 0.05
 
 
 class Recorder(NodeBase):
@@ -311,6 +317,17 @@ def pipeline(
         "beliefs_topic": transfer.get_parameter("beliefs_topic").value,
         "use_sim_time": True,
     })
+    # As fast as possible, each tick plays a longer step of bag time than bag_replay's default
+    # (0.05 s): the per-tick work (clock, timers, one delivery per topic) is then paid ~5x less
+    # often. A tick may deliver the topics' messages in another order than their stamps, by up
+    # to a step, so the step stays at half the extractor's reorder window (never below the
+    # default). The sim-time timers (the extractor's advance) then fire once per tick, as rcl's
+    # do when the clock jumps past several periods (rcl/src/rcl/timer.c, rcl_timer_call: the
+    # next call time moves ahead by as many periods as were missed). Lowest precedence: a
+    # params file or ``parameters`` entry for step_s wins.
+    step = max(DEFAULT_STEP_S, min(OFFLINE_STEP_S, extractor.segmenter.reorder_window_s / 2))
+    host.param_entries.insert(0, ParamEntry(BagReplay.NODE_NAME, {"step_s": step},
+                                            "ikt_ros.replay"))
     player = host.add_node(BagReplay)
     if player.failure is not None:
         raise player.failure  # its class gives the exit code (a damaged bag: data lost, 6)

@@ -82,8 +82,10 @@ or published twice) is used once; the repeats are counted (``report.duplicate_sa
 
 from __future__ import annotations
 
+import bisect
 import enum
 import heapq
+import itertools
 import math
 from collections import Counter, deque
 from collections.abc import Callable, Iterable, Iterator
@@ -99,6 +101,7 @@ from ikt_ros.records import (
     BehaviorEventRecord,
     EventPhase,
     JointSample,
+    SampleBlock,
     StreamGap,
     Trial,
     WrenchSample,
@@ -115,8 +118,8 @@ __all__ = [
     "segment_stream",
 ]
 
-StreamItem = JointSample | WrenchSample | AudioFrames | BehaviorEventRecord
-"""What a :class:`Segmenter` consumes."""
+StreamItem = JointSample | WrenchSample | AudioFrames | BehaviorEventRecord | SampleBlock
+"""What a :class:`Segmenter` consumes (a :class:`SampleBlock`: its samples, one by one)."""
 
 _NS = 1_000_000_000
 
@@ -221,9 +224,62 @@ class _Open:
     force: list[npt.NDArray[np.float64]] = field(default_factory=list)
     audio: list[_Chunk] = field(default_factory=list)
     nbytes: int = 0
+    blocks: dict[str, list[tuple[npt.NDArray[np.int64], npt.NDArray[np.float64]]]] = field(
+        default_factory=lambda: {"effort": [], "force": []})
+    """Samples added as blocks (:meth:`Segmenter.push`), after the single ones are sealed."""
 
     def size(self) -> int:
-        return len(self.effort) + len(self.force) + len(self.audio)
+        rows = sum(len(t) for parts in self.blocks.values() for t, _ in parts)
+        return len(self.effort) + len(self.force) + len(self.audio) + rows
+
+    def seal(self, modality: str) -> None:
+        """Move the single samples of ``modality`` into a block piece (keeps stamp order)."""
+        stamps, rows = ((self.effort_t, self.effort) if modality == "effort"
+                        else (self.force_t, self.force))
+        if stamps:
+            self.blocks[modality].append((np.asarray(stamps, dtype=np.int64), np.stack(rows)))
+            stamps.clear()
+            rows.clear()
+
+    def series(self, modality: str, width: int) -> tuple[npt.NDArray[np.int64],
+                                                        npt.NDArray[np.float64]]:
+        """All samples of ``modality``: stamps ``(n,)`` and values ``(n, width)``."""
+        self.seal(modality)
+        parts = self.blocks[modality]
+        if not parts:
+            return np.empty(0, dtype=np.int64), np.empty((0, width), dtype=np.float64)
+        return (np.concatenate([t for t, _ in parts]),
+                np.concatenate([v for _, v in parts]).reshape(-1, width))
+
+
+@dataclass
+class _Pending:
+    """A block's samples waiting in the reorder stage: stamps, values, arrival numbers."""
+
+    stamps: npt.NDArray[np.int64]
+    values: npt.NDArray[np.float64]
+    seq0: int  # sample i arrived as record number seq0 + i
+    times: list[int] = field(default_factory=list)  # stamps as ints (bisect beats numpy here)
+
+    def __post_init__(self) -> None:
+        if not self.times:
+            self.times = self.stamps.tolist()
+
+    def before(self, key: tuple[int, int, int] | None) -> int:
+        """How many leading samples sort before heap key ``(t, rank, seq)`` (all if None)."""
+        if key is None:
+            return len(self.times)
+        t, rank, seq = key
+        k = bisect.bisect_left(self.times, t)
+        if rank == 1:  # samples at the same stamp that arrived earlier go first
+            equal = bisect.bisect_right(self.times, t, lo=k)
+            k += min(max(seq - (self.seq0 + k), 0), equal - k)
+        return k
+
+    def split(self, k: int) -> tuple[_Pending, _Pending]:
+        """The first ``k`` samples and the rest."""
+        return (_Pending(self.stamps[:k], self.values[:k], self.seq0, self.times[:k]),
+                _Pending(self.stamps[k:], self.values[k:], self.seq0 + k, self.times[k:]))
 
 
 _Identity = tuple[str | int, ...]
@@ -236,7 +292,19 @@ def _identity(event: BehaviorEventRecord) -> _Identity:
     return (event.behavior, event.object_label, int(event.trial))
 
 
+_NO_VALUES = np.full(0, np.nan)
+
+
+def _single(modality: str, t_ns: int, row: npt.NDArray[np.float64]) -> JointSample | WrenchSample:
+    """One sample of a block as the record the per-sample path takes."""
+    if modality == "effort":
+        return JointSample(t_ns=t_ns, position=_NO_VALUES, velocity=_NO_VALUES, effort=row)
+    return WrenchSample(t_ns=t_ns, force=row, torque=_NO_VALUES)
+
+
 def _modality(item: StreamItem) -> str:
+    if isinstance(item, SampleBlock):
+        return item.modality
     if isinstance(item, JointSample):
         return "effort"
     if isinstance(item, WrenchSample):
@@ -321,6 +389,8 @@ class Segmenter:
         self._discarded: _Identity | None = None
         self._last_stamp: dict[str, int] = {}
         self._audio_tail: deque[_Chunk] = deque()
+        self._blocks: dict[str, deque[_Pending]] = {"effort": deque(), "force": deque()}
+        self._block_rows = 0
 
     @classmethod
     def from_profile(
@@ -355,8 +425,8 @@ class Segmenter:
 
     @property
     def pending(self) -> int:
-        """Records waiting in the reorder heap."""
-        return len(self._heap)
+        """Records waiting in the reorder heap (samples of blocks included)."""
+        return len(self._heap) + self._block_rows
 
     @property
     def buffered(self) -> int:
@@ -372,6 +442,8 @@ class Segmenter:
 
     def push(self, item: StreamItem) -> list[Trial]:
         """Feed one record (any order within the reorder window); returns the finished trials."""
+        if isinstance(item, SampleBlock):
+            return self._push_block(item)
         t = int(item.t_ns)
         done: list[Trial] = []
         if (self._jump_ns is not None and self._watermark is not None
@@ -393,10 +465,72 @@ class Segmenter:
         self._seq += 1
         self._watermark = t if self._watermark is None else max(self._watermark, t)
         done += self._release(self._watermark - self._window_ns)
-        while len(self._heap) > self.max_pending:  # a flood: process the oldest now
-            t_old, _, _, oldest = heapq.heappop(self._heap)
-            self._process(t_old, oldest, done)
+        while self.pending > self.max_pending:  # a flood: process the oldest now
+            self._process_oldest(done)
         return done
+
+    def push_all(self, items: list[StreamItem]) -> list[Trial]:
+        """Feed several records at once: the same trials and outcomes as :meth:`push` on each.
+
+        Sensor records (no events, no blocks) in stamp order that none of the releases between
+        them could make late are put in the reorder stage together and released once (one
+        release instead of one per record: each record then costs a heap insertion); any other
+        list is pushed record by record.
+        """
+        stamps = [int(item.t_ns) for item in items]
+        if not stamps:
+            return []
+        first = stamps[0]
+        window = self._window_ns
+        if (any(isinstance(item, BehaviorEventRecord | SampleBlock) for item in items)
+                or any(b < a for a, b in itertools.pairwise(stamps))
+                or (self._core_ns is not None and first < self._core_ns)
+                or (self._watermark is not None and first < self._watermark - window)
+                or self.pending + len(items) > self.max_pending):
+            done: list[Trial] = []
+            for item in items:
+                done += self.push(item)
+            return done
+        # Each release between two of these records would process only records stamped below
+        # (the newest stamp so far - window) <= the next record's stamp: none of them is late,
+        # every record is processed in the same (stamp, rank, arrival) order, and an overlong
+        # trial is closed by the first record past max_trial_s either way.
+        heap = self._heap
+        for t, item in zip(stamps, items, strict=True):
+            checked = self._check_sample(item)
+            if checked is None:
+                continue
+            heapq.heappush(heap, (t, 1, self._seq, checked))
+            self._seq += 1
+            self._watermark = t if self._watermark is None else max(self._watermark, t)
+        if self._watermark is None:
+            return []
+        return self._release(self._watermark - window)
+
+    def _may_defer(self, item: StreamItem | _Chunk) -> bool:
+        """Whether block samples sorted before ``item`` may be processed after it, same result.
+
+        True for an audio chunk that can neither close the open trial (``overlong``,
+        ``oversized``) nor meet it in another order: audio and sample buffers are separate.
+        """
+        if not isinstance(item, _Chunk):
+            return False
+        opened = self._open
+        if opened is None:
+            return True
+        pending_bytes = self._block_rows * 8 * (self.n_joints + 1)
+        return (item.t_ns - opened.start.t_ns <= self._max_trial_ns
+                and opened.nbytes + item.samples.nbytes + 64 + pending_bytes <= self._max_bytes)
+
+    def _process_oldest(self, done: list[Trial]) -> None:
+        """Process the oldest pending record, in the heap or in a block."""
+        heads = [(q[0].times[0], 1, q[0].seq0) for q in self._blocks.values() if q]
+        oldest = min(heads) if heads else None
+        if oldest is not None and (not self._heap or oldest < self._heap[0][:3]):
+            self._flush_blocks((oldest[0], 1, oldest[2] + 1), done)
+            return
+        t_old, _, _, item = heapq.heappop(self._heap)
+        self._process(t_old, item, done)
 
     def advance_to(self, now_ns: int) -> list[Trial]:
         """Declare that no record older than ``now_ns - reorder_window`` will come (a timer tick).
@@ -429,6 +563,9 @@ class Segmenter:
     # -- internals ------------------------------------------------------------------------------
 
     def _clear(self) -> None:
+        for queue in self._blocks.values():
+            queue.clear()
+        self._block_rows = 0
         self._heap.clear()
         self._watermark = None
         self._core_ns = None
@@ -456,6 +593,137 @@ class Segmenter:
         else:
             self.report.late_samples[_modality(item)] += 1
 
+    # -- blocks: the same decisions as pushing their samples one by one ---------------------------
+
+    def _push_block(self, block: SampleBlock) -> list[Trial]:
+        stamps = np.asarray(block.stamps, dtype=np.int64)
+        values = np.asarray(block.values, dtype=np.float64)
+        modality = block.modality
+        width = self.n_joints if modality == "effort" else 3
+        n = int(stamps.size)
+        if modality not in self._blocks or values.shape != (n, width):
+            self.report.bad_samples[modality] += n
+            return []
+        if n == 0:
+            return []
+        queue = self._blocks[modality]
+        if (np.any(np.diff(stamps) < 0) or (queue and stamps[0] < queue[-1].times[-1])
+                or self.pending + n > self.max_pending):
+            return self._push_singly(modality, stamps, values)  # exact, per sample
+        if self._core_ns is not None and stamps[0] < self._core_ns:
+            late = int(np.searchsorted(stamps, self._core_ns, side="left"))
+            self.report.late_samples[modality] += late
+            stamps, values = stamps[late:], values[late:]
+            n -= late
+            if n == 0:
+                return []
+        queue.append(_Pending(stamps, values, self._seq))
+        self._seq += n
+        self._block_rows += n
+        newest = int(stamps[-1])
+        self._watermark = newest if self._watermark is None else max(self._watermark, newest)
+        return self._release(self._watermark - self._window_ns)
+
+    def _push_singly(self, modality: str, stamps: npt.NDArray[np.int64],
+                     values: npt.NDArray[np.float64]) -> list[Trial]:
+        done: list[Trial] = []
+        for t, row in zip(stamps.tolist(), values, strict=True):
+            done += self.push(_single(modality, t, row))
+        return done
+
+    def _take(self, modality: str, key: tuple[int, int, int] | None) -> list[_Pending]:
+        """Remove and return the pending samples of ``modality`` that sort before ``key``."""
+        queue = self._blocks[modality]
+        taken: list[_Pending] = []
+        while queue:
+            head = queue[0]
+            k = head.before(key)
+            if k == 0:
+                break
+            if k == head.stamps.size:
+                taken.append(queue.popleft())
+                continue
+            first, queue[0] = head.split(k)
+            taken.append(first)
+            break
+        self._block_rows -= sum(len(p.times) for p in taken)
+        return taken
+
+    def _flush_blocks(self, key: tuple[int, int, int] | None, trials: list[Trial]) -> None:
+        """Process the block samples that sort before heap key ``key`` (None: all of them)."""
+        if key is not None and all(not q or q[0].times[0] > key[0]
+                                   for q in self._blocks.values()):
+            return  # the common case between two heap records: nothing to do
+        taken = {m: self._take(m, key) for m in self._blocks}
+        parts = [(m, p) for m, ps in taken.items() for p in ps]
+        if not parts:
+            return
+        last = max(p.times[-1] for _, p in parts)
+        # A sample stamped as the previous one of its modality is a duplicate (see _process):
+        # count them now, but change no state before the cap check may hand over to singles.
+        unique, dups, newest = self._without_duplicates(parts)
+        opened = self._open
+        if opened is None:
+            for m, p in unique:
+                self.report.outside_samples[m] += len(p.times)
+            self._commit_duplicates(dups, newest)
+            self._core_ns = max(last, self._core_ns or last)  # a deferred chunk may be newer
+            return
+        cut = opened.start.t_ns + self._max_trial_ns
+        inside = [(m, p, bisect.bisect_right(p.times, cut)) for m, p in unique]
+        added = sum(k * (8 * (self.n_joints + 1) if m == "effort" else 32) for m, _, k in inside)
+        if opened.nbytes + added > self._max_bytes:  # the cap falls inside: decide per sample
+            self._process_singly(parts, trials)
+            return
+        self._commit_duplicates(dups, newest)
+        first_after: int | None = None
+        for m, p, k in inside:
+            if k:
+                opened.seal(m)
+                opened.blocks[m].append((p.stamps[:k], p.values[:k]))
+            if k < len(p.times):
+                first_after = p.times[k] if first_after is None else min(first_after, p.times[k])
+        opened.nbytes += added
+        if first_after is not None:  # as _process: the first sample past max_trial_s closes it
+            self._core_ns = first_after
+            self._check_overlong(first_after)
+            for m, p, k in inside:
+                self.report.outside_samples[m] += len(p.times) - k
+        self._core_ns = max(last, self._core_ns or last)
+
+    def _without_duplicates(self, parts: list[tuple[str, _Pending]]
+                            ) -> tuple[list[tuple[str, _Pending]], Counter[str], dict[str, int]]:
+        """``parts`` less the samples stamped as the previous sample of their modality; the
+        duplicates per modality; the last stamp per modality (``_last_stamp`` is not changed)."""
+        unique: list[tuple[str, _Pending]] = []
+        dups: Counter[str] = Counter()
+        newest: dict[str, int] = {}
+        for m, p in parts:
+            prev = newest.get(m, self._last_stamp.get(m))
+            times, stamps = p.times, p.stamps
+            newest[m] = times[-1]
+            if times[0] != prev and not np.any(stamps[1:] == stamps[:-1]):
+                unique.append((m, p))
+                continue
+            dup = np.empty(stamps.size, dtype=bool)
+            dup[0] = times[0] == prev
+            np.equal(stamps[1:], stamps[:-1], out=dup[1:])
+            keep = ~dup
+            dups[m] += int(dup.sum())
+            if keep.any():
+                unique.append((m, _Pending(stamps[keep], p.values[keep], p.seq0)))
+        return unique, dups, newest
+
+    def _commit_duplicates(self, dups: Counter[str], newest: dict[str, int]) -> None:
+        self.report.duplicate_samples.update(dups)
+        self._last_stamp.update(newest)
+
+    def _process_singly(self, parts: list[tuple[str, _Pending]], trials: list[Trial]) -> None:
+        rows = sorted((t, p.seq0 + i, m, p.values[i]) for m, p in parts
+                      for i, t in enumerate(p.times))
+        for t, _, m, row in rows:  # (stamp, arrival) keys are unique: rows never compare
+            self._process(t, _single(m, t, row), trials)
+
     def _check_sample(self, item: StreamItem) -> StreamItem | _Chunk | None:
         """Validate a sample's shape; audio becomes a mono :class:`_Chunk`. ``None``: dropped."""
         if isinstance(item, JointSample):
@@ -465,8 +733,9 @@ class Segmenter:
         elif isinstance(item, AudioFrames):
             samples = np.asarray(item.samples)
             ok = samples.ndim in (1, 2) and item.rate_hz > 0 and samples.size > 0
-            if ok:
-                mono = samples if samples.ndim == 1 else samples.mean(axis=1)
+            if ok:  # one channel: the mean over it is the channel itself
+                mono = (samples if samples.ndim == 1 else samples[:, 0]
+                        if samples.shape[1] == 1 else samples.mean(axis=1))
                 return _Chunk(int(item.t_ns), np.asarray(mono, dtype=np.float32),
                               int(item.rate_hz))
         else:
@@ -485,8 +754,12 @@ class Segmenter:
         if limit is not None and self._window_ns == 0:
             limit += 1
         while heap and (limit is None or heap[0][0] < limit):
+            if self._block_rows and not self._may_defer(heap[0][3]):
+                self._flush_blocks(heap[0][:3], trials)  # block samples sorted before it
             t, _, _, item = heapq.heappop(heap)
             self._process(t, item, trials)
+        if self._block_rows:
+            self._flush_blocks(None if limit is None else (limit, 0, 0), trials)
         if limit is not None:
             self._check_overlong(limit)
         return trials
@@ -619,11 +892,8 @@ class Segmenter:
         opened = self._open
         assert opened is not None
         start = opened.start.t_ns
-        effort_t = np.asarray(opened.effort_t, dtype=np.int64)
-        force_t = np.asarray(opened.force_t, dtype=np.int64)
-        effort = (np.stack(opened.effort) if opened.effort
-                  else np.empty((0, self.n_joints), dtype=np.float64))
-        force = np.stack(opened.force) if opened.force else np.empty((0, 3), dtype=np.float64)
+        effort_t, effort = opened.series("effort", self.n_joints)
+        force_t, force = opened.series("force", 3)
         audio, rate, audio_t, audio_gaps = self._cut_audio(opened.audio, start, end)
         gaps = (*self._gaps("effort", effort_t, start, end),
                 *self._gaps("force", force_t, start, end), *audio_gaps)

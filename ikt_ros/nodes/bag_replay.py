@@ -38,7 +38,10 @@ else comma-separated), ``publish_clock`` (true), ``tick_s`` (0.01), ``step_s`` (
 ``max_burst`` (1000), ``tail_s`` (1.0), ``exit_on_end`` (true), ``queue_depth`` (100),
 ``recover`` (false), ``start_delay_s`` (0.0), ``wait_for_subscribers`` (false),
 ``wait_topics`` (""), ``wait_timeout_s`` (30.0), ``end_of_stream_topic`` (/ikt/end_of_stream),
-``diagnostics_period_s`` (1.0; wall clock). Only ``rate`` can be changed at run time.
+``diagnostics_period_s`` (1.0; wall clock), ``batch`` (true; offline only: decode
+joint states, wrenches and audio a chunk ahead and hand runs of them to subscribers that take
+batches, see :meth:`~ikt_ros.runtime.OfflineHost.route_batch`; false: message by message).
+Only ``rate`` can be changed at run time.
 
 Bad bags: a topic of unknown type is not played, and a topic recorded with two types plays
 only the type of its first connection; both are logged and counted (``skipped <topic> ...`` on
@@ -57,6 +60,8 @@ from typing import Any
 from ikt_ros.errors import BagError, ConfigError, DataLossError, IktError
 from ikt_ros.io import convert
 from ikt_ros.io.bags import BagReader
+from ikt_ros.io.batch_decode import Rows
+from ikt_ros.io.lookahead import DecodedChunk, decoded_chunks
 from ikt_ros.runtime.health import NodeHealth
 from ikt_ros.runtime.node import NodeBase
 from ikt_ros.runtime.qos import QosSpec, latched, reliable
@@ -101,6 +106,7 @@ class BagReplay(NodeBase):
         self.exit_on_end = bool(param("exit_on_end", True))
         self.queue_depth = max(1, param("queue_depth", 100))
         self.recover = bool(param("recover", False))
+        self.batch = bool(param("batch", True))
         self.start_delay_ns = max(0, round(param("start_delay_s", 0.0) * _NS))
         self.wait_for_subscribers = bool(param("wait_for_subscribers", False))
         self.wait_topics = [t.strip() for t in param("wait_topics", "").split(",") if t.strip()]
@@ -117,6 +123,10 @@ class BagReplay(NodeBase):
         self.publishers_: dict[str, Any] = {}
         self._bag: BagReader | None = None
         self._source: Iterator[tuple[Any, int, bytes]] | None = None
+        self._chunked = False
+        self._chunks: Iterator[DecodedChunk] | None = None
+        self._chunk: DecodedChunk | None = None
+        self._pos = 0
         self._next: tuple[Any, int, bytes] | None = None
         self._connections: list[Any] = []
         self._start_ns = self._end_ns = 0
@@ -133,6 +143,8 @@ class BagReplay(NodeBase):
         self._created_ns = self.get_clock().now().nanoseconds
         self.add_on_set_parameters_callback(self.health.guard_parameters(self._on_parameters))
         self.add_post_set_parameters_callback(self._apply_parameters)
+        self._decodable: dict[int, bool] = {}
+        self._templates: dict[int, list[Any]] = {}
         self.failure: IktError | None = None
         """The error that stopped the node at start-up (its class gives the exit code)."""
         try:
@@ -142,6 +154,7 @@ class BagReplay(NodeBase):
             self._fail(str(err))
             return
         self._send_guarded = self.health.guard("playback", self._send)
+        self._publish_rows_guarded = self.health.guard("playback", self._publish_rows)
         self.timer = self.create_timer(tick_s, self.health.guard("timer:playback", self._tick))
 
     def _declare(self, name: str, default: Any) -> Any:
@@ -236,8 +249,17 @@ class BagReplay(NodeBase):
 
     def _restart(self) -> None:
         assert self._bag is not None
-        self._source = self._bag.raw_messages(self._connections)
-        self._next = next(self._source, None)
+        self._chunked = self.backend != "rclpy" and self.batch
+        if self._chunked:
+            self._source = None
+            self._chunks = decoded_chunks(self._bag, self._connections, self._decodable_type)
+            self._chunk = None
+            self._pos = 0
+            self._load_chunk()
+            self._next = None
+        else:
+            self._source = self._bag.raw_messages(self._connections)
+            self._next = next(self._source, None)
         self._wall0 = None
         self._target = self._start_ns - self.step_ns
         self._ended = False
@@ -253,6 +275,7 @@ class BagReplay(NodeBase):
     def _close(self) -> None:
         bag, self._bag = self._bag, None
         self._source = None
+        self._chunks, self._chunk = None, None
         if bag is not None:
             bag.close()
 
@@ -304,9 +327,13 @@ class BagReplay(NodeBase):
             target = self._start_ns + round((now - self._wall0) * self.rate)
         else:
             target = self._target + self.step_ns
-            if self._next is not None and self._next[1] > target:
-                target = self._next[1]
+            upcoming = self._upcoming_ns()
+            if upcoming is not None and upcoming > target:
+                target = upcoming
         target = max(target, self._target)
+        if self._chunked:
+            self._tick_chunks(target)
+            return
         batch: list[tuple[Any, int, bytes]] = []
         while self._next is not None and self._next[1] <= target:
             if len(batch) == self.max_burst:
@@ -326,15 +353,25 @@ class BagReplay(NodeBase):
                                                                            self.get_message)))
         for item in batch:  # one failing message must not cost the rest of the batch
             self._send_guarded(*item)
-        if self._next is None and not self._ended:
+        self._after_tick(target, self._next is None)
+
+    def _upcoming_ns(self) -> int | None:
+        """Log time of the next message to play (None: none left)."""
+        if self._chunked:
+            chunk = self._chunk
+            return None if chunk is None else int(chunk.times[self._pos])
+        return None if self._next is None else int(self._next[1])
+
+    def _after_tick(self, target: int, drained: bool) -> None:
+        if drained and not self._ended:
             self._ended = True
             if self._end_pub is not None:  # the consumers flush their last trial on it
                 self._end_pub.publish(self._end_cls(data=str(self.bag_path)))
                 self.health.counters["end-of-stream markers sent"] += 1
-        if self._next is None and target >= self._end_ns + self.tail_ns:
+        if drained and target >= self._end_ns + self.tail_ns:
             self._end_of_bag()
 
-    def _send(self, conn: Any, t_ns: int, raw: bytes) -> None:
+    def _send(self, conn: Any, t_ns: int, raw: Any) -> None:
         pub = self.publishers_.get(conn.topic)
         if pub is None:
             return
@@ -349,6 +386,88 @@ class BagReplay(NodeBase):
                 return
             pub.publish(msg)
         self.played[conn.topic] += 1
+
+    # -- offline batches (issue 16): the bag decoded a chunk ahead -----------------------------
+
+    def _load_chunk(self) -> None:
+        """Make the next chunk with messages current (``_chunk`` None: the bag is played)."""
+        self._chunk, self._pos = None, 0
+        if self._chunks is None:
+            return
+        try:
+            chunk = next(self._chunks, None)
+        except DataLossError as err:
+            self.health.reject("bag", "DataLossError", str(err))
+            chunk = None
+        if chunk is None:
+            self._chunks = None
+        self._chunk = chunk
+
+    def _tick_chunks(self, target: int) -> None:
+        """One tick of the offline batch path: as :meth:`_tick`'s message loop (``max_burst``,
+        the clock leads), with the messages taken a span of a decoded chunk at a time."""
+        spans: list[tuple[Any, int, int]] = []
+        room = self.max_burst
+        while self._chunk is not None:
+            chunk, pos = self._chunk, self._pos
+            stop = chunk.upto(target)
+            if stop - pos > room:  # the clock waits for what is still to send
+                stop = pos + room
+                target = int(chunk.times[stop]) - 1
+            if stop > pos:
+                spans.append((chunk, pos, stop))
+                room -= stop - pos
+                self._pos = stop
+            if stop < chunk.n:
+                break
+            self._load_chunk()
+        self._target = target
+        if self.publish_clock:  # the clock leads, as with ros2 bag play
+            self._clock_pub.publish(self._clock_cls(clock=convert.time_msg(target,
+                                                                           self.get_message)))
+        for chunk, pos, stop in spans:
+            self._send_span(chunk, pos, stop)
+        self._after_tick(target, self._chunk is None)
+
+    def _send_span(self, chunk: DecodedChunk, start: int, stop: int) -> None:
+        """Publish messages ``start..stop-1`` of ``chunk``: each decoded run of a topic whose
+        subscribers all take batches as one :class:`~ikt_ros.io.batch_decode.Rows` delivery
+        (each topic in stamp order), the other messages one by one in log-time order first."""
+        rows: list[tuple[Any, Rows]] = []
+        singles = chunk.singles_in(start, stop)
+        extra = False
+        for run in chunk.runs:
+            lo, hi = run.rows_in(start, stop)
+            if lo == hi:
+                continue
+            if self._batchable(run.conn):
+                rows.append((run.conn, Rows(run.block, lo, hi)))
+            else:
+                singles += run.index[lo:hi].tolist()
+                extra = True
+        if extra:
+            singles.sort()
+        conns, times, raws = chunk.conns, chunk.times, chunk.raws
+        for i in singles:
+            self._send_guarded(conns[i], int(times[i]), raws[i])
+        for conn, part in rows:
+            self._publish_rows_guarded(conn, part)
+
+    def _publish_rows(self, conn: Any, part: Rows) -> None:
+        self.publishers_[conn.topic].publish_batch(part)
+        self.played[conn.topic] += part.n
+
+    def _decodable_type(self, conn: Any) -> bool:
+        known = self._decodable.get(id(conn))
+        if known is None:
+            known = self._decodable[id(conn)] = (self._bag is not None
+                                                 and self._bag.batch_decodable(conn.msgtype))
+        return known
+
+    def _batchable(self, conn: Any) -> bool:
+        pub = self.publishers_.get(conn.topic)
+        host = getattr(self, "host", None)
+        return pub is not None and host is not None and bool(host.accepts_batches(pub))
 
     def _end_of_bag(self) -> None:
         total = sum(self.played.values())

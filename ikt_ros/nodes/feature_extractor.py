@@ -24,7 +24,7 @@ A message on ``end_of_stream_topic`` (bag_replay sends one after the last messag
 runs :meth:`FeatureExtractor.flush`, so the last trial is published before a replay launch
 shuts down; under rclpy ``flush()`` also runs when the node is interrupted (SIGINT).
 
-Messages become records (:mod:`ikt_ros.io.convert`, :class:`~ikt_ros.io.audio.PcmDecoder`) and go
+Messages become records (:mod:`ikt_ros.io.convert`, :class:`~ikt_ros.io.audio.AudioDecoder`) and go
 to a streaming :class:`~ikt_ros.segmentation.Segmenter`; when a trial ends its features are
 extracted (:func:`~ikt_ros.features.extractor.extract_trial`) and published on
 ``features_topic`` (stamp = the trial's END). A timer moves the segmenter on when the streams go
@@ -53,13 +53,15 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from ikt_ros.config import RobotProfile, load_profile
-from ikt_ros.errors import ConfigError
+from ikt_ros.errors import ConfigError, IktError, MessageError
 from ikt_ros.features.extractor import extract_trial
 from ikt_ros.io import convert
 from ikt_ros.io.audio import AudioDecoder, decoder_for, sniff_decoder
-from ikt_ros.records import MODALITIES, BehaviorEventRecord, Trial
+from ikt_ros.io.batch_decode import AudioBlock, JointStateBlock, Rows
+from ikt_ros.records import MODALITIES, BehaviorEventRecord, SampleBlock, Trial
 from ikt_ros.runtime.health import NodeHealth
 from ikt_ros.runtime.interfaces import trial_features_msg
 from ikt_ros.runtime.node import NodeBase
@@ -69,6 +71,81 @@ from ikt_ros.segmentation import Segmenter, StreamItem, flat_modalities
 __all__ = ["FeatureExtractor", "main"]
 
 _NS = 1_000_000_000
+_KEPT_BLOCKS = 4
+"""Converted blocks kept per topic (offline batches)."""
+
+
+class _Stamp:
+    """``builtin_interfaces/Time`` fields, to convert a block's rejected stamp the usual way."""
+
+    def __init__(self, sec: int, nanosec: int) -> None:
+        self.sec, self.nanosec = sec, nanosec
+
+
+class _Converted:
+    """A decoded joint-state or wrench block after the per-message rules, for all its rows.
+
+    ``ok``: rows whose header stamp converts (the others are rejected when they arrive);
+    ``stamps``, ``values``: the ok rows (``values`` None for joint states of another robot);
+    ``error``: the MessageError every ok row gets (a malformed layout); ``counts``: the joint
+    statistics per row; ``finite`` / ``dropped``: wrench rows without NaN/Inf force / whether
+    any has some. Row ``i`` of the block is ok row ``okc[i]`` when ``ok[i]``.
+    """
+
+    def __init__(self, block: Any, node: FeatureExtractor) -> None:
+        self.block = block
+        ok = (block.nanosec >= 0) & (block.nanosec < _NS)
+        self.all_ok = bool(ok.all())
+        self.ok = ok
+        self.okc: npt.NDArray[np.intp] | None = None
+        if not self.all_ok:
+            self.okc = np.zeros(ok.size + 1, dtype=np.intp)
+            np.cumsum(ok, out=self.okc[1:])
+        self.stamps = block.t_ns if self.all_ok else block.t_ns[ok]
+        self.values: npt.NDArray[np.float64] | None = None
+        self.error: MessageError | None = None
+        self.counts: convert.JointBlockCounts | None = None
+        self.finite: npt.NDArray[np.bool_] | None = None
+        self.dropped = False
+        if isinstance(block, JointStateBlock):
+            values = {"position": block.position, "velocity": block.velocity,
+                      "effort": block.effort}
+            if not self.all_ok:
+                values = {k: v[ok] for k, v in values.items()}
+            counts: list[convert.JointBlockCounts] = []
+            try:
+                arrays = convert.convert_joint_block(node.joints, block.names, values,
+                                                     counts=counts)
+            except MessageError as err:
+                self.error = err
+                return
+            self.counts = counts[0]
+            self.values = None if arrays is None else arrays["effort"]
+        else:
+            force = np.array(block.force if self.all_ok else block.force[ok], dtype=np.float64)
+            bad = ~np.isfinite(force)
+            if bad.any():
+                force[bad] = np.nan
+            finite = np.logical_not(bad.any(axis=1))
+            self.finite = finite
+            self.dropped = not bool(finite.all())
+            self.values = force
+
+    def accept(self, node: FeatureExtractor, topic: str, where: str, start: int,
+               stop: int) -> tuple[int, int]:
+        """Count the arrival of rows ``start..stop-1`` (rejecting bad stamps); their ok rows."""
+        node.health.received[topic] += stop - start - 1  # the guard counted the span once
+        if self.all_ok:
+            return start, stop
+        assert self.okc is not None
+        block = self.block
+        for i in (start + np.flatnonzero(~self.ok[start:stop])).tolist():
+            try:
+                convert.stamp_to_ns(_Stamp(int(block.sec[i]), int(block.nanosec[i])),
+                                    f"{where}.header.stamp")
+            except MessageError as err:
+                node.health.reject(topic, type(err).__name__, str(err))
+        return int(self.okc[start]), int(self.okc[stop])
 
 
 def parse_modalities(text: str) -> tuple[str, ...]:
@@ -110,6 +187,7 @@ class FeatureExtractor(NodeBase):
                                                 max_gap_s=max_gap,
                                                 time_jump_s=self.time_jump_ns / _NS)
         self.joints = convert.JointStateConverter(self.profile.joints, fields=("effort",))
+        self._blocks: dict[str, list[_Converted]] = {}  # per topic: blocks batches come from
         self.decoder: AudioDecoder | None = None
         self._no_info: tuple[int, int] | None = None  # stamps of the first, last audio w/o info
         self.config_hash = self.profile.features.config_hash()
@@ -135,12 +213,18 @@ class FeatureExtractor(NodeBase):
             ("std_msgs/msg/String", end_topic, self._on_end_of_stream, reliable(10)),
         ]
         self.subscriptions_ = []
+        batch_callbacks = {topics.joint_states: self._on_joint_block,
+                           topics.wrench: self._on_wrench_block,
+                           topics.audio: self._on_audio_block}
         for msgtype, topic, callback, qos in subscriptions:
             if not str(topic).strip():  # a stream the profile turns off ("")
                 continue
             guarded = self.health.guard(topic, self._bind_topic(callback, topic))
-            self.subscriptions_.append(
-                self.create_subscription(self.get_message(msgtype), topic, guarded, qos))
+            sub = self.create_subscription(self.get_message(msgtype), topic, guarded, qos)
+            self.subscriptions_.append(sub)
+            accept = getattr(sub, "accept_batches", None)  # offline host only
+            if accept is not None and topic in batch_callbacks:
+                accept(self.health.guard(topic, self._bind_topic(batch_callbacks[topic], topic)))
         self.timer = self.create_timer(advance, self.health.guard("timer:advance", self._advance))
         self.add_on_set_parameters_callback(self.health.guard_parameters(self._on_parameters))
         self.get_logger().info(
@@ -196,6 +280,12 @@ class FeatureExtractor(NodeBase):
 
     def _on_audio(self, msg: Any, topic: str) -> None:
         t_ns, data = convert.audio_payload(msg)
+        self._decode_audio(t_ns, data, topic)
+
+    def _decode_audio(self, t_ns: int | None, data: bytes, topic: str,
+                      out: list[StreamItem] | None = None) -> None:
+        """One audio chunk (raw bytes, stamp or None) -> frames pushed (appended to ``out``
+        when given), or a counted reject."""
         if self.decoder is None:
             self.decoder = sniff_decoder(data)  # MP3 needs no AudioInfo; MessageError if
             if self.decoder is not None:       # it cannot be decoded here
@@ -209,7 +299,11 @@ class FeatureExtractor(NodeBase):
                                " yet; audio dropped")
             return
         frames = self.decoder.decode(data, t_ns)
-        if frames is not None:
+        if frames is None:
+            return
+        if out is not None:
+            out.append(frames)
+        else:
             self._push(frames)
 
     def _audio_info_warning(self) -> str | None:
@@ -260,14 +354,90 @@ class FeatureExtractor(NodeBase):
         estimate = self._newest_ns + now - self._newest_at_ns
         self._publish(self.segmenter.advance_to(estimate))
 
+    # -- batches (offline host): the callbacks above applied to a block at once -------------------
+    # A batch is a span of a decoded block (batch_decode.Rows). The block is checked and
+    # converted once, the first time a span of it arrives (_Converted); each span then costs a
+    # few slices. Statistics and rejections are counted per span, when its messages arrive.
+
+    def _converted(self, part: Any, topic: str) -> tuple[_Converted, int, int]:
+        """The conversion of ``part``'s block (cached) and the span's rows in it."""
+        rows = part if isinstance(part, Rows) else Rows(part, 0, part.n)
+        recent = self._blocks.setdefault(topic, [])
+        cached = next((c for c in recent if c.block is rows.block), None)
+        if cached is None:  # a few kept: two connections of one topic interleave their blocks
+            cached = _Converted(rows.block, self)
+            recent.append(cached)
+            if len(recent) > _KEPT_BLOCKS:
+                recent.pop(0)
+        return cached, rows.start, rows.stop
+
+    def _on_joint_block(self, part: Any, topic: str) -> None:
+        conv, start, stop = self._converted(part, topic)
+        lo, hi = conv.accept(self, topic, "JointState", start, stop)
+        if hi == lo:
+            return
+        if conv.error is not None:
+            for _ in range(hi - lo):
+                self.health.reject(topic, type(conv.error).__name__, str(conv.error))
+            return
+        assert conv.counts is not None
+        conv.counts.add_to(self.joints.stats, lo, hi)
+        if conv.values is None:
+            self.health.counters[f"ignored {topic} (no profile joint)"] += hi - lo
+            return
+        self._push(SampleBlock("effort", conv.stamps[lo:hi], conv.values[lo:hi]))
+
+    def _on_wrench_block(self, part: Any, topic: str) -> None:
+        conv, start, stop = self._converted(part, topic)
+        lo, hi = conv.accept(self, topic, "WrenchStamped", start, stop)
+        if hi == lo:
+            return
+        assert conv.values is not None and conv.finite is not None
+        if conv.dropped:  # rows with NaN/Inf force: rejected, as _on_wrench does
+            finite = conv.finite[lo:hi]
+            for i in (lo + np.flatnonzero(~finite)).tolist():
+                self.health.reject(topic, "nonfinite", f"force {conv.values[i].tolist()} "
+                                   "holds NaN/Inf; sample dropped")
+            if not finite.all():
+                stamps, values = conv.stamps[lo:hi][finite], conv.values[lo:hi][finite]
+                if stamps.size:
+                    self._push(SampleBlock("force", stamps, values))
+                return
+        self._push(SampleBlock("force", conv.stamps[lo:hi], conv.values[lo:hi]))
+
+    def _on_audio_block(self, part: Any, topic: str) -> None:
+        rows = part if isinstance(part, Rows) else Rows(part, 0, part.n)
+        block = rows.block
+        assert isinstance(block, AudioBlock)
+        self.health.received[topic] += rows.n - 1  # the guard counted the span once
+        frames: list[StreamItem] = []
+        for i in range(rows.start, rows.stop):
+            sec, nanosec = int(block.sec[i]), int(block.nanosec[i])
+            try:  # a row is handled exactly as _on_audio handles one message
+                t_ns = (convert.stamp_to_ns(_Stamp(sec, nanosec), "AudioDataStamped.header.stamp")
+                        if block.stamped else None)
+                self._decode_audio(t_ns, block.data[i].tobytes(), topic, frames)
+            except IktError as err:
+                self.health.reject(topic, type(err).__name__, str(err))
+        if frames:  # decoding does not depend on the segmenter: push them together
+            self._push_all(frames)
+
     # -- trials --------------------------------------------------------------------------------
 
     def _push(self, item: StreamItem) -> None:
-        t_ns = int(item.t_ns)
+        t_ns = int(item.stamps[-1]) if isinstance(item, SampleBlock) else int(item.t_ns)
         if self._newest_ns is None or t_ns > self._newest_ns:
             self._newest_ns = t_ns
             self._newest_at_ns = self.get_clock().now().nanoseconds
         self._publish(self.segmenter.push(item))
+
+    def _push_all(self, items: list[StreamItem]) -> None:
+        """:meth:`_push` on each of ``items`` (records, not blocks), in one segmenter call."""
+        newest = max(int(item.t_ns) for item in items)
+        if self._newest_ns is None or newest > self._newest_ns:
+            self._newest_ns = newest
+            self._newest_at_ns = self.get_clock().now().nanoseconds
+        self._publish(self.segmenter.push_all(items))
 
     def flush(self) -> None:
         """End of stream (bag end, shutdown): emit what the segmenter still holds."""
