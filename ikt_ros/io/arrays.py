@@ -5,11 +5,12 @@
   streaming chunks while it is read; the size is checked from ``fstat`` before the first byte
   is read, so a 3 GB sparse file is refused without going into memory.
 - :func:`load_npz` opens an ``.npz`` archive from those bytes and checks, before any array is
-  loaded, every entry's declared decompressed size (a zip bomb is refused from its directory)
-  and its ``.npy`` header, read with numpy's own header reader: shape, dtype (no objects, so
-  no pickles) and that ``prod(shape) * itemsize`` is what the entry holds. Only then are the
-  arrays read, each bounded by its declared size (``zipfile`` never returns more than an
-  entry's declared ``file_size``; its CRC catches the rest).
+  loaded, every entry's declared decompressed size and their total (a zip bomb is refused from
+  its directory); then, entry by entry, its ``.npy`` header, read with numpy's own header
+  reader: shape, dtype (no objects, so no pickles) and that ``prod(shape) * itemsize`` is what
+  the entry holds, and only then its data, in the same pass (one decompression per entry;
+  ``zipfile`` never returns more than an entry's declared ``file_size``; its CRC catches the
+  rest).
 
 Bounds: :data:`ikt_ros.limits.MAX_ARRAY_BYTES` per array (and per decompressed entry),
 :data:`ikt_ros.limits.MAX_ARRAY_FILE_BYTES` per file. Errors are the caller's class (a
@@ -56,32 +57,41 @@ def read_hashed(path: Path, *, folder: Path, error: type[IktError],
     return bytes(out), digest.hexdigest()
 
 
-def _check_entry(archive: zipfile.ZipFile, info: zipfile.ZipInfo, where: str,
-                 error: type[IktError], limit: int) -> None:
+def _read_entry(archive: zipfile.ZipFile, info: zipfile.ZipInfo, where: str,
+                error: type[IktError], limit: int) -> npt.NDArray[Any]:
+    """One ``.npy`` entry: its header checked against the limits, then its data read once."""
     if info.file_size > limit:
         raise error(f"{where}: entry {info.filename!r} declares {info.file_size} bytes "
                     f"decompressed, more than the {limit}-byte limit")
     with archive.open(info) as fp:
         version = np.lib.format.read_magic(fp)
         if version == (1, 0):
-            shape, _fortran, dtype = np.lib.format.read_array_header_1_0(fp)
+            shape, fortran, dtype = np.lib.format.read_array_header_1_0(fp)
         elif version in ((2, 0), (3, 0)):
-            shape, _fortran, dtype = np.lib.format.read_array_header_2_0(fp)
+            shape, fortran, dtype = np.lib.format.read_array_header_2_0(fp)
         else:  # pragma: no cover - read_magic refuses others already
             raise ValueError(f"unsupported .npy version {version}")
         header_bytes = fp.tell()
-    if dtype.hasobject:
-        raise error(f"{where}: entry {info.filename!r} holds Python objects (dtype {dtype}); "
-                    "refused (no pickles)")
-    if any(int(n) < 0 for n in shape):
-        raise error(f"{where}: entry {info.filename!r} declares a negative shape {shape}")
-    nbytes = math.prod(int(n) for n in shape) * dtype.itemsize
-    if nbytes > limit:
-        raise error(f"{where}: entry {info.filename!r} declares shape {shape} of {dtype} "
-                    f"({nbytes} bytes), more than the {limit}-byte limit")
-    if header_bytes + nbytes != info.file_size:
-        raise error(f"{where}: entry {info.filename!r} declares shape {shape} of {dtype} "
-                    f"({nbytes} bytes) but holds {info.file_size - header_bytes}")
+        if dtype.hasobject:
+            raise error(f"{where}: entry {info.filename!r} holds Python objects (dtype "
+                        f"{dtype}); refused (no pickles)")
+        if any(int(n) < 0 for n in shape):
+            raise error(f"{where}: entry {info.filename!r} declares a negative shape {shape}")
+        nbytes = math.prod(int(n) for n in shape) * dtype.itemsize
+        if nbytes > limit:
+            raise error(f"{where}: entry {info.filename!r} declares shape {shape} of {dtype} "
+                        f"({nbytes} bytes), more than the {limit}-byte limit")
+        if header_bytes + nbytes != info.file_size:
+            raise error(f"{where}: entry {info.filename!r} declares shape {shape} of {dtype} "
+                        f"({nbytes} bytes) but holds {info.file_size - header_bytes}")
+        data = bytearray(fp.read(nbytes))  # bytearray: the array stays writable
+    if len(data) != nbytes:  # pragma: no cover - zipfile checks sizes and CRCs itself
+        raise error(f"{where}: entry {info.filename!r} is truncated")
+    flat = np.frombuffer(data, dtype=dtype)
+    if fortran:
+        fortran_array: npt.NDArray[Any] = flat.reshape(shape[::-1]).T
+        return fortran_array
+    return flat.reshape(shape)
 
 
 def load_npz(payload: bytes, where: str, *, error: type[IktError],
@@ -92,14 +102,16 @@ def load_npz(payload: bytes, where: str, *, error: type[IktError],
             infos = archive.infolist()
             if len(infos) > MAX_ENTRIES:
                 raise error(f"{where}: {len(infos)} entries, more than {MAX_ENTRIES}")
-            total = 0
+            total = sum(info.file_size for info in infos)
+            if total > MAX_ARRAY_FILE_BYTES:
+                raise error(f"{where}: more than {MAX_ARRAY_FILE_BYTES} bytes decompressed")
+            arrays: dict[str, npt.NDArray[Any]] = {}
             for info in infos:
-                _check_entry(archive, info, where, error, limit)
-                total += info.file_size
-                if total > MAX_ARRAY_FILE_BYTES:
-                    raise error(f"{where}: more than {MAX_ARRAY_FILE_BYTES} bytes decompressed")
-        with np.load(io.BytesIO(payload), allow_pickle=False) as npz:
-            return {key: npz[key] for key in npz.files}
+                key = info.filename[:-4] if info.filename.endswith(".npy") else info.filename
+                if key in arrays:
+                    raise error(f"{where}: entry {info.filename!r} appears twice")
+                arrays[key] = _read_entry(archive, info, where, error, limit)
+            return arrays
     except IktError:
         raise
     except (OSError, ValueError, EOFError, zipfile.BadZipFile, KeyError,
