@@ -228,6 +228,10 @@ def hostile_messages(bag: Path) -> list[tuple[str, str, int, object]]:
         force = np.array([math.inf if k % 2 else math.nan, 0.0, 0.0])
         out.append((topics.wrench, ws, t + 2, convert.wrench_msg(
             WrenchSample(t_ns=t + 2, force=force, torque=np.zeros(3)))))
+        if k % 3 == 2:  # finite, but beyond the profile's plausible force (1e5 N)
+            absurd = np.array([0.0, -3.0e5, 0.0])
+            out.append((topics.wrench, ws, t + 3, convert.wrench_msg(
+                WrenchSample(t_ns=t + 3, force=absurd, torque=np.zeros(3)))))
     return out
 
 
@@ -240,6 +244,12 @@ def test_batch_delivery_equals_message_by_message_on_hostile_input(
     batched = runs["batch"]
     assert batched.segmentation.get("duplicate_samples.effort", 0) > 0
     assert batched.rejected["/joint_states"]  # the bad stamps
+    # the live node applies the profile's plausible bounds as `ikt extract` does
+    assert batched.rejected["/wrench"]["implausible"] == 4
+    values = batched.diagnostics["ikt_ros: feature_extractor"]
+    # efforts of 1e300: k = 0, 3, 6, 9, each sent twice, 6 joints; k = 9's first copy has a bad
+    # stamp and is rejected before conversion: (8 - 1) x 6 values
+    assert [v for k, v in values.items() if k.startswith("joint states implausible")] == ["42"]
     for other in (runs["single"], runs["short_steps"]):
         assert batched.played == other.played and batched.rejected == other.rejected
         assert batched.segmentation == other.segmentation

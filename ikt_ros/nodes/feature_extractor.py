@@ -32,7 +32,9 @@ quiet (sensor time estimated as the newest stamp plus the node-clock time since 
 skew between the robot's and this machine's clocks does no harm).
 
 Bad input never stops the node: a malformed message is counted per topic and cause and logged
-(rate limited); a WrenchStamped with NaN/Inf force is dropped (``nonfinite``); audio before a
+(rate limited); a WrenchStamped with NaN/Inf force is dropped (``nonfinite``), so is one beyond the
+profile's ``plausible.force`` (``implausible``; efforts beyond ``plausible.effort`` are
+counted and become "no value", as in ``ikt extract``); audio before a
 valid AudioInfo is dropped (``no_audio_info``) unless it is MP3; a rejected AudioInfo leaves
 the previous format in force. A BehaviorEvent stamped ``time_jump_s`` before the newest stamp seen
 (a looping replay) resets the segmenter. A trial whose sensor is constant (flat-lined) is
@@ -106,6 +108,8 @@ class _Converted:
         self.error: MessageError | None = None
         self.counts: convert.JointBlockCounts | None = None
         self.finite: npt.NDArray[np.bool_] | None = None
+        """Rows kept: finite and within the plausible bound (wrench blocks)."""
+        self.implausible: npt.NDArray[np.bool_] | None = None
         self.dropped = False
         if isinstance(block, JointStateBlock):
             values = {"position": block.position, "velocity": block.velocity,
@@ -126,7 +130,13 @@ class _Converted:
             bad = ~np.isfinite(force)
             if bad.any():
                 force[bad] = np.nan
-            finite = np.logical_not(bad.any(axis=1))
+            nonfinite_rows = bad.any(axis=1)
+            with np.errstate(invalid="ignore"):  # NaN compares False
+                absurd = np.abs(force) > node.max_force
+            implausible: npt.NDArray[np.bool_] = np.logical_and(absurd.any(axis=1),
+                                                                ~nonfinite_rows)
+            self.implausible = implausible
+            finite = ~(nonfinite_rows | implausible)
             self.finite = finite
             self.dropped = not bool(finite.all())
             self.values = force
@@ -186,7 +196,10 @@ class FeatureExtractor(NodeBase):
         self.segmenter = Segmenter.from_profile(self.profile, reorder_window_s=window,
                                                 max_gap_s=max_gap,
                                                 time_jump_s=self.time_jump_ns / _NS)
-        self.joints = convert.JointStateConverter(self.profile.joints, fields=("effort",))
+        # the profile's plausible bounds, as `ikt extract` applies them (issue 13, class 7)
+        self.joints = convert.JointStateConverter(self.profile.joints, fields=("effort",),
+                                                  max_abs=self.profile.plausible["effort"])
+        self.max_force = float(self.profile.plausible["force"])
         self._blocks: dict[str, list[_Converted]] = {}  # per topic: blocks batches come from
         self.decoder: AudioDecoder | None = None
         self._no_info: tuple[int, int] | None = None  # stamps of the first, last audio w/o info
@@ -267,7 +280,14 @@ class FeatureExtractor(NodeBase):
             self.health.reject(topic, "nonfinite",
                                f"force {sample.force.tolist()} holds NaN/Inf; sample dropped")
             return
+        if np.any(np.abs(sample.force) > self.max_force):
+            self.health.reject(topic, "implausible", self._implausible_force(sample.force))
+            return
         self._push(sample)
+
+    def _implausible_force(self, force: Any) -> str:
+        return (f"force {np.asarray(force).tolist()} beyond the plausible |f| <= "
+                f"{self.max_force:g} N (profile plausible.force); sample dropped")
 
     def _on_audio_info(self, msg: Any, topic: str) -> None:
         fmt = convert.audio_format_from_msg(msg)
@@ -395,9 +415,14 @@ class FeatureExtractor(NodeBase):
         assert conv.values is not None and conv.finite is not None
         if conv.dropped:  # rows with NaN/Inf force: rejected, as _on_wrench does
             finite = conv.finite[lo:hi]
+            assert conv.implausible is not None
             for i in (lo + np.flatnonzero(~finite)).tolist():
-                self.health.reject(topic, "nonfinite", f"force {conv.values[i].tolist()} "
-                                   "holds NaN/Inf; sample dropped")
+                if conv.implausible[i]:
+                    self.health.reject(topic, "implausible",
+                                       self._implausible_force(conv.values[i]))
+                else:
+                    self.health.reject(topic, "nonfinite", f"force {conv.values[i].tolist()} "
+                                       "holds NaN/Inf; sample dropped")
             if not finite.all():
                 stamps, values = conv.stamps[lo:hi][finite], conv.values[lo:hi][finite]
                 if stamps.size:
@@ -470,6 +495,9 @@ class FeatureExtractor(NodeBase):
         out += [(f"joint states short {f}", n) for f, n in sorted(stats.short.items())]
         if stats.nonfinite:
             out.append(("joint states NaN/Inf values", stats.nonfinite))
+        if stats.implausible:
+            out.append((f"joint states implausible values (|effort| > {stats.max_abs:g})",
+                        stats.implausible))
         return out
 
 
