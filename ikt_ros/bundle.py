@@ -11,15 +11,19 @@ A bundle is a folder::
 
 ``manifest.json``: ``format`` (``"ikt_ros.bundle"``), ``format_version``, ``created``,
 ``versions`` (ikt_ros, numpy, scipy, scikit-learn, torch), ``method``, ``correspondence``,
-``classifier``, ``augment``, ``seed``, ``source_robot``, ``target_robot``,
-``feature_config`` (the target's) and ``feature_config_hash``, ``source_feature_config_hash``,
-``target_objects``, ``files`` (name -> SHA-256) and ``tasks``: per task (``weight``,
-``content``, ``object``) its ``classes`` (the label map: class index = position) and
-``contexts``: per target context its ``source_context``, ``projection`` (``none``/``kema``),
-``weight``, ``dim``, ``cv_accuracy`` and ``train_accuracy``; ``belief``: the object belief's
-fitted fusion and exploration plan (``{"fusion", "plan", "statistics": "target"|"source",
-"durations_from", "episodes", "temperatures_from"}``, :mod:`ikt_ros.belief`; bundles written
-before it existed lack the key and get the fallback fusion and the fixed order).
+``classifier``, ``augment``, ``seed``, ``source_robot``, ``target_robot``, ``feature_config``
+(the target's) and ``feature_config_hash``, ``source_feature_config_hash``, ``target_objects``,
+``sources`` (per source robot: ``robot``, ``dataset`` path, ``dataset_sha256``,
+``feature_config_hash``, the ``objects`` used and, per target context, its source ``contexts``;
+several for a multi-source bundle, whose ``source_context`` keys read
+``baxter/shake-audio+fetch/shake-audio``), ``files`` (name -> SHA-256) and ``tasks``: per task
+(``weight``, ``content``, ``object``) its ``classes`` (the label map: class index = position)
+and ``contexts``: per target context its ``source_context``, ``projection``
+(``none``/``kema``), ``weight``, ``dim``, ``cv_accuracy`` and ``train_accuracy``; ``belief``:
+the object belief's fitted fusion and exploration plan (``{"fusion", "plan", "statistics":
+"target"|"source", "durations_from", "episodes", "temperatures_from"}``, :mod:`ikt_ros.belief`;
+bundles written before it existed lack the key and get the fallback fusion and the fixed
+order).
 
 A ``gated`` bundle (``method: "gated"``, ``gate_methods``, ``gate_params``) stores per task
 ``components``: per candidate method its ``classes`` and ``contexts`` as above (arrays under
@@ -369,13 +373,16 @@ def build_bundle(
     target_objects: Sequence[str],
     belief: Mapping[str, Any] | None = None,
     source_tables: Mapping[str, Any] | None = None,
+    sources: Sequence[Mapping[str, Any]] | None = None,
 ) -> Bundle:
     """Wrap trained task models (all of one method) in a :class:`Bundle` with its manifest.
 
     ``belief``: ``manifest["belief"]`` as given; by default it is fitted on the models' own
     out-of-fold evidence (:func:`ikt_ros.belief.learn.belief_from_models`), with the source
     robot's statistics when ``source_tables`` (:func:`ikt_ros.belief.source.source_tables`)
-    are given.
+    are given. ``sources``: ``manifest["sources"]``, one entry per source robot
+    (:meth:`ikt_ros.sources.Sources.manifest`); with several, ``source_robot`` reads
+    ``baxter+fetch`` and ``source_config`` is the first one's.
     """
     if not models:
         raise ModelError("build_bundle: no task models")
@@ -415,6 +422,7 @@ def build_bundle(
         "feature_config_hash": target_config.config_hash(),
         "source_feature_config_hash": source_config.config_hash() if source_config else None,
         "target_objects": list(target_objects),
+        "sources": [dict(s) for s in sources or ()],
         "tasks": tasks,
         "belief": dict(belief),
     }

@@ -84,6 +84,8 @@ class FeatureDataset:
     def __init__(self) -> None:
         self._configs: dict[str, FeatureConfig] = {}
         self._blocks: dict[tuple[str, Context], Block] = {}
+        self.arrays_sha256: str | None = None
+        """SHA-256 of the arrays file this dataset was loaded from (None when built here)."""
 
     # -- building -------------------------------------------------------------------------
     def add_robot(self, robot: str, config: FeatureConfig) -> None:
@@ -284,6 +286,7 @@ class FeatureDataset:
                 )
         except (KeyError, TypeError, ValueError, AttributeError) as err:
             raise DatasetError(f"{folder}: inconsistent dataset ({err!r})") from err
+        dataset.arrays_sha256 = digest
         return dataset
 
 

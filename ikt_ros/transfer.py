@@ -19,11 +19,13 @@ bundle. For every context pair ``(source context, target context)``:
     plus rows generated from the source's rows of every source object.
 
 Several sources at once: the source side of a pair may be a tuple of source contexts (several
-contexts of the source robot, ``shake-force+shake-audio -> shake-effort``). KEMA then aligns
-all of them and the target in one latent space (domains ``0..S-1`` the sources, ``S`` the
-target) and the recogniser is trained on the pooled projected rows; EDN trains one network per
-source context (each maps its own feature space into the target's) and pools the generated
-rows.
+contexts of the source robot, ``shake-force+shake-audio -> shake-effort``), and its contexts may
+belong to several source robots (:class:`RobotContext`, ``baxter/shake-audio+fetch/shake-audio
+-> shake-audio``; the source dataset then holds every source robot, see
+:mod:`ikt_ros.sources`). KEMA then aligns all of them and the target in one latent space
+(domains ``0..S-1`` the sources, ``S`` the target) and the recogniser is trained on the pooled
+projected rows; EDN trains one network per source context (each maps its own feature space into
+the target's) and pools the generated rows.
 
 Which source objects may be used is the caller's decision (``source_objects``): the strict
 setting excludes the target's test objects; the original paper's setting includes them.
@@ -47,18 +49,82 @@ from ikt_ros.errors import ConfigError, ModelError
 from ikt_ros.recognition import CombinedRecognizer, ContextData, ScalerState
 from ikt_ros.records import Context, F64Array
 
-SourceSide = Context | tuple[Context, ...]
+
+@dataclass(frozen=True)
+class RobotContext:
+    """A context of a named source robot, when a pair pools the data of several robots."""
+
+    robot: str
+    context: Context
+
+    @property
+    def key(self) -> str:
+        """``<robot>/<behavior>-<modality>``, e.g. ``fetch/shake-audio``."""
+        return f"{self.robot}/{self.context.key}"
+
+
+SourceItem = Context | RobotContext
+"""A context of the (default) source robot, or of a named one."""
+
+SourceSide = SourceItem | tuple[SourceItem, ...]
 """One source context, or several whose rows are pooled for one target context."""
 
 
-def source_contexts(side: SourceSide) -> tuple[Context, ...]:
+def source_contexts(side: SourceSide) -> tuple[SourceItem, ...]:
     """The source contexts of a pair's source side."""
     return side if isinstance(side, tuple) else (side,)
 
 
 def source_key(side: SourceSide) -> str:
-    """``shake-force`` or, for several source contexts, ``shake-force+shake-audio``."""
+    """``shake-force``; for several source contexts ``shake-force+shake-audio``; with named
+    robots ``baxter/shake-audio+fetch/shake-audio``."""
     return "+".join(c.key for c in source_contexts(side))
+
+
+def resolve_item(item: SourceItem, source_robot: str) -> tuple[str, Context]:
+    """``(robot, context)`` of a source item (a plain context belongs to ``source_robot``)."""
+    if isinstance(item, RobotContext):
+        return item.robot, item.context
+    return source_robot, item
+
+
+def source_robots(source_robot: str | None,
+                  pairs: Sequence[tuple[SourceSide, Context]]) -> list[str]:
+    """Every source robot the pairs read, in order of first use."""
+    out: list[str] = []
+    for side, _ in pairs:
+        for item in source_contexts(side):
+            if isinstance(item, RobotContext):
+                robot: str | None = item.robot
+            else:
+                robot = source_robot
+            if robot is not None and robot not in out:
+                out.append(robot)
+    return out
+
+
+def available_source_objects(source: FeatureDataset, source_robot: str | None,
+                             pairs: Sequence[tuple[SourceSide, Context]]) -> list[str]:
+    """Objects any source robot of the pairs explored (sorted); each robot uses its own."""
+    names: set[str] = set()
+    for robot in source_robots(source_robot, pairs):
+        names.update(source.objects(robot))
+    return sorted(names)
+
+
+def source_rows(source: FeatureDataset, source_robot: str, item: SourceItem,
+                objects: Sequence[str], task: str) -> LabeledRows:
+    """The rows of one source item for the usable ``objects``.
+
+    A plain context needs every object (a missing one is a :class:`DatasetError`); a named
+    robot's context takes those of ``objects`` that robot explored (with several source robots
+    ``objects`` is the union of theirs).
+    """
+    robot, context = resolve_item(item, source_robot)
+    if isinstance(item, RobotContext):
+        own = set(source.objects(robot))
+        objects = [o for o in objects if o in own]
+    return labeled_rows(source, robot, context, objects, task)
 
 
 TRANSFER_METHODS: tuple[str, ...] = ("baseline", "kema", "edn", "gated")
@@ -279,8 +345,9 @@ def train_transfer(
         assert source is not None and source_robot is not None
         s_rows = []
         for c in source_contexts(s_ctx):
-            rows = labeled_rows(source, source_robot, c, source_objects, options.task)
-            _check_trainable(rows.X, rows.y, f"source {source_robot} {c.key}", options.task)
+            rows = source_rows(source, source_robot, c, source_objects, options.task)
+            robot, context = resolve_item(c, source_robot)
+            _check_trainable(rows.X, rows.y, f"source {robot} {context.key}", options.task)
             s_rows.append(_augmented(rows, options.augment, options.task, rng))
         key: tuple[Any, ...] | None = None
         if projection_cache is not None and options.correspondence == "object":

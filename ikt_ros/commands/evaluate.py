@@ -21,8 +21,11 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     )
     p.add_argument("--target", required=True, metavar="DATASET", help="target robot's dataset")
     p.add_argument("--target-robot", default=None, help="robot in the target dataset")
-    p.add_argument("--source", default=None, metavar="DATASET", help="source robot's dataset")
-    p.add_argument("--source-robot", default=None, help="robot in the source dataset")
+    p.add_argument("--source", default=None, metavar="DATASET", action="append",
+                   help="source robot's dataset; repeat for several source robots, pooled in "
+                   "one KEMA space (docs/simulator.md, two sources)")
+    p.add_argument("--source-robot", default=None, action="append",
+                   help="robot in a source dataset (once, or once per --source)")
     p.add_argument("--task", required=True, choices=("weight", "content", "object"))
     p.add_argument("--protocol", default="property", choices=("property", "identity", "anytime"),
                    help="property, identity, or anytime (object-level belief after 1..B "
@@ -42,10 +45,11 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     p.add_argument("--correspondence", type=at.choice_list(("object", "property")),
                    default=["object"],
                    help="object and/or property (comma-separated; transfer methods)")
-    p.add_argument("--source-context", default=None, metavar="B-M[,B-M...]",
+    p.add_argument("--source-context", default=None, metavar="B-M[,B-M...]", action="append",
                    help="source context(s) for --target-context; several, comma-separated, "
                    "are pooled: KEMA aligns them all with the target, EDN trains one network "
-                   "per source context")
+                   "per source context; with several --source: once for all, or once per "
+                   "--source in the same order")
     p.add_argument("--target-context", default=None, metavar="B-M")
     p.add_argument("--source-sees-test-objects", action="store_true",
                    help="let the source robot's data of the target's test objects be used "
@@ -91,8 +95,9 @@ def run(args: argparse.Namespace) -> int:
     from ikt_ros.evaluation.plots import plot_report
     from ikt_ros.evaluation.property import PROPERTY_COUNTS, run_property_protocol
     from ikt_ros.evaluation.runner import default_jobs
-    from ikt_ros.evaluation.setup import EvalSetup, resolve_pairs
+    from ikt_ros.evaluation.setup import EvalSetup
     from ikt_ros.io.outputs import check_plot_suffix, claim_file, json_report, write_file_atomic
+    from ikt_ros.sources import check_source_classes, resolve_sources
 
     if all(m == "baseline" for m in args.methods) and (
             args.protocol != "anytime" or args.statistics == "target"):
@@ -109,12 +114,12 @@ def run(args: argparse.Namespace) -> int:
                        flag="--plot (reliability)")
     target = FeatureDataset.load(args.target)
     target_robot = args.target_robot or target.single_robot()
-    source = FeatureDataset.load(args.source) if args.source else None
-    source_robot = None
-    if source is not None:
-        source_robot = args.source_robot or source.single_robot()
-    pairs = resolve_pairs(target, target_robot, source, source_robot,
-                          args.source_context, args.target_context)
+    sources = resolve_sources(target, target_robot, args.source, args.source_robot,
+                              args.source_context, args.target_context)
+    source, source_robot, pairs = sources.dataset, sources.robot, sources.pairs
+    if any(m != "baseline" for m in args.methods):
+        check_source_classes(sources, args.task, target.objects(target_robot))
+    source_manifest = tuple(sources.manifest(None))
     # dask: -1 = every thread of the cluster's workers, not this machine's core count
     jobs = args.jobs or (-1 if args.backend == "dask" else default_jobs())
     reports = []
@@ -137,6 +142,7 @@ def run(args: argparse.Namespace) -> int:
                 edn_epochs=args.edn_epochs, device=args.device,
                 torch_threads=1 if jobs != 1 else 0, kema_preset=args.kema_preset,
                 gate_methods=tuple(args.gate_methods),
+                sources=source_manifest if len(sources.infos) > 1 else (),
             )
             if args.protocol == "anytime":
                 folds = object_folds(target.objects(target_robot))

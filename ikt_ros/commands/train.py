@@ -23,9 +23,11 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     )
     p.add_argument("--target", required=True, metavar="DS", help="target robot's dataset")
     p.add_argument("--target-robot", default=None)
-    p.add_argument("--source", default=None, metavar="DS",
-                   help="source robot's dataset (needed for kema and edn)")
-    p.add_argument("--source-robot", default=None)
+    p.add_argument("--source", default=None, metavar="DS", action="append",
+                   help="source robot's dataset (needed for kema and edn); repeat for several "
+                   "source robots, pooled in one KEMA space (docs/simulator.md, two sources)")
+    p.add_argument("--source-robot", default=None, action="append",
+                   help="robot in a source dataset (once, or once per --source)")
     p.add_argument("--method", required=True, choices=("baseline", "kema", "edn", "gated"))
     p.add_argument("--gate-methods", default="baseline,kema",
                    help="gated: candidates weighed per context, comma-separated among "
@@ -33,10 +35,11 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     p.add_argument("--correspondence", default="object", choices=("object", "property"))
     p.add_argument("--task", default="weight,content",
                    help="comma-separated tasks: weight, content, object (default weight,content)")
-    p.add_argument("--source-context", default=None, metavar="B-M[,B-M...]",
+    p.add_argument("--source-context", default=None, metavar="B-M[,B-M...]", action="append",
                    help="source context(s) for --target-context; several, comma-separated, "
                    "are pooled: KEMA aligns them all with the target, EDN trains one network "
-                   "per source context")
+                   "per source context; with several --source: once for all, or once per "
+                   "--source in the same order")
     p.add_argument("--target-context", default=None, metavar="B-M")
     p.add_argument("--target-objects", default=None, metavar="N|FILE",
                    help="objects the target explored: the first N of a seeded balanced order, "
@@ -104,9 +107,9 @@ def run(args: argparse.Namespace) -> int:
     from ikt_ros.bundle import build_bundle
     from ikt_ros.catalogue import check_task
     from ikt_ros.dataset import FeatureDataset
-    from ikt_ros.evaluation.setup import resolve_pairs
     from ikt_ros.io.outputs import BUNDLE, claim_folder
-    from ikt_ros.transfer import TransferOptions, train_transfer
+    from ikt_ros.sources import check_source_classes, resolve_sources
+    from ikt_ros.transfer import TransferOptions, available_source_objects, train_transfer
 
     tasks = [check_task(t.strip()) for t in args.task.split(",") if t.strip()]
     if not tasks:
@@ -118,24 +121,28 @@ def run(args: argparse.Namespace) -> int:
     claim_folder(args.output, BUNDLE, overwrite=args.overwrite)
     target = FeatureDataset.load(args.target)
     target_robot = args.target_robot or target.single_robot()
-    source = FeatureDataset.load(args.source) if args.source else None
+    sources = resolve_sources(target, target_robot, args.source, args.source_robot,
+                              args.source_context, args.target_context)
+    source, source_robot, pairs = sources.dataset, sources.robot, sources.pairs
     gate_methods = tuple(m.strip() for m in args.gate_methods.split(",") if m.strip())
     needs_source = args.method not in ("baseline", "gated") or (
         args.method == "gated" and gate_methods != ("baseline",))
     if needs_source and source is None:
         raise ConfigError(f"--method {args.method} needs --source DATASET")
-    source_robot = (args.source_robot or source.single_robot()) if source else None
-    if source is not None and source_robot and args.method != "baseline" and \
-            args.source_context is None:
+    if source is not None and args.method != "baseline" and args.source_context is None:
         from ikt_ros.transfer import context_notes
 
-        for note in context_notes(target.contexts(target_robot), source.contexts(source_robot)):
-            print(f"note: {note}")
-    pairs = resolve_pairs(target, target_robot, source, source_robot,
-                          args.source_context, args.target_context)
+        for info in sources.infos:
+            for note in context_notes(target.contexts(target_robot),
+                                      source.contexts(info.robot)):
+                print(f"note: {info.robot}: {note}" if len(sources.infos) > 1 else
+                      f"note: {note}")
     objects = resolve_target_objects(args.target_objects, target.objects(target_robot),
                                      tasks[0], args.seed)
-    source_objects = source.objects(source_robot) if source and source_robot else []
+    for task in tasks:
+        check_source_classes(sources, task, objects)
+    source_objects = (available_source_objects(source, source_robot, pairs)
+                      if source is not None else [])
     models = {}
     cache: dict[tuple[Any, ...], Any] = {}
     for task in tasks:
@@ -165,9 +172,10 @@ def run(args: argparse.Namespace) -> int:
                                  classifier=args.classifier, seed=args.seed)
     bundle = build_bundle(
         models, target_robot=target_robot, target_config=target.feature_config(target_robot),
-        source_robot=source_robot,
+        source_robot=sources.label,
         source_config=source.feature_config(source_robot) if source and source_robot else None,
         target_objects=objects, source_tables=borrowed,
+        sources=sources.manifest(source_objects) if source is not None else None,
     )
     path = bundle.save(args.output)
     plan = bundle.manifest["belief"]["plan"]

@@ -110,9 +110,7 @@ def _options(setup: EvalSetup, method: str, count: int) -> TransferOptions:
 
 
 def _source_objects(setup: EvalSetup, fold: Fold) -> list[str]:
-    assert setup.source is not None and setup.source_robot is not None
-    forbidden = set() if setup.source_sees_test_objects else set(fold.test)
-    return [o for o in setup.source.objects(setup.source_robot) if o not in forbidden]
+    return setup.source_objects(fold.test)
 
 
 def source_table(setup: EvalSetup, fold: Fold) -> EpisodeTable | None:
@@ -275,7 +273,8 @@ def anytime_report(setup: EvalSetup, methods: Sequence[str], folds: Sequence[Fol
         "protocol": "anytime", "task": setup.task, "counts": list(counts),
         "orders": list(ORDERS), "classifier": setup.classifier, "augment": setup.augment,
         "seed": setup.seed, "target_robot": setup.target_robot,
-        "source_robot": setup.source_robot,
+        "source_robot": setup.source_label,
+        **({"sources": list(setup.sources)} if setup.sources else {}),
         "pairs": [f"{source_key(s)}->{t.key}" for s, t in setup.pairs],
         "correspondence": setup.correspondence,
         "source_sees_test_objects": setup.source_sees_test_objects,

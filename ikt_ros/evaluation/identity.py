@@ -74,7 +74,7 @@ def run_identity_protocol(
     rng = np.random.default_rng(setup.seed)
     objects = setup.target.objects(setup.target_robot)
     if setup.source is not None and setup.source_robot is not None:
-        objects = sorted(set(objects) & set(setup.source.objects(setup.source_robot)))
+        objects = sorted(set(objects) & set(setup.source_objects(())))
     units: list[tuple[Any, ...]] = []
     a_all_units: list[tuple[Any, ...]] = []
     folds = []

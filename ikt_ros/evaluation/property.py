@@ -70,10 +70,7 @@ def score_unit(
     )
     tests = list(test_objects if test_objects is not None else fold.test)
     if source_objects is None and method != "baseline" and setup.source is not None:
-        assert setup.source is not None and setup.source_robot is not None
-        available = setup.source.objects(setup.source_robot)
-        forbidden = set() if setup.source_sees_test_objects else set(fold.test)
-        source_objects = [o for o in available if o not in forbidden]
+        source_objects = setup.source_objects(fold.test)
     model = train_transfer(
         options, setup.target, setup.target_robot, list(train), setup.pairs,
         source=setup.source, source_robot=setup.source_robot,
@@ -170,7 +167,8 @@ def property_report(
         "augment": setup.augment,
         "seed": setup.seed,
         "target_robot": setup.target_robot,
-        "source_robot": setup.source_robot,
+        "source_robot": setup.source_label,
+        **({"sources": list(setup.sources)} if setup.sources else {}),
         "pairs": [f"{source_key(s)}->{t.key}" for s, t in setup.pairs],
         "correspondence": setup.correspondence,
         "kema": setup.kema_preset,

@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
 
 from ikt_ros.dataset import FeatureDataset
 from ikt_ros.errors import EvaluationError
 from ikt_ros.records import Context
-from ikt_ros.transfer import SourceSide
+from ikt_ros.transfer import SourceSide, available_source_objects, source_robots
 
 METHODS: tuple[str, ...] = ("baseline", "kema", "edn", "gated")
 CORRESPONDENCES: tuple[str, ...] = ("object", "property")
@@ -19,6 +21,8 @@ class EvalSetup:
 
     ``pairs`` lists ``(source context, target context)``; the baseline only uses the target
     side. ``augment`` is the number of Gaussian trials added per training object (0 = off).
+    With several source robots (:mod:`ikt_ros.sources`) ``source`` holds them all,
+    ``source_robot`` is the first and ``sources`` describes each (for the report).
     """
 
     target: FeatureDataset
@@ -37,6 +41,21 @@ class EvalSetup:
     torch_threads: int = 0
     kema_preset: str = "scaled"
     gate_methods: tuple[str, ...] = ("baseline", "kema")
+    sources: tuple[dict[str, Any], ...] = field(default=(), compare=False)
+
+    @property
+    def source_label(self) -> str | None:
+        """The source robot, or ``baxter+fetch`` for several."""
+        robots = source_robots(self.source_robot, self.pairs)
+        return "+".join(robots) if robots else self.source_robot
+
+    def source_objects(self, test: Sequence[str]) -> list[str]:
+        """The source objects a unit may use: every source robot's, less ``test`` in the
+        strict setting."""
+        assert self.source is not None
+        forbidden = set() if self.source_sees_test_objects else set(test)
+        return [o for o in available_source_objects(self.source, self.source_robot, self.pairs)
+                if o not in forbidden]
 
     def check(self, methods: tuple[str, ...]) -> None:
         """Raise :class:`EvaluationError` when the methods need data the setup lacks."""

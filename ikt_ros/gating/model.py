@@ -32,6 +32,7 @@ from ikt_ros.transfer import (
     _fit_kema,
     source_contexts,
     source_key,
+    source_rows,
 )
 
 GATE_CANDIDATES: tuple[str, ...] = ("baseline", "kema")
@@ -142,7 +143,7 @@ def train_gated(
         if not transfer:
             continue
         assert source is not None and source_robot is not None
-        s_rows = [_augmented(labeled_rows(source, source_robot, c, source_objects, options.task),
+        s_rows = [_augmented(source_rows(source, source_robot, c, source_objects, options.task),
                              options.augment, options.task, rng)
                   for c in source_contexts(s_ctx)]
         n_s = sum(len(r.y) for r in s_rows)

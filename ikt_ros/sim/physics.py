@@ -16,7 +16,8 @@ For ``T`` samples of commanded joint angles ``q`` (rad) at rate ``r`` (Hz):
    Jacobian-transpose rule (:func:`ikt_ros.sim.kinematics.joint_torques`), plus joint friction
    ``b qdot + c tanh(qdot / 0.02)`` and cogging ``k sin(300 q + phi)``.
 5. Sensors: effort = ``gain * A(s) tau + offset + drift + noise`` with ``A`` the actuator's
-   second-order response; position bends by ``compliance * tau``; the wrench sensor (gripper
+   second-order response (held between refreshes for a low-rate estimate);
+   position bends by ``compliance * tau``; the wrench sensor (gripper
    frame) reads ``R^T (F + m_gripper (g - a)) + bias + drift + E (q - q_home) + noise`` where
    ``E`` is the pose-dependent estimation error. Every value is quantised to the sensor's LSB.
 """
@@ -150,7 +151,11 @@ def haptics(
     speed = np.abs(qdot)
     motor_noise = rng.normal(0.0, 1.0, (n_t, n_j)) * sensors.effort_noise * (1.0 + 1.5 * speed)
     effort = sensors.effort_gain * tau_act + sensors.effort_offset + plan.effort_drift
-    effort = quantise(effort + motor_noise, sensors.effort_lsb)
+    effort = effort + motor_noise
+    if sensors.effort_hold_hz > 0:  # a low-rate estimate, repeated until the next one
+        step = max(1, round(rate_hz / sensors.effort_hold_hz))
+        effort = effort[(np.arange(n_t) // step) * step]
+    effort = quantise(effort, sensors.effort_lsb)
 
     position = q - sensors.compliance * tau_act
     position = quantise(position + rng.normal(0.0, sensors.position_noise, q.shape), 2.0**-18)

@@ -1,12 +1,14 @@
-"""The two simulated robot bodies: kinematic chains, workspace poses, sensor and sound models.
+"""The simulated robot bodies: kinematic chains, workspace poses, sensor and sound models.
 
 Each :class:`SimRobot` pairs a robot profile (topics, joint names, rates from
 ``config/<robot>.yaml``) with a physical model: a serial chain (:mod:`ikt_ros.sim.kinematics`,
 link lengths and masses close to the real arms), the tool poses of the workspace (found once by
 inverse kinematics and cached), and per-robot sensors: effort gains (Baxter reports joint torque in
-N m from its series-elastic actuators, UR5 reports motor current in A), offsets, noise floors,
-actuator dynamics, wrench bias and noise, and the robot's sound (motor hum, fans, gripper motor,
-microphone response). All lengths in m, masses in kg, angles in rad, times in s.
+N m from its series-elastic actuators, UR5 reports motor current in A, Fetch a low-rate, noisy
+torque estimate), offsets, noise floors, actuator dynamics, wrench bias and noise (Baxter and UR5
+estimate the wrench from joint torques, Fetch has a real wrist force-torque sensor), and the
+robot's sound (motor hum, fans, gripper motor, microphone response). All lengths in m, masses in
+kg, angles in rad, times in s.
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ from ikt_ros.errors import ConfigError
 from ikt_ros.records import F64Array
 from ikt_ros.sim.kinematics import Chain, forward, jacobian, solve_ik
 
-SIM_ROBOTS: tuple[str, ...] = ("baxter", "ur5")
+SIM_ROBOTS: tuple[str, ...] = ("baxter", "ur5", "fetch")
 """Robot profiles the simulator has a body for."""
 
 @dataclass(frozen=True)
@@ -36,6 +38,8 @@ class SensorModel:
     bias drift ``force_drift`` (N), and a pose-dependent estimation error of
     ``force_pose_error`` N/rad (both arms estimate the end-point wrench from joint torques).
     ``compliance`` (rad/N m) bends the measured joint position under load.
+    ``effort_hold_hz`` > 0: the effort is an estimate refreshed at that rate and held in
+    between (a joint-state message repeats the last estimate); 0: a fresh value every sample.
     """
 
     effort_gain: F64Array
@@ -56,6 +60,7 @@ class SensorModel:
     force_drift: float
     force_pose_error: float
     force_lsb: float
+    effort_hold_hz: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -131,7 +136,7 @@ class SimRobot:
 
     @property
     def n_joints(self) -> int:
-        """Number of arm joints (Baxter 7, UR5 6)."""
+        """Number of arm joints (Baxter 7, UR5 6, Fetch 7)."""
         return self.chain.n_joints
 
     def rate_hz(self, stream: str) -> float:
@@ -361,13 +366,103 @@ def _ur5(profile: RobotProfile) -> SimRobot:
     )
 
 
-_BUILDERS = {"baxter": _baxter, "ur5": _ur5}
+def _fetch(profile: RobotProfile) -> SimRobot:
+    """Fetch-like mobile manipulator: a 7-DoF arm on a mobile base, wrist F/T, head microphone.
+
+    Joints: shoulder pan (yaw), shoulder lift (pitch), upper-arm roll, elbow flex (pitch),
+    forearm roll, wrist flex (pitch), wrist roll; the base frame is at the shoulder, the table
+    half a metre below it. Unlike Baxter and UR5, the wrench comes from a real 6-axis sensor at
+    the wrist (low noise, no pose-dependent estimation error, but a thermal drift per trial), and
+    the joint effort is a motor-current estimate refreshed at 25 Hz, filtered (4 Hz) and noisy
+    (3x Baxter's floor, +-8 % gain errors). The microphone is on the head, about a metre from the
+    object: quieter, darker, with more self-noise, over the base's drive electronics and fans.
+    """
+    y, x, z = [0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]
+    chain = _chain(
+        points=[
+            [0.0, 0.0, 0.0],
+            [0.117, 0.0, 0.06],
+            [0.219, 0.0, 0.06],
+            [0.352, 0.0, 0.06],
+            [0.549, 0.0, 0.06],
+            [0.744, 0.0, 0.06],
+            [0.883, 0.0, 0.06],
+        ],
+        axes=[z, y, x, y, x, y, x],
+        masses=[2.51, 2.77, 2.20, 1.93, 1.65, 1.55, 1.38],
+        tool=[1.07, 0.0, 0.06],
+        tool_rot=[[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]],
+    )
+    sensors = SensorModel(
+        effort_gain=np.array([1.08, 0.93, 1.05, 0.95, 1.06, 0.92, 1.04]),
+        effort_offset=np.array([0.9, -2.4, 0.6, 1.3, -0.4, 0.5, -0.2]),
+        effort_noise=np.array([0.85, 0.9, 0.5, 0.4, 0.22, 0.22, 0.1]),
+        effort_drift=np.array([0.45, 0.45, 0.25, 0.2, 0.12, 0.12, 0.06]),
+        effort_lsb=2.0**-6,
+        actuator_hz=4.0,
+        actuator_zeta=0.9,
+        friction_viscous=np.array([1.6, 1.6, 1.0, 1.0, 0.5, 0.5, 0.2]),
+        friction_coulomb=np.array([0.6, 0.6, 0.4, 0.4, 0.2, 0.2, 0.08]),
+        cogging=np.array([0.02, 0.02, 0.015, 0.015, 0.01, 0.01, 0.005]),
+        compliance=np.array([3e-4, 3e-4, 5e-4, 5e-4, 8e-4, 8e-4, 1e-3]),
+        position_noise=5e-5,
+        velocity_noise=2e-3,
+        force_bias=np.array([4.2, -1.3, 11.5]),
+        force_noise=0.12,
+        force_drift=0.4,
+        force_pose_error=0.0,
+        force_lsb=2.0**-8,
+        effort_hold_hz=25.0,
+    )
+    sound = SoundModel(
+        hum_hz=140.0,
+        hum_hz_per_speed=28.0,
+        hum_amp=0.003,
+        hum_amp_per_speed=0.015,
+        hum_amp_per_load=1e-4,
+        hum_harmonics=5,
+        hum_rolloff=0.9,
+        whine_hz_per_speed=760.0,
+        whine_amp_per_speed=0.003,
+        fan_amp=0.01,
+        fan_cutoff_hz=350.0,
+        gripper_hz=620.0,
+        gripper_amp=0.015,
+        mic_gain=0.7,
+        mic_noise=0.0008,
+        mic_tilt=0.45,
+        room_amp=0.0025,
+    )
+    workspace = Workspace(
+        grasp_point=np.array([0.55, 0.15, -0.50]),
+        table_z=-0.57,
+        lift_m=0.22,
+        push_dir=np.array([1.0, 0.0, 0.0]),
+        push_m=0.15,
+        shake_dir=np.array([0.0, 0.2, 0.98]),
+        shake_m=0.03,
+    )
+    return SimRobot(
+        profile=profile,
+        chain=chain,
+        q_home=np.array([0.3, -0.3, 0.0, 1.3, 0.0, 0.5708, 0.0]),
+        workspace=workspace,
+        sensors=sensors,
+        sound=sound,
+        gripper_mass=1.6,
+        wrench_frame="wrist_ft_link",
+        pose_jitter=0.004,
+        shake_hz=2.4,
+    )
+
+
+_BUILDERS = {"baxter": _baxter, "ur5": _ur5, "fetch": _fetch}
 
 
 def sim_robot(robot: str | RobotProfile) -> SimRobot:
     """The simulated robot for a profile (or profile name/path); ConfigError if unknown.
 
-    The profile's joint count must match the simulated arm (Baxter 7, UR5 6).
+    The profile's joint count must match the simulated arm (Baxter 7, UR5 6, Fetch 7).
     """
     profile = robot if isinstance(robot, RobotProfile) else load_profile(robot)
     builder = _BUILDERS.get(profile.name)
