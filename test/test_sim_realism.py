@@ -5,6 +5,7 @@ Features of the paper's kind (10 temporal bins per joint/axis; log-mel 10 x 10 h
 both training and test folds). Run as a script for the full report::
 
     python test/test_sim_realism.py --robot ur5 --objects 30 --behaviors hold shake
+    python test/test_sim_realism.py --dataset out/ds/fetch     # an extracted session
 """
 
 from __future__ import annotations
@@ -67,6 +68,21 @@ def realism_report(
     return report
 
 
+def dataset_report(path: str) -> dict[str, dict[str, float]]:
+    """:func:`realism_report` of an extracted feature dataset (its only robot, every context)."""
+    from ikt_ros.dataset import FeatureDataset
+
+    dataset = FeatureDataset.load(path)
+    robot = dataset.single_robot()
+    report: dict[str, dict[str, float]] = {}
+    for context in dataset.contexts(robot):
+        block = dataset.block(robot, context)
+        labels = [str(o) for o in block.objects]
+        report[context.key] = {task: grouped_accuracy(block.X, labels, task)
+                               for task in ("weight", "content")}
+    return report
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("robot", ["ur5", "baxter"])
 def test_recognition_is_above_chance_but_not_perfect(robot: str) -> None:
@@ -90,9 +106,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--trials", type=int, default=5)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--behaviors", nargs="+", default=list(BEHAVIORS))
+    parser.add_argument("--dataset", default=None,
+                        help="score an extracted dataset (ikt simulate + ikt extract) instead")
     args = parser.parse_args(argv)
-    report = realism_report(args.robot, args.objects, args.behaviors, args.trials, args.seed)
-    print(f"{args.robot}: {args.objects} objects x {args.trials} trials, object-grouped 5-fold CV")
+    if args.dataset:
+        report = dataset_report(args.dataset)
+        print(f"{args.dataset}: object-grouped 5-fold CV")
+    else:
+        report = realism_report(args.robot, args.objects, args.behaviors, args.trials,
+                                args.seed)
+        print(f"{args.robot}: {args.objects} objects x {args.trials} trials, "
+              "object-grouped 5-fold CV")
     print(f"{'context':16s} {'weight':>7s} {'content':>8s}")
     for key, accs in report.items():
         print(f"{key:16s} {accs['weight']:7.2f} {accs['content']:8.2f}")

@@ -45,7 +45,7 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     )
     p.add_argument("bags", nargs="+", metavar="BAG", help="bags to read, in order")
     p.add_argument("--robot", required=True, metavar="PROFILE",
-                   help="robot profile: baxter, ur5 or a YAML path")
+                   help="robot profile: baxter, ur5, fetch or a YAML path")
     p.add_argument("--trials", metavar="TABLE.csv",
                    help="trial table (start_s,end_s,behavior,object,trial); replaces bag events")
     p.add_argument("--topic-map", action="append", default=[], metavar="KEY=TOPIC",

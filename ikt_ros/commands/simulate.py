@@ -33,12 +33,13 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
         "simulate",
         help="simulate a robot exploring objects and write its raw sensor streams to a bag",
         description=(
-            "Simulate Baxter or UR5 performing the 7 interactive behaviors on catalogue objects "
-            "and write JointState, WrenchStamped, AudioDataStamped (+ AudioInfo) and "
+            "Simulate Baxter, UR5 or Fetch performing the 7 interactive behaviors on catalogue "
+            "objects and write JointState, WrenchStamped, AudioDataStamped (+ AudioInfo) and "
             "BehaviorEvent messages to a rosbag2 bag (see docs/simulator.md)."
         ),
     )
-    p.add_argument("--robot", required=True, help="robot profile: baxter, ur5 or a YAML path")
+    p.add_argument("--robot", required=True,
+                   help="robot profile: baxter, ur5, fetch or a YAML path")
     group = p.add_mutually_exclusive_group()
     group.add_argument(
         "--objects",
