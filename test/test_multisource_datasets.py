@@ -92,6 +92,23 @@ def test_train_two_source_datasets_each_with_its_context(data: dict[str, Path],
     assert n_rows == 2 * 40 * 5 + 8 * 5
 
 
+def test_edn_trains_one_network_per_source_robot(data: dict[str, Path]) -> None:
+    target = FeatureDataset.load(data["tgt"])
+    source = merge([FeatureDataset.load(data["srcA"]), FeatureDataset.load(data["srcB"])])
+    pairs = [((RobotContext("srcA", EFFORT), RobotContext("srcB", EFFORT)), EFFORT)]
+    model = train_transfer(TransferOptions(method="edn", task="weight", edn_epochs=5), target,
+                           "tgt", OBJECTS[:8], pairs, source=source, source_robot="srcA",
+                           source_objects=OBJECTS)
+    edns = model.generators["hold-effort"]
+    assert isinstance(edns, list) and len(edns) == 2
+    # each maps its own robot's effort rows (4 and 5 joints: 40 and 50 features) to the
+    # target's 30
+    for edn, robot, dim in zip(edns, ("srcA", "srcB"), (40, 50), strict=True):
+        rows = source.block(robot, EFFORT).X[:3]
+        assert rows.shape[1] == dim
+        assert np.asarray(edn.transform(rows)).shape == (3, 30)
+
+
 def test_train_without_contexts_pairs_every_shared_context(data: dict[str, Path],
                                                            tmp_path: Path) -> None:
     rc = main(["train", "--target", str(data["tgt"]), "--source", str(data["srcA"]),
