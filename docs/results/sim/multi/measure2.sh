@@ -1,5 +1,5 @@
 #!/bin/bash
-# Extra pairs after out/measure.sh: two more same-context pairs, and pick-effort with per-source
+# After measure.sh: pick-effort with per-source
 # contexts (fetch's effort is an unusable estimate: it lends its wrist force instead).
 cd /work/wt-s4-14multi
 export PYTHONPATH=$PWD OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1
@@ -26,15 +26,6 @@ for seed in 1 2 3; do
       --source out/ds/baxter --source out/ds/fetch --source-context pick-effort \
       --source-context pick-force --target-context pick-effort
 done
-for seed in 1 2 3; do
-  for spec in "content drop-audio drop-audio" "weight shake-force shake-force"; do
-    set -- $spec; task=$1; sc=$2; tc=$3
-    run $M ${task}_${tc}_baxter_seed$seed --task $task --seed $seed --methods baseline,kema \
-        --source out/ds/baxter --source-context $sc --target-context $tc
-    run $M ${task}_${tc}_fetch_seed$seed --task $task --seed $seed --methods kema \
-        --source out/ds/fetch --source-context $sc --target-context $tc
-    run $M ${task}_${tc}_baxter+fetch_seed$seed --task $task --seed $seed --methods kema \
-        --source out/ds/baxter --source out/ds/fetch --source-context $sc --target-context $tc
-  done
-done
+# (a loop over drop-audio and shake-force followed; stopped for time after one run, the
+# drop-audio pair was then run by measure3.sh and shake-force not at all)
 echo done2 >> out/logs/measure.log
