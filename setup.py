@@ -57,7 +57,7 @@ setup(
     tests_require=["pytest"],
     entry_points={
         "console_scripts": [
-            "ikt = ikt_ros.cli:main",
+            "ikt = ikt_ros.cli:run",
             "feature_extractor = ikt_ros.nodes.feature_extractor:main",
             "transfer_node = ikt_ros.nodes.transfer_node:main",
             "bag_replay = ikt_ros.nodes.bag_replay:main",

@@ -9,6 +9,7 @@ Errors derived from :class:`ikt_ros.errors.IktError` are printed as one line
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import os
 import sys
@@ -99,5 +100,25 @@ def main(argv: Sequence[str] | None = None) -> int:
         return SIGPIPE_EXIT
 
 
+def run() -> None:
+    """The console script and ``python -m ikt_ros.cli``: :func:`main`, then exit with its code.
+
+    After an interrupt :func:`main` has printed its line, every ``with`` block has unwound
+    (staging folders removed) and the code is :data:`INTERRUPT_EXIT`; the process then leaves
+    with ``os._exit``. A normal interpreter exit was seen to end killed by SIGINT instead
+    (status -2, in 4 of 9 Ctrl-Cs of ``ikt simulate`` at 0.2-3 s on CPython 3.11): CPython
+    keeps an "unhandled KeyboardInterrupt" flag (``_Py_UnhandledKeyboardInterrupt``,
+    Modules/main.c and Python/pythonrun.c) that decides the exit status over ours, and code
+    run during the imports can leave it set although the interrupt was caught.
+    """
+    code = main()
+    if code == INTERRUPT_EXIT:
+        for stream in (sys.stdout, sys.stderr):
+            with contextlib.suppress(OSError, ValueError):
+                stream.flush()
+        os._exit(code)
+    sys.exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    run()

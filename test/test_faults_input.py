@@ -146,15 +146,26 @@ def test_ctrl_c_during_start_up_imports_exits_130(
     assert capsys.readouterr().err == "ikt: interrupted\n"
 
 
-def test_ctrl_c_in_a_running_command_exits_130(tmp_path: Path) -> None:
-    proc = _ikt("simulate", "--robot", "ur5", "-o", str(tmp_path / "bag"), "--no-progress")
-    assert proc.stderr is not None
-    time.sleep(3.0)  # past the imports, inside the simulation
-    proc.send_signal(signal.SIGINT)
-    err = proc.stderr.read().decode()
-    assert proc.wait(timeout=60) == cli.INTERRUPT_EXIT, err
-    assert "Traceback" not in err and "interrupted" in err
-    assert not (tmp_path / "bag").exists()
+@pytest.mark.parametrize("when", ["importing", "running"])
+def test_ctrl_c_in_a_running_command_exits_130(tmp_path: Path, when: str) -> None:
+    """130 whenever Ctrl-C lands (cli.run: CPython's unhandled-interrupt flag once gave -2)."""
+    delays = (0.3, 0.8, 1.4) if when == "importing" else (None,)
+    for k, delay in enumerate(delays):
+        out = tmp_path / f"run{k}"
+        out.mkdir()
+        proc = _ikt("simulate", "--robot", "ur5", "-o", str(out / "bag"), "--no-progress")
+        assert proc.stderr is not None
+        if delay is None:  # inside the simulation: its staging folder exists (a fixed sleep
+            deadline = time.monotonic() + 60.0                # raced the imports under load)
+            while not any(out.iterdir()) and time.monotonic() < deadline:
+                time.sleep(0.05)
+            delay = 0.5
+        time.sleep(delay)
+        proc.send_signal(signal.SIGINT)
+        err = proc.stderr.read().decode()
+        assert proc.wait(timeout=60) == cli.INTERRUPT_EXIT, (delay, err)
+        assert "Traceback" not in err and "interrupted" in err
+        assert not (out / "bag").exists()
 
 
 # --- class 4: sizes from files, checked before allocation -------------------------------------
