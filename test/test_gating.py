@@ -12,16 +12,24 @@ from conftest import synthetic_dataset
 from ikt_ros.bundle import build_bundle, load_bundle
 from ikt_ros.cli import main
 from ikt_ros.dataset import FeatureDataset
-from ikt_ros.errors import ConfigError, EvaluationError
+from ikt_ros.errors import ConfigError, EvaluationError, ModelError
 from ikt_ros.evaluation.folds import make_folds
 from ikt_ros.evaluation.property import run_property_protocol
 from ikt_ros.evaluation.setup import EvalSetup, resolve_pairs
-from ikt_ros.gating.gate import GateDecision, GateEvidence, decide, simplex_grid
+from ikt_ros.gating.gate import (
+    GATE_DEFAULTS,
+    GateDecision,
+    GateEvidence,
+    decide,
+    pool,
+    simplex_grid,
+)
 from ikt_ros.gating.model import GatedModel
 from ikt_ros.records import Context
 from ikt_ros.transfer import TransferOptions, train_transfer
 
-UNIFORM = {"shrink": 4.0, "prior_kema": 1.0}
+UNIFORM = {"shrink": 4.0, "prior_kema": 1.0, "alpha": 0.0}
+"""Light shrinkage, no significance guard: the evidence alone moves the weights."""
 
 
 def _evidence(good: str, n_objects: int = 8, rows: int = 5, source_kema: float = 0.8,
@@ -69,8 +77,12 @@ def test_gate_without_class_mates_falls_back_to_the_prior() -> None:
     assert decision.weights == {"baseline": 0.5, "kema": 0.5}
     assert decision.method == "mix"
     assert "prior only" in decision.why
-    # the shipped prior leans on KEMA two to one
-    assert decide(ev).weights == pytest.approx({"baseline": 1 / 3, "kema": 2 / 3})
+    # the old linear prior leaned on KEMA two to one; the log pool's prior is even
+    old = decide(ev, {"log_pool": 0.0, "prior_kema": 2.0, "shrink": 16.0})
+    assert old.weights == pytest.approx({"baseline": 1 / 3, "kema": 2 / 3})
+    assert old.pool == "linear"
+    assert decide(ev).weights == pytest.approx({"baseline": 0.5, "kema": 0.5})
+    assert decide(ev).pool == "log"
 
 
 def test_a_source_that_knows_nothing_leaves_the_prior() -> None:
@@ -88,7 +100,88 @@ def test_decision_json_round_trip() -> None:
     d = decide(_evidence("kema"))
     back = GateDecision.from_dict(json.loads(json.dumps(d.to_dict())))
     assert back.weights == pytest.approx(d.weights, abs=1e-4)
-    assert back.method == d.method and back.why == d.why
+    assert back.method == d.method and back.why == d.why and back.pool == "log"
+    # a decision of the linear-only version (no "pool" key) stays linear
+    legacy = {k: v for k, v in d.to_dict().items() if k != "pool"}
+    assert GateDecision.from_dict(legacy).pool == "linear"
+    with pytest.raises(ModelError, match="pool 'max'"):
+        GateDecision.from_dict({**d.to_dict(), "pool": "max"})
+
+
+def _significance_evidence(kema_right: float, n_objects: int, seed: int = 0) -> GateEvidence:
+    """Two objects per class; the baseline is fairly sure and right, KEMA right on a fraction
+    ``kema_right`` of the objects (sure of a wrong class on the others)."""
+    rng = np.random.default_rng(seed)
+    rows = 5
+    y = np.repeat(np.arange(n_objects) % 4, rows)
+    groups = np.repeat(np.array([f"o{i}" for i in range(n_objects)]), rows)
+    base = np.full((len(y), 4), 0.1)
+    base[np.arange(len(y)), y] = 0.7
+    wrong = np.repeat(rng.random(n_objects) >= kema_right, rows)
+    guess = np.where(wrong, (y + 1) % 4, y)
+    kema = np.full((len(y), 4), 0.01)
+    kema[np.arange(len(y)), guess] = 0.97
+    return GateEvidence(proba={"baseline": base, "kema": kema}, y=y, groups=groups,
+                        source_accuracy={"kema": 0.8})
+
+
+def test_transfer_significantly_worse_on_the_target_gives_the_baseline() -> None:
+    """The guard: the target's own objects show the pooled recogniser worse than the
+    baseline with p < alpha, so the baseline alone is used."""
+    decision = decide(_significance_evidence(kema_right=0.0, n_objects=8))
+    assert decision.weights == {"baseline": 1.0, "kema": 0.0}
+    assert decision.method == "baseline"
+    assert decision.evidence["p_worse_than_baseline"] < GATE_DEFAULTS["alpha"]
+    assert "baseline only" in decision.why
+    # without the guard the heavy shrinkage keeps KEMA in
+    unguarded = decide(_significance_evidence(kema_right=0.0, n_objects=8), {"alpha": 0.0})
+    assert unguarded.weights["kema"] > 0.3
+
+
+def test_weak_evidence_does_not_trip_the_guard() -> None:
+    """Too few objects to test, or a gain whose sign the objects do not settle: the prior
+    (shrunk evidence) stays, nothing jumps to either side."""
+    few = decide(_significance_evidence(kema_right=0.0, n_objects=3))  # < min_objects
+    assert "p_worse_than_baseline" not in few.evidence
+    assert 0.3 < few.weights["kema"] < 0.7
+    mixed = decide(_significance_evidence(kema_right=0.5, n_objects=8, seed=3))
+    assert mixed.evidence["p_worse_than_baseline"] >= GATE_DEFAULTS["alpha"]
+    assert 0.3 < mixed.weights["kema"] < 0.7
+
+
+def test_a_source_at_chance_with_no_target_evidence_gives_the_baseline() -> None:
+    """Weak evidence for transfer on both sides (no target object with a class-mate, a source
+    recogniser at chance): the gate answers the baseline alone, whatever the pool."""
+    ev = _significance_evidence(kema_right=1.0, n_objects=4)
+    base = ev.proba["baseline"].copy()
+    base[np.arange(len(ev.y)), ev.y] = 0.0  # one object per class: never known out of fold
+    ev = GateEvidence(proba={"baseline": base, "kema": ev.proba["kema"]}, y=ev.y,
+                      groups=ev.groups, source_accuracy={"kema": 0.25})
+    for params in ({}, {"log_pool": 0.0}):
+        assert decide(ev, params).weights == {"baseline": 1.0, "kema": 0.0}
+
+
+def test_log_pool_is_a_weighted_product_of_experts() -> None:
+    base = np.array([[0.6, 0.3, 0.1], [0.5, 0.5, 0.0]])
+    kema = np.array([[0.1, 0.8, 0.1], [0.05, 0.05, 0.9]])
+    p = pool({"baseline": 0.5, "kema": 0.5}, {"baseline": base, "kema": kema}, "log")
+    assert np.allclose(p.sum(axis=1), 1.0)
+    geo = np.sqrt(base[0] * kema[0])
+    assert np.allclose(p[0], geo / geo.sum())
+    # the linear mix follows the sharp candidate where the product does not
+    sharp = np.array([[0.02, 0.96, 0.02]])
+    soft = np.array([[0.5, 0.3, 0.2]])
+    pair = {"baseline": soft, "kema": sharp}
+    assert np.argmax(pool({"baseline": 0.6, "kema": 0.4}, pair, "linear")) == 1
+    assert np.argmax(pool({"baseline": 0.6, "kema": 0.4}, pair, "log")) == 1
+    # row 2: the baseline has never seen class 2 (probability 0): no opinion, not a veto,
+    # so KEMA can still name it
+    assert np.argmax(p[1]) == 2
+    assert np.allclose(pool({"baseline": 1.0}, {"baseline": base}, "log")[0], base[0])
+    lin = pool({"baseline": 0.25, "kema": 0.75}, {"baseline": base, "kema": kema}, "linear")
+    assert np.allclose(lin, 0.25 * base + 0.75 * kema)
+    with pytest.raises(ModelError, match="every weight is 0"):
+        pool({"baseline": 0.0}, {"baseline": base}, "log")
 
 
 @pytest.fixture(scope="module")
@@ -113,8 +206,11 @@ def test_gated_model_mixes_its_candidates(robots: tuple[FeatureDataset, FeatureD
     key = "hold-force"
     X = target.block("tgt", Context("hold", "force")).X[:30]
     gate = model.gates[key]
-    expected = sum(w * model._mapped(model.components[m], key, X)
-                   for m, w in gate.weights.items())
+    assert gate.pool == "log"
+    logs = sum(w * np.log(model._mapped(model.components[m], key, X))
+               for m, w in gate.weights.items() if w > 0)
+    expected = np.exp(logs - logs.max(axis=1, keepdims=True))
+    expected /= expected.sum(axis=1, keepdims=True)
     assert np.allclose(model.context_proba(key, X), expected)
     p = model.predict_proba({c.key: target.block("tgt", c).X[:30] for _, c in pairs})
     assert p.shape == (30, len(model.classes)) and np.allclose(p.sum(axis=1), 1.0)
@@ -162,7 +258,7 @@ def test_gated_report_names_the_gate_per_context(
     assert entry["components"]["baseline"]["mean"] == pytest.approx(
         report["methods"]["baseline"]["8"]["mean"])
     gate = entry["gates"][folds[0].name]["hold-force"]
-    assert set(gate) == {"method", "weights", "why", "evidence"}
+    assert set(gate) == {"method", "weights", "pool", "why", "evidence"}
     assert sum(gate["weights"].values()) == pytest.approx(1.0, abs=1e-3)
     with pytest.raises(EvaluationError, match="gate-methods"):
         EvalSetup(target=target, target_robot="tgt", task="weight", pairs=pairs, source=source,
@@ -215,7 +311,7 @@ def test_evaluate_cli_reports_gates_and_candidates(
     report = json.loads(out.read_text())
     gates = report["methods"]["gated"]["6"]["gates"]
     assert len(gates) == 2
-    assert all(set(g["hold-effort"]) == {"method", "weights", "why", "evidence"}
+    assert all(set(g["hold-effort"]) == {"method", "weights", "pool", "why", "evidence"}
                for g in gates.values())
     bad = main(["evaluate", "--target", str(tmp_path / "tgt"), "--source", str(tmp_path / "src"),
                 "--task", "weight", "--methods", "gated", "--gate-methods", "kema,svm",

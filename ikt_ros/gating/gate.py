@@ -10,6 +10,14 @@ class can never be right for the target-only recogniser out of fold, but would b
 and shrinks the best weights towards a prior as ``lambda = n / (n + shrink)``, ``n`` = the number
 of target objects that have such rows. With no such object the prior decides alone.
 
+The candidates are pooled in log space by default (``pool``: a weighted product of experts,
+``p ~ prod_m p_m ** w_m``, see :func:`pool`): a weight is then an influence, and the baseline
+keeps a veto a linear mix does not give it (in a linear mix a sharp transfer recogniser's argmax
+wins even at half weight against a soft target-only one). One guard moves all the way to the
+baseline: when the target's own objects show the pooled recogniser *significantly* worse than
+the baseline (one-sided t-test over objects of the per-object mean log-likelihood gain,
+``p < alpha``, at least ``min_objects`` objects), the weights are the baseline's alone.
+
 The prior weighs the candidates as ``GATE_DEFAULTS`` says, except that a transfer candidate
 whose recogniser does not beat chance on the *source's* held-out objects in the shared space
 (what the source knows) is dropped from it. Nothing here sees a test object: the evidence is
@@ -25,16 +33,22 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
+from scipy import stats
 
 from ikt_ros.errors import ModelError
 from ikt_ros.records import F64Array
 
-GATE_DEFAULTS: dict[str, float] = {"step": 0.1, "shrink": 16.0, "prior_kema": 2.0}
-"""Grid step over the simplex, the shrinkage constant (objects) towards the prior, and
-``prior_<method>`` (1 unless given) the prior's unnormalised weight of a candidate. Chosen on
-seed-0 folds of the four real UR5 pairs only (docs/results.md, section 2d): with baseline and
-KEMA the prior is 1/3 baseline, 2/3 KEMA, and 20 target objects of evidence move the weights
-5/9 of the way to the out-of-fold optimum."""
+GATE_DEFAULTS: dict[str, float] = {"step": 0.1, "shrink": 64.0, "prior_kema": 1.0,
+                                   "log_pool": 1.0, "alpha": 0.05, "min_objects": 4.0}
+"""Grid step over the simplex, the shrinkage constant (objects) towards the prior,
+``prior_<method>`` (1 unless given) the prior's unnormalised weight of a candidate, ``log_pool``
+(1: product of experts, 0: linear mix of probabilities), and the significance guard (``alpha``,
+0 disables it; ``min_objects``). Chosen on seed-0 folds of the four real UR5 pairs only
+(docs/results.md, section 2d): the prior is 1/2 baseline, 1/2 KEMA in log space, and 20 target
+objects of evidence move the weights 5/21 of the way to the out-of-fold optimum (the evidence on
+a handful of objects barely predicts which candidate wins on the test objects). Bundles written
+before ``log_pool`` existed have no such key in their decisions and stay linear."""
+
 
 
 @dataclass(frozen=True)
@@ -64,11 +78,13 @@ class GateEvidence:
 
 @dataclass(frozen=True)
 class GateDecision:
-    """Weights per candidate (summing to 1), the dominant method and the reason, in words."""
+    """Weights per candidate (summing to 1), how they pool (``"log"`` or ``"linear"``), the
+    dominant method and the reason, in words."""
 
     weights: dict[str, float]
     why: str
     evidence: dict[str, Any]
+    pool: str = "linear"
 
     @property
     def method(self) -> str:
@@ -77,16 +93,56 @@ class GateDecision:
         return best if self.weights[best] >= 0.75 else "mix"
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON form: ``method``, ``weights``, ``why``, ``evidence``."""
+        """JSON form: ``method``, ``weights``, ``pool``, ``why``, ``evidence``."""
         return {"method": self.method,
                 "weights": {m: float(w) for m, w in self.weights.items()},
-                "why": self.why, "evidence": self.evidence}
+                "pool": self.pool, "why": self.why, "evidence": self.evidence}
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> GateDecision:
-        """Inverse of :meth:`to_dict`."""
+        """Inverse of :meth:`to_dict` (no ``pool``: a decision of a linear-only version)."""
+        pool_rule = str(d.get("pool", "linear"))
+        if pool_rule not in POOLS:
+            raise ModelError(f"gate: pool {pool_rule!r} is not one of {', '.join(POOLS)}")
         return cls(weights={str(m): float(w) for m, w in d["weights"].items()},
-                   why=str(d.get("why", "")), evidence=dict(d.get("evidence", {})))
+                   why=str(d.get("why", "")), evidence=dict(d.get("evidence", {})),
+                   pool=pool_rule)
+
+
+POOLS: tuple[str, ...] = ("log", "linear")
+
+
+def pool(weights: Mapping[str, float], proba: Mapping[str, F64Array], rule: str) -> F64Array:
+    """Pool candidates' probabilities ``(n, C)`` with ``weights``; rows sum to 1.
+
+    ``"linear"``: ``sum_m w_m p_m``. ``"log"``: ``softmax(sum_m w_m log p_m)``, where a class
+    a candidate does not know (probability exactly 0, e.g. a target-only recogniser that has
+    seen no object of it) gets that candidate's row mean of its known classes' log
+    probabilities: no opinion rather than a veto, so a transfer candidate can still name it.
+    """
+    used = [(m, float(w)) for m, w in weights.items() if w > 0]
+    if not used:
+        raise ModelError("gate: every weight is 0")
+    if rule == "linear":
+        total = np.zeros_like(np.asarray(proba[used[0][0]], dtype=np.float64))
+        for m, w in used:
+            total = total + w * proba[m]
+        return total / total.sum(axis=1, keepdims=True)  # type: ignore[no-any-return]
+    if rule != "log":
+        raise ModelError(f"gate: pool {rule!r} is not one of {', '.join(POOLS)}")
+    score: F64Array | None = None
+    for m, w in used:
+        p = np.asarray(proba[m], dtype=np.float64)
+        known = p > 0
+        logp = np.log(np.where(known, p, 1.0))
+        n_known = np.maximum(known.sum(axis=1, keepdims=True), 1)
+        neutral = np.where(known, logp, 0.0).sum(axis=1, keepdims=True) / n_known
+        part = w * np.where(known, logp, neutral)
+        score = part if score is None else score + part
+    assert score is not None
+    score = score - score.max(axis=1, keepdims=True)
+    e = np.exp(score)
+    return e / e.sum(axis=1, keepdims=True)  # type: ignore[no-any-return]
 
 
 def simplex_grid(n: int, step: float) -> F64Array:
@@ -109,9 +165,34 @@ def _prior(evidence: GateEvidence, methods: Sequence[str],
     return prior / prior.sum(), dropped
 
 
+def _per_object_gain(evidence: GateEvidence, weights: Mapping[str, float], rule: str,
+                     valid: npt.NDArray[np.bool_]) -> F64Array:
+    """Per valid target object, the mean log-likelihood gain of the pooled recogniser over the
+    baseline on its out-of-fold rows ``(n_objects,)``."""
+    rows = np.arange(len(evidence.y))
+    mixed = pool(weights, evidence.proba, rule)[rows, evidence.y]
+    base = evidence.proba["baseline"][rows, evidence.y]
+    gain = np.log(np.clip(mixed, 1e-6, None)) - np.log(np.clip(base, 1e-6, None))
+    groups = evidence.groups
+    return np.array([gain[valid & (groups == o)].mean() for o in np.unique(groups[valid])])
+
+
+def _significantly_worse(gain: F64Array, alpha: float, min_objects: int) -> float | None:
+    """One-sided t-test p-value that the mean per-object gain is below 0, or None when there
+    are too few objects or no spread to test."""
+    if alpha <= 0 or len(gain) < max(min_objects, 2):
+        return None
+    sd = float(np.std(gain, ddof=1))
+    if not np.isfinite(sd) or sd <= 0:
+        return None
+    t = float(np.mean(gain)) / (sd / np.sqrt(len(gain)))
+    return float(stats.t.cdf(t, len(gain) - 1))
+
+
 def decide(evidence: GateEvidence, params: Mapping[str, float] | None = None) -> GateDecision:
     """The gate's weights for one context (see the module docstring)."""
     cfg = {**GATE_DEFAULTS, **(params or {})}
+    rule = "log" if float(cfg["log_pool"]) > 0 else "linear"
     methods = list(evidence.proba)
     if not methods:
         raise ModelError("gate: no candidate recognisers")
@@ -132,8 +213,9 @@ def decide(evidence: GateEvidence, params: Mapping[str, float] | None = None) ->
         notes.insert(0, "no target object with a class-mate: prior only")
     else:
         grid = simplex_grid(len(methods), float(cfg["step"]))
-        truth = np.stack([evidence.proba[m][rows, evidence.y][valid] for m in methods], axis=1)
-        loglik = np.log(np.clip(truth @ grid.T, 1e-6, None)).mean(axis=0)
+        truth = np.stack([pool(dict(zip(methods, g, strict=True)), evidence.proba, rule)
+                          [rows, evidence.y][valid] for g in grid], axis=1)
+        loglik = np.log(np.clip(truth, 1e-6, None)).mean(axis=0)
         # ties (flat likelihoods) go to the grid point nearest the prior
         order = np.lexsort((np.abs(grid - prior).sum(axis=1), -np.round(loglik, 9)))
         best = grid[order[0]]
@@ -144,5 +226,18 @@ def decide(evidence: GateEvidence, params: Mapping[str, float] | None = None) ->
         notes.insert(0, f"out-of-fold log-likelihood on {n_objects} target object(s) prefers "
                      + ", ".join(f"{m} {w:.1f}" for m, w in zip(methods, best, strict=True))
                      + f"; shrunk towards the prior by {1 - lam:.2f}")
+        if "baseline" in methods and weights[methods.index("baseline")] < 1.0:
+            gain = _per_object_gain(evidence, dict(zip(methods, weights, strict=True)), rule,
+                                    valid)
+            p_worse = _significantly_worse(gain, float(cfg["alpha"]),
+                                           int(cfg["min_objects"]))
+            info["gain_per_object_mean"] = round(float(np.mean(gain)), 4)
+            if p_worse is not None:
+                info["p_worse_than_baseline"] = round(p_worse, 4)
+                if p_worse < float(cfg["alpha"]):
+                    weights = np.array([1.0 if m == "baseline" else 0.0 for m in methods])
+                    notes.append(f"the pooled recogniser is worse than the baseline on the "
+                                 f"target's own objects (one-sided p = {p_worse:.3f} < "
+                                 f"{float(cfg['alpha']):g}): baseline only")
     return GateDecision(weights={m: float(w) for m, w in zip(methods, weights, strict=True)},
-                        why="; ".join(notes), evidence=info)
+                        why="; ".join(notes), evidence=info, pool=rule)

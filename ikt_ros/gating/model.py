@@ -1,10 +1,11 @@
-"""The ``gated`` target model: per context a convex mix of baseline / KEMA / EDN recognisers.
+"""The ``gated`` target model: per context a weighted pool of baseline / KEMA / EDN recognisers.
 
 :func:`train_gated` trains every candidate on the same (augmented) target and source rows,
 reads each candidate's out-of-fold evidence on the target's rows (:mod:`ikt_ros.gating.gate`)
 and stores per context the gate's weights. :class:`GatedModel` answers like a
-:class:`~ikt_ros.transfer.TransferModel`: one context's probabilities are the weighted sum of
-the candidates' calibrated probabilities (each read through its own projection), and the
+:class:`~ikt_ros.transfer.TransferModel`: one context's probabilities pool the
+candidates' calibrated probabilities (each read through its own projection) by the gate's rule
+(a weighted product of experts by default, :func:`ikt_ros.gating.gate.pool`), and the
 contexts are combined with the candidates' context weights mixed by the same gate weights.
 """
 
@@ -20,7 +21,7 @@ import numpy.typing as npt
 
 from ikt_ros.dataset import FeatureDataset, labeled_rows
 from ikt_ros.errors import ModelError
-from ikt_ros.gating.gate import GateDecision, GateEvidence, decide
+from ikt_ros.gating.gate import GateDecision, GateEvidence, decide, pool
 from ikt_ros.recognition import CombinedRecognizer, ContextData
 from ikt_ros.records import Context, F64Array
 from ikt_ros.transfer import (
@@ -64,19 +65,15 @@ class GatedModel(TransferModel):
         return out
 
     def context_proba(self, key: str, X: npt.ArrayLike) -> F64Array:
-        """One context's gated probabilities ``(n, n_classes)`` (rows sum to 1)."""
+        """One context's gated probabilities ``(n, n_classes)`` (rows sum to 1): the candidates
+        pooled by the gate's rule (:func:`ikt_ros.gating.gate.pool`)."""
         gate = self.gates.get(key)
         if gate is None:
             raise ModelError(f"context {key!r} is not in the model "
                              f"(contexts: {', '.join(self.gates)})")
-        total: F64Array | None = None
-        for m, w in gate.weights.items():
-            if w <= 0:
-                continue
-            part = w * self._mapped(self.components[m], key, X)
-            total = part if total is None else total + part
-        assert total is not None  # weights sum to 1
-        return total / total.sum(axis=1, keepdims=True)  # type: ignore[no-any-return]
+        proba = {m: self._mapped(self.components[m], key, X)
+                 for m, w in gate.weights.items() if w > 0}
+        return pool(gate.weights, proba, gate.pool)
 
     def predict_proba(self, Xs: Mapping[str, npt.ArrayLike]) -> F64Array:
         """Context-weighted, renormalised sum over the given contexts ``(n, n_classes)``."""
