@@ -28,6 +28,12 @@ from ikt_ros.records import F64Array
 L1 = 0.002
 """L1 penalty per unit of weight (nats per episode); pruning strength."""
 
+TEMPERATURE_PRIOR = 5.0
+"""Episodes' worth of a standard normal prior on ``log T`` (centred on ``T = 1``, the scale the
+weights were fitted at). On a handful of episodes that the fused belief gets all right, the
+likelihood alone drives ``T`` to its lower bound (an overconfident belief); with hundreds the
+prior is negligible."""
+
 
 def behavior_subsets(behaviors: Sequence[str], *, n_random: int = 14,
                      seed: int = 0) -> list[tuple[str, ...]]:
@@ -74,6 +80,8 @@ def fit_weights(table: EpisodeTable, *, l1: float = L1, seed: int = 0,
         return dict.fromkeys(keys, 0.0)
     L = _stack(table.subset(valid), keys)
     y = table.y[valid]
+    ew = table.weights()[valid]
+    ew = ew / ew.sum()  # episode weights, summing to 1 (the weighted mean)
     subs = list(subsets) if subsets is not None else behavior_subsets(table.behaviors, seed=seed)
     M = _masks(table, keys, subs)  # (S, K)
     n = L.shape[0]
@@ -88,9 +96,9 @@ def fit_weights(table: EpisodeTable, *, l1: float = L1, seed: int = 0,
             e = np.exp(z - zmax)
             s = e.sum(axis=1, keepdims=True)
             p = e / s
-            total += float(np.mean(np.log(s[:, 0]) + zmax[:, 0] - z[np.arange(n), y]))
+            total += float(ew @ (np.log(s[:, 0]) + zmax[:, 0] - z[np.arange(n), y]))
             expected = np.einsum("nc,nkc->nk", p, L)  # E_p[log p_k]
-            grad += m * np.mean(expected - Ly, axis=0)
+            grad += m * (ew @ (expected - Ly))
         k = len(M)
         return total / k + l1 * float(w.sum()), grad / k + l1
 
@@ -104,7 +112,8 @@ def fit_weights(table: EpisodeTable, *, l1: float = L1, seed: int = 0,
 def fit_temperatures(table: EpisodeTable, weights: dict[str, float], *, max_subsets: int = 21,
                      seed: int = 0) -> tuple[float, ...]:
     """Temperature ``T_m`` after ``m`` = 1..B behaviors: minimises the NLL of the fused
-    posterior over (up to ``max_subsets`` seeded) subsets of ``m`` behaviors."""
+    posterior over (up to ``max_subsets`` seeded) subsets of ``m`` behaviors, plus a weak
+    prior on ``log T`` (:data:`TEMPERATURE_PRIOR`)."""
     import itertools
 
     valid = table.y >= 0
@@ -114,6 +123,8 @@ def fit_temperatures(table: EpisodeTable, weights: dict[str, float], *, max_subs
         return ()
     L = _stack(table.subset(valid), keys)
     y = table.y[valid]
+    ew = table.weights()[valid]
+    prior = 0.5 * TEMPERATURE_PRIOR / float(ew.sum())  # per episode, like the NLL
     rng = np.random.default_rng(seed)
     w = np.asarray([weights[k] for k in keys])
     out = []
@@ -132,8 +143,9 @@ def fit_temperatures(table: EpisodeTable, weights: dict[str, float], *, max_subs
             total = 0.0
             for z in zs:
                 p = softmax_rows(z / np.exp(log_t))
-                total += float(-np.mean(np.log(np.clip(p[np.arange(len(y)), y], 1e-12, None))))
-            return total / len(zs)
+                total += float(-np.average(np.log(np.clip(p[np.arange(len(y)), y], 1e-12,
+                                                          None)), weights=ew))
+            return total / len(zs) + prior * log_t ** 2
 
         res = minimize_scalar(nll, bounds=(np.log(0.05), np.log(20.0)), method="bounded")
         out.append(round(float(np.exp(res.x)), 6))

@@ -26,8 +26,10 @@ from typing import Any
 
 import numpy as np
 
+from ikt_ros.belief.blend import SOURCE_MASSES, SourceMassChoice, choose_source_mass, fitting_table
 from ikt_ros.belief.fit import L1, fit_temperatures, fit_weights
 from ikt_ros.belief.fusion import EPS, FusionModel, TaskFusion, softmax_rows
+from ikt_ros.belief.order import learn_order, prefix_posteriors
 from ikt_ros.belief.plan import ExplorationPlan
 from ikt_ros.belief.tables import EpisodeTable, table_from_oof
 from ikt_ros.records import BEHAVIORS, F64Array
@@ -41,43 +43,6 @@ MARGIN = 0.5
 
 BORROW_BELOW = 20
 """``auto`` statistics: borrow the source's when the target explored fewer objects."""
-
-
-def prefix_posteriors(table: EpisodeTable, fusion: TaskFusion,
-                      order: Sequence[str]) -> F64Array:
-    """Fused posteriors after the first 1..B behaviors of ``order`` ``(B, n, n_classes)``."""
-    out = []
-    z = np.zeros((len(table), len(table.classes)))
-    for m, behavior in enumerate(order, start=1):
-        for key in table.contexts_of([behavior]):
-            w = float(fusion.context_weights.get(key, 0.0))
-            if w > 0:
-                z = z + w * table.log_p[key]
-        out.append(softmax_rows(z / fusion.temperature_after(m)))
-    return np.stack(out) if out else np.zeros((0, len(table), len(table.classes)))
-
-
-def _score(table: EpisodeTable, fusion: TaskFusion, behaviors: Sequence[str]) -> float:
-    valid = table.y >= 0
-    post = prefix_posteriors(table.subset(valid), fusion, behaviors)
-    if post.shape[0] == 0 or not np.any(valid):
-        return -np.inf
-    p = post[-1][np.arange(int(valid.sum())), table.y[valid]]
-    return float(np.mean(np.log(np.clip(p, 1e-12, None))) / np.log(max(len(table.classes), 2)))
-
-
-def learn_order(tables: Mapping[str, EpisodeTable], fusions: Mapping[str, TaskFusion],
-                behaviors: Sequence[str]) -> tuple[str, ...]:
-    """Greedy order over ``behaviors`` (module docstring); ties keep the paper's order."""
-    chosen: list[str] = []
-    left = list(behaviors)
-    while left:
-        scores = [sum(_score(tables[t], fusions[t], [*chosen, b]) for t in tables)
-                  for b in left]
-        best = left[int(np.argmax(scores))]
-        chosen.append(best)
-        left.remove(best)
-    return tuple(chosen)
 
 
 def stop_index(posteriors: Sequence[F64Array], thresholds: Sequence[float]) -> Any:
@@ -101,12 +66,13 @@ def learn_threshold(table: EpisodeTable, fusion: TaskFusion, order: Sequence[str
         return 1.0
     post = prefix_posteriors(table.subset(valid), fusion, order)
     y = table.y[valid]
+    w = table.weights()[valid]
     right = post.argmax(axis=2) == y[None, :]  # (B, n)
-    full = 100.0 * float(right[-1].mean())
+    full = 100.0 * float(np.average(right[-1], weights=w))
     chosen = 1.0
     for tau in reversed(THRESHOLDS):
         k = stop_index([post], [tau])
-        if 100.0 * float(right[k, np.arange(len(y))].mean()) < full - margin:
+        if 100.0 * float(np.average(right[k, np.arange(len(y))], weights=w)) < full - margin:
             break
         chosen = tau
     return chosen
@@ -124,7 +90,7 @@ def behavior_confusions(table: EpisodeTable, fusion: TaskFusion,
         if keys:
             said = softmax_rows(fusion.pooled_log_scores(
                 {k: table.log_p[k][valid] for k in keys})).argmax(axis=1)
-            np.add.at(counts, (table.y[valid], said), 1.0)
+            np.add.at(counts, (table.y[valid], said), table.weights()[valid])
         else:
             counts[:] = 1.0  # no informative context: says nothing
         C = counts / counts.sum(axis=1, keepdims=True)
@@ -149,7 +115,7 @@ def align(table: EpisodeTable, classes: Sequence[str]) -> EpisodeTable:
     index = {c: i for i, c in enumerate(cls)}
     y = np.asarray([index.get(table.classes[i], -1) if i >= 0 else -1 for i in table.y],
                    dtype=np.intp)
-    return EpisodeTable(cls, y, table.objects, table.trials, log_p)
+    return EpisodeTable(cls, y, table.objects, table.trials, log_p, table.weight)
 
 
 @dataclass(frozen=True)
@@ -176,23 +142,43 @@ def fit_belief(
     fallback_weights: Mapping[str, Mapping[str, float]] | None = None,
     behaviors: Sequence[str] | None = None,
     seed: int = 0,
+    source_masses: Sequence[float] = SOURCE_MASSES,
 ) -> BeliefFit:
     """Fit the belief of every task (``tables[task]``: the target's out-of-fold episodes).
 
-    With ``source_tables`` the statistics are the source's (module docstring). A task
-    without episodes on either side, or whose fit gives every context weight 0 (nothing beats
-    the prior out of fold), keeps ``fallback_weights[task]`` (the recognisers' own; listed in
-    ``info["fallback_weights"]``).
+    With ``source_tables``, each task's statistics are the target's own, the source's or a
+    blend, chosen among ``source_masses`` by the target's held-out evidence
+    (:mod:`ikt_ros.belief.blend`; ``(inf,)`` forces the source's); ``info["statistics_by_task"]``
+    says which and why. A task without episodes on either side, or whose fit gives every
+    context weight 0 (nothing beats the prior out of fold), keeps ``fallback_weights[task]``
+    (the recognisers' own; listed in ``info["fallback_weights"]``).
     """
-    statistics = "source" if source_tables else "target"
     fit_on: dict[str, EpisodeTable] = {}
+    own_tables: dict[str, EpisodeTable] = {}
+    choices: dict[str, SourceMassChoice] = {}
     for task in classes:
-        chosen = (source_tables or {}).get(task) if source_tables else tables.get(task)
-        if chosen is not None and len(chosen):
-            fit_on[task] = align(chosen, classes[task])
-    present = sorted({b for t in fit_on.values() for b in t.behaviors},
+        own = tables.get(task)
+        if own is not None and len(own):
+            own_tables[task] = align(own, classes[task])
+    present = sorted({b for t in [*own_tables.values(), *(source_tables or {}).values()]
+                      for b in t.behaviors},
                      key=lambda b: (BEHAVIORS.index(b) if b in BEHAVIORS else 99, b))
     behaviors = tuple(behaviors) if behaviors is not None else tuple(present)
+    for task in classes:
+        own = own_tables.get(task)
+        src = (source_tables or {}).get(task)
+        if src is not None and len(src):
+            src = align(src, classes[task])
+            choices[task] = choose_source_mass(own, src, behaviors, masses=source_masses,
+                                               seed=seed)
+            chosen = fitting_table(own, src, choices[task].mass)
+        else:
+            chosen = own
+        if chosen is not None and len(chosen):
+            fit_on[task] = chosen
+    used = {c.used for c in choices.values()}
+    statistics = ("target" if not used or used == {"target"} else
+                  "source" if used == {"source"} else "blend")
     tasks: dict[str, TaskFusion] = {}
     calibrated_on: dict[str, str] = {}
     fallbacks: list[str] = []
@@ -204,11 +190,11 @@ def fit_belief(
                 # no context beat the prior out of fold: keep the recognisers' own weights
                 weights = dict(fallback_weights.get(task, {}))
                 fallbacks.append(task)
-            own = tables.get(task)
-            calibrate = fit_on[task]
-            calibrated_on[task] = statistics
-            if statistics == "source" and own is not None and len(own):
-                calibrate, calibrated_on[task] = align(own, cls), "target"
+            own = own_tables.get(task)
+            calibrate, calibrated_on[task] = fit_on[task], "source"
+            if own is not None:
+                # the target's recognisers (fewer objects) are less sure than the source's
+                calibrate, calibrated_on[task] = own, "target"
             temperatures = fit_temperatures(calibrate, weights, seed=seed)
         else:
             weights = dict((fallback_weights or {}).get(task, {}))
@@ -230,7 +216,8 @@ def fit_belief(
                                statistics=statistics)
     info = {"durations_from": durations_from,
             "episodes": {t: len(v) for t, v in fit_on.items()},
-            "temperatures_from": calibrated_on, "fallback_weights": fallbacks}
+            "temperatures_from": calibrated_on, "fallback_weights": fallbacks,
+            "statistics_by_task": {t: c.to_dict() for t, c in choices.items()}}
     return BeliefFit(fusion=fusion, plan=plan, info=info)
 
 

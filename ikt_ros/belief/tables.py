@@ -26,7 +26,9 @@ class EpisodeTable:
 
     ``classes``: the task's labels; ``y`` ``(n,)``: index of the true class (``-1``: a label
     outside ``classes``); ``objects``, ``trials`` ``(n,)``: the episode keys; ``log_p[key]``
-    ``(n, n_classes)``: ``log(eps + p)`` of that context's calibrated distribution.
+    ``(n, n_classes)``: ``log(eps + p)`` of that context's calibrated distribution;
+    ``weight`` ``(n,)``: how much each episode counts in a fit (``None``: 1 each; a pooled
+    table of the target's and the source's episodes, :func:`pooled`, weighs them apart).
     """
 
     classes: tuple[str, ...]
@@ -34,9 +36,14 @@ class EpisodeTable:
     objects: npt.NDArray[np.str_]
     trials: npt.NDArray[np.int64]
     log_p: Mapping[str, F64Array]
+    weight: F64Array | None = None
 
     def __len__(self) -> int:
         return int(self.y.shape[0])
+
+    def weights(self) -> F64Array:
+        """``(n,)`` episode weights (ones when the table carries none)."""
+        return np.ones(len(self)) if self.weight is None else self.weight
 
     @property
     def behaviors(self) -> list[str]:
@@ -52,12 +59,36 @@ class EpisodeTable:
     def subset(self, rows: npt.NDArray[np.intp] | npt.NDArray[np.bool_]) -> EpisodeTable:
         """The table restricted to ``rows``."""
         return EpisodeTable(self.classes, self.y[rows], self.objects[rows], self.trials[rows],
-                            {k: v[rows] for k, v in self.log_p.items()})
+                            {k: v[rows] for k, v in self.log_p.items()},
+                            None if self.weight is None else self.weight[rows])
 
     def rename(self, mapping: Mapping[str, str]) -> EpisodeTable:
         """Context keys renamed (``mapping[old] = new``; keys not in it are dropped)."""
         return EpisodeTable(self.classes, self.y, self.objects, self.trials,
-                            {mapping[k]: v for k, v in self.log_p.items() if k in mapping})
+                            {mapping[k]: v for k, v in self.log_p.items() if k in mapping},
+                            self.weight)
+
+
+def pooled(own: EpisodeTable, other: EpisodeTable, mass: float) -> EpisodeTable:
+    """``own``'s episodes (weight 1 each) and ``other``'s, together weighing ``mass`` times
+    ``own``'s total (``other`` re-weighted; ``mass`` 0: ``own`` alone).
+
+    Both tables must have the same classes (:func:`ikt_ros.belief.learn.align`); only the
+    contexts both carry are kept.
+    """
+    if own.classes != other.classes:
+        raise ModelError(f"pooled episodes: classes differ ({own.classes} vs {other.classes})")
+    if mass <= 0 or not len(other):
+        return own
+    keys = [k for k in own.log_p if k in other.log_p]
+    w_own = own.weights()
+    w_other = other.weights() * (mass * float(w_own.sum()) / float(other.weights().sum()))
+    return EpisodeTable(
+        own.classes, np.concatenate([own.y, other.y]),
+        np.concatenate([own.objects, other.objects]).astype(np.str_),
+        np.concatenate([own.trials, other.trials]),
+        {k: np.concatenate([own.log_p[k], other.log_p[k]]) for k in keys},
+        np.concatenate([w_own, w_other]))
 
 
 def table_from_rows(classes: Sequence[str], labels: Sequence[str] | npt.NDArray[np.str_],

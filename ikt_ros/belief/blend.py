@@ -1,0 +1,159 @@
+"""Own, borrowed or blended context statistics, chosen by the target's own held-out evidence.
+
+A target that explored few objects cannot tell well from them which contexts to trust; a
+source robot can, but its ranking of behaviors is wrong where the bodies differ (the simulated
+Baxter reads weight from drop and pick, the simulated UR5 from hold and lower). So the source's
+episodes are a *prior* the target's own can overrule: the weights, order and thresholds are
+fitted on the pooled episodes, the source's together weighing ``mass`` times the target's own
+(:func:`ikt_ros.belief.tables.pooled`; ``mass`` 0: own only, ``inf``: the source's only), and
+``mass`` is chosen per property among :data:`SOURCE_MASSES` by grouped cross-validation over
+the *target's* objects:
+
+    for each group of target objects: fit on the other target objects (plus the source's
+    episodes at ``mass``), temperatures on those target objects alone; score the held-out
+    group along the order learned on the fitting episodes: the log-likelihood of the true
+    class after k = 1..B behaviors (normalised by log n_classes), averaged over k.
+
+Averaging over k scores the whole anytime curve, not only the last behavior. A candidate
+replaces the target's own statistics only when it beats them on that score by at least
+:data:`MIN_GAIN` (ties keep the target's own).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ikt_ros.belief.fit import fit_temperatures, fit_weights
+from ikt_ros.belief.fusion import TaskFusion
+from ikt_ros.belief.order import learn_order, prefix_posteriors
+from ikt_ros.belief.tables import EpisodeTable, pooled
+
+SOURCE_MASSES: tuple[float, ...] = (0.0, 0.25, 1.0, 4.0, math.inf)
+"""Candidate weights of the source's episodes, relative to the target's own (0: own only)."""
+
+GROUPS = 5
+"""Groups of target objects in the cross-validation (fewer when it has fewer objects)."""
+
+MIN_GAIN = 0.005
+"""Held-out score (normalised log-likelihood per episode and k) a candidate must gain over the
+target's own statistics to replace them."""
+
+
+def fitting_table(own: EpisodeTable | None, source: EpisodeTable | None,
+                  mass: float) -> EpisodeTable | None:
+    """The episodes the weights, order and thresholds are fitted on, for ``mass``."""
+    if source is None or mass <= 0:
+        return own
+    if own is None or not len(own) or math.isinf(mass):
+        return source
+    return pooled(own, source, mass)
+
+
+def label(mass: float) -> str:
+    """``"target"`` (0), ``"source"`` (inf) or ``"blend"``."""
+    return "target" if mass <= 0 else "source" if math.isinf(mass) else "blend"
+
+
+@dataclass(frozen=True)
+class SourceMassChoice:
+    """Which statistics one property uses, and why.
+
+    ``scores[str(mass)]``: held-out score of each candidate (``None`` where it was not
+    scored); ``groups``: target-object groups of the cross-validation (0: none was possible).
+    """
+
+    mass: float
+    scores: dict[str, float | None] = field(default_factory=dict)
+    groups: int = 0
+    reason: str = ""
+
+    @property
+    def used(self) -> str:
+        """``"target"``, ``"source"`` or ``"blend"``."""
+        return label(self.mass)
+
+    def to_dict(self) -> dict[str, object]:
+        """JSON-ready (``manifest["belief"]["statistics_by_task"][task]``)."""
+        return {"used": self.used, "source_mass": None if math.isinf(self.mass) else self.mass,
+                "why": self.reason, "groups": self.groups,
+                "heldout_score": dict(self.scores)}
+
+
+def object_groups(objects: Sequence[str], n_groups: int) -> list[list[str]]:
+    """Sorted distinct objects dealt round-robin into at most ``n_groups`` groups."""
+    names = sorted(set(objects))
+    k = max(1, min(n_groups, len(names)))
+    return [names[i::k] for i in range(k)]
+
+
+def heldout_curve(own: EpisodeTable, source: EpisodeTable | None, mass: float,
+                  behaviors: Sequence[str], *, groups: int = GROUPS,
+                  seed: int = 0) -> tuple[float, list[float]]:
+    """Cross-validated score of ``mass`` over the target's objects (module docstring), and
+    the held-out accuracy (percent) after k = 1..B behaviors."""
+    B = len(behaviors)
+    ll, right, n_total = np.zeros(B), np.zeros(B), 0
+    log_c = math.log(max(len(own.classes), 2))
+    for held in object_groups([str(o) for o in own.objects], groups):
+        test_rows = np.isin(own.objects, held) & (own.y >= 0)
+        train = own.subset(~np.isin(own.objects, held))
+        test = own.subset(test_rows)
+        fit_on = fitting_table(train if len(train) else None, source, mass)
+        if fit_on is None or not len(test) or not np.any(fit_on.y >= 0):
+            continue
+        weights = fit_weights(fit_on, seed=seed)
+        calibrate = train if len(train) and np.any(train.y >= 0) else fit_on
+        fusion = TaskFusion(classes=own.classes, context_weights=weights,
+                            temperatures=fit_temperatures(calibrate, weights, seed=seed))
+        order = learn_order({"t": fit_on}, {"t": fusion}, behaviors)
+        post = prefix_posteriors(test, fusion, order)  # (B, n, C)
+        idx = np.arange(len(test))
+        p_true = post[:, idx, test.y]
+        ll += np.log(np.clip(p_true, 1e-12, None)).sum(axis=1) / log_c
+        right += (post.argmax(axis=2) == test.y[None, :]).sum(axis=1)
+        n_total += len(test)
+    if n_total == 0:
+        return -math.inf, []
+    return float(ll.mean() / n_total), [round(100.0 * float(r) / n_total, 2) for r in right]
+
+
+def choose_source_mass(own: EpisodeTable | None, source: EpisodeTable | None,
+                       behaviors: Sequence[str], *,
+                       masses: Sequence[float] = SOURCE_MASSES, groups: int = GROUPS,
+                       seed: int = 0) -> SourceMassChoice:
+    """The candidate of ``masses`` with the best held-out score (module docstring)."""
+    if source is None or not len(source):
+        return SourceMassChoice(0.0, reason="no source episodes")
+    candidates = sorted(set(masses))
+    if len(candidates) == 1:
+        return SourceMassChoice(candidates[0], reason="forced")
+    n_objects = 0 if own is None else len(set(own.objects[own.y >= 0].tolist()))
+    if own is None or n_objects < 2:
+        mass = max(candidates)
+        return SourceMassChoice(mass, reason=f"the target has {n_objects} object(s) with "
+                                "out-of-fold episodes: too few to check the source against")
+    scores: dict[str, float | None] = {}
+    for m in candidates:
+        score, _ = heldout_curve(own, source, m, behaviors, groups=groups, seed=seed)
+        scores[_key(m)] = round(score, 5) if math.isfinite(score) else None
+    base = scores.get(_key(0.0))
+    best, best_score = (0.0, base) if base is not None else (candidates[0], None)
+    for m in candidates:
+        s = scores[_key(m)]
+        if s is None or m == best:
+            continue
+        margin = 0.0 if base is None or best != 0.0 else MIN_GAIN
+        if best_score is None or s > best_score + margin:
+            best, best_score = m, s
+    k = len(object_groups([str(o) for o in own.objects], groups))
+    reason = (f"best held-out score over {k} groups of the target's {n_objects} objects "
+              f"(own {base}, chosen {best_score})")
+    return SourceMassChoice(best, scores, k, reason)
+
+
+def _key(mass: float) -> str:
+    return "inf" if math.isinf(mass) else f"{mass:g}"

@@ -1,0 +1,114 @@
+"""Borrowed context statistics as a prior the target's own held-out evidence can overrule.
+
+Seeded synthetic episode tables: a context is *informative* (its distribution peaks on the true
+class, 15 % confidently wrong) or *noise* (a random Dirichlet draw). A source whose informative
+behavior is the target's must be used; one that trusts the wrong behavior must not.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from ikt_ros.belief.blend import choose_source_mass, heldout_curve, object_groups
+from ikt_ros.belief.durations import behavior_durations
+from ikt_ros.belief.learn import fit_belief
+from ikt_ros.belief.tables import EpisodeTable, pooled, table_from_rows
+from ikt_ros.errors import ModelError
+
+CLASSES = tuple("abcd")
+BEHAVIORS = ("grasp", "hold", "shake")
+SEVEN = ("grasp", "pick", "hold", "shake", "lower", "drop", "push")
+
+
+def _table(informative: dict[str, float], objects: int, trials: int, seed: int,
+           prefix: str, behaviors: tuple[str, ...] = BEHAVIORS) -> EpisodeTable:
+    """``informative[behavior]``: peak probability of that behavior's one context (0: noise)."""
+    rng = np.random.default_rng(seed)
+    obj_class = rng.integers(0, len(CLASSES), objects)
+    y = np.repeat(obj_class, trials)
+    n = len(y)
+    proba = {}
+    for b in behaviors:
+        peak = informative.get(b, 0.0)
+        if peak <= 0:
+            proba[f"{b}-effort"] = rng.dirichlet(np.ones(len(CLASSES)), size=n)
+            continue
+        p = np.full((n, len(CLASSES)), (1 - peak) / (len(CLASSES) - 1))
+        said = np.where(rng.random(n) < 0.15, (y + 1) % len(CLASSES), y)
+        p[np.arange(n), said] = peak
+        proba[f"{b}-effort"] = p
+    return table_from_rows(CLASSES, [CLASSES[i] for i in y],
+                           [f"{prefix}{i // trials}" for i in range(n)],
+                           np.tile(np.arange(trials), objects), proba)
+
+
+def test_pooled_weighs_the_source_by_mass() -> None:
+    own = _table({"hold": 0.8}, objects=4, trials=2, seed=0, prefix="t")
+    src = _table({"hold": 0.8}, objects=20, trials=3, seed=1, prefix="s")
+    both = pooled(own, src, 0.5)
+    w = both.weights()
+    assert len(both) == len(own) + len(src)
+    assert np.allclose(w[:len(own)], 1.0)
+    assert math.isclose(w[len(own):].sum(), 0.5 * len(own))
+    assert pooled(own, src, 0.0) is own
+    with pytest.raises(ModelError, match="classes differ"):
+        pooled(own, EpisodeTable(("x",), own.y, own.objects, own.trials, own.log_p), 1.0)
+
+
+def test_object_groups_deal_every_object_once() -> None:
+    groups = object_groups(["o3", "o1", "o2", "o1", "o4", "o5"], 2)
+    assert sorted(sum(groups, [])) == ["o1", "o2", "o3", "o4", "o5"]
+    assert len(groups) == 2
+
+
+def test_a_source_that_trusts_another_behavior_is_overruled() -> None:
+    own = _table({"hold": 0.75}, objects=10, trials=5, seed=2, prefix="t")
+    wrong = _table({"shake": 0.9}, objects=60, trials=5, seed=3, prefix="s")
+    choice = choose_source_mass(own, wrong, BEHAVIORS)
+    assert choice.used == "target", choice
+    assert choice.scores["0"] is not None and choice.scores["inf"] is not None
+    assert choice.scores["0"] > choice.scores["inf"]
+    # the borrowed-only plan would start with shake and be near chance after one behavior
+    _, acc_src = heldout_curve(own, wrong, math.inf, BEHAVIORS)
+    _, acc_own = heldout_curve(own, wrong, 0.0, BEHAVIORS)
+    assert acc_own[0] > acc_src[0] + 20
+
+
+def test_a_source_that_agrees_is_borrowed_and_recorded() -> None:
+    # the target's own evidence is thin (6 episodes): by chance some of its six noise
+    # contexts look informative; the source's 300 episodes say only hold is
+    own = _table({"hold": 0.5}, objects=6, trials=1, seed=10, prefix="t", behaviors=SEVEN)
+    good = _table({"hold": 0.5}, objects=60, trials=5, seed=20, prefix="s", behaviors=SEVEN)
+    fitted = fit_belief({"weight": own}, {"weight": CLASSES},
+                        durations_s=behavior_durations(SEVEN), durations_from="test",
+                        source_tables={"weight": good}, behaviors=SEVEN)
+    entry = fitted.info["statistics_by_task"]["weight"]
+    assert entry["used"] in ("blend", "source"), entry
+    assert fitted.fusion.statistics == entry["used"]
+    assert "held-out" in entry["why"] and set(entry["heldout_score"]) == {
+        "0", "0.25", "1", "4", "inf"}
+    assert fitted.plan.order[0] == "hold"
+    assert entry["heldout_score"]["0"] < min(v for k, v in entry["heldout_score"].items()
+                                             if k != "0")
+    manifest = fitted.to_manifest()
+    assert manifest["statistics_by_task"]["weight"]["used"] == entry["used"]
+
+
+def test_forced_source_and_no_source() -> None:
+    own = _table({"hold": 0.75}, objects=6, trials=3, seed=6, prefix="t")
+    src = _table({"shake": 0.9}, objects=30, trials=3, seed=7, prefix="s")
+    forced = fit_belief({"weight": own}, {"weight": CLASSES},
+                        durations_s=behavior_durations(BEHAVIORS), durations_from="test",
+                        source_tables={"weight": src}, behaviors=BEHAVIORS,
+                        source_masses=(math.inf,))
+    assert forced.fusion.statistics == "source"
+    assert forced.plan.order[0] == "shake"
+    assert forced.info["temperatures_from"]["weight"] == "target"
+    alone = fit_belief({"weight": own}, {"weight": CLASSES},
+                       durations_s=behavior_durations(BEHAVIORS), durations_from="test",
+                       behaviors=BEHAVIORS)
+    assert alone.fusion.statistics == "target" and alone.info["statistics_by_task"] == {}
+    assert alone.plan.order[0] == "hold"
