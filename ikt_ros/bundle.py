@@ -369,19 +369,23 @@ def build_bundle(
     target_objects: Sequence[str],
     belief: Mapping[str, Any] | None = None,
     source_tables: Mapping[str, Any] | None = None,
+    source_masses: Sequence[float] | None = None,
 ) -> Bundle:
     """Wrap trained task models (all of one method) in a :class:`Bundle` with its manifest.
 
     ``belief``: ``manifest["belief"]`` as given; by default it is fitted on the models' own
     out-of-fold evidence (:func:`ikt_ros.belief.learn.belief_from_models`), with the source
-    robot's statistics when ``source_tables`` (:func:`ikt_ros.belief.source.source_tables`)
-    are given.
+    robot's statistics as a prior when ``source_tables``
+    (:func:`ikt_ros.belief.source.source_tables`) are given; ``source_masses``: the candidate
+    weights of the source's episodes (default :data:`ikt_ros.belief.blend.SOURCE_MASSES`,
+    chosen on the target's held-out objects; ``(inf,)``: the source's alone).
     """
     if not models:
         raise ModelError("build_bundle: no task models")
     from ikt_ros.gating.model import GatedModel
 
     if belief is None:
+        from ikt_ros.belief.blend import SOURCE_MASSES
         from ikt_ros.belief.durations import DURATIONS_FROM, behavior_durations
         from ikt_ros.belief.learn import belief_from_models
 
@@ -389,7 +393,9 @@ def build_bundle(
         belief = belief_from_models(models, durations_s=behavior_durations(),
                                     durations_from=DURATIONS_FROM,
                                     source_tables=source_tables,
-                                    seed=first_options.seed).to_manifest()
+                                    seed=first_options.seed,
+                                    source_masses=tuple(source_masses or SOURCE_MASSES),
+                                    ).to_manifest()
     first = next(iter(models.values())).options
     tasks: dict[str, Any] = {}
     for task, model in models.items():

@@ -62,7 +62,7 @@ def test_report_has_the_issue_keys_and_consistent_numbers(robots: tuple) -> None
         entry = report["methods"]["baseline"][count]
         assert set(entry["orders"]) == set(ORDERS)
         assert 0.0 <= entry["ece"] <= 1.0
-        for block in (entry, entry["borrowed"]):
+        for block in (entry, entry["borrowed"], entry["borrowed_only"]):
             for order in ORDERS:
                 res = block["orders"][order]
                 acc = res["accuracy_by_k"]
@@ -75,6 +75,15 @@ def test_report_has_the_issue_keys_and_consistent_numbers(robots: tuple) -> None
                 assert 0.0 < stop["mean_seconds"] <= total_s + 1e-9
                 assert 0.0 <= stop["accuracy"] <= 100.0
         assert entry["borrowed"]["statistics"] == "source"
+        # which statistics each fold used (own, blend or the source's), and why
+        choices = entry["borrowed"]["choices"]
+        assert len(choices) == 2
+        assert all(c["used"] in ("target", "blend", "source") and "held-out" in c["why"]
+                   for c in choices)
+        forced = entry["borrowed_only"]["orders"]["learned"]["accuracy_by_k"]
+        assert entry["borrowed_only"]["gain_by_k"]["learned"] == pytest.approx(
+            [b - a for a, b in zip(entry["orders"]["learned"]["accuracy_by_k"], forced,
+                                   strict=True)], abs=1e-3)
         gain = entry["borrowed"]["gain_by_k"]["learned"]
         assert gain == pytest.approx([b - a for a, b in zip(
             entry["orders"]["learned"]["accuracy_by_k"],
@@ -137,8 +146,17 @@ def test_cli_anytime_and_train_with_borrowed_statistics(tmp_path: Path, robots: 
                  "--method", "baseline", "--target-objects", "10",
                  "-o", str(tmp_path / "b")]) == 0
     belief = load_bundle(tmp_path / "b").manifest["belief"]
-    assert belief["statistics"] == "source" and belief["plan"]["statistics"] == "source"
+    by_task = belief["statistics_by_task"]
+    assert set(by_task) == {"weight", "content"}
+    assert all(v["used"] in ("target", "blend", "source") and v["why"] for v in by_task.values())
+    assert belief["statistics"] == belief["plan"]["statistics"]
     assert belief["temperatures_from"] == {"weight": "target", "content": "target"}
+    assert main(["train", "--target", str(tmp_path / "tgt"), "--source", str(tmp_path / "src"),
+                 "--method", "baseline", "--target-objects", "10", "--belief-statistics",
+                 "source", "-o", str(tmp_path / "f")]) == 0
+    forced = load_bundle(tmp_path / "f").manifest["belief"]
+    assert forced["statistics"] == "source"
+    assert {v["why"] for v in forced["statistics_by_task"].values()} == {"forced"}
     assert main(["train", "--target", str(tmp_path / "tgt"), "--method", "baseline",
                  "--belief-statistics", "source", "-o", str(tmp_path / "c")]) == \
         EXIT_CODES["ConfigError"]

@@ -12,9 +12,11 @@ Everything is estimated on out-of-fold episodes of the training objects (:mod:`.
 - per-behavior confusions (for the information-gain policy): how often a behavior's own
   contexts, fused, say ``j`` when the truth is ``c`` (add-0.5 smoothing).
 
-``statistics="source"`` (a target with too few objects): weights, order, thresholds and
-confusions come from the source robot's episodes (its context keys renamed to the target's);
-only the temperatures (one per number of behaviors done) are fitted on the target's own
+With the source robot's episodes (a target with too few objects; its context keys renamed to
+the target's), weights, order, thresholds and confusions are fitted on the target's own
+episodes pooled with the source's at a weight chosen per property by the target's own
+held-out objects (:mod:`ikt_ros.belief.blend`: own, a blend, or the source's alone); the
+temperatures (one per number of behaviors done) are always fitted on the target's own
 episodes, when it has any: the target's recognisers, trained on fewer objects, are less sure.
 """
 
@@ -228,6 +230,7 @@ def belief_from_models(
     durations_from: str,
     source_tables: Mapping[str, EpisodeTable] | None = None,
     seed: int = 0,
+    source_masses: Sequence[float] = SOURCE_MASSES,
 ) -> BeliefFit:
     """:func:`fit_belief` on trained :class:`~ikt_ros.transfer.TransferModel` s (per task)."""
     tables = {t: table_from_oof(m.recognizer) for t, m in models.items()}
@@ -239,7 +242,7 @@ def belief_from_models(
                       source_tables=source_tables,
                       fallback_weights={t: dict(m.recognizer.weights_)
                                         for t, m in models.items()},
-                      behaviors=behaviors, seed=seed)
+                      behaviors=behaviors, seed=seed, source_masses=source_masses)
 
 
 def with_policy(plan: ExplorationPlan, policy: str) -> ExplorationPlan:

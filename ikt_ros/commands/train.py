@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 from pathlib import Path
 from typing import Any
 
@@ -51,9 +52,10 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     p.add_argument("--seed", type=at.integer(0, 2**32 - 1), default=0)
     p.add_argument("--belief-statistics", default="auto", choices=("auto", "target", "source"),
                    help="context statistics of the object belief stored in the bundle: the "
-                   "target's own out-of-fold evidence, or the source robot's (needs --source); "
-                   "auto: source when --source is given and the target explored fewer than "
-                   "20 objects (docs/belief.md)")
+                   "target's own out-of-fold evidence, or the source robot's alone (needs "
+                   "--source); auto: when --source is given and the target explored fewer "
+                   "than 20 objects, the source's as a prior its own held-out objects can "
+                   "overrule (own, blend or source, per property; docs/belief.md)")
     p.add_argument("-o", "--output", required=True, metavar="BUNDLE",
                    help="bundle folder to write (must not exist, or be empty)")
     p.add_argument("--overwrite", action="store_true",
@@ -168,6 +170,7 @@ def run(args: argparse.Namespace) -> int:
         source_robot=source_robot,
         source_config=source.feature_config(source_robot) if source and source_robot else None,
         target_objects=objects, source_tables=borrowed,
+        source_masses=(math.inf,) if args.belief_statistics == "source" else None,
     )
     path = bundle.save(args.output)
     plan = bundle.manifest["belief"]["plan"]

@@ -15,14 +15,16 @@ weighted sum of every context on the same models and test rows.
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 from ikt_ros.belief import ExplorationPlan, FusionModel, ObjectBelief, TrialEvidence
+from ikt_ros.belief.blend import SOURCE_MASSES
 from ikt_ros.belief.durations import DURATIONS_FROM, behavior_durations
 from ikt_ros.belief.fusion import EPS
 from ikt_ros.belief.learn import BeliefFit, fit_belief, with_policy
@@ -66,6 +68,7 @@ class AnytimeUnit:
     runs: Mapping[str, Mapping[str, PlanRun]]
     orders: Mapping[str, tuple[str, ...]]
     property_right: F64Array
+    choices: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
 
 
 def walk(table: EpisodeTable, fusion: FusionModel, plan: ExplorationPlan, task: str,
@@ -158,23 +161,31 @@ def _anytime_unit(setup: EvalSetup, method: str, fold: Fold, count: int,
     behaviors = table.behaviors
     durations = behavior_durations(behaviors)
     own = table_from_oof(model.recognizer)
-    variants: dict[str, Mapping[str, EpisodeTable] | None] = {"target": None}
+    # "source": the statistics the target would use with the source's (own, blend or the
+    # source's, chosen on its own held-out objects); "source_only": the source's, forced
+    variants: dict[str, tuple[Mapping[str, EpisodeTable] | None, tuple[float, ...]]] = {
+        "target": (None, SOURCE_MASSES)}
     if borrow:
         src = source_table(setup, fold)
         if src is not None:
-            variants["source"] = {setup.task: src}
+            variants["source"] = ({setup.task: src}, SOURCE_MASSES)
+            variants["source_only"] = ({setup.task: src}, (math.inf,))
     runs: dict[str, dict[str, PlanRun]] = {}
     orders: dict[str, tuple[str, ...]] = {}
-    for name, borrowed in variants.items():
+    choices: dict[str, Mapping[str, Any]] = {}
+    for name, (borrowed, masses) in variants.items():
         fitted: BeliefFit = fit_belief(
             {setup.task: own}, {setup.task: model.classes}, durations_s=durations,
             durations_from=DURATIONS_FROM, source_tables=borrowed,
             fallback_weights={setup.task: dict(model.recognizer.weights_)},
-            behaviors=behaviors, seed=setup.seed)
+            behaviors=behaviors, seed=setup.seed, source_masses=masses)
         orders[name] = tuple(fitted.plan.order)
+        choice = fitted.info.get("statistics_by_task", {}).get(setup.task)
+        if choice is not None:
+            choices[name] = choice
         runs[name] = {order: walk(table, fitted.fusion, with_policy(fitted.plan, order),
                                   setup.task, behaviors) for order in ORDERS}
-    return AnytimeUnit(method, fold.name, count, runs, orders, property_right)
+    return AnytimeUnit(method, fold.name, count, runs, orders, property_right, choices)
 
 
 def run_anytime_protocol(
@@ -299,7 +310,17 @@ def anytime_report(setup: EvalSetup, methods: Sequence[str], folds: Sequence[Fol
                         entry["orders"][o]["accuracy_by_k"],
                         borrowed["orders"][o]["accuracy_by_k"], strict=True)]
                     for o in ORDERS}
+                borrowed["choices"] = [dict(u.choices.get("source", {})) for u in us]
                 entry["borrowed"] = borrowed
+            if all("source_only" in u.runs for u in us) and us:
+                only = _statistics_summary(us, "source_only")
+                only["statistics"] = "source"
+                only["gain_by_k"] = {
+                    o: [round(b - a, 3) for a, b in zip(
+                        entry["orders"][o]["accuracy_by_k"],
+                        only["orders"][o]["accuracy_by_k"], strict=True)]
+                    for o in ORDERS}
+                entry["borrowed_only"] = only
             per_count[str(c)] = entry
         report["methods"][method] = per_count
     return report

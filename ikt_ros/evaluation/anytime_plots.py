@@ -97,7 +97,9 @@ def print_anytime(report: dict[str, Any]) -> None:
     for method, count, entry in _cells(report):
         blocks = [("target", entry)]
         if "borrowed" in entry:
-            blocks.append(("source", entry["borrowed"]))
+            blocks.append(("borrowed (chosen)", entry["borrowed"]))
+        if "borrowed_only" in entry:
+            blocks.append(("source-only", entry["borrowed_only"]))
         for stats, block in blocks:
             print(f"{method}, {count} objects, {stats} statistics: all behaviors "
                   f"{block['all_behaviors_accuracy']:.1f} %, ECE {block['ece']:.3f}"
@@ -108,4 +110,7 @@ def print_anytime(report: dict[str, Any]) -> None:
                 s = res["stopping"]
                 print(f"  {order:>8}: {acc} | stop {s['mean_behaviors']:.2f} behaviors, "
                       f"{s['mean_seconds']:.1f} s, {s['accuracy']:.1f} %")
+            for choice in block.get("choices", []):
+                print(f"    fold: {choice.get('used')} (source mass "
+                      f"{choice.get('source_mass')}), {choice.get('why')}")
     print(f"{report['elapsed_s']:.0f} s")
