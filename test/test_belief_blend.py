@@ -112,3 +112,38 @@ def test_forced_source_and_no_source() -> None:
                        behaviors=BEHAVIORS)
     assert alone.fusion.statistics == "target" and alone.info["statistics_by_task"] == {}
     assert alone.plan.order[0] == "hold"
+
+
+def test_thresholds_by_k_stop_confident_objects_after_one_behavior() -> None:
+    from ikt_ros.belief import ExplorationPlan, FusionModel, ObjectBelief, TaskFusion, TrialEvidence
+    from ikt_ros.belief.learn import learn_thresholds_by_k
+    from ikt_ros.belief.order import prefix_posteriors
+
+    # hold is sure and right for most objects; grasp settles the rest
+    table = _table({"hold": 0.9, "grasp": 0.6}, objects=80, trials=2, seed=8, prefix="o")
+    fitted = fit_belief({"weight": table}, {"weight": CLASSES},
+                        durations_s=behavior_durations(BEHAVIORS), durations_from="test",
+                        behaviors=BEHAVIORS)
+    fusion, plan = fitted.fusion.tasks["weight"], fitted.plan
+    taus = learn_thresholds_by_k(table, fusion, plan.order, margin=0.5)
+    assert len(taus) == len(BEHAVIORS) - 1 and all(0 < t <= 1 for t in taus)
+    assert plan.thresholds_by_k["weight"] == taus
+    post = prefix_posteriors(table, fusion, plan.order)
+    right = post.argmax(axis=2) == table.y[None]
+    stop_k = np.array([next((k for k in range(len(taus)) if post[k, e].max() >= taus[k]),
+                            len(taus)) for e in range(len(table))])
+    assert np.mean(stop_k == 0) > 0.3  # confident objects stop after one behavior
+    assert 100 * right[stop_k, np.arange(len(table))].mean() >= 100 * right[-1].mean() - 0.5
+    # the live plan uses the threshold of the number of behaviors done, and round-trips
+    again = ExplorationPlan.from_dict(plan.to_dict())
+    assert again.thresholds_by_k == {"weight": taus}
+    assert again.threshold_of("weight", 1) == taus[0]
+    assert again.threshold_of("weight", 3) == plan.thresholds["weight"]
+    belief = ObjectBelief("o", FusionModel(tasks={"weight": TaskFusion(
+        CLASSES, {"hold-effort": 1.0})}))
+    belief.update(TrialEvidence("hold", 0, {"weight": {"hold-effort": np.array(
+        [0.97, 0.01, 0.01, 0.01])}}))
+    assert ExplorationPlan(order=BEHAVIORS, thresholds_by_k={"weight": (0.9,)}).next_step(
+        belief).done
+    assert not ExplorationPlan(order=BEHAVIORS, thresholds_by_k={"weight": (1.0,)}).next_step(
+        belief).done

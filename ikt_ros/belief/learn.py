@@ -80,6 +80,56 @@ def learn_threshold(table: EpisodeTable, fusion: TaskFusion, order: Sequence[str
     return chosen
 
 
+def learn_thresholds_by_k(table: EpisodeTable, fusion: TaskFusion, order: Sequence[str], *,
+                          margin: float = MARGIN) -> tuple[float, ...]:
+    """Thresholds after k = 1..B-1 behaviors of ``order``, learned greedily on ``table``.
+
+    Start from never stopping early (1.0 for every k); then, step by step, lower one k's
+    threshold to the next smaller value of :data:`THRESHOLDS`, taking the move that saves the
+    most behaviors per accuracy point lost, as long as the (episode-weighted) accuracy at the
+    stop stays within ``margin`` points of using every behavior. Every state on the path met
+    the margin, so (as with :func:`learn_threshold`) a lucky dip of the noisy out-of-fold curve
+    cannot be jumped to. A confident object stops after one behavior, a doubtful one goes on.
+    """
+    valid = table.y >= 0
+    if not np.any(valid) or len(order) < 2:
+        return ()
+    post = prefix_posteriors(table.subset(valid), fusion, order)
+    y, w = table.y[valid], table.weights()[valid]
+    w = w / w.sum()
+    right = (post.argmax(axis=2) == y[None, :]).astype(np.float64)  # (B, n)
+    conf = post.max(axis=2)
+    B, n = right.shape
+    full = 100.0 * float(w @ right[-1])
+    grid = THRESHOLDS
+
+    def evaluate(idx: Sequence[int]) -> tuple[float, float]:
+        settled = np.vstack([conf[:-1] >= np.asarray([grid[i] for i in idx])[:, None],
+                             np.ones((1, n), dtype=bool)])
+        k = np.argmax(settled, axis=0)
+        return float(w @ (k + 1.0)), 100.0 * float(w @ right[k, np.arange(n)])
+
+    idx = [len(grid) - 1] * (B - 1)
+    used, acc = evaluate(idx)
+    while True:
+        best: tuple[float, list[int], float, float] | None = None
+        for j in range(B - 1):
+            if idx[j] == 0:
+                continue
+            cand = list(idx)
+            cand[j] -= 1
+            u, a = evaluate(cand)
+            if a < full - margin:
+                continue
+            rate = (used - u) / max(acc - a, 1e-3)
+            if best is None or rate > best[0]:
+                best = (rate, cand, u, a)
+        if best is None:
+            break
+        _, idx, used, acc = best
+    return tuple(grid[i] for i in idx)
+
+
 def behavior_confusions(table: EpisodeTable, fusion: TaskFusion,
                         behaviors: Sequence[str]) -> dict[str, tuple[tuple[float, ...], ...]]:
     """Row-normalised confusion ``C[true, said]`` of each behavior's own fused contexts."""
@@ -208,10 +258,12 @@ def fit_belief(
     if fit_on:
         order = learn_order(fit_on, fitted, behaviors)
         thresholds = {t: learn_threshold(fit_on[t], fitted[t], order) for t in fit_on}
+        by_k = {t: learn_thresholds_by_k(fit_on[t], fitted[t], order) for t in fit_on}
         confusions = {t: behavior_confusions(fit_on[t], fitted[t], behaviors) for t in fit_on}
         plan = ExplorationPlan(order=order, durations_s=dict(durations_s), threshold=0.9,
                                policy="learned", statistics=statistics, gain="bits",
-                               thresholds=thresholds, confusions=confusions)
+                               thresholds=thresholds, confusions=confusions,
+                               thresholds_by_k={t: v for t, v in by_k.items() if v})
     else:
         plan = ExplorationPlan(order=tuple(b for b in BEHAVIORS if b in behaviors)
                                or BEHAVIORS, durations_s=dict(durations_s),

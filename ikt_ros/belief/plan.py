@@ -9,7 +9,8 @@ behavior ``b`` on a property with posterior ``pi`` uses ``b``'s confusion matrix
     gain_b = H(pi) - sum_j P(j) H(pi * C_b[:, j] / P(j)),   P(j) = sum_c pi_c C_b[c, j]
 
 in bits, summed over properties. Stop when every property's posterior maximum reaches its
-threshold (``thresholds[task]``, else ``threshold``), when no behavior is left, or (``active``)
+threshold (``thresholds_by_k[task][m - 1]`` after ``m`` distinct behaviors, else
+``thresholds[task]``, else ``threshold``), when no behavior is left, or (``active``)
 when the best gain per second is below ``min_gain_per_s``. A behavior already done is not
 proposed again: repeats are averaged by the fusion, so they refine but add no new evidence.
 Bundles without a stored plan get the fixed order over their behaviors.
@@ -49,7 +50,9 @@ class ExplorationPlan:
     ``expected_gain`` (``"bits"`` with confusions, else ``"none"``: gain NaN);
     ``thresholds``: per-property thresholds (learned), overriding ``threshold``;
     ``confusions[task][behavior]``: ``(n_classes, n_classes)`` rows = true class, in the
-    fusion's class order; ``min_gain_per_s``: the ``active`` policy stops below it.
+    fusion's class order; ``min_gain_per_s``: the ``active`` policy stops below it;
+    ``thresholds_by_k[task]``: thresholds after 1, 2, ... distinct behaviors (learned per
+    number of behaviors done; beyond the list, ``thresholds[task]``).
     """
 
     order: Sequence[str] = BEHAVIORS
@@ -62,23 +65,32 @@ class ExplorationPlan:
     confusions: Mapping[str, Mapping[str, Sequence[Sequence[float]]]] = field(
         default_factory=dict)
     min_gain_per_s: float = 0.0
+    thresholds_by_k: Mapping[str, Sequence[float]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        for name, t in [("threshold", self.threshold), *self.thresholds.items()]:
+        by_k = [(f"{task}[{i}]", t) for task, ts in self.thresholds_by_k.items()
+                for i, t in enumerate(ts)]
+        for name, t in [("threshold", self.threshold), *self.thresholds.items(), *by_k]:
             if not 0.0 < t <= 1.0:
                 raise ModelError(f"plan: threshold {name} must be in (0, 1], got {t}")
         if self.policy not in POLICIES:
             raise ModelError(f"plan: policy {self.policy!r}: expected one of "
                              f"{', '.join(POLICIES)}")
 
-    def threshold_of(self, task: str) -> float:
-        """The posterior maximum at which ``task`` is settled."""
+    def threshold_of(self, task: str, done: int = 0) -> float:
+        """The posterior maximum at which ``task`` is settled after ``done`` distinct
+        behaviors (0: the per-property threshold)."""
+        by_k = self.thresholds_by_k.get(task, ())
+        if 1 <= done <= len(by_k):
+            return float(by_k[done - 1])
         return float(self.thresholds.get(task, self.threshold))
 
     def settled(self, belief: ObjectBelief) -> bool:
         """Every property's posterior maximum is at least its threshold."""
+        done = len(set(belief.behaviors))
         return bool(belief.evidence) and all(
-            e.probability >= self.threshold_of(task) for task, e in belief.estimates().items())
+            e.probability >= self.threshold_of(task, done)
+            for task, e in belief.estimates().items())
 
     def expected_gain(self, belief: ObjectBelief, behavior: str) -> float:
         """Expected information gain (bits, summed over properties) of doing ``behavior``;
@@ -145,7 +157,9 @@ class ExplorationPlan:
                 "confusions": {t: {b: [[round(float(v), 6) for v in row] for row in m]
                                    for b, m in per.items()}
                                for t, per in self.confusions.items()},
-                "min_gain_per_s": self.min_gain_per_s}
+                "min_gain_per_s": self.min_gain_per_s,
+                "thresholds_by_k": {t: [float(v) for v in ts]
+                                    for t, ts in self.thresholds_by_k.items()}}
 
     @classmethod
     def from_dict(cls, doc: Mapping[str, Any]) -> ExplorationPlan:
@@ -164,7 +178,9 @@ class ExplorationPlan:
                                                           for row in m)
                                             for b, m in dict(per).items()}
                                    for t, per in dict(doc.get("confusions") or {}).items()},
-                       min_gain_per_s=float(doc.get("min_gain_per_s", 0.0)))
+                       min_gain_per_s=float(doc.get("min_gain_per_s", 0.0)),
+                       thresholds_by_k={str(t): tuple(float(v) for v in ts) for t, ts in
+                                        dict(doc.get("thresholds_by_k") or {}).items()})
         except (KeyError, TypeError, ValueError, AttributeError) as err:
             raise ModelError(f"belief plan: malformed parameters ({err!r})") from err
 
