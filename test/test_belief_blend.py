@@ -60,7 +60,7 @@ def test_pooled_weighs_the_source_by_mass() -> None:
 
 def test_object_groups_deal_every_object_once() -> None:
     groups = object_groups(["o3", "o1", "o2", "o1", "o4", "o5"], 2)
-    assert sorted(sum(groups, [])) == ["o1", "o2", "o3", "o4", "o5"]
+    assert sorted(o for g in groups for o in g) == ["o1", "o2", "o3", "o4", "o5"]
     assert len(groups) == 2
 
 
@@ -115,7 +115,13 @@ def test_forced_source_and_no_source() -> None:
 
 
 def test_thresholds_by_k_stop_confident_objects_after_one_behavior() -> None:
-    from ikt_ros.belief import ExplorationPlan, FusionModel, ObjectBelief, TaskFusion, TrialEvidence
+    from ikt_ros.belief import (
+        ExplorationPlan,
+        FusionModel,
+        ObjectBelief,
+        TaskFusion,
+        TrialEvidence,
+    )
     from ikt_ros.belief.learn import learn_thresholds_by_k
     from ikt_ros.belief.order import prefix_posteriors
 
