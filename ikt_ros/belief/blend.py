@@ -31,6 +31,7 @@ from ikt_ros.belief.fit import fit_temperatures, fit_weights
 from ikt_ros.belief.fusion import TaskFusion
 from ikt_ros.belief.order import learn_order, prefix_posteriors
 from ikt_ros.belief.tables import EpisodeTable, pooled
+from ikt_ros.records import F64Array
 
 SOURCE_MASSES: tuple[float, ...] = (0.0, 0.25, 1.0, 4.0, math.inf)
 """Candidate weights of the source's episodes, relative to the target's own (0: own only)."""
@@ -91,12 +92,13 @@ def object_groups(objects: Sequence[str], n_groups: int) -> list[list[str]]:
 
 
 def heldout_curve(own: EpisodeTable, source: EpisodeTable | None, mass: float,
-                  behaviors: Sequence[str], *, groups: int = GROUPS,
-                  seed: int = 0) -> tuple[float, list[float]]:
+                  behaviors: Sequence[str], *, groups: int = GROUPS, seed: int = 0,
+                  max_trials: int = 1) -> tuple[float, list[float]]:
     """Cross-validated score of ``mass`` over the target's objects (module docstring), and
     the held-out accuracy (percent) after k = 1..B behaviors."""
-    B = len(behaviors)
-    ll, right, n_total = np.zeros(B), np.zeros(B), 0
+    ll: F64Array | None = None
+    right: F64Array | None = None
+    n_total = 0
     log_c = math.log(max(len(own.classes), 2))
     for held in object_groups([str(o) for o in own.objects], groups):
         test_rows = np.isin(own.objects, held) & (own.y >= 0)
@@ -109,14 +111,17 @@ def heldout_curve(own: EpisodeTable, source: EpisodeTable | None, mass: float,
         calibrate = train if len(train) and np.any(train.y >= 0) else fit_on
         fusion = TaskFusion(classes=own.classes, context_weights=weights,
                             temperatures=fit_temperatures(calibrate, weights, seed=seed))
-        order = learn_order({"t": fit_on}, {"t": fusion}, behaviors)
+        order = learn_order({"t": fit_on}, {"t": fusion}, behaviors, max_trials=max_trials)
         post = prefix_posteriors(test, fusion, order)  # (B, n, C)
         idx = np.arange(len(test))
         p_true = post[:, idx, test.y]
-        ll += np.log(np.clip(p_true, 1e-12, None)).sum(axis=1) / log_c
-        right += (post.argmax(axis=2) == test.y[None, :]).sum(axis=1)
+        k = min(len(behaviors), post.shape[0])  # the first B steps (orders may repeat)
+        fold_ll = np.log(np.clip(p_true[:k], 1e-12, None)).sum(axis=1) / log_c
+        fold_right = (post[:k].argmax(axis=2) == test.y[None, :]).sum(axis=1).astype(float)
+        ll = fold_ll if ll is None else ll + fold_ll
+        right = fold_right if right is None else right + fold_right
         n_total += len(test)
-    if n_total == 0:
+    if n_total == 0 or ll is None or right is None:
         return -math.inf, []
     return float(ll.mean() / n_total), [round(100.0 * float(r) / n_total, 2) for r in right]
 
@@ -124,7 +129,7 @@ def heldout_curve(own: EpisodeTable, source: EpisodeTable | None, mass: float,
 def choose_source_mass(own: EpisodeTable | None, source: EpisodeTable | None,
                        behaviors: Sequence[str], *,
                        masses: Sequence[float] = SOURCE_MASSES, groups: int = GROUPS,
-                       seed: int = 0) -> SourceMassChoice:
+                       seed: int = 0, max_trials: int = 1) -> SourceMassChoice:
     """The candidate of ``masses`` with the best held-out score (module docstring)."""
     if source is None or not len(source):
         return SourceMassChoice(0.0, reason="no source episodes")
@@ -138,7 +143,8 @@ def choose_source_mass(own: EpisodeTable | None, source: EpisodeTable | None,
                                 "out-of-fold episodes: too few to check the source against")
     scores: dict[str, float | None] = {}
     for m in candidates:
-        score, _ = heldout_curve(own, source, m, behaviors, groups=groups, seed=seed)
+        score, _ = heldout_curve(own, source, m, behaviors, groups=groups, seed=seed,
+                                 max_trials=max_trials)
         scores[_key(m)] = round(score, 5) if math.isfinite(score) else None
     base = scores.get(_key(0.0))
     best, best_score = (0.0, base) if base is not None else (candidates[0], None)

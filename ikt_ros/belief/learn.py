@@ -49,6 +49,9 @@ posterior is not an answer. Lower ones look free out of fold and are not: on the
 weight folds, letting them go to 0.5 stopped after 1.6 behaviors losing 1.9 points on the test
 objects (0.5 out of fold); from 0.8, 2.2 behaviors and 0.6 points (docs/belief.md)."""
 
+MAX_TRIALS = 2
+"""The learned order may do a behavior up to this many times (another recorded trial)."""
+
 BORROW_BELOW = 20
 """``auto`` statistics: borrow the source's when the target explored fewer objects."""
 
@@ -88,13 +91,15 @@ def learn_threshold(table: EpisodeTable, fusion: TaskFusion, order: Sequence[str
 
 def learn_thresholds_by_k(table: EpisodeTable, fusion: TaskFusion, order: Sequence[str], *,
                           margin: float = MARGIN) -> tuple[float, ...]:
-    """Thresholds after k = 1..B-1 behaviors of ``order``, learned greedily on ``table``.
+    """Thresholds after k = 1..K-1 trials along ``order``, learned greedily on ``table``.
 
     Start from never stopping early (1.0 for every k); then, step by step, lower one k's
     threshold to the next smaller value of :data:`THRESHOLDS` (not below
     :data:`SETTLED_MIN`), taking the move that saves the
     most behaviors per accuracy point lost, as long as the (episode-weighted) accuracy at the
-    stop stays within ``margin`` points of using every behavior. Every state on the path met
+    stop stays within ``margin`` points of fusing every behavior once (the all-behaviors
+    mark; an order with repeats may end above it, and stopping may give that extra back).
+    Every state on the path met
     the margin, so (as with :func:`learn_threshold`) a lucky dip of the noisy out-of-fold curve
     cannot be jumped to. A confident object stops after one behavior, a doubtful one goes on.
     """
@@ -107,7 +112,8 @@ def learn_thresholds_by_k(table: EpisodeTable, fusion: TaskFusion, order: Sequen
     right = (post.argmax(axis=2) == y[None, :]).astype(np.float64)  # (B, n)
     conf = post.max(axis=2)
     B, n = right.shape
-    full = 100.0 * float(w @ right[-1])
+    once = prefix_posteriors(table.subset(valid), fusion, list(dict.fromkeys(order)))[-1]
+    full = 100.0 * float(w @ (once.argmax(axis=1) == y))
     grid = tuple(t for t in THRESHOLDS if t >= SETTLED_MIN)
 
     def evaluate(idx: Sequence[int]) -> tuple[float, float]:
@@ -229,7 +235,7 @@ def fit_belief(
         if src is not None and len(src):
             src = align(src, classes[task])
             choices[task] = choose_source_mass(own, src, behaviors, masses=source_masses,
-                                               seed=seed)
+                                               seed=seed, max_trials=MAX_TRIALS)
             chosen = fitting_table(own, src, choices[task].mass)
         else:
             chosen = own
@@ -263,7 +269,7 @@ def fit_belief(
                          meta={"fit": "out-of-fold log-likelihood, L1", "l1": L1})
     fitted = {t: tasks[t] for t in fit_on}
     if fit_on:
-        order = learn_order(fit_on, fitted, behaviors)
+        order = learn_order(fit_on, fitted, behaviors, max_trials=MAX_TRIALS)
         thresholds = {t: learn_threshold(fit_on[t], fitted[t], order) for t in fit_on}
         by_k = {t: learn_thresholds_by_k(fit_on[t], fitted[t], order) for t in fit_on}
         confusions = {t: behavior_confusions(fit_on[t], fitted[t], behaviors) for t in fit_on}

@@ -9,15 +9,17 @@ behavior ``b`` on a property with posterior ``pi`` uses ``b``'s confusion matrix
     gain_b = H(pi) - sum_j P(j) H(pi * C_b[:, j] / P(j)),   P(j) = sum_c pi_c C_b[c, j]
 
 in bits, summed over properties. Stop when every property's posterior maximum reaches its
-threshold (``thresholds_by_k[task][m - 1]`` after ``m`` distinct behaviors, else
+threshold (``thresholds_by_k[task][m - 1]`` after ``m`` trials, else
 ``thresholds[task]``, else ``threshold``), when no behavior is left, or (``active``)
-when the best gain per second is below ``min_gain_per_s``. A behavior already done is not
-proposed again: repeats are averaged by the fusion, so they refine but add no new evidence.
+when the best gain per second is below ``min_gain_per_s``. A behavior is proposed again only
+where ``order`` lists it twice (a learned repeat: the fusion averages its trials per
+context, so a repeat refines that behavior's evidence but is not counted as new).
 Bundles without a stored plan get the fixed order over their behaviors.
 """
 
 from __future__ import annotations
 
+from collections import Counter
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -51,7 +53,7 @@ class ExplorationPlan:
     ``thresholds``: per-property thresholds (learned), overriding ``threshold``;
     ``confusions[task][behavior]``: ``(n_classes, n_classes)`` rows = true class, in the
     fusion's class order; ``min_gain_per_s``: the ``active`` policy stops below it;
-    ``thresholds_by_k[task]``: thresholds after 1, 2, ... distinct behaviors (learned per
+    ``thresholds_by_k[task]``: thresholds after 1, 2, ... trials (learned per
     number of behaviors done; beyond the list, ``thresholds[task]``).
     """
 
@@ -78,8 +80,8 @@ class ExplorationPlan:
                              f"{', '.join(POLICIES)}")
 
     def threshold_of(self, task: str, done: int = 0) -> float:
-        """The posterior maximum at which ``task`` is settled after ``done`` distinct
-        behaviors (0: the per-property threshold)."""
+        """The posterior maximum at which ``task`` is settled after ``done`` trials
+        (0: the per-property threshold)."""
         by_k = self.thresholds_by_k.get(task, ())
         if 1 <= done <= len(by_k):
             return float(by_k[done - 1])
@@ -87,7 +89,7 @@ class ExplorationPlan:
 
     def settled(self, belief: ObjectBelief) -> bool:
         """Every property's posterior maximum is at least its threshold."""
-        done = len(set(belief.behaviors))
+        done = len(belief.behaviors)
         return bool(belief.evidence) and all(
             e.probability >= self.threshold_of(task, done)
             for task, e in belief.estimates().items())
@@ -109,10 +111,22 @@ class ExplorationPlan:
         return total if known else float("nan")
 
     def ranked(self, belief: ObjectBelief) -> list[PlanStep]:
-        """The behaviors not yet done, best first (``done`` False on every step)."""
-        seen = set(belief.behaviors)
-        steps = [PlanStep(b, self.expected_gain(belief, b), False)
-                 for b in self.order if b not in seen]
+        """The behaviors still to do, best first (``done`` False on every step).
+
+        ``fixed`` / ``learned``: the entries of ``order`` not yet covered by the trials done,
+        in order; a behavior listed twice is proposed again once done (a repeat: another
+        trial). ``active``: the behaviors not yet done, by expected gain per second."""
+        done = Counter(belief.behaviors)
+        if self.policy == "active":
+            names = [b for b in dict.fromkeys(self.order) if not done[b]]
+        else:
+            seen: Counter[str] = Counter()
+            names = []
+            for b in self.order:
+                seen[b] += 1
+                if seen[b] > done[b] and b not in names:
+                    names.append(b)
+        steps = [PlanStep(b, self.expected_gain(belief, b), False) for b in names]
         if self.policy == "active":
             def rate(step: PlanStep) -> float:
                 g = step.expected_gain

@@ -28,6 +28,7 @@ from ikt_ros.belief.blend import SOURCE_MASSES
 from ikt_ros.belief.durations import DURATIONS_FROM, behavior_durations
 from ikt_ros.belief.fusion import EPS
 from ikt_ros.belief.learn import BeliefFit, fit_belief, with_policy
+from ikt_ros.belief.order import repeat_rows
 from ikt_ros.belief.source import source_tables
 from ikt_ros.belief.tables import EpisodeTable, table_from_oof, table_from_rows
 from ikt_ros.dataset import labeled_rows
@@ -73,25 +74,34 @@ class AnytimeUnit:
 
 def walk(table: EpisodeTable, fusion: FusionModel, plan: ExplorationPlan, task: str,
          behaviors: Sequence[str]) -> PlanRun:
-    """Walk ``plan`` over every episode of ``table`` (see :class:`PlanRun`)."""
-    B, n = len(behaviors), len(table)
-    right = np.zeros((B, n))
-    confidence = np.zeros((B, n))
+    """Walk ``plan`` over every episode of ``table`` (see :class:`PlanRun`).
+
+    ``K`` steps: every behavior once, plus the repeats the plan's order asks for (a repeat
+    uses the object's next recorded trial, :func:`~ikt_ros.belief.order.repeat_rows`)."""
+    n = len(table)
+    steps = len(plan.ranked(ObjectBelief("probe", fusion)))  # distinct behaviors
+    if plan.policy != "active":
+        steps = len(plan.order)
+    K = max(steps, 1)
+    right = np.zeros((K, n))
+    confidence = np.zeros((K, n))
     used, seconds, right_stop = np.zeros(n), np.zeros(n), np.zeros(n)
     contexts = {b: table.contexts_of([b]) for b in behaviors}
+    repeats = [repeat_rows(table, r) for r in range(K)]
     for e in range(n):
         belief = ObjectBelief(f"{table.objects[e]}#{table.trials[e]}", fusion)
         stopped = False
-        for k in range(B):
+        for k in range(K):
             if k > 0 and not stopped and plan.next_step(belief).done:
                 stopped = True
                 used[e], right_stop[e] = k, right[k - 1, e]
-            steps = plan.ranked(belief)
-            behavior = str(steps[0].behavior) if steps else next(
+            ranked = plan.ranked(belief)
+            behavior = str(ranked[0].behavior) if ranked else next(
                 b for b in behaviors if b not in belief.behaviors)
-            probs = {key: np.clip(np.exp(table.log_p[key][e]) - EPS, 0.0, None)
+            row = repeats[belief.behaviors.count(behavior)][e]
+            probs = {key: np.clip(np.exp(table.log_p[key][row]) - EPS, 0.0, None)
                      for key in contexts[behavior]}
-            belief.update(TrialEvidence(behavior, k, {task: probs}, int(table.trials[e])))
+            belief.update(TrialEvidence(behavior, k, {task: probs}, int(table.trials[row])))
             if not stopped:
                 seconds[e] += float(plan.durations_s.get(behavior, 0.0))
             estimate = belief.posterior(task)
@@ -99,7 +109,7 @@ def walk(table: EpisodeTable, fusion: FusionModel, plan: ExplorationPlan, task: 
                                 if table.y[e] >= 0 else 0.0)
             confidence[k, e] = estimate.probability
         if not stopped:
-            used[e], right_stop[e] = B, right[B - 1, e]
+            used[e], right_stop[e] = K, right[K - 1, e]
     return PlanRun(right, confidence, used, seconds, right_stop)
 
 
@@ -256,12 +266,26 @@ def _order_summary(runs: Sequence[PlanRun]) -> dict[str, Any]:
     }
 
 
+def _padded(runs: Sequence[PlanRun]) -> list[PlanRun]:
+    """Runs with as many steps as the longest (orders of folds may differ in repeats): after
+    its last step an episode keeps its final belief."""
+    K = max(r.right.shape[0] for r in runs)
+
+    def pad(a: F64Array) -> F64Array:
+        return np.vstack([a, np.repeat(a[-1:], K - a.shape[0], axis=0)])
+
+    return [PlanRun(pad(r.right), pad(r.confidence), r.used, r.seconds, r.right_stop)
+            for r in runs]
+
+
 def _statistics_summary(units: Sequence[AnytimeUnit], stats: str) -> dict[str, Any]:
-    runs = {o: [u.runs[stats][o] for u in units] for o in ORDERS}
+    runs = {o: _padded([u.runs[stats][o] for u in units]) for o in ORDERS}
     learned = runs["learned"]
     conf = np.concatenate([r.confidence[-1] for r in learned])
     right = np.concatenate([r.right[-1] for r in learned])
     ece, reliability = expected_calibration_error(conf, right)
+    # every behavior once (the fixed order's end; the learned order may add repeats)
+    once = runs["fixed"]
     ece_by_k = [round(expected_calibration_error(
         np.concatenate([r.confidence[k] for r in learned]),
         np.concatenate([r.right[k] for r in learned]))[0], 4)
@@ -269,8 +293,9 @@ def _statistics_summary(units: Sequence[AnytimeUnit], stats: str) -> dict[str, A
     orders = [list(u.orders[stats]) for u in units]
     return {
         "orders": {o: _order_summary(rs) for o, rs in runs.items()},
-        "all_behaviors_accuracy": _pct(right.mean()),
-        "all_behaviors_per_fold": [_pct(r.right[-1].mean()) for r in learned],
+        "all_behaviors_accuracy": _pct(np.concatenate([r.right[-1] for r in once]).mean()),
+        "all_behaviors_per_fold": [_pct(r.right[-1].mean()) for r in once],
+        "learned_end_accuracy": _pct(right.mean()),
         "ece": round(ece, 4),
         "ece_by_k": ece_by_k,
         "reliability": reliability,
@@ -308,7 +333,7 @@ def anytime_report(setup: EvalSetup, methods: Sequence[str], folds: Sequence[Fol
                 borrowed["gain_by_k"] = {
                     o: [round(b - a, 3) for a, b in zip(
                         entry["orders"][o]["accuracy_by_k"],
-                        borrowed["orders"][o]["accuracy_by_k"], strict=True)]
+                        borrowed["orders"][o]["accuracy_by_k"], strict=False)]
                     for o in ORDERS}
                 borrowed["choices"] = [dict(u.choices.get("source", {})) for u in us]
                 entry["borrowed"] = borrowed
@@ -318,7 +343,7 @@ def anytime_report(setup: EvalSetup, methods: Sequence[str], folds: Sequence[Fol
                 only["gain_by_k"] = {
                     o: [round(b - a, 3) for a, b in zip(
                         entry["orders"][o]["accuracy_by_k"],
-                        only["orders"][o]["accuracy_by_k"], strict=True)]
+                        only["orders"][o]["accuracy_by_k"], strict=False)]
                     for o in ORDERS}
                 entry["borrowed_only"] = only
             per_count[str(c)] = entry
