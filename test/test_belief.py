@@ -101,15 +101,24 @@ def test_plan_suggests_undone_behaviors_then_stops(world: tuple) -> None:
     plan = ExplorationPlan.from_bundle(bundle)
     assert set(plan.order) == set(BEHAVIORS)
     belief = ObjectBelief("x", fusion)
-    done = []
-    for _ in range(len(BEHAVIORS) + 1):
+    done: list[str] = []
+    for _ in range(len(plan.order) + 1):
         step = plan.next_step(belief)
         if step.done:
             break
-        assert step.behavior not in done
+        assert step.behavior is not None
+        # a behavior comes again only where the learned order lists it again (a repeat:
+        # the object's next recorded trial), at most twice
+        assert done.count(step.behavior) < min(2, list(plan.order).count(step.behavior))
+        belief.update(_evidence(bundle, ds, test[2], step.behavior, done.count(step.behavior)))
         done.append(step.behavior)
-        belief.update(_evidence(bundle, ds, test[2], step.behavior, 0))
     assert plan.next_step(belief).done
+    fixed = ExplorationPlan(order=BEHAVIORS, policy="fixed")
+    belief = ObjectBelief("y", fusion)
+    for b in BEHAVIORS:
+        assert fixed.next_step(belief).behavior == b
+        belief.update(_evidence(bundle, ds, test[2], b, 0))
+    assert fixed.next_step(belief).done  # the fixed order lists each behavior once
     assert ExplorationPlan.from_dict(plan.to_dict()) == plan
     assert FusionModel.from_dict(fusion.to_dict()).tasks["weight"].classes == \
         fusion.tasks["weight"].classes
@@ -137,7 +146,8 @@ def test_bundle_carries_a_fitted_belief_that_round_trips(world: tuple) -> None:
     fusion = FusionModel.from_bundle(bundle)
     plan = ExplorationPlan.from_bundle(bundle)
     assert fusion.statistics == "target" and plan.statistics == "target"
-    assert plan.policy == "learned" and sorted(plan.order) == sorted(BEHAVIORS)
+    assert plan.policy == "learned" and set(plan.order) == set(BEHAVIORS)
+    assert all(1 <= list(plan.order).count(b) <= 2 for b in BEHAVIORS)
     assert plan.gain == "bits" and set(plan.confusions) == {"weight", "content"}
     assert all(0.0 < t <= 1.0 for t in plan.thresholds.values())
     weights = fusion.tasks["weight"].context_weights

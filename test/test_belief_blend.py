@@ -132,19 +132,21 @@ def test_thresholds_by_k_stop_confident_objects_after_one_behavior() -> None:
                         behaviors=BEHAVIORS)
     fusion, plan = fitted.fusion.tasks["weight"], fitted.plan
     taus = learn_thresholds_by_k(table, fusion, plan.order, margin=0.5)
-    assert len(taus) == len(BEHAVIORS) - 1 and all(0 < t <= 1 for t in taus)
+    assert len(taus) == len(plan.order) - 1 and all(0.8 <= t <= 1 for t in taus)
     assert plan.thresholds_by_k["weight"] == taus
     post = prefix_posteriors(table, fusion, plan.order)
     right = post.argmax(axis=2) == table.y[None]
     stop_k = np.array([next((k for k in range(len(taus)) if post[k, e].max() >= taus[k]),
                             len(taus)) for e in range(len(table))])
     assert np.mean(stop_k == 0) > 0.3  # confident objects stop after one behavior
-    assert 100 * right[stop_k, np.arange(len(table))].mean() >= 100 * right[-1].mean() - 0.5
+    once = prefix_posteriors(table, fusion, list(dict.fromkeys(plan.order)))[-1]
+    mark = 100 * (once.argmax(axis=1) == table.y).mean()  # every behavior once
+    assert 100 * right[stop_k, np.arange(len(table))].mean() >= mark - 0.5
     # the live plan uses the threshold of the number of behaviors done, and round-trips
     again = ExplorationPlan.from_dict(plan.to_dict())
     assert again.thresholds_by_k == {"weight": taus}
     assert again.threshold_of("weight", 1) == taus[0]
-    assert again.threshold_of("weight", 3) == plan.thresholds["weight"]
+    assert again.threshold_of("weight", len(plan.order)) == plan.thresholds["weight"]
     belief = ObjectBelief("o", FusionModel(tasks={"weight": TaskFusion(
         CLASSES, {"hold-effort": 1.0})}))
     belief.update(TrialEvidence("hold", 0, {"weight": {"hold-effort": np.array(
@@ -153,3 +155,27 @@ def test_thresholds_by_k_stop_confident_objects_after_one_behavior() -> None:
         belief).done
     assert not ExplorationPlan(order=BEHAVIORS, thresholds_by_k={"weight": (1.0,)}).next_step(
         belief).done
+
+
+def test_a_repeat_uses_the_objects_next_trial_and_can_be_learned() -> None:
+    from ikt_ros.belief import TaskFusion
+    from ikt_ros.belief.order import learn_order, prefix_posteriors, repeat_rows
+
+    table = _table({"hold": 0.5}, objects=30, trials=3, seed=9, prefix="o")
+    rows = repeat_rows(table, 1)
+    assert np.array_equal(table.objects[rows], table.objects)  # same object ...
+    assert np.all(table.trials[rows] != table.trials)  # ... another trial
+    assert np.array_equal(repeat_rows(table, 3), np.arange(len(table)))  # cyclic
+    fusion = TaskFusion(CLASSES, {"hold-effort": 1.0, "grasp-effort": 0.0,
+                                  "shake-effort": 0.0})
+    post = prefix_posteriors(table, fusion, ["hold", "hold"])
+    expected = np.exp(0.5 * (table.log_p["hold-effort"] + table.log_p["hold-effort"][rows]))
+    assert np.allclose(post[1], expected / expected.sum(axis=1, keepdims=True))
+    # noise behaviors add nothing; a second hold trial does: the learned order repeats hold
+    order = learn_order({"w": table}, {"w": TaskFusion(CLASSES, {"hold-effort": 1.0,
+                                                                 "grasp-effort": 0.3,
+                                                                 "shake-effort": 0.3})},
+                        BEHAVIORS, max_trials=2)
+    assert order[:2] == ("hold", "hold") and set(order) == set(BEHAVIORS)
+    once = learn_order({"w": table}, {"w": fusion}, BEHAVIORS)  # max_trials=1: no repeat
+    assert sorted(once) == sorted(BEHAVIORS) and once[0] == "hold"
