@@ -66,13 +66,19 @@ def test_report_has_the_issue_keys_and_consistent_numbers(robots: tuple) -> None
             for order in ORDERS:
                 res = block["orders"][order]
                 acc = res["accuracy_by_k"]
-                assert len(acc) == len(BEHAVIORS)
-                # every order ends with every behavior done: the same fused posterior
-                assert acc[-1] == pytest.approx(block["all_behaviors_accuracy"])
+                # k counts trials: every behavior once, plus the repeats the learned order
+                # asks for (at most one per behavior)
+                assert len(BEHAVIORS) <= len(acc) <= 2 * len(BEHAVIORS)
+                if order != "learned":
+                    # every behavior once: the same fused posterior as the mark
+                    assert len(acc) == len(BEHAVIORS)
+                    assert acc[-1] == pytest.approx(block["all_behaviors_accuracy"])
+                else:
+                    assert acc[-1] == pytest.approx(block["learned_end_accuracy"])
                 stop = res["stopping"]
                 assert set(stop) == {"mean_behaviors", "mean_seconds", "accuracy"}
-                assert 1.0 <= stop["mean_behaviors"] <= len(BEHAVIORS)
-                assert 0.0 < stop["mean_seconds"] <= total_s + 1e-9
+                assert 1.0 <= stop["mean_behaviors"] <= len(acc)
+                assert 0.0 < stop["mean_seconds"] <= 2 * total_s + 1e-9
                 assert 0.0 <= stop["accuracy"] <= 100.0
         assert entry["borrowed"]["statistics"] == "source"
         # which statistics each fold used (own, blend or the source's), and why
@@ -180,5 +186,5 @@ def test_transfer_models_fit_the_belief_on_target_trials_only(robots: tuple,
     fitted = belief_from_models({"weight": model}, durations_s=behavior_durations(),
                                 durations_from="test")
     assert fitted.fusion.statistics == "target"
-    assert sorted(fitted.plan.order) == ["hold", "shake"]
+    assert set(fitted.plan.order) == {"hold", "shake"} and len(fitted.plan.order) <= 4
     assert any(w > 0 for w in fitted.fusion.tasks["weight"].context_weights.values())

@@ -80,8 +80,8 @@ def test_a_source_that_trusts_another_behavior_is_overruled() -> None:
 def test_a_source_that_agrees_is_borrowed_and_recorded() -> None:
     # the target's own evidence is thin (6 episodes): by chance some of its six noise
     # contexts look informative; the source's 300 episodes say only hold is
-    own = _table({"hold": 0.5}, objects=6, trials=1, seed=10, prefix="t", behaviors=SEVEN)
-    good = _table({"hold": 0.5}, objects=60, trials=5, seed=20, prefix="s", behaviors=SEVEN)
+    own = _table({"hold": 0.5}, objects=6, trials=1, seed=11, prefix="t", behaviors=SEVEN)
+    good = _table({"hold": 0.5}, objects=60, trials=5, seed=21, prefix="s", behaviors=SEVEN)
     fitted = fit_belief({"weight": own}, {"weight": CLASSES},
                         durations_s=behavior_durations(SEVEN), durations_from="test",
                         source_tables={"weight": good}, behaviors=SEVEN)

@@ -16,7 +16,8 @@ the *target's* objects:
 
 Averaging over k scores the whole anytime curve, not only the last behavior. A candidate
 replaces the target's own statistics only when it beats them on that score by at least
-:data:`MIN_GAIN` (ties keep the target's own).
+:data:`MIN_GAIN` *and* is not below them after any k (the borrowed plan must not be worse
+than the target's own at any k); otherwise the target keeps its own.
 """
 
 from __future__ import annotations
@@ -42,6 +43,9 @@ GROUPS = 5
 MIN_GAIN = 0.005
 """Held-out score (normalised log-likelihood per episode and k) a candidate must gain over the
 target's own statistics to replace them."""
+
+MAX_STEP_LOSS = 0.0
+"""... and what it may lose against them after any one number of steps k (none)."""
 
 
 def fitting_table(own: EpisodeTable | None, source: EpisodeTable | None,
@@ -93,9 +97,10 @@ def object_groups(objects: Sequence[str], n_groups: int) -> list[list[str]]:
 
 def heldout_curve(own: EpisodeTable, source: EpisodeTable | None, mass: float,
                   behaviors: Sequence[str], *, groups: int = GROUPS, seed: int = 0,
-                  max_trials: int = 1) -> tuple[float, list[float]]:
-    """Cross-validated score of ``mass`` over the target's objects (module docstring), and
-    the held-out accuracy (percent) after k = 1..B behaviors."""
+                  max_trials: int = 1) -> tuple[list[float], list[float]]:
+    """Cross-validated score of ``mass`` over the target's objects after k = 1..B steps
+    (module docstring; its mean over k is the candidate's score), and the held-out accuracy
+    (percent) after k = 1..B steps."""
     ll: F64Array | None = None
     right: F64Array | None = None
     n_total = 0
@@ -122,8 +127,9 @@ def heldout_curve(own: EpisodeTable, source: EpisodeTable | None, mass: float,
         right = fold_right if right is None else right + fold_right
         n_total += len(test)
     if n_total == 0 or ll is None or right is None:
-        return -math.inf, []
-    return float(ll.mean() / n_total), [round(100.0 * float(r) / n_total, 2) for r in right]
+        return [], []
+    return ([float(v) / n_total for v in ll],
+            [round(100.0 * float(r) / n_total, 2) for r in right])
 
 
 def choose_source_mass(own: EpisodeTable | None, source: EpisodeTable | None,
@@ -141,23 +147,28 @@ def choose_source_mass(own: EpisodeTable | None, source: EpisodeTable | None,
         mass = max(candidates)
         return SourceMassChoice(mass, reason=f"the target has {n_objects} object(s) with "
                                 "out-of-fold episodes: too few to check the source against")
-    scores: dict[str, float | None] = {}
+    curves = {m: heldout_curve(own, source, m, behaviors, groups=groups, seed=seed,
+                               max_trials=max_trials)[0] for m in candidates}
+    scores: dict[str, float | None] = {
+        _key(m): round(float(np.mean(c)), 5) if c else None for m, c in curves.items()}
+    base = curves.get(0.0) or []
+    best, best_score = 0.0, scores.get(_key(0.0))
     for m in candidates:
-        score, _ = heldout_curve(own, source, m, behaviors, groups=groups, seed=seed,
-                                 max_trials=max_trials)
-        scores[_key(m)] = round(score, 5) if math.isfinite(score) else None
-    base = scores.get(_key(0.0))
-    best, best_score = (0.0, base) if base is not None else (candidates[0], None)
-    for m in candidates:
-        s = scores[_key(m)]
-        if s is None or m == best:
+        c, s = curves[m], scores[_key(m)]
+        if m == 0.0 or s is None:
             continue
-        margin = 0.0 if base is None or best != 0.0 else MIN_GAIN
-        if best_score is None or s > best_score + margin:
+        if base:
+            n = min(len(c), len(base))
+            worst = min(c[i] - base[i] for i in range(n))
+            # "never worse than its own at any k": every step's held-out score must hold
+            if worst < -MAX_STEP_LOSS or s < float(np.mean(base)) + MIN_GAIN:
+                continue
+        if best_score is None or s > best_score or best == 0.0:
             best, best_score = m, s
     k = len(object_groups([str(o) for o in own.objects], groups))
-    reason = (f"best held-out score over {k} groups of the target's {n_objects} objects "
-              f"(own {base}, chosen {best_score})")
+    reason = (f"best held-out score over {k} groups of the target's {n_objects} objects, "
+              f"not below its own after any k (own {scores.get(_key(0.0))}, chosen "
+              f"{best_score})")
     return SourceMassChoice(best, scores, k, reason)
 
 
