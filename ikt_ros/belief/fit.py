@@ -150,3 +150,46 @@ def fit_temperatures(table: EpisodeTable, weights: dict[str, float], *, max_subs
         res = minimize_scalar(nll, bounds=(np.log(0.05), np.log(20.0)), method="bounded")
         out.append(round(float(np.exp(res.x)), 6))
     return tuple(out)
+
+
+def fit_repeat_gain(table: EpisodeTable, fusion: TaskFusion, *, n_orders: int = 12,
+                    max_trials: int = 2, seed: int = 0) -> float:
+    """``repeat_gain`` of :meth:`TaskFusion.temperature_after` (temperatures fixed) that
+    minimises the NLL of beliefs with repeats: prefixes of ``n_orders`` seeded random orders
+    of every behavior ``max_trials`` times (a repeat: the object's next recorded trial).
+    0 where no object has several trials."""
+    from dataclasses import replace
+
+    from ikt_ros.belief.order import has_repeats, prefix_posteriors
+
+    valid = table.y >= 0
+    sub = table.subset(valid)
+    if not len(sub) or not has_repeats(sub) or max_trials < 2:
+        return 0.0
+    behaviors = [b for b in sub.behaviors
+                 if any(fusion.context_weights.get(k, 0.0) > 0 for k in sub.contexts_of([b]))]
+    if not behaviors:
+        return 0.0
+    rng = np.random.default_rng(seed)
+    orders = [[behaviors[i] for i in rng.permutation(np.repeat(np.arange(len(behaviors)),
+                                                                max_trials))]
+              for _ in range(n_orders)]
+    y, ew = sub.y, sub.weights()
+
+    def nll(gain: float) -> float:
+        f = replace(fusion, repeat_gain=float(gain))
+        total, count = 0.0, 0
+        for order in orders:
+            post = prefix_posteriors(sub, f, order)
+            seen: set[str] = set()
+            for k, b in enumerate(order):
+                if b in seen:  # only beliefs that include a repeat
+                    p = post[k][np.arange(len(y)), y]
+                    total += float(-np.average(np.log(np.clip(p, 1e-12, None)), weights=ew))
+                    count += 1
+                seen.add(b)
+        return total / max(count, 1)
+
+    res = minimize_scalar(nll, bounds=(0.0, 3.0), method="bounded",
+                          options={"xatol": 1e-2})
+    return round(float(res.x), 4)

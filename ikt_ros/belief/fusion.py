@@ -44,13 +44,15 @@ class TaskFusion:
     (a context not listed gets weight 0, i.e. is ignored); ``temperature`` > 0;
     ``temperatures``: optional temperature after ``m`` distinct behaviors (index ``m - 1``;
     the last one beyond), fitted so the belief is calibrated after one behavior as after all
-    of them; empty: ``temperature`` always.
+    of them; empty: ``temperature`` always; ``repeat_gain``: how much repeated trials
+    sharpen it (:meth:`temperature_after`).
     """
 
     classes: tuple[str, ...]
     context_weights: Mapping[str, float]
     temperature: float = 1.0
     temperatures: tuple[float, ...] = ()
+    repeat_gain: float = 0.0
 
     def __post_init__(self) -> None:
         if not self.classes:
@@ -58,12 +60,21 @@ class TaskFusion:
         if not self.temperature > 0 or not all(t > 0 for t in self.temperatures):
             raise ModelError(f"fusion: temperatures must be > 0, got {self.temperature}, "
                              f"{self.temperatures}")
+        if not self.repeat_gain >= 0:
+            raise ModelError(f"fusion: repeat_gain must be >= 0, got {self.repeat_gain}")
 
-    def temperature_after(self, behaviors: int) -> float:
-        """The temperature used once ``behaviors`` distinct behaviors were fused."""
+    def temperature_after(self, behaviors: int, repeats: int = 0) -> float:
+        """The temperature used once ``behaviors`` distinct behaviors were fused, ``repeats``
+        of their trials being repeats: ``T_m / (1 + repeat_gain * repeats / m)``. Averaging a
+        repeat in makes the evidence no larger but more often right, so the belief is sharpened
+        by a fitted amount (without it, an order with repeats is underconfident)."""
         if not self.temperatures or behaviors < 1:
-            return self.temperature
-        return self.temperatures[min(behaviors, len(self.temperatures)) - 1]
+            base = self.temperature
+        else:
+            base = self.temperatures[min(behaviors, len(self.temperatures)) - 1]
+        if repeats > 0 and behaviors > 0:
+            return base / (1.0 + self.repeat_gain * repeats / behaviors)
+        return base
 
     def log_scores(self, evidence: Sequence[TrialEvidence], task: str) -> F64Array:
         """Unnormalised log posterior ``(n_classes,)`` of ``task`` from every trial seen."""
@@ -83,7 +94,7 @@ class TaskFusion:
         for key, s in sums.items():
             total += float(self.context_weights[key]) * s / counts[key]
         done = {trial.behavior for trial in evidence}
-        return total / self.temperature_after(len(done))
+        return total / self.temperature_after(len(done), len(evidence) - len(done))
 
     def pooled_log_scores(self, log_p: Mapping[str, F64Array]) -> F64Array:
         """Vectorised :meth:`log_scores` for one trial per context.
@@ -154,7 +165,8 @@ class FusionModel:
             "tasks": {t: {"classes": list(f.classes),
                           "context_weights": {k: float(w) for k, w in f.context_weights.items()},
                           "temperature": float(f.temperature),
-                          "temperatures": [float(t) for t in f.temperatures]}
+                          "temperatures": [float(t) for t in f.temperatures],
+                          "repeat_gain": float(f.repeat_gain)}
                       for t, f in self.tasks.items()},
         }
 
@@ -168,7 +180,8 @@ class FusionModel:
                                                     f["context_weights"].items()},
                                    temperature=float(f.get("temperature", 1.0)),
                                    temperatures=tuple(float(t) for t in
-                                                      f.get("temperatures") or ()))
+                                                      f.get("temperatures") or ()),
+                                   repeat_gain=float(f.get("repeat_gain", 0.0)))
                 for t, f in doc["tasks"].items()
             }
             return cls(tasks=tasks, rule=str(doc.get("rule", "log-linear")),

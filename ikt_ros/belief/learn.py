@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from ikt_ros.belief.blend import SOURCE_MASSES, SourceMassChoice, choose_source_mass, fitting_table
-from ikt_ros.belief.fit import L1, fit_temperatures, fit_weights
+from ikt_ros.belief.fit import L1, fit_repeat_gain, fit_temperatures, fit_weights
 from ikt_ros.belief.fusion import EPS, FusionModel, TaskFusion, softmax_rows
 from ikt_ros.belief.order import learn_order, prefix_posteriors
 from ikt_ros.belief.plan import ExplorationPlan
@@ -265,6 +265,10 @@ def fit_belief(
             weights = dict((fallback_weights or {}).get(task, {}))
         tasks[task] = TaskFusion(classes=tuple(cls), context_weights=weights,
                                  temperatures=temperatures)
+        if task in fit_on and MAX_TRIALS > 1:
+            tasks[task] = replace(tasks[task], repeat_gain=fit_repeat_gain(
+                own_tables.get(task, fit_on[task]), tasks[task], max_trials=MAX_TRIALS,
+                seed=seed))
     fusion = FusionModel(tasks=tasks, statistics=statistics,
                          meta={"fit": "out-of-fold log-likelihood, L1", "l1": L1})
     fitted = {t: tasks[t] for t in fit_on}

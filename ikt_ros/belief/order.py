@@ -64,7 +64,8 @@ def prefix_posteriors(table: EpisodeTable, fusion: TaskFusion,
         z = np.zeros((len(table), len(table.classes)))
         for key, total in sums.items():
             z = z + float(fusion.context_weights[key]) * total / done[key.split("-", 1)[0]]
-        out.append(softmax_rows(z / fusion.temperature_after(len(done))))
+        repeats = sum(done.values()) - len(done)
+        out.append(softmax_rows(z / fusion.temperature_after(len(done), repeats)))
     return np.stack(out) if out else np.zeros((0, len(table), len(table.classes)))
 
 
