@@ -121,7 +121,7 @@ class DemoResult:
             rows.append(f"{method:<10}"
                         + "".join(f"{100 * level.all_fused[t]:>12.1f}%" for t in TASKS)
                         + "".join(f"{100 * level.stopped[t]:>12.1f}%" for t in TASKS)
-                        + f"{level.mean_distinct:>6.2f} / {len(self.plan.behaviors)}")
+                        + f"{level.mean_behaviors:>6.2f} / {len(self.plan.behaviors)}")
         return "\n".join(rows)
 
     def floors(self) -> dict[str, Any]:
@@ -131,7 +131,7 @@ class DemoResult:
         best = max(self.objects, key=lambda m: np.mean(list(self.objects[m].all_fused.values())))
         level = self.objects[best]
         half = len(self.plan.behaviors) / 2
-        # the plan proposes each behavior at most once: compare its stop with all of them once
+        # compare the stop with every behavior once; count trials (the plan may repeat one)
         lost = {t: round(100 * (level.once[t] - level.stopped[t]), 1) for t in TASKS}
         return {
             "best_method": best,
@@ -139,9 +139,9 @@ class DemoResult:
             "weight_ok": bool(level.all_fused["weight"] >= 0.8),
             "content_all_fused": round(100 * level.all_fused["content"], 1),
             "content_ok": bool(level.all_fused["content"] >= 0.5),
-            "stop_mean_behaviors": round(level.mean_distinct, 2),
+            "stop_mean_behaviors": round(level.mean_behaviors, 2),
             "stop_points_lost": lost,
-            "stop_ok": bool(level.mean_distinct < half and max(lost.values()) <= 2.0),
+            "stop_ok": bool(level.mean_behaviors < half and max(lost.values()) <= 2.0),
         }
 
     def table(self) -> str:
@@ -259,7 +259,7 @@ def run_demo(out: Path, *, quick: bool = False, seed: int = 0, n_target: int | N
             f"{task} {100 * acc:.1f}%" for task, acc in replayed.accuracy.items())
             + "; objects, all fused: " + ", ".join(
             f"{t} {100 * level.all_fused[t]:.1f}%" for t in TASKS)
-            + f"; early stop after {level.mean_distinct:.2f} behaviors: " + ", ".join(
+            + f"; early stop after {level.mean_behaviors:.2f} behaviors: " + ", ".join(
             f"{t} {100 * level.stopped[t]:.1f}%" for t in TASKS))
     _step(log, timings, "replay", t0)
 
@@ -325,9 +325,9 @@ def _object_lines(result: DemoResult) -> list[str]:
         "trial of an object fused). *All fused*: the belief after all "
         f"{n_trials} trials ({plan.novel_trials} per behavior) in the robot's order. *Early "
         "stop*: the robot does the behavior the plan suggests, one recorded trial at a time, "
-        "and stops when the belief says `done`; *behaviors*: how many it did, on average. The "
-        "plan never proposes a behavior twice, so its stop is compared with *each behavior "
-        "once* (one recorded trial of every behavior fused).",
+        "and stops when the belief says `done`; *behaviors*: how many trials it did, on "
+        "average (a behavior the learned order repeats counts twice). Its stop is compared "
+        "with *each behavior once* (one recorded trial of every behavior fused).",
         "",
         "| method | all fused: weight | all fused: content | each behavior once: weight | "
         "each once: content | early stop: weight | early stop: content | behaviors |",
@@ -338,7 +338,7 @@ def _object_lines(result: DemoResult) -> list[str]:
             f"| {method} | " + " | ".join(f"{100 * level.all_fused[t]:.1f} %" for t in TASKS)
             + " | " + " | ".join(f"{100 * level.once[t]:.1f} %" for t in TASKS)
             + " | " + " | ".join(f"{100 * level.stopped[t]:.1f} %" for t in TASKS)
-            + f" | {level.mean_distinct:.2f} of {len(plan.behaviors)} |")
+            + f" | {level.mean_behaviors:.2f} of {len(plan.behaviors)} |")
     floors = result.floors()
     best = result.objects[floors["best_method"]]
     lines += ["", "![objects](objects.png)", "",

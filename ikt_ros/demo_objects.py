@@ -36,7 +36,7 @@ class ObjectLevel:
     ``all_fused[task]``: accuracy with every recorded trial fused (live, final belief);
     ``curve[task][k - 1]``: live accuracy after ``k`` trials (robot's order);
     ``stopped[task]``: accuracy at the plan's stop; ``once[task]``: accuracy with every behavior
-    fused once (one recorded trial each: what the plan can reach, as it proposes no repeats);
+    fused once (one recorded trial each: the all-behaviors mark the stop is compared with);
     ``used[object]``: behaviors done until the stop, in order;
     ``context_accuracy[task][context]``: each context alone, per trial (why a property is hard:
     the best single context bounds what one behavior can say).

@@ -179,3 +179,30 @@ def test_a_repeat_uses_the_objects_next_trial_and_can_be_learned() -> None:
     assert order[:2] == ("hold", "hold") and set(order) == set(BEHAVIORS)
     once = learn_order({"w": table}, {"w": fusion}, BEHAVIORS)  # max_trials=1: no repeat
     assert sorted(once) == sorted(BEHAVIORS) and once[0] == "hold"
+
+
+def test_repeats_sharpen_the_belief_by_a_fitted_gain() -> None:
+    from ikt_ros.belief import FusionModel, ObjectBelief, TaskFusion, TrialEvidence
+    from ikt_ros.belief.fit import fit_repeat_gain
+
+    f = TaskFusion(CLASSES, {"hold-effort": 1.0}, temperatures=(2.0, 1.0), repeat_gain=1.0)
+    assert f.temperature_after(1) == 2.0 and f.temperature_after(1, 1) == 1.0
+    assert f.temperature_after(2, 1) == pytest.approx(1.0 / 1.5)
+    with pytest.raises(ModelError, match="repeat_gain"):
+        TaskFusion(CLASSES, {}, repeat_gain=-1.0)
+    model = FusionModel(tasks={"weight": f})
+    assert FusionModel.from_dict(model.to_dict()).tasks["weight"].repeat_gain == 1.0
+    p = np.array([0.7, 0.1, 0.1, 0.1])
+    once, twice = ObjectBelief("a", model), ObjectBelief("b", model)
+    for belief, n in ((once, 1), (twice, 2)):
+        for t in range(n):
+            belief.update(TrialEvidence("hold", t, {"weight": {"hold-effort": p}}))
+    assert twice.posterior("weight").probability > once.posterior("weight").probability
+    # each trial alone is often wrong, two averaged less often: the fit sharpens repeats
+    table = _table({"hold": 0.6}, objects=80, trials=2, seed=12, prefix="o")
+    fitted = fit_belief({"weight": table}, {"weight": CLASSES},
+                        durations_s=behavior_durations(BEHAVIORS), durations_from="test",
+                        behaviors=BEHAVIORS)
+    assert fitted.fusion.tasks["weight"].repeat_gain > 0
+    single = _table({"hold": 0.6}, objects=80, trials=1, seed=12, prefix="o")
+    assert fit_repeat_gain(single, fitted.fusion.tasks["weight"]) == 0.0  # nothing to repeat
