@@ -196,7 +196,7 @@ def test_repeats_sharpen_the_belief_by_a_fitted_gain() -> None:
     once, twice = ObjectBelief("a", model), ObjectBelief("b", model)
     for belief, n in ((once, 1), (twice, 2)):
         for t in range(n):
-            belief.update(TrialEvidence("hold", t, {"weight": {"hold-effort": p}}))
+            belief.update(TrialEvidence("hold", t, {"weight": {"hold-effort": p}}, trial=t))
     assert twice.posterior("weight").probability > once.posterior("weight").probability
     # each trial alone is often wrong, two averaged less often: the fit sharpens repeats
     table = _table({"hold": 0.6}, objects=80, trials=2, seed=12, prefix="o")

@@ -94,7 +94,9 @@ class TaskFusion:
         for key, s in sums.items():
             total += float(self.context_weights[key]) * s / counts[key]
         done = {trial.behavior for trial in evidence}
-        return total / self.temperature_after(len(done), len(evidence) - len(done))
+        # the same trial fed twice (same behavior, index and stamp) is no news: not a repeat
+        trials = {(trial.behavior, trial.trial, trial.t_ns) for trial in evidence}
+        return total / self.temperature_after(len(done), len(trials) - len(done))
 
     def pooled_log_scores(self, log_p: Mapping[str, F64Array]) -> F64Array:
         """Vectorised :meth:`log_scores` for one trial per context.

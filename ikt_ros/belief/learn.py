@@ -46,8 +46,9 @@ MARGIN = 0.5
 SETTLED_MIN = 0.8
 """Lowest threshold per number of behaviors (:func:`learn_thresholds_by_k`): below it a
 posterior is not an answer. Lower ones look free out of fold and are not: on the real UR5
-weight folds, letting them go to 0.5 stopped after 1.6 behaviors losing 1.9 points on the test
-objects (0.5 out of fold); from 0.8, 2.2 behaviors and 0.6 points (docs/belief.md)."""
+weight folds (a one-off experiment, no repeats), letting them go to 0.5 stopped after 1.6
+behaviors losing 1.9 points on the test objects (0.5 out of fold); from 0.8, 2.2 behaviors
+and 0.6 points (docs/belief.md)."""
 
 MAX_TRIALS = 2
 """The learned order may do a behavior up to this many times (another recorded trial)."""
