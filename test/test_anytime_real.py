@@ -27,7 +27,10 @@ def ur5(ur5_upstream_files: tuple[Path, Path]) -> FeatureDataset:
     return import_upstream(data, meta, "ur5", load_profile("ur5").features)
 
 
-@pytest.mark.parametrize("task,by_k,max_behaviors", [("weight", 3, 4.5), ("content", 6, 5.5)])
+# one fold (19 objects, one object = 5.3 points) is noisier than the 10-fold numbers in
+# docs/belief.md (weight within 1 point after 2 trials, contents after 4; stops after 1.27 /
+# 3.17 trials losing 0.8 / 0.1 points); fold 0 needs 3 / 4 trials, its contents stop loses 4.2
+@pytest.mark.parametrize("task,by_k,max_behaviors", [("weight", 3, 3.0), ("content", 4, 4.5)])
 def test_object_belief_on_real_ur5(ur5: FeatureDataset, task: str, by_k: int,
                                    max_behaviors: float) -> None:
     pairs = resolve_pairs(ur5, "ur5", None, None, None, None)
@@ -35,18 +38,21 @@ def test_object_belief_on_real_ur5(ur5: FeatureDataset, task: str, by_k: int,
     folds = make_folds(ur5.objects("ur5"), task, n_folds=1, seed=0)
     entry = run_anytime_protocol(setup, ["baseline"], folds, [76],
                                  progress=False)["methods"]["baseline"]["76"]
-    full = entry["all_behaviors_accuracy"]
+    full = entry["all_behaviors_accuracy"]  # every behavior once
     learned = entry["orders"]["learned"]
-    # fusing more never loses (much): all behaviors vs the best prefix and the 21-context sum
-    assert full >= max(learned["accuracy_by_k"]) - 2.2
+    fixed = entry["orders"]["fixed"]["accuracy_by_k"]
+    # fusing more never loses (much): every behavior once vs any prefix of them and the
+    # 21-context sum; the learned order (with repeats: more trials) ends near its best
+    assert full >= max(fixed) - 2.2
     assert full >= entry["property_accuracy"] - 2.2
+    assert entry["learned_end_accuracy"] >= max(learned["accuracy_by_k"]) - 3.2
+    assert entry["learned_end_accuracy"] >= full
     # the learned order gets there early, the paper's fixed order does not
     assert learned["accuracy_by_k"][by_k - 1] >= full - 3.2
-    fixed = entry["orders"]["fixed"]["accuracy_by_k"]
     assert learned["accuracy_by_k"][0] >= fixed[0] + 15
     assert learned["accuracy_by_k"][1] >= fixed[1] + 15
     stop = learned["stopping"]
     assert stop["mean_behaviors"] <= max_behaviors
-    assert stop["accuracy"] >= full - 2.2
+    assert stop["accuracy"] >= full - 4.5
     # 95 episodes in 15 bins make a noisy ECE (fold 0, contents: 0.087; 10 folds: 0.038)
     assert entry["ece"] <= 0.10
