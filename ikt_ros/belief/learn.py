@@ -12,9 +12,11 @@ Everything is estimated on out-of-fold episodes of the training objects (:mod:`.
 - per-behavior confusions (for the information-gain policy): how often a behavior's own
   contexts, fused, say ``j`` when the truth is ``c`` (add-0.5 smoothing).
 
-``statistics="source"`` (a target with too few objects): weights, order, thresholds and
-confusions come from the source robot's episodes (its context keys renamed to the target's);
-only the temperatures (one per number of behaviors done) are fitted on the target's own
+With the source robot's episodes (a target with too few objects; its context keys renamed to
+the target's), weights, order, thresholds and confusions are fitted on the target's own
+episodes pooled with the source's at a weight chosen per property by the target's own
+held-out objects (:mod:`ikt_ros.belief.blend`: own, a blend, or the source's alone); the
+temperatures (one per number of behaviors done) are always fitted on the target's own
 episodes, when it has any: the target's recognisers, trained on fewer objects, are less sure.
 """
 
@@ -26,8 +28,10 @@ from typing import Any
 
 import numpy as np
 
-from ikt_ros.belief.fit import L1, fit_temperatures, fit_weights
+from ikt_ros.belief.blend import SOURCE_MASSES, SourceMassChoice, choose_source_mass, fitting_table
+from ikt_ros.belief.fit import L1, fit_repeat_gain, fit_temperatures, fit_weights
 from ikt_ros.belief.fusion import EPS, FusionModel, TaskFusion, softmax_rows
+from ikt_ros.belief.order import learn_order, prefix_posteriors
 from ikt_ros.belief.plan import ExplorationPlan
 from ikt_ros.belief.tables import EpisodeTable, table_from_oof
 from ikt_ros.records import BEHAVIORS, F64Array
@@ -39,45 +43,18 @@ THRESHOLDS: tuple[float, ...] = (0.5, 0.6, 0.7, 0.8, 0.85, 0.9, 0.93, 0.95, 0.97
 MARGIN = 0.5
 """Accuracy points an early stop may lose, out of fold, when learning a threshold."""
 
+SETTLED_MIN = 0.8
+"""Lowest threshold per number of behaviors (:func:`learn_thresholds_by_k`): below it a
+posterior is not an answer. Lower ones look free out of fold and are not: on the real UR5
+weight folds (a one-off experiment, no repeats), letting them go to 0.5 stopped after 1.6
+behaviors losing 1.9 points on the test objects (0.5 out of fold); from 0.8, 2.2 behaviors
+and 0.6 points (docs/belief.md)."""
+
+MAX_TRIALS = 2
+"""The learned order may do a behavior up to this many times (another recorded trial)."""
+
 BORROW_BELOW = 20
 """``auto`` statistics: borrow the source's when the target explored fewer objects."""
-
-
-def prefix_posteriors(table: EpisodeTable, fusion: TaskFusion,
-                      order: Sequence[str]) -> F64Array:
-    """Fused posteriors after the first 1..B behaviors of ``order`` ``(B, n, n_classes)``."""
-    out = []
-    z = np.zeros((len(table), len(table.classes)))
-    for m, behavior in enumerate(order, start=1):
-        for key in table.contexts_of([behavior]):
-            w = float(fusion.context_weights.get(key, 0.0))
-            if w > 0:
-                z = z + w * table.log_p[key]
-        out.append(softmax_rows(z / fusion.temperature_after(m)))
-    return np.stack(out) if out else np.zeros((0, len(table), len(table.classes)))
-
-
-def _score(table: EpisodeTable, fusion: TaskFusion, behaviors: Sequence[str]) -> float:
-    valid = table.y >= 0
-    post = prefix_posteriors(table.subset(valid), fusion, behaviors)
-    if post.shape[0] == 0 or not np.any(valid):
-        return -np.inf
-    p = post[-1][np.arange(int(valid.sum())), table.y[valid]]
-    return float(np.mean(np.log(np.clip(p, 1e-12, None))) / np.log(max(len(table.classes), 2)))
-
-
-def learn_order(tables: Mapping[str, EpisodeTable], fusions: Mapping[str, TaskFusion],
-                behaviors: Sequence[str]) -> tuple[str, ...]:
-    """Greedy order over ``behaviors`` (module docstring); ties keep the paper's order."""
-    chosen: list[str] = []
-    left = list(behaviors)
-    while left:
-        scores = [sum(_score(tables[t], fusions[t], [*chosen, b]) for t in tables)
-                  for b in left]
-        best = left[int(np.argmax(scores))]
-        chosen.append(best)
-        left.remove(best)
-    return tuple(chosen)
 
 
 def stop_index(posteriors: Sequence[F64Array], thresholds: Sequence[float]) -> Any:
@@ -101,15 +78,70 @@ def learn_threshold(table: EpisodeTable, fusion: TaskFusion, order: Sequence[str
         return 1.0
     post = prefix_posteriors(table.subset(valid), fusion, order)
     y = table.y[valid]
+    w = table.weights()[valid]
     right = post.argmax(axis=2) == y[None, :]  # (B, n)
-    full = 100.0 * float(right[-1].mean())
+    full = 100.0 * float(np.average(right[-1], weights=w))
     chosen = 1.0
     for tau in reversed(THRESHOLDS):
         k = stop_index([post], [tau])
-        if 100.0 * float(right[k, np.arange(len(y))].mean()) < full - margin:
+        if 100.0 * float(np.average(right[k, np.arange(len(y))], weights=w)) < full - margin:
             break
         chosen = tau
     return chosen
+
+
+def learn_thresholds_by_k(table: EpisodeTable, fusion: TaskFusion, order: Sequence[str], *,
+                          margin: float = MARGIN) -> tuple[float, ...]:
+    """Thresholds after k = 1..K-1 trials along ``order``, learned greedily on ``table``.
+
+    Start from never stopping early (1.0 for every k); then, step by step, lower one k's
+    threshold to the next smaller value of :data:`THRESHOLDS` (not below
+    :data:`SETTLED_MIN`), taking the move that saves the
+    most behaviors per accuracy point lost, as long as the (episode-weighted) accuracy at the
+    stop stays within ``margin`` points of fusing every behavior once (the all-behaviors
+    mark; an order with repeats may end above it, and stopping may give that extra back).
+    Every state on the path met
+    the margin, so (as with :func:`learn_threshold`) a lucky dip of the noisy out-of-fold curve
+    cannot be jumped to. A confident object stops after one behavior, a doubtful one goes on.
+    """
+    valid = table.y >= 0
+    if not np.any(valid) or len(order) < 2:
+        return ()
+    post = prefix_posteriors(table.subset(valid), fusion, order)
+    y, w = table.y[valid], table.weights()[valid]
+    w = w / w.sum()
+    right = (post.argmax(axis=2) == y[None, :]).astype(np.float64)  # (B, n)
+    conf = post.max(axis=2)
+    B, n = right.shape
+    once = prefix_posteriors(table.subset(valid), fusion, list(dict.fromkeys(order)))[-1]
+    full = 100.0 * float(w @ (once.argmax(axis=1) == y))
+    grid = tuple(t for t in THRESHOLDS if t >= SETTLED_MIN)
+
+    def evaluate(idx: Sequence[int]) -> tuple[float, float]:
+        settled = np.vstack([conf[:-1] >= np.asarray([grid[i] for i in idx])[:, None],
+                             np.ones((1, n), dtype=bool)])
+        k = np.argmax(settled, axis=0)
+        return float(w @ (k + 1.0)), 100.0 * float(w @ right[k, np.arange(n)])
+
+    idx = [len(grid) - 1] * (B - 1)
+    used, acc = evaluate(idx)
+    while True:
+        best: tuple[float, list[int], float, float] | None = None
+        for j in range(B - 1):
+            if idx[j] == 0:
+                continue
+            cand = list(idx)
+            cand[j] -= 1
+            u, a = evaluate(cand)
+            if a < full - margin:
+                continue
+            rate = (used - u) / max(acc - a, 1e-3)
+            if best is None or rate > best[0]:
+                best = (rate, cand, u, a)
+        if best is None:
+            break
+        _, idx, used, acc = best
+    return tuple(grid[i] for i in idx)
 
 
 def behavior_confusions(table: EpisodeTable, fusion: TaskFusion,
@@ -124,7 +156,7 @@ def behavior_confusions(table: EpisodeTable, fusion: TaskFusion,
         if keys:
             said = softmax_rows(fusion.pooled_log_scores(
                 {k: table.log_p[k][valid] for k in keys})).argmax(axis=1)
-            np.add.at(counts, (table.y[valid], said), 1.0)
+            np.add.at(counts, (table.y[valid], said), table.weights()[valid])
         else:
             counts[:] = 1.0  # no informative context: says nothing
         C = counts / counts.sum(axis=1, keepdims=True)
@@ -149,7 +181,7 @@ def align(table: EpisodeTable, classes: Sequence[str]) -> EpisodeTable:
     index = {c: i for i, c in enumerate(cls)}
     y = np.asarray([index.get(table.classes[i], -1) if i >= 0 else -1 for i in table.y],
                    dtype=np.intp)
-    return EpisodeTable(cls, y, table.objects, table.trials, log_p)
+    return EpisodeTable(cls, y, table.objects, table.trials, log_p, table.weight)
 
 
 @dataclass(frozen=True)
@@ -176,23 +208,43 @@ def fit_belief(
     fallback_weights: Mapping[str, Mapping[str, float]] | None = None,
     behaviors: Sequence[str] | None = None,
     seed: int = 0,
+    source_masses: Sequence[float] = SOURCE_MASSES,
 ) -> BeliefFit:
     """Fit the belief of every task (``tables[task]``: the target's out-of-fold episodes).
 
-    With ``source_tables`` the statistics are the source's (module docstring). A task
-    without episodes on either side, or whose fit gives every context weight 0 (nothing beats
-    the prior out of fold), keeps ``fallback_weights[task]`` (the recognisers' own; listed in
-    ``info["fallback_weights"]``).
+    With ``source_tables``, each task's statistics are the target's own, the source's or a
+    blend, chosen among ``source_masses`` by the target's held-out evidence
+    (:mod:`ikt_ros.belief.blend`; ``(inf,)`` forces the source's); ``info["statistics_by_task"]``
+    says which and why. A task without episodes on either side, or whose fit gives every
+    context weight 0 (nothing beats the prior out of fold), keeps ``fallback_weights[task]``
+    (the recognisers' own; listed in ``info["fallback_weights"]``).
     """
-    statistics = "source" if source_tables else "target"
     fit_on: dict[str, EpisodeTable] = {}
+    own_tables: dict[str, EpisodeTable] = {}
+    choices: dict[str, SourceMassChoice] = {}
     for task in classes:
-        chosen = (source_tables or {}).get(task) if source_tables else tables.get(task)
-        if chosen is not None and len(chosen):
-            fit_on[task] = align(chosen, classes[task])
-    present = sorted({b for t in fit_on.values() for b in t.behaviors},
+        own = tables.get(task)
+        if own is not None and len(own):
+            own_tables[task] = align(own, classes[task])
+    present = sorted({b for t in [*own_tables.values(), *(source_tables or {}).values()]
+                      for b in t.behaviors},
                      key=lambda b: (BEHAVIORS.index(b) if b in BEHAVIORS else 99, b))
     behaviors = tuple(behaviors) if behaviors is not None else tuple(present)
+    for task in classes:
+        own = own_tables.get(task)
+        src = (source_tables or {}).get(task)
+        if src is not None and len(src):
+            src = align(src, classes[task])
+            choices[task] = choose_source_mass(own, src, behaviors, masses=source_masses,
+                                               seed=seed, max_trials=MAX_TRIALS)
+            chosen = fitting_table(own, src, choices[task].mass)
+        else:
+            chosen = own
+        if chosen is not None and len(chosen):
+            fit_on[task] = chosen
+    used = {c.used for c in choices.values()}
+    statistics = ("target" if not used or used == {"target"} else
+                  "source" if used == {"source"} else "blend")
     tasks: dict[str, TaskFusion] = {}
     calibrated_on: dict[str, str] = {}
     fallbacks: list[str] = []
@@ -204,33 +256,40 @@ def fit_belief(
                 # no context beat the prior out of fold: keep the recognisers' own weights
                 weights = dict(fallback_weights.get(task, {}))
                 fallbacks.append(task)
-            own = tables.get(task)
-            calibrate = fit_on[task]
-            calibrated_on[task] = statistics
-            if statistics == "source" and own is not None and len(own):
-                calibrate, calibrated_on[task] = align(own, cls), "target"
+            own = own_tables.get(task)
+            calibrate, calibrated_on[task] = fit_on[task], "source"
+            if own is not None:
+                # the target's recognisers (fewer objects) are less sure than the source's
+                calibrate, calibrated_on[task] = own, "target"
             temperatures = fit_temperatures(calibrate, weights, seed=seed)
         else:
             weights = dict((fallback_weights or {}).get(task, {}))
         tasks[task] = TaskFusion(classes=tuple(cls), context_weights=weights,
                                  temperatures=temperatures)
+        if task in fit_on and MAX_TRIALS > 1:
+            tasks[task] = replace(tasks[task], repeat_gain=fit_repeat_gain(
+                own_tables.get(task, fit_on[task]), tasks[task], max_trials=MAX_TRIALS,
+                seed=seed))
     fusion = FusionModel(tasks=tasks, statistics=statistics,
                          meta={"fit": "out-of-fold log-likelihood, L1", "l1": L1})
     fitted = {t: tasks[t] for t in fit_on}
     if fit_on:
-        order = learn_order(fit_on, fitted, behaviors)
+        order = learn_order(fit_on, fitted, behaviors, max_trials=MAX_TRIALS)
         thresholds = {t: learn_threshold(fit_on[t], fitted[t], order) for t in fit_on}
+        by_k = {t: learn_thresholds_by_k(fit_on[t], fitted[t], order) for t in fit_on}
         confusions = {t: behavior_confusions(fit_on[t], fitted[t], behaviors) for t in fit_on}
         plan = ExplorationPlan(order=order, durations_s=dict(durations_s), threshold=0.9,
                                policy="learned", statistics=statistics, gain="bits",
-                               thresholds=thresholds, confusions=confusions)
+                               thresholds=thresholds, confusions=confusions,
+                               thresholds_by_k={t: v for t, v in by_k.items() if v})
     else:
         plan = ExplorationPlan(order=tuple(b for b in BEHAVIORS if b in behaviors)
                                or BEHAVIORS, durations_s=dict(durations_s),
                                statistics=statistics)
     info = {"durations_from": durations_from,
             "episodes": {t: len(v) for t, v in fit_on.items()},
-            "temperatures_from": calibrated_on, "fallback_weights": fallbacks}
+            "temperatures_from": calibrated_on, "fallback_weights": fallbacks,
+            "statistics_by_task": {t: c.to_dict() for t, c in choices.items()}}
     return BeliefFit(fusion=fusion, plan=plan, info=info)
 
 
@@ -241,6 +300,7 @@ def belief_from_models(
     durations_from: str,
     source_tables: Mapping[str, EpisodeTable] | None = None,
     seed: int = 0,
+    source_masses: Sequence[float] = SOURCE_MASSES,
 ) -> BeliefFit:
     """:func:`fit_belief` on trained :class:`~ikt_ros.transfer.TransferModel` s (per task)."""
     tables = {t: table_from_oof(m.recognizer) for t, m in models.items()}
@@ -252,7 +312,7 @@ def belief_from_models(
                       source_tables=source_tables,
                       fallback_weights={t: dict(m.recognizer.weights_)
                                         for t, m in models.items()},
-                      behaviors=behaviors, seed=seed)
+                      behaviors=behaviors, seed=seed, source_masses=source_masses)
 
 
 def with_policy(plan: ExplorationPlan, policy: str) -> ExplorationPlan:

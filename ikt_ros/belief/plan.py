@@ -9,14 +9,17 @@ behavior ``b`` on a property with posterior ``pi`` uses ``b``'s confusion matrix
     gain_b = H(pi) - sum_j P(j) H(pi * C_b[:, j] / P(j)),   P(j) = sum_c pi_c C_b[c, j]
 
 in bits, summed over properties. Stop when every property's posterior maximum reaches its
-threshold (``thresholds[task]``, else ``threshold``), when no behavior is left, or (``active``)
-when the best gain per second is below ``min_gain_per_s``. A behavior already done is not
-proposed again: repeats are averaged by the fusion, so they refine but add no new evidence.
+threshold (``thresholds_by_k[task][m - 1]`` after ``m`` trials, else
+``thresholds[task]``, else ``threshold``), when no behavior is left, or (``active``)
+when the best gain per second is below ``min_gain_per_s``. A behavior is proposed again only
+where ``order`` lists it twice (a learned repeat: the fusion averages its trials per
+context, so a repeat refines that behavior's evidence but is not counted as new).
 Bundles without a stored plan get the fixed order over their behaviors.
 """
 
 from __future__ import annotations
 
+from collections import Counter
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -49,7 +52,9 @@ class ExplorationPlan:
     ``expected_gain`` (``"bits"`` with confusions, else ``"none"``: gain NaN);
     ``thresholds``: per-property thresholds (learned), overriding ``threshold``;
     ``confusions[task][behavior]``: ``(n_classes, n_classes)`` rows = true class, in the
-    fusion's class order; ``min_gain_per_s``: the ``active`` policy stops below it.
+    fusion's class order; ``min_gain_per_s``: the ``active`` policy stops below it;
+    ``thresholds_by_k[task]``: thresholds after 1, 2, ... trials (learned per
+    number of behaviors done; beyond the list, ``thresholds[task]``).
     """
 
     order: Sequence[str] = BEHAVIORS
@@ -62,23 +67,32 @@ class ExplorationPlan:
     confusions: Mapping[str, Mapping[str, Sequence[Sequence[float]]]] = field(
         default_factory=dict)
     min_gain_per_s: float = 0.0
+    thresholds_by_k: Mapping[str, Sequence[float]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        for name, t in [("threshold", self.threshold), *self.thresholds.items()]:
+        by_k = [(f"{task}[{i}]", t) for task, ts in self.thresholds_by_k.items()
+                for i, t in enumerate(ts)]
+        for name, t in [("threshold", self.threshold), *self.thresholds.items(), *by_k]:
             if not 0.0 < t <= 1.0:
                 raise ModelError(f"plan: threshold {name} must be in (0, 1], got {t}")
         if self.policy not in POLICIES:
             raise ModelError(f"plan: policy {self.policy!r}: expected one of "
                              f"{', '.join(POLICIES)}")
 
-    def threshold_of(self, task: str) -> float:
-        """The posterior maximum at which ``task`` is settled."""
+    def threshold_of(self, task: str, done: int = 0) -> float:
+        """The posterior maximum at which ``task`` is settled after ``done`` trials
+        (0: the per-property threshold)."""
+        by_k = self.thresholds_by_k.get(task, ())
+        if 1 <= done <= len(by_k):
+            return float(by_k[done - 1])
         return float(self.thresholds.get(task, self.threshold))
 
     def settled(self, belief: ObjectBelief) -> bool:
         """Every property's posterior maximum is at least its threshold."""
+        done = len(belief.behaviors)
         return bool(belief.evidence) and all(
-            e.probability >= self.threshold_of(task) for task, e in belief.estimates().items())
+            e.probability >= self.threshold_of(task, done)
+            for task, e in belief.estimates().items())
 
     def expected_gain(self, belief: ObjectBelief, behavior: str) -> float:
         """Expected information gain (bits, summed over properties) of doing ``behavior``;
@@ -97,10 +111,22 @@ class ExplorationPlan:
         return total if known else float("nan")
 
     def ranked(self, belief: ObjectBelief) -> list[PlanStep]:
-        """The behaviors not yet done, best first (``done`` False on every step)."""
-        seen = set(belief.behaviors)
-        steps = [PlanStep(b, self.expected_gain(belief, b), False)
-                 for b in self.order if b not in seen]
+        """The behaviors still to do, best first (``done`` False on every step).
+
+        ``fixed`` / ``learned``: the entries of ``order`` not yet covered by the trials done,
+        in order; a behavior listed twice is proposed again once done (a repeat: another
+        trial). ``active``: the behaviors not yet done, by expected gain per second."""
+        done = Counter(belief.behaviors)
+        if self.policy == "active":
+            names = [b for b in dict.fromkeys(self.order) if not done[b]]
+        else:
+            seen: Counter[str] = Counter()
+            names = []
+            for b in self.order:
+                seen[b] += 1
+                if seen[b] > done[b] and b not in names:
+                    names.append(b)
+        steps = [PlanStep(b, self.expected_gain(belief, b), False) for b in names]
         if self.policy == "active":
             def rate(step: PlanStep) -> float:
                 g = step.expected_gain
@@ -145,7 +171,9 @@ class ExplorationPlan:
                 "confusions": {t: {b: [[round(float(v), 6) for v in row] for row in m]
                                    for b, m in per.items()}
                                for t, per in self.confusions.items()},
-                "min_gain_per_s": self.min_gain_per_s}
+                "min_gain_per_s": self.min_gain_per_s,
+                "thresholds_by_k": {t: [float(v) for v in ts]
+                                    for t, ts in self.thresholds_by_k.items()}}
 
     @classmethod
     def from_dict(cls, doc: Mapping[str, Any]) -> ExplorationPlan:
@@ -164,7 +192,9 @@ class ExplorationPlan:
                                                           for row in m)
                                             for b, m in dict(per).items()}
                                    for t, per in dict(doc.get("confusions") or {}).items()},
-                       min_gain_per_s=float(doc.get("min_gain_per_s", 0.0)))
+                       min_gain_per_s=float(doc.get("min_gain_per_s", 0.0)),
+                       thresholds_by_k={str(t): tuple(float(v) for v in ts) for t, ts in
+                                        dict(doc.get("thresholds_by_k") or {}).items()})
         except (KeyError, TypeError, ValueError, AttributeError) as err:
             raise ModelError(f"belief plan: malformed parameters ({err!r})") from err
 
