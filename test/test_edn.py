@@ -158,7 +158,8 @@ def test_misuse_raises() -> None:
     with pytest.raises(ModelError, match="fitted on 7 source features"):
         model.transform(Xt)
     for bad in ({"activation": "gelu"}, {"loss": "mae"}, {"device": "tpu"}, {"epochs": 0},
-                {"encoder": (0,)}, {"lr": -1.0}):
+                {"encoder": (0,)}, {"lr": -1.0}, {"patience": -1}, {"validation": 1.0},
+                {"check_every": 0}):
         with pytest.raises(ConfigError, match="EDN"):
             EDN(**{**SMALL, **bad}).fit(Xs, ys, Xt, yt)  # type: ignore[arg-type]
 
@@ -168,3 +169,33 @@ def test_auto_device_runs() -> None:
     model = EDN(**SMALL, epochs=2, device="auto").fit(Xs, ys, Xt, yt)
     assert model.device_.type == ("cuda" if torch.cuda.is_available() else "cpu")
     assert np.all(np.isfinite(model.transform(Xs)))
+
+
+def test_early_stopping_picks_epochs_on_held_out_objects_then_refits_on_all() -> None:
+    # 12 objects; lr 1e-2 on a small net overfits the 10 training objects within a few hundred
+    # steps, so the held-out objects' loss turns up long before 3000 steps.
+    Xs, ys, Xt, yt = _data(seed=3, n_objects=12)
+    stopped = EDN(**SMALL, epochs=3000, patience=60, check_every=5, seed=2).fit(Xs, ys, Xt, yt)
+    assert stopped.get_params()["patience"] == 60
+    curve = stopped.validation_curve_
+    best = stopped.epochs_trained_
+    assert 1 <= best < 3000
+    # one check every 5 steps; the best check is at `best` steps, the run ended `patience` later
+    assert curve[best // 5] == min(curve)
+    assert len(curve) == best // 5 + 60 // 5 + 1
+    assert len(stopped.loss_curve_) == best  # the refit on every object runs exactly `best`
+    fixed = EDN(**SMALL, epochs=best, seed=2).fit(Xs, ys, Xt, yt)
+    np.testing.assert_array_equal(stopped.transform(Xs), fixed.transform(Xs))
+    assert fixed.validation_curve_ == [] and fixed.epochs_trained_ == best
+
+
+def test_early_stopping_needs_two_shared_labels_else_trains_the_fixed_epochs() -> None:
+    Xs, ys, Xt, yt = _data(n_objects=1)
+    model = EDN(**SMALL, epochs=7, patience=5).fit(Xs, ys, Xt, yt)
+    assert model.epochs_trained_ == 7 and model.validation_curve_ == []
+    held = EDN(validation=0.5, seed=1)._held_out(ys[:0], yt[:0])
+    assert held == frozenset()
+    labels = np.array([f"o{i}" for i in range(10)])
+    held = EDN(validation=0.2, seed=1)._held_out(labels, labels)
+    assert len(held) == 2 and held == EDN(validation=0.2, seed=1)._held_out(labels, labels)
+    assert held != EDN(validation=0.2, seed=2)._held_out(labels, labels)

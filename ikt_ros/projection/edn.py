@@ -138,9 +138,19 @@ class EDN:
     initialisation seed; ``device``: one of :data:`DEVICES`; ``loss``: one of :data:`LOSSES`;
     ``standardize``: z-score inside (module docstring).
 
+    Early stopping (``patience > 0``; 0 trains the fixed ``epochs`` of the paper): a seeded
+    ``validation`` fraction of the labels (the objects, with object correspondence) is held out,
+    the network is trained on the other labels' pairs with the loss of the held-out labels' pairs
+    measured every ``check_every`` steps, and the run stops ``patience`` steps after that loss
+    was last at its best (at most ``epochs``). The network is then trained again from the same
+    initialisation on *every* pair for the best number of steps, so the result is exactly the
+    fixed-epoch network of that length. Fewer than two labels shared by both sides: fixed epochs.
+
     Learned state: ``n_features_in_`` (``D_s``), ``n_features_out_`` (``D_t``), ``device_``,
-    ``loss_curve_`` (the loss before each of the ``epochs`` steps, in standardised target units
-    when ``standardize``), ``network_`` (the torch module) and the scalers
+    ``epochs_trained_`` (steps of the final network), ``validation_curve_`` (the held-out loss
+    at each check; empty without early stopping), ``loss_curve_`` (the loss before each of the
+    ``epochs_trained_`` steps, in standardised target units when ``standardize``), ``network_``
+    (the torch module) and the scalers
     ``source_mean_``/``source_scale_`` ``(D_s,)``, ``target_mean_``/``target_scale_`` ``(D_t,)``.
     """
 
@@ -157,6 +167,9 @@ class EDN:
         device: str = "cpu",
         loss: str = "rmse",
         standardize: bool = True,
+        patience: int = 0,
+        validation: float = 0.2,
+        check_every: int = 10,
     ) -> None:
         self.encoder = encoder
         self.code_size = code_size
@@ -168,6 +181,9 @@ class EDN:
         self.device = device
         self.loss = loss
         self.standardize = standardize
+        self.patience = patience
+        self.validation = validation
+        self.check_every = check_every
 
     def get_params(self) -> dict[str, Any]:
         """The constructor arguments as a JSON-able dict (widths as lists)."""
@@ -182,6 +198,9 @@ class EDN:
             "device": str(self.device),
             "loss": str(self.loss),
             "standardize": bool(self.standardize),
+            "patience": int(self.patience),
+            "validation": float(self.validation),
+            "check_every": int(self.check_every),
         }
 
     def fit(
@@ -204,8 +223,55 @@ class EDN:
         device = _resolve_device(self.device)
         self.source_mean_, self.source_scale_ = _scaler(Xs, self.standardize)
         self.target_mean_, self.target_scale_ = _scaler(Xt, self.standardize)
-        targets = pair_targets(ys, (Xt - self.target_mean_) / self.target_scale_, yt)
-        network = _build_network(Xs.shape[1], Xt.shape[1], self.get_params())
+        Xs_z = (Xs - self.source_mean_) / self.source_scale_
+        Xt_z = (Xt - self.target_mean_) / self.target_scale_
+        epochs = int(self.epochs)
+        self.validation_curve_ = []
+        held = self._held_out(ys, yt) if self.patience else frozenset()
+        if held:
+            # Pick the number of steps on the other labels, judged on the held-out ones' pairs.
+            is_held_s = np.isin(ys, list(held))
+            is_held_t = np.isin(yt, list(held))
+            fit_part = pair_targets(np.where(is_held_s, "", ys), Xt_z, np.where(is_held_t, "", yt))
+            val_part = pair_targets(np.where(is_held_s, ys, ""), Xt_z, np.where(is_held_t, yt, ""))
+            _, _, curve, best = self._train(Xs_z, fit_part, device, epochs, val_part)
+            self.validation_curve_ = curve
+            epochs = best
+        self.epochs_trained_ = epochs
+        targets = pair_targets(ys, Xt_z, yt)
+        network, history, _, _ = self._train(Xs_z, targets, device, epochs, None)
+        self.network_ = network.eval()
+        self.device_ = device
+        self.n_features_in_ = Xs.shape[1]
+        self.n_features_out_ = Xt.shape[1]
+        self.loss_curve_ = history
+        return self
+
+    def _held_out(self, ys: npt.NDArray[np.str_], yt: npt.NDArray[np.str_]) -> frozenset[str]:
+        """Labels (objects, for object correspondence) held out to choose the epoch count.
+
+        A seeded ``validation`` fraction (at least one) of the labels both sides share; empty
+        (train the fixed ``epochs``) when fewer than two are shared.
+        """
+        shared = sorted(set(ys.tolist()) & set(yt.tolist()) - {""})
+        if len(shared) < 2:
+            return frozenset()
+        n = min(len(shared) - 1, max(1, round(float(self.validation) * len(shared))))
+        order = np.random.default_rng([int(self.seed), 16]).permutation(len(shared))
+        return frozenset(shared[i] for i in order[:n])
+
+    def _train(
+        self, Xs_z: F64, targets: PairTargets, device: torch.device, epochs: int,
+        val: PairTargets | None,
+    ) -> tuple[nn.Sequential, list[float], list[float], int]:
+        """Full-batch Adam from the seeded initialisation on ``targets`` (standardised rows).
+
+        Without ``val``: ``epochs`` steps. With ``val``: the validation loss every
+        ``check_every`` steps; stops ``patience`` steps after its best, or at ``epochs``.
+        Returns the network, the training loss before each step, the validation curve and the
+        best step count (``epochs`` without ``val``).
+        """
+        network = _build_network(Xs_z.shape[1], targets.mean.shape[1], self.get_params())
         generator = torch.Generator().manual_seed(int(self.seed))
         for module in network:
             if isinstance(module, nn.Linear):
@@ -216,11 +282,25 @@ class EDN:
         def tensor(a: npt.ArrayLike) -> torch.Tensor:
             return torch.as_tensor(np.asarray(a, dtype=np.float32), device=device)
 
-        x = tensor((Xs[targets.rows] - self.source_mean_) / self.source_scale_)
+        x = tensor(Xs_z[targets.rows])
         mean, weight = tensor(targets.mean), tensor(targets.weight)
+        if val is not None:
+            vx, vmean, vweight = tensor(Xs_z[val.rows]), tensor(val.mean), tensor(val.weight)
         optimizer = _adam(network, float(self.lr))
-        history = torch.empty(int(self.epochs), device=device)
-        for epoch in range(int(self.epochs)):
+        history = torch.empty(epochs, device=device)
+        curve: list[float] = []
+        best, best_loss, every = epochs, float("inf"), int(self.check_every)
+        done = 0
+        for epoch in range(epochs):
+            if val is not None and epoch % every == 0:
+                with torch.no_grad():
+                    v = float(pair_loss(network(vx), vmean, vweight, val.constant, val.n_pairs,
+                                        self.loss))
+                curve.append(v)
+                if v < best_loss:
+                    best, best_loss = epoch, v
+                elif epoch - best >= int(self.patience):
+                    break
             optimizer.zero_grad(set_to_none=True)
             value = pair_loss(
                 network(x), mean, weight, targets.constant, targets.n_pairs, self.loss
@@ -228,12 +308,15 @@ class EDN:
             value.backward()  # type: ignore[no-untyped-call]
             optimizer.step()
             history[epoch] = value.detach()
-        self.network_ = network.eval()
-        self.device_ = device
-        self.n_features_in_ = Xs.shape[1]
-        self.n_features_out_ = Xt.shape[1]
-        self.loss_curve_ = [float(v) for v in history.cpu().tolist()]
-        return self
+            done = epoch + 1
+        if val is not None and done == epochs:  # ran to the end: judge the last step too
+            with torch.no_grad():
+                v = float(pair_loss(network(vx), vmean, vweight, val.constant, val.n_pairs,
+                                    self.loss))
+            curve.append(v)
+            if v < best_loss:
+                best = epochs
+        return network, [float(v) for v in history[:done].cpu().tolist()], curve, max(best, 1)
 
     def transform(self, X_source: npt.ArrayLike) -> F64:
         """Generated target rows ``(n, D_t)`` float64 (target units) for ``X_source (n, D_s)``."""
@@ -319,6 +402,8 @@ class EDN:
         model.n_features_in_ = int(source_mean.shape[0])
         model.n_features_out_ = int(target_mean.shape[0])
         model.loss_curve_ = [float(v) for v in curve]
+        model.epochs_trained_ = len(model.loss_curve_) or model.epochs
+        model.validation_curve_ = []
         return model
 
     # -- internals -------------------------------------------------------------------------
@@ -348,6 +433,12 @@ class EDN:
             raise ConfigError(f"EDN loss={self.loss!r}: expected one of {LOSSES}")
         if not isinstance(self.standardize, bool):
             raise ConfigError(f"EDN standardize={self.standardize!r}: expected a bool")
+        if not (is_int(self.patience) and self.patience >= 0):
+            raise ConfigError(f"EDN patience={self.patience!r}: expected an int >= 0")
+        if not (isinstance(self.validation, (int, float)) and 0 < self.validation < 1):
+            raise ConfigError(f"EDN validation={self.validation!r}: expected a fraction in (0, 1)")
+        if not (is_int(self.check_every) and self.check_every >= 1):
+            raise ConfigError(f"EDN check_every={self.check_every!r}: expected an int >= 1")
 
     def _check_fitted(self) -> None:
         if not hasattr(self, "network_"):
@@ -359,6 +450,8 @@ class EDN:
     n_features_in_: int
     n_features_out_: int
     loss_curve_: list[float]
+    epochs_trained_: int
+    validation_curve_: list[float]
     source_mean_: F64
     source_scale_: F64
     target_mean_: F64
