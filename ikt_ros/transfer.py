@@ -33,6 +33,7 @@ separately, before any pairing.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -244,6 +245,7 @@ def train_transfer(
     source_objects: Sequence[str] = (),
     target_trials: Sequence[int] | None = None,
     projection_cache: dict[tuple[Any, ...], Any] | None = None,
+    jobs: int = 1,
 ) -> TransferModel:
     """Train the target model of ``options.method`` for every ``(source, target)`` context pair.
 
@@ -253,6 +255,9 @@ def train_transfer(
     ``projection_cache``: pass the same dict when training several tasks on the same data.
     With object correspondence the projection (KEMA or EDN) does not depend on the task, so it
     is fitted once per context pair and reused; only the recognisers are trained per task.
+    ``jobs``: worker processes for the projection fits (KEMA, EDN; one torch thread each); the
+    same model as ``jobs=1`` with ``torch_threads=1`` (each fit is deterministic in its rows,
+    seed and thread count).
     """
     if options.method == "gated":
         from ikt_ros.gating.model import train_gated  # gating builds on this module
@@ -267,6 +272,9 @@ def train_transfer(
     data: dict[str, ContextData] = {}
     projections: dict[str, Any] = {}
     generators: dict[str, Any] = {}
+    # The rows of every pair first, in order (one random stream for the augmentation), then
+    # the projections: the fits are independent, so with ``jobs > 1`` they run in parallel.
+    work: list[tuple[Context, LabeledRows, list[LabeledRows], tuple[Any, ...] | None, Any]] = []
     for s_ctx, t_ctx in pairs:
         t_rows = labeled_rows(
             target, target_robot, t_ctx, target_objects, options.task, trial_subset=target_trials
@@ -289,11 +297,21 @@ def train_transfer(
                    tuple(sorted(options.kema_params.items())),
                    tuple(sorted((k, str(v)) for k, v in options.edn_params.items())))
         cached = projection_cache.get(key) if projection_cache is not None and key else None
+        work.append((t_ctx, t_rows, s_rows, key, cached))
+    fresh = [i for i, w in enumerate(work) if w[4] is None]
+    fitted: dict[int, tuple[Any, ContextData]] = {}
+    if jobs > 1 and len(fresh) > 1:
+        from ikt_ros.evaluation.runner import run_units
+
+        worker = dataclasses.replace(options, torch_threads=1)  # one thread per worker
+        results = run_units(_fit_projection, [(worker, work[i][2], work[i][1]) for i in fresh],
+                            jobs=jobs, desc=f"fitting {options.method}", progress=False)
+        fitted = dict(zip(fresh, results, strict=True))
+    for i, (t_ctx, t_rows, s_rows, key, cached) in enumerate(work):
+        projection, ctx_data = fitted.get(i) or _fit_projection(options, s_rows, t_rows, cached)
         if options.method == "kema":
-            projection, ctx_data = _fit_kema(options, s_rows, t_rows, cached)
             projections[t_ctx.key] = projection
         else:
-            projection, ctx_data = _fit_edn(options, s_rows, t_rows, cached)
             generators[t_ctx.key] = projection
         if projection_cache is not None and key is not None:
             projection_cache[key] = projection
@@ -379,6 +397,17 @@ class ScaledKEMA:
         if "latent_mean" in arrays:
             latent = (arrays["latent_mean"], arrays["latent_std"])
         return cls(kema, scalers, latent)
+
+
+def _fit_projection(
+    options: TransferOptions, s_rows: Sequence[LabeledRows], t_rows: LabeledRows,
+    fitted: Any = None,
+) -> tuple[Any, ContextData]:
+    """KEMA or EDN (``options.method``) for one context pair; a module-level function so that
+    :func:`ikt_ros.evaluation.runner.run_units` can send it to a worker process."""
+    if options.method == "kema":
+        return _fit_kema(options, s_rows, t_rows, fitted)
+    return _fit_edn(options, s_rows, t_rows, fitted)
 
 
 def _fit_kema(

@@ -85,3 +85,23 @@ def test_property_correspondence_learns_with_enough_target_objects(
     folds = make_folds(target.objects("tgt"), "weight", n_folds=2, seed=0)
     report = run_property_protocol(setup, ["kema"], folds, [30], progress=False)
     assert report["methods"]["kema"]["30"]["mean"] > 50
+
+
+@pytest.mark.parametrize("method", ["edn", "kema"])
+def test_projections_fitted_in_worker_processes_equal_the_sequential_fits(
+    robots: tuple[FeatureDataset, FeatureDataset], method: str
+) -> None:
+    source, target = robots
+    pairs = resolve_pairs(target, "tgt", source, "src", None, None)  # every shared context
+    options = TransferOptions(method=method, task="weight", edn_epochs=20, augment=2,
+                              torch_threads=1, edn_params={"encoder": (32,), "code_size": 8,
+                                                           "decoder": (32,), "lr": 1e-3})
+    objects = target.objects("tgt")[:8]
+    kwargs = {"source": source, "source_robot": "src", "source_objects": source.objects("src")}
+    one = train_transfer(options, target, "tgt", objects, pairs, **kwargs)
+    cache: dict = {}
+    two = train_transfer(options, target, "tgt", objects, pairs, jobs=2, projection_cache=cache,
+                         **kwargs)
+    assert len(pairs) > 1 and len(cache) == len(pairs)  # every fit came back from a worker
+    X = {t.key: target.block("tgt", t).X for _, t in pairs}
+    np.testing.assert_array_equal(one.predict_proba(X), two.predict_proba(X))
