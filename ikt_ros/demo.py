@@ -19,9 +19,10 @@ deployment setting the paper studies (a fleet robot knows the objects, the new r
 
 from __future__ import annotations
 
+import itertools
 import json
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -55,6 +56,9 @@ class DemoPlan:
     edn_epochs: int
     augment: int
     seed: int
+    edn_params: Mapping[str, Any] = field(default_factory=dict)
+    """Further :class:`~ikt_ros.projection.edn.EDN` arguments (e.g. early stopping's
+    ``patience``); the bundles' manifests record every EDN parameter."""
 
     def to_dict(self) -> dict[str, Any]:
         """JSON form for results.json."""
@@ -68,6 +72,7 @@ class DemoPlan:
             "edn_epochs": self.edn_epochs,
             "augment": self.augment,
             "seed": self.seed,
+            "edn_params": dict(self.edn_params),
         }
 
 
@@ -160,79 +165,175 @@ def _step(log: Callable[[str], None], timings: dict[str, float], name: str,
     log(f"  {name}: {timings[name]:.1f} s")
 
 
-def run_demo(out: Path, *, quick: bool = False, seed: int = 0, n_target: int | None = None,
-             log: Callable[[str], None] = print, progress: bool = True) -> DemoResult:
-    """Run every step (module docstring) and write the report folder ``out``."""
-    from tqdm import tqdm
+SOURCE_PARTS = 2
+"""The source session is recorded as this many bags (consecutive objects; instance keys go on
+across them), simulated and extracted in parallel; the trials are those of one bag."""
 
-    from ikt_ros.bundle import build_bundle, load_bundle
-    from ikt_ros.demo_objects import object_level
-    from ikt_ros.extract import extract_bags
-    from ikt_ros.replay import replay
+
+@dataclass(frozen=True)
+class _Session:
+    """One bag to simulate: ``objects`` of ``robot`` from the ``first``-th of its session."""
+
+    name: str
+    robot: str
+    objects: tuple[str, ...]
+    trials: int
+    seed: int
+    first: int = 0
+    start_ns: int = 0
+
+
+def _sessions(plan: DemoPlan, seed: int) -> list[_Session]:
+    """The demo's bags, the largest first (they are handed to the workers in this order)."""
+    from ikt_ros.sim.session import DEFAULT_START_NS
+
+    n = len(plan.source_objects)
+    cuts = [round(i * n / SOURCE_PARTS) for i in range(SOURCE_PARTS + 1)]
+    day_ns = 86_400 * 10**9
+    parts = [_Session(f"baxter_source_{i + 1}", "baxter", plan.source_objects[a:b], plan.trials,
+                      seed, a, DEFAULT_START_NS + i * day_ns)
+             for i, (a, b) in enumerate(itertools.pairwise(cuts)) if b > a]
+    return [
+        *parts,
+        _Session("ur5_target", "ur5", plan.target_objects, plan.trials, seed + 1,
+                 start_ns=DEFAULT_START_NS),
+        _Session("ur5_novel", "ur5", plan.novel_objects, plan.novel_trials, seed + 2,
+                 start_ns=DEFAULT_START_NS),
+    ]
+
+
+def _simulate_bag(session: _Session, behaviors: tuple[str, ...], path: Path) -> float:
+    """Write one simulated bag; returns the seconds it took (a worker-process unit)."""
     from ikt_ros.sim.bag import write_bag
     from ikt_ros.sim.session import simulate
-    from ikt_ros.transfer import TransferOptions, train_transfer
+
+    started = time.perf_counter()
+    profile = load_profile(session.robot)
+    write_bag(path, profile, simulate(profile, session.objects, behaviors, session.trials,
+                                      session.seed, start_ns=session.start_ns,
+                                      first_object=session.first))
+    return time.perf_counter() - started
+
+
+def _extract_bag(path: Path, robot: str) -> tuple[Any, int, Any, float]:
+    """Extract one bag: (dataset, trials extracted, problems, seconds); a worker-process unit."""
+    from ikt_ros.extract import extract_bags
+
+    started = time.perf_counter()
+    ds, summary = extract_bags([path], load_profile(robot))
+    return ds, summary.extracted, summary.problems, time.perf_counter() - started
+
+
+def _train_unit(kind: str, payload: Any, context: dict[str, Any]) -> Any:
+    """One training unit in a worker: ``("models", (methods, tasks))`` trains those methods'
+    models (``("kema", "gated")``: the gate reuses the KEMA fits), ``("fit", work)`` fits one
+    EDN projection (:func:`ikt_ros.transfer.fit_projection`)."""
+    from ikt_ros.transfer import TransferOptions, fit_projection, train_transfer
+
+    plan: DemoPlan = context["plan"]
+    if kind == "fit":
+        options = TransferOptions(method="edn", augment=plan.augment, seed=plan.seed,
+                                  edn_epochs=plan.edn_epochs, edn_params=context["edn_params"],
+                                  torch_threads=1)
+        return fit_projection(options, payload.s_rows, payload.t_rows)[0]
+    from ikt_ros.projection.edn import set_torch_threads
+
+    set_torch_threads(1)
+    cache: dict[tuple[Any, ...], Any] = dict(context.get("cache", {}))
+    out: dict[str, dict[str, Any]] = {}
+    methods, tasks = payload
+    for method in methods:
+        out[method] = {}
+        for task in tasks:
+            options = TransferOptions(method=method, task=task, augment=plan.augment,
+                                      seed=plan.seed, edn_epochs=plan.edn_epochs,
+                                      edn_params=context["edn_params"])
+            out[method][task] = train_transfer(
+                options, context["target"], "ur5", list(plan.target_objects), context["pairs"],
+                source=context["source"], source_robot="baxter",
+                source_objects=context["source_objects"], projection_cache=cache)
+    return out
+
+
+def run_demo(out: Path, *, quick: bool = False, seed: int = 0, n_target: int | None = None,
+             log: Callable[[str], None] = print, progress: bool = True,
+             jobs: int | None = None) -> DemoResult:
+    """Run every step (module docstring) and write the report folder ``out``.
+
+    ``jobs``: worker processes for simulating, extracting and training (default: one per
+    core; 1 runs everything in this process). The results do not depend on it.
+    """
+    from ikt_ros.bundle import build_bundle, load_bundle
+    from ikt_ros.dataset import merge
+    from ikt_ros.demo_objects import object_level
+    from ikt_ros.evaluation.runner import default_jobs, run_units
+    from ikt_ros.replay import replay
+    from ikt_ros.transfer import TransferOptions, projection_work
 
     plan = make_plan(quick, seed, n_target)
+    jobs = default_jobs() if jobs is None else max(1, jobs)
     out.mkdir(parents=True, exist_ok=True)
     bags = out / "bags"
     bags.mkdir(exist_ok=True)
-    baxter, ur5 = load_profile("baxter"), load_profile("ur5")
     timings: dict[str, float] = {}
     started_all = time.perf_counter()
 
-    sessions = [
-        ("baxter_source", baxter, plan.source_objects, plan.trials, seed),
-        ("ur5_target", ur5, plan.target_objects, plan.trials, seed + 1),
-        ("ur5_novel", ur5, plan.novel_objects, plan.novel_trials, seed + 2),
-    ]
-    log(f"1/5 simulating {len(sessions)} sessions ({len(plan.behaviors)} behaviors; source "
-        f"{len(plan.source_objects)} objects, target {len(plan.target_objects)}, novel "
-        f"{len(plan.novel_objects)})")
+    sessions = _sessions(plan, seed)
+    for session in sessions:
+        if (bags / session.name).exists():
+            raise ConfigError(f"{bags / session.name}: exists; give another --out folder")
+    log(f"1/5 simulating {len(sessions)} bags ({len(plan.behaviors)} behaviors; source "
+        f"{len(plan.source_objects)} objects in {SOURCE_PARTS} bags, target "
+        f"{len(plan.target_objects)}, novel {len(plan.novel_objects)}; {jobs} worker(s))")
     t0 = time.perf_counter()
-    for name, profile, objects, trials, s in sessions:
-        path = bags / name
-        if path.exists():
-            raise ConfigError(f"{path}: exists; give another --out folder")
-        total = len(objects) * trials * len(plan.behaviors)
-        with tqdm(total=total, desc=f"simulate {name}", unit="trial", disable=not progress,
-                  leave=False) as bar:
-
-            def advance(_segment: object, bar: Any = bar) -> None:
-                bar.update()
-
-            write_bag(path, profile, simulate(profile, objects, plan.behaviors, trials, s),
-                      on_segment=advance)
+    seconds = run_units(_simulate_bag, [(s, plan.behaviors, bags / s.name) for s in sessions],
+                        jobs=jobs, desc="simulating", progress=progress)
     _step(log, timings, "simulate", t0)
+    log("   per bag (s): " + ", ".join(f"{s.name} {t:.1f}"
+                                      for s, t in zip(sessions, seconds, strict=True)))
 
     log("2/5 extracting features from the source, target and novel bags")
     t0 = time.perf_counter()
-    datasets = {}
-    extraction = {}
-    for name, profile in (("baxter_source", baxter), ("ur5_target", ur5), ("ur5_novel", ur5)):
-        with tqdm(desc=f"extract {name}", unit="msg", disable=not progress, leave=False) as bar:
-            ds, summary = extract_bags([bags / name], profile, progress=bar)
-        ds.save(out / "datasets" / name)
-        datasets[name] = ds
-        extraction[name] = {"extracted": summary.extracted, "problems": summary.problems}
+    extracted = run_units(_extract_bag, [(bags / s.name, s.robot) for s in sessions],
+                          jobs=jobs, desc="extracting", progress=progress)
     _step(log, timings, "extract", t0)
+    log("   per bag (s): " + ", ".join(f"{s.name} {e[3]:.1f}"
+                                      for s, e in zip(sessions, extracted, strict=True)))
+    by_name = dict(zip((s.name for s in sessions), extracted, strict=True))
+    source_parts = [s.name for s in sessions if s.robot == "baxter"]
+    datasets = {"baxter_source": merge(by_name[n][0] for n in source_parts),
+                "ur5_target": by_name["ur5_target"][0], "ur5_novel": by_name["ur5_novel"][0]}
+    extraction = {name: {"extracted": e[1], "problems": e[2]} for name, e in by_name.items()}
+    for name, ds in datasets.items():
+        ds.save(out / "datasets" / name)
 
     log("3/5 training bundles: baseline, KEMA, EDN, gated (weight and content)")
     t0 = time.perf_counter()
     source, target = datasets["baxter_source"], datasets["ur5_target"]
     pairs = [(c, c) for c in target.contexts("ur5") if c in set(source.contexts("baxter"))]
+    edn_params = dict(plan.edn_params)
+    context = {"plan": plan, "target": target, "source": source, "pairs": pairs,
+               "source_objects": source.objects("baxter"), "edn_params": edn_params}
+    # With object correspondence the EDN of a pair does not depend on the property: fit each
+    # pair's EDN once, as its own unit, beside the other methods' models.
+    edn_options = TransferOptions(method="edn", augment=plan.augment, seed=seed,
+                                  edn_epochs=plan.edn_epochs, edn_params=edn_params)
+    work = projection_work(edn_options, target, "ur5", list(plan.target_objects), pairs,
+                           source=source, source_robot="baxter",
+                           source_objects=source.objects("baxter"))
+    units: list[tuple[Any, ...]] = [("models", (("kema", "gated"), TASKS), context),
+                                    ("models", (("baseline",), TASKS), context)]
+    units += [("fit", w, context) for w in work]
+    results = run_units(_train_unit, units, jobs=jobs, desc="training", progress=progress)
+    models: dict[str, dict[str, Any]] = {**results[0], **results[1]}
+    cache = {w.key: edn for w, edn in zip(work, results[2:], strict=True)}
+    with_edn = {**context, "cache": cache}
+    for part in run_units(_train_unit, [("models", (("edn",), (t,)), with_edn) for t in TASKS],
+                          jobs=jobs, desc="training edn", progress=progress):
+        models.setdefault("edn", {}).update(part["edn"])
     bundle_paths = {}
-    cache: dict[tuple[Any, ...], Any] = {}
     for method in METHODS:
-        models = {}
-        for task in TASKS:
-            options = TransferOptions(method=method, task=task, augment=plan.augment,
-                                      seed=seed, edn_epochs=plan.edn_epochs)
-            models[task] = train_transfer(
-                options, target, "ur5", list(plan.target_objects), pairs, source=source,
-                source_robot="baxter", source_objects=source.objects("baxter"),
-                projection_cache=cache)
-        bundle = build_bundle(models, target_robot="ur5",
+        bundle = build_bundle(models[method], target_robot="ur5",
                               target_config=target.feature_config("ur5"),
                               source_robot="baxter",
                               source_config=source.feature_config("baxter"),

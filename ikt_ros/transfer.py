@@ -34,7 +34,7 @@ separately, before any pairing.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -274,41 +274,32 @@ def train_transfer(
     generators: dict[str, Any] = {}
     # The rows of every pair first, in order (one random stream for the augmentation), then
     # the projections: the fits are independent, so with ``jobs > 1`` they run in parallel.
-    work: list[tuple[Context, LabeledRows, list[LabeledRows], tuple[Any, ...] | None, Any]] = []
-    for s_ctx, t_ctx in pairs:
-        t_rows = labeled_rows(
-            target, target_robot, t_ctx, target_objects, options.task, trial_subset=target_trials
-        )
-        _check_trainable(t_rows.X, t_rows.y, f"target {target_robot} {t_ctx.key}", options.task)
-        t_rows = _augmented(t_rows, options.augment, options.task, rng)
-        if not needs_source:
+    if not needs_source:
+        for t_ctx, t_rows in _target_rows(options, target, target_robot, target_objects, pairs,
+                                          target_trials, rng):
             data[t_ctx.key] = ContextData(t_rows.X, t_rows.y, t_rows.groups, t_rows.trials)
-            continue
+        work: list[tuple[Context, LabeledRows, list[LabeledRows], tuple[Any, ...] | None,
+                         Any]] = []
+    else:
         assert source is not None and source_robot is not None
-        s_rows = []
-        for c in source_contexts(s_ctx):
-            rows = labeled_rows(source, source_robot, c, source_objects, options.task)
-            _check_trainable(rows.X, rows.y, f"source {source_robot} {c.key}", options.task)
-            s_rows.append(_augmented(rows, options.augment, options.task, rng))
-        key: tuple[Any, ...] | None = None
-        if projection_cache is not None and options.correspondence == "object":
-            key = (options.method, s_ctx, t_ctx, tuple(target_objects), tuple(source_objects),
-                   options.augment, options.seed, options.kema_preset, options.edn_epochs,
-                   tuple(sorted(options.kema_params.items())),
-                   tuple(sorted((k, str(v)) for k, v in options.edn_params.items())))
-        cached = projection_cache.get(key) if projection_cache is not None and key else None
-        work.append((t_ctx, t_rows, s_rows, key, cached))
+        work = [
+            (w.target_context, w.t_rows, w.s_rows, w.key,
+             projection_cache.get(w.key) if projection_cache is not None and w.key else None)
+            for w in projection_work(options, target, target_robot, target_objects, pairs,
+                                     source=source, source_robot=source_robot,
+                                     source_objects=source_objects, target_trials=target_trials)
+        ]
     fresh = [i for i, w in enumerate(work) if w[4] is None]
     fitted: dict[int, tuple[Any, ContextData]] = {}
     if jobs > 1 and len(fresh) > 1:
         from ikt_ros.evaluation.runner import run_units
 
         worker = dataclasses.replace(options, torch_threads=1)  # one thread per worker
-        results = run_units(_fit_projection, [(worker, work[i][2], work[i][1]) for i in fresh],
+        results = run_units(fit_projection, [(worker, work[i][2], work[i][1]) for i in fresh],
                             jobs=jobs, desc=f"fitting {options.method}", progress=False)
         fitted = dict(zip(fresh, results, strict=True))
     for i, (t_ctx, t_rows, s_rows, key, cached) in enumerate(work):
-        projection, ctx_data = fitted.get(i) or _fit_projection(options, s_rows, t_rows, cached)
+        projection, ctx_data = fitted.get(i) or fit_projection(options, s_rows, t_rows, cached)
         if options.method == "kema":
             projections[t_ctx.key] = projection
         else:
@@ -328,6 +319,67 @@ def train_transfer(
         projections=projections,
         generators=generators,
     )
+
+
+@dataclass(frozen=True)
+class ProjectionWork:
+    """The rows one context pair's projection is fitted on (:func:`projection_work`).
+
+    ``key``: the projection cache key (``None`` with property correspondence, never cached).
+    """
+
+    target_context: Context
+    t_rows: LabeledRows
+    s_rows: list[LabeledRows]
+    key: tuple[Any, ...] | None
+
+
+def _target_rows(
+    options: TransferOptions, target: FeatureDataset, target_robot: str,
+    target_objects: Sequence[str], pairs: Sequence[tuple[SourceSide, Context]],
+    target_trials: Sequence[int] | None, rng: np.random.Generator,
+) -> Iterator[tuple[Context, LabeledRows]]:
+    for _, t_ctx in pairs:
+        t_rows = labeled_rows(
+            target, target_robot, t_ctx, target_objects, options.task, trial_subset=target_trials
+        )
+        _check_trainable(t_rows.X, t_rows.y, f"target {target_robot} {t_ctx.key}", options.task)
+        yield t_ctx, _augmented(t_rows, options.augment, options.task, rng)
+
+
+def projection_work(
+    options: TransferOptions,
+    target: FeatureDataset,
+    target_robot: str,
+    target_objects: Sequence[str],
+    pairs: Sequence[tuple[SourceSide, Context]],
+    *,
+    source: FeatureDataset,
+    source_robot: str,
+    source_objects: Sequence[str],
+    target_trials: Sequence[int] | None = None,
+) -> list[ProjectionWork]:
+    """The rows (augmented: target, then source, pair by pair, from one seeded stream) that
+    :func:`train_transfer` fits each pair's projection on, with the cache key it uses; a caller
+    may fit them elsewhere (:func:`fit_projection`) and hand them in through the cache."""
+    rng = np.random.default_rng(options.seed)
+    out = []
+    for (s_ctx, _), (t_ctx, t_rows) in zip(
+        pairs, _target_rows(options, target, target_robot, target_objects, pairs,
+                            target_trials, rng), strict=True):
+        s_rows = []
+        for c in source_contexts(s_ctx):
+            rows = labeled_rows(source, source_robot, c, source_objects, options.task)
+            _check_trainable(rows.X, rows.y, f"source {source_robot} {c.key}", options.task)
+            s_rows.append(_augmented(rows, options.augment, options.task, rng))
+        key: tuple[Any, ...] | None = None
+        if options.correspondence == "object":
+            key = (options.method, s_ctx, t_ctx, tuple(target_objects), tuple(source_objects),
+                   options.augment, options.seed, options.kema_preset, options.edn_epochs,
+                   tuple(sorted(options.kema_params.items())),
+                   tuple(sorted((k, str(v)) for k, v in options.edn_params.items())))
+        out.append(ProjectionWork(t_ctx, t_rows, s_rows, key))
+    return out
 
 
 class ScaledKEMA:
@@ -399,12 +451,13 @@ class ScaledKEMA:
         return cls(kema, scalers, latent)
 
 
-def _fit_projection(
+def fit_projection(
     options: TransferOptions, s_rows: Sequence[LabeledRows], t_rows: LabeledRows,
     fitted: Any = None,
 ) -> tuple[Any, ContextData]:
-    """KEMA or EDN (``options.method``) for one context pair; a module-level function so that
-    :func:`ikt_ros.evaluation.runner.run_units` can send it to a worker process."""
+    """KEMA or EDN (``options.method``) for one context pair and the recogniser's rows; a
+    module-level function, so :func:`ikt_ros.evaluation.runner.run_units` can send it to a
+    worker process (``fitted``: a projection to reuse instead)."""
     if options.method == "kema":
         return _fit_kema(options, s_rows, t_rows, fitted)
     return _fit_edn(options, s_rows, t_rows, fitted)

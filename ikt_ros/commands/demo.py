@@ -26,6 +26,9 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     p.add_argument("--target-objects", type=at.integer(2, 95), default=None, metavar="N",
                    help="objects the UR5 target explored (default 10, quick 8)")
     p.add_argument("--seed", type=at.integer(0, 2**32 - 1), default=0)
+    p.add_argument("--jobs", type=at.integer(1, 256), default=None, metavar="N",
+                   help="worker processes for simulating, extracting and training (default: "
+                   "one per core; the results do not depend on it)")
     p.add_argument("--no-progress", action="store_true")
     return p
 
@@ -36,7 +39,7 @@ def run(args: argparse.Namespace) -> int:
 
     out = Path(args.out) if args.out else default_out()
     result = run_demo(out, quick=args.quick, seed=args.seed, n_target=args.target_objects,
-                      progress=not args.no_progress)
+                      progress=not args.no_progress, jobs=args.jobs)
     print()
     print(f"Accuracy on {len(result.plan.novel_objects)} novel objects "
           f"(UR5 target explored {len(result.plan.target_objects)}; per trial):")

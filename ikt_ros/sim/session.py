@@ -231,6 +231,7 @@ def simulate(
     gap_s: float = DEFAULT_GAP_S,
     world_seed: int = 0,
     labeled: bool = True,
+    first_object: int = 0,
 ) -> Iterator[SimSegment]:
     """Simulate a session; yields segments in time order (object, trial, behavior).
 
@@ -239,7 +240,9 @@ def simulate(
     robot, explore the same physical objects. Deterministic in its arguments; a given (robot,
     object, behavior, trial, seed) trial does not depend on which other objects or behaviors are
     simulated (only its gap's target pose does). ``labeled=False``: the events carry no object
-    label (an unlabeled run; the instance key ``obj-<n>`` is still there). Raises ConfigError
+    label (an unlabeled run; the instance key ``obj-<n>`` is still there). ``first_object``: the
+    place of ``objects[0]`` in a longer session recorded in parts (its instance keys then go on
+    from ``obj-<first_object + 1>``; the trials are the same as in one part). Raises ConfigError
     on bad arguments before simulating anything.
     """
     model = _as_robot(robot)
@@ -247,6 +250,8 @@ def simulate(
     chosen = check_behaviors(list(behaviors))
     if trials < 1:
         raise ConfigError(f"trials must be >= 1, got {trials}")
+    if first_object < 0:
+        raise ConfigError(f"first_object must be >= 0, got {first_object}")
     quanta = gap_s / TIME_QUANTUM_S
     if gap_s < 0 or abs(quanta - round(quanta)) > 1e-9:
         raise ConfigError(f"gap_s must be a non-negative multiple of {TIME_QUANTUM_S} s")
@@ -258,7 +263,8 @@ def simulate(
             obj = object_physics(name, world_seed)
             for trial in range(trials):
                 for behavior in chosen:
-                    yield obj, plan_trial(model, obj, behavior, trial, seed), object_key(index)
+                    yield (obj, plan_trial(model, obj, behavior, trial, seed),
+                           object_key(first_object + index))
 
     queue = plans()
     current = next(queue, None)
