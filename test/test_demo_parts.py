@@ -1,0 +1,46 @@
+"""The demo's source session recorded in parts: the same trials, features and instance keys."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ikt_ros.config import load_profile
+from ikt_ros.dataset import merge
+from ikt_ros.demo import SOURCE_PARTS, _sessions, make_plan
+from ikt_ros.extract import extract_bags
+from ikt_ros.sim.bag import write_bag
+from ikt_ros.sim.session import DEFAULT_START_NS, select_objects, simulate
+
+
+def test_a_session_in_two_bags_extracts_to_the_dataset_of_one_bag(tmp_path: Path) -> None:
+    profile = load_profile("ur5")
+    objects = select_objects(3, seed=4)
+    behaviors = ("hold", "drop")
+    write_bag(tmp_path / "one", profile, simulate(profile, objects, behaviors, 2, seed=7))
+    write_bag(tmp_path / "a", profile, simulate(profile, objects[:2], behaviors, 2, seed=7))
+    later = DEFAULT_START_NS + 86_400 * 10**9  # another day, as the demo's second part
+    part = list(simulate(profile, objects[2:], behaviors, 2, seed=7, start_ns=later,
+                         first_object=2))
+    assert {s.object_id for s in part} == {"obj-3"}  # instance keys go on across the parts
+    write_bag(tmp_path / "b", profile, part)
+    whole, _ = extract_bags([tmp_path / "one"], profile)
+    parts = merge(extract_bags([tmp_path / p], profile)[0] for p in ("a", "b"))
+    contexts = whole.contexts("ur5")
+    assert contexts == parts.contexts("ur5") and len(contexts) == 6
+    for c in contexts:
+        a, b = whole.block("ur5", c), parts.block("ur5", c)
+        assert a.X.shape[0] == 3 * 2
+        np.testing.assert_array_equal(a.X, b.X)
+        assert list(a.objects) == list(b.objects) and list(a.trials) == list(b.trials)
+
+
+def test_demo_sessions_cover_every_source_object_once() -> None:
+    plan = make_plan(quick=True)
+    sessions = _sessions(plan, seed=0)
+    source = [s for s in sessions if s.robot == "baxter"]
+    assert len(source) == SOURCE_PARTS
+    assert sum((s.objects for s in source), ()) == plan.source_objects
+    assert [s.first for s in source] == [0, len(source[0].objects)]
+    assert len({s.start_ns for s in source}) == SOURCE_PARTS
