@@ -113,6 +113,9 @@ class DemoResult:
     out: Path
     extraction: dict[str, Any] = field(default_factory=dict)
     objects: dict[str, ObjectLevel] = field(default_factory=dict)
+    cpu_s: dict[str, dict[str, float]] = field(default_factory=dict)
+    """CPU seconds of each worker unit, per stage (load-independent, unlike ``timings_s``)."""
+    jobs: int = 1
 
     def object_table(self) -> str:
         """Plain-text object-level table: all trials fused, and early stopping per method."""
@@ -203,25 +206,44 @@ def _sessions(plan: DemoPlan, seed: int) -> list[_Session]:
 
 
 def _simulate_bag(session: _Session, behaviors: tuple[str, ...], path: Path) -> float:
-    """Write one simulated bag; returns the seconds it took (a worker-process unit)."""
+    """Write one simulated bag; returns the CPU seconds it took (a worker-process unit)."""
     from ikt_ros.sim.bag import write_bag
     from ikt_ros.sim.session import simulate
 
-    started = time.perf_counter()
+    started = time.process_time()
     profile = load_profile(session.robot)
     write_bag(path, profile, simulate(profile, session.objects, behaviors, session.trials,
                                       session.seed, start_ns=session.start_ns,
                                       first_object=session.first))
-    return time.perf_counter() - started
+    return time.process_time() - started
 
 
 def _extract_bag(path: Path, robot: str) -> tuple[Any, int, Any, float]:
-    """Extract one bag: (dataset, trials extracted, problems, seconds); a worker-process unit."""
+    """Extract one bag: (dataset, trials extracted, problems, CPU seconds); a worker-process
+    unit."""
     from ikt_ros.extract import extract_bags
 
-    started = time.perf_counter()
+    started = time.process_time()
     ds, summary = extract_bags([path], load_profile(robot))
-    return ds, summary.extracted, summary.problems, time.perf_counter() - started
+    return ds, summary.extracted, summary.problems, time.process_time() - started
+
+
+def _timed_train_unit(kind: str, payload: Any, context: dict[str, Any]) -> tuple[Any, float]:
+    """:func:`_train_unit` and the CPU seconds it took."""
+    started = time.process_time()
+    value = _train_unit(kind, payload, context)
+    return value, time.process_time() - started
+
+
+def schedule_s(cpu_s: Sequence[float], jobs: int) -> float:
+    """Wall time of units of ``cpu_s`` seconds handed in order to ``jobs`` free cores, each to
+    the first worker that is free (how joblib dispatches them): the stage's time on an idle
+    machine, estimated from CPU times measured on a busy one."""
+    free = [0.0] * max(1, jobs)
+    for t in cpu_s:
+        i = free.index(min(free))
+        free[i] += t
+    return max(free)
 
 
 def _train_unit(kind: str, payload: Any, context: dict[str, Any]) -> Any:
@@ -253,6 +275,16 @@ def _train_unit(kind: str, payload: Any, context: dict[str, Any]) -> Any:
                 source=context["source"], source_robot="baxter",
                 source_objects=context["source_objects"], projection_cache=cache)
     return out
+
+
+def _log_cpu(log: Callable[[str], None], units: dict[str, float], jobs: int,
+             then: dict[str, float] | None = None) -> None:
+    """The units' CPU seconds and what they take on ``jobs`` idle cores (:func:`schedule_s`)."""
+    wall = schedule_s(list(units.values()), jobs) + schedule_s(list((then or {}).values()), jobs)
+    shown = units if len(units) <= 6 else dict(sorted(units.items(), key=lambda kv: -kv[1])[:4])
+    log(f"   CPU {sum(units.values()) + sum((then or {}).values()):.1f} s in {len(units)} unit(s)"
+        f" ({', '.join(f'{k} {v:.1f}' for k, v in shown.items())}"
+        f"{', ...' if len(shown) < len(units) else ''}); on {jobs} idle core(s): ~{wall:.0f} s")
 
 
 def run_demo(out: Path, *, quick: bool = False, seed: int = 0, n_target: int | None = None,
@@ -289,16 +321,17 @@ def run_demo(out: Path, *, quick: bool = False, seed: int = 0, n_target: int | N
     seconds = run_units(_simulate_bag, [(s, plan.behaviors, bags / s.name) for s in sessions],
                         jobs=jobs, desc="simulating", progress=progress)
     _step(log, timings, "simulate", t0)
-    log("   per bag (s): " + ", ".join(f"{s.name} {t:.1f}"
-                                      for s, t in zip(sessions, seconds, strict=True)))
+    cpu: dict[str, dict[str, float]] = {
+        "simulate": {s.name: round(t, 2) for s, t in zip(sessions, seconds, strict=True)}}
+    _log_cpu(log, cpu["simulate"], jobs)
 
     log("2/5 extracting features from the source, target and novel bags")
     t0 = time.perf_counter()
     extracted = run_units(_extract_bag, [(bags / s.name, s.robot) for s in sessions],
                           jobs=jobs, desc="extracting", progress=progress)
     _step(log, timings, "extract", t0)
-    log("   per bag (s): " + ", ".join(f"{s.name} {e[3]:.1f}"
-                                      for s, e in zip(sessions, extracted, strict=True)))
+    cpu["extract"] = {s.name: round(e[3], 2) for s, e in zip(sessions, extracted, strict=True)}
+    _log_cpu(log, cpu["extract"], jobs)
     by_name = dict(zip((s.name for s in sessions), extracted, strict=True))
     source_parts = [s.name for s in sessions if s.robot == "baxter"]
     datasets = {"baxter_source": merge(by_name[n][0] for n in source_parts),
@@ -324,13 +357,21 @@ def run_demo(out: Path, *, quick: bool = False, seed: int = 0, n_target: int | N
     units: list[tuple[Any, ...]] = [("models", (("kema", "gated"), TASKS), context),
                                     ("models", (("baseline",), TASKS), context)]
     units += [("fit", w, context) for w in work]
-    results = run_units(_train_unit, units, jobs=jobs, desc="training", progress=progress)
+    timed = run_units(_timed_train_unit, units, jobs=jobs, desc="training", progress=progress)
+    results = [r for r, _ in timed]
     models: dict[str, dict[str, Any]] = {**results[0], **results[1]}
     cache = {w.key: edn for w, edn in zip(work, results[2:], strict=True)}
     with_edn = {**context, "cache": cache}
-    for part in run_units(_train_unit, [("models", (("edn",), (t,)), with_edn) for t in TASKS],
-                          jobs=jobs, desc="training edn", progress=progress):
+    edn_timed = run_units(_timed_train_unit,
+                          [("models", (("edn",), (t,)), with_edn) for t in TASKS],
+                          jobs=jobs, desc="training edn", progress=progress)
+    for part, _ in edn_timed:
         models.setdefault("edn", {}).update(part["edn"])
+    names = ["kema+gated", "baseline"] + [f"edn fit {w.target_context.key}" for w in work]
+    cpu["train"] = {n: round(t, 2) for n, (_, t) in zip(names, timed, strict=True)}
+    cpu["train_edn_recognisers"] = {f"edn {task}": round(t, 2)
+                                    for task, (_, t) in zip(TASKS, edn_timed, strict=True)}
+    _log_cpu(log, cpu["train"], jobs, cpu["train_edn_recognisers"])
     bundle_paths = {}
     for method in METHODS:
         bundle = build_bundle(models[method], target_robot="ur5",
@@ -365,7 +406,7 @@ def run_demo(out: Path, *, quick: bool = False, seed: int = 0, n_target: int | N
     _step(log, timings, "replay", t0)
 
     timings["total"] = round(time.perf_counter() - started_all, 2)
-    result = DemoResult(plan, accuracy, counts, timings, out, extraction, levels)
+    result = DemoResult(plan, accuracy, counts, timings, out, extraction, levels, cpu, jobs)
     log("5/5 writing the report")
     write_report(result)
     return result
@@ -377,6 +418,7 @@ def write_report(result: DemoResult) -> None:
     doc = {"plan": result.plan.to_dict(), "default_bundle": DEFAULT_METHOD,
            "accuracy": result.accuracy,
            "predictions": result.predictions, "timings_s": result.timings_s,
+           "jobs": result.jobs, "unit_cpu_s": result.cpu_s,
            "extraction": result.extraction,
            "objects": {m: level.to_dict() for m, level in result.objects.items()},
            "floors": result.floors()}

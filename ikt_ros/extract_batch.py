@@ -27,6 +27,7 @@ import numpy as np
 
 from ikt_ros.errors import DataLossError, MessageError
 from ikt_ros.extract_stream import _PROGRESS_EVERY, AUDIO_INFO_WAIT_S, RecordStream
+from ikt_ros.io.audio import PcmDecoder
 from ikt_ros.io.batch_decode import AudioBlock, JointStateBlock, Single, WrenchBlock, decode_run
 from ikt_ros.io.convert import NS_PER_S, convert_joint_block
 from ikt_ros.records import SampleBlock
@@ -57,6 +58,7 @@ class BatchRecordStream(RecordStream):
                  if self._keys[c.topic] == "audio" and bag.batch_decodable(c.msgtype)}
         self._templates: dict[int, list[Any]] = {}
         runs: dict[int, list[bytes]] = {}
+        logs: dict[int, list[int]] = {}  # log times of the queued audio messages
         run_start: int | None = None
         queued = 0
         span_ns = round(self.span_s * NS_PER_S)
@@ -67,23 +69,25 @@ class BatchRecordStream(RecordStream):
             if unreported >= _PROGRESS_EVERY and self.progress is not None:
                 self.progress(unreported)
                 unreported = 0
-            if id(conn) in batched:
+            if id(conn) in batched or id(conn) in audio:
                 if run_start is None:
                     run_start = t_log
                 runs.setdefault(id(conn), []).append(raw)
+                if id(conn) in audio:
+                    logs.setdefault(id(conn), []).append(t_log)
                 queued += 1
                 if queued >= self.max_run or t_log - run_start > span_ns:
-                    yield from self._out(self._flush(runs, handlers))
-                    runs, run_start, queued = {}, None, 0
+                    yield from self._out(self._flush(runs, handlers, logs))
+                    runs, logs, run_start, queued = {}, {}, None, 0
+                    if self._held and self._held_since is not None and self._held_limit(t_log):
+                        yield from self._give_up_waiting(
+                            f"none arrived within {AUDIO_INFO_WAIT_S:g} s of the first audio")
                 continue
-            if id(conn) in audio:
-                yield from self._out(self._audio(handlers[id(conn)], id(conn), t_log, raw))
-            else:
-                yield from self._out(self._single(handlers[id(conn)], t_log, raw))
+            yield from self._out(self._single(handlers[id(conn)], t_log, raw))
             if self._held and self._held_since is not None and self._held_limit(t_log):
                 yield from self._give_up_waiting("none arrived within "
                                                  f"{AUDIO_INFO_WAIT_S:g} s of the first audio")
-        yield from self._out(self._flush(runs, handlers))
+        yield from self._out(self._flush(runs, handlers, logs))
         if self.progress is not None and unreported:
             self.progress(unreported)
         if self._held:
@@ -108,25 +112,59 @@ class BatchRecordStream(RecordStream):
         except (DataLossError, MessageError) as err:
             self.summary.failed_messages.add(topic, str(err))
 
-    def _audio(self, handler: tuple[str, str, Any], key: int, t_log: int,
-               raw: bytes | memoryview) -> Iterator[StreamItem]:
-        """One audio message, decoded without rosbags where it can be; in order, as before."""
-        blocks = decode_run(handler[1], [raw], self._templates.setdefault(key, []))
-        block = blocks[0]
-        if not isinstance(block, AudioBlock) or (
-                block.stamped and not 0 <= int(block.nanosec[0]) < NS_PER_S):
+    def _audio(self, handler: tuple[str, str, Any], key: int, raws: list[bytes],
+               t_logs: list[int]) -> Iterator[StreamItem]:
+        """A run of one connection's audio messages, in order, decoded without rosbags where
+        it can be (one :func:`decode_run` for the run); each chunk is decoded by itself, as on
+        the per-message path (the segmenter counts chunks)."""
+        at = 0
+        for block in decode_run(handler[1], raws, self._templates.setdefault(key, [])):
+            if isinstance(block, Single):
+                yield from self._single(handler, t_logs[at], block.raw)
+                at += 1
+                continue
+            assert isinstance(block, AudioBlock)
+            n, first = block.n, at
+            at += n
+            decoder = self._decoder
+            if (not block.stamped or self._held or self._audio_error
+                    or not isinstance(decoder, PcmDecoder)
+                    or np.any((block.nanosec < 0) | (block.nanosec >= NS_PER_S))):
+                for i in range(n):
+                    yield from self._audio_one(handler, block, i, t_logs[first + i],
+                                               raws[first + i])
+                continue
+            rate = int(decoder.format.rate_hz)
+            for i in range(n):
+                data, t_ns = block.data[i], int(block.t_ns[i])
+                try:
+                    frames = decoder.decode(data.tobytes(), t_ns)
+                except MessageError as err:
+                    self.summary.failed_messages.add(handler[0], str(err))
+                    continue
+                if frames is not None:
+                    self._clock_audio(t_ns, len(frames.samples), rate)
+                    yield frames
+
+    def _audio_one(self, handler: tuple[str, str, Any], block: AudioBlock, i: int, t_log: int,
+                   raw: bytes | memoryview) -> Iterator[StreamItem]:
+        """Message ``i`` of ``block`` by itself (the per-message rules)."""
+        if block.stamped and not 0 <= int(block.nanosec[i]) < NS_PER_S:
             yield from self._single(handler, t_log, raw)
             return
-        t_ns = int(block.t_ns[0]) if block.stamped else None
+        t_ns = int(block.t_ns[i]) if block.stamped else None
         try:
-            yield from list(self._on_audio_payload(t_log, t_ns, block.data[0].tobytes()))
+            yield from list(self._on_audio_payload(t_log, t_ns, block.data[i].tobytes()))
         except (DataLossError, MessageError) as err:
             self.summary.failed_messages.add(handler[0], str(err))
 
-    def _flush(self, runs: dict[int, list[bytes]],
-               handlers: dict[int, tuple[str, str, Any]]) -> Iterator[StreamItem]:
+    def _flush(self, runs: dict[int, list[bytes]], handlers: dict[int, tuple[str, str, Any]],
+               logs: dict[int, list[int]]) -> Iterator[StreamItem]:
         for key, raws in runs.items():
             msgtype = handlers[key][1]
+            if key in logs:
+                yield from self._audio(handlers[key], key, raws, logs[key])
+                continue
             at = 0  # (the joint-state and wrench handlers do not read the log time: 0 below)
             for block in decode_run(msgtype, raws, self._templates.setdefault(key, [])):
                 if isinstance(block, Single):

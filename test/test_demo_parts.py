@@ -44,3 +44,11 @@ def test_demo_sessions_cover_every_source_object_once() -> None:
     assert sum((s.objects for s in source), ()) == plan.source_objects
     assert [s.first for s in source] == [0, len(source[0].objects)]
     assert len({s.start_ns for s in source}) == SOURCE_PARTS
+
+
+def test_schedule_hands_units_in_order_to_the_first_free_worker() -> None:
+    from ikt_ros.demo import schedule_s
+
+    assert schedule_s([5.0, 1.0, 1.0, 1.0], 2) == 5.0
+    assert schedule_s([1.0, 1.0, 5.0], 2) == 6.0  # the long unit came last
+    assert schedule_s([2.0, 3.0], 1) == 5.0
