@@ -180,6 +180,18 @@ class BagWriter:
         writer.write(conn, int(t_ns), data)
         self.counts[topic] += 1
 
+    def write_raw(self, topic: str, t_ns: int, data: bytes) -> None:
+        """Write an already serialised CDR payload of ``topic``'s type at log time ``t_ns``
+        (:mod:`ikt_ros.io.batch_encode`; the bytes are not checked here)."""
+        writer = self._open_writer()
+        conn = self._conns.get(topic)
+        if conn is None:
+            raise BagError(f"{self.path}: topic {topic} was not added (call add_topic first)")
+        if t_ns < 0:
+            raise BagError(f"{self.path}: topic {topic}: log time {t_ns} ns is negative")
+        writer.write(conn, int(t_ns), data)
+        self.counts[topic] += 1
+
     def close(self) -> None:
         """Finish the bag (index, ``metadata.yaml``)."""
         writer, self._writer = self._writer, None

@@ -20,15 +20,15 @@ import os
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
 from ikt_ros.config import RobotProfile
 from ikt_ros.errors import BagError
-from ikt_ros.io import convert, schemas
+from ikt_ros.io import convert
 from ikt_ros.io.bag_writer import Compression
 from ikt_ros.io.bags import BagWriter, Storage
+from ikt_ros.io.batch_encode import encode_joint_states, encode_wrenches
 from ikt_ros.records import AudioFormat
 from ikt_ros.sim.session import SimSegment
 
@@ -75,32 +75,9 @@ def _dir_size(path: Path) -> int:
     return total
 
 
-class _Messages:
-    """Message classes of the high-rate topics, looked up once (:func:`schemas.msg_class`).
-
-    Joint state and wrench messages are built straight from the classes (every field a keyword):
-    at ~2,000 messages per simulated second this is 3-4x cheaper than the validating record
-    converters of :mod:`ikt_ros.io.convert`, which are still used for the other topics.
-    """
-
-    def __init__(self) -> None:
-        self.time = schemas.msg_class("builtin_interfaces/msg/Time")
-        self.header = schemas.msg_class("std_msgs/msg/Header")
-        self.joint_state = schemas.msg_class(JOINT_STATE)
-        self.vector3 = schemas.msg_class("geometry_msgs/msg/Vector3")
-        self.wrench = schemas.msg_class("geometry_msgs/msg/Wrench")
-        self.wrench_stamped = schemas.msg_class(WRENCH)
-
-    def stamp(self, t_ns: int, frame_id: str) -> Any:
-        """A ``std_msgs/Header`` for stamp ``t_ns`` (int ns)."""
-        sec, nanosec = divmod(t_ns, 1_000_000_000)
-        return self.header(stamp=self.time(sec=sec, nanosec=nanosec), frame_id=frame_id)
-
-
-def _write_segment(
-    bag: BagWriter, profile: RobotProfile, segment: SimSegment, classes: _Messages
-) -> None:
-    """All messages of one segment, in stamp order."""
+def _write_segment(bag: BagWriter, profile: RobotProfile, segment: SimSegment) -> None:
+    """All messages of one segment, in stamp order; joint states and wrenches serialised a
+    segment at a time (:mod:`ikt_ros.io.batch_encode`: rosbags' bytes, about 3x cheaper)."""
     topics = profile.topics
     chunk = max(1, round(AUDIO_CHUNK_S * segment.audio_rate_hz))
     n_audio = segment.audio.size
@@ -128,31 +105,18 @@ def _write_segment(
     ])
     order = np.lexsort((kinds, stamps))
     pcm = segment.audio.astype("<i2").tobytes()
-    names = list(segment.joint_names)
-    position = np.ascontiguousarray(segment.position, dtype=np.float64)
-    velocity = np.ascontiguousarray(segment.velocity, dtype=np.float64)
-    effort = np.ascontiguousarray(segment.effort, dtype=np.float64)
-    force = segment.force.tolist()
-    torque = segment.torque.tolist()
-    frame = segment.wrench_frame
-    c = classes
+    store = bag.typestore
+    joint_raws = encode_joint_states(segment.joint_t_ns, segment.joint_names, segment.position,
+                                     segment.velocity, segment.effort, store)
+    wrench_raws = encode_wrenches(segment.wrench_t_ns, segment.wrench_frame, segment.force,
+                                  segment.torque, store)
     for kind, i, t_ns in zip(
         kinds[order].tolist(), index[order].tolist(), stamps[order].tolist(), strict=True
     ):
         if kind == 1:
-            msg = c.joint_state(
-                header=c.stamp(t_ns, ""), name=names, position=position[i],
-                velocity=velocity[i], effort=effort[i],
-            )
-            bag.write(topics.joint_states, t_ns, msg)
+            bag.write_raw(topics.joint_states, t_ns, joint_raws[i])
         elif kind == 2:
-            fx, fy, fz = force[i]
-            tx, ty, tz = torque[i]
-            wrench = c.wrench(
-                force=c.vector3(x=fx, y=fy, z=fz), torque=c.vector3(x=tx, y=ty, z=tz)
-            )
-            bag.write(topics.wrench, t_ns, c.wrench_stamped(header=c.stamp(t_ns, frame),
-                                                            wrench=wrench))
+            bag.write_raw(topics.wrench, t_ns, wrench_raws[i])
         elif kind == 3:
             start = int(audio_starts[i]) * 2
             data = pcm[start : start + 2 * chunk]
@@ -187,7 +151,6 @@ def write_bag(
         bag.add_topic(topics.audio_info, AUDIO_INFO, "latched")
         bag.add_topic(topics.audio, AUDIO, "sensor_data")
         bag.add_topic(topics.events, EVENT, "default")
-        classes = _Messages()
         first = True
         for segment in segments:
             if first:
@@ -195,7 +158,7 @@ def write_bag(
                 bag.write(topics.audio_info, segment.start_ns, convert.audio_info_msg(fmt))
                 summary.start_ns = segment.start_ns
                 first = False
-            _write_segment(bag, profile, segment, classes)
+            _write_segment(bag, profile, segment)
             summary.trials += 1
             summary.stop_ns = segment.stop_ns
             if on_segment is not None:
