@@ -101,3 +101,20 @@ def test_train_writes_a_loadable_bundle(tmp_path: Path) -> None:
     code = main(["train", "--target", str(tmp_path / "tgt"), "--method", "edn",
                  "-o", str(tmp_path / "b2")])
     assert code == EXIT_CODES["ConfigError"]
+
+
+def test_train_edn_patience_is_recorded_in_the_manifest(tmp_path: Path) -> None:
+    synthetic_dataset("a", objects=20, behaviors=("hold",), seed=1, mixing_seed=1).save(
+        tmp_path / "src")
+    synthetic_dataset("b", objects=20, behaviors=("hold",), seed=2, mixing_seed=2).save(
+        tmp_path / "tgt")
+    objects = tmp_path / "objects.txt"
+    objects.write_text("\n".join(sorted(catalogue())[:8]) + "\n")
+    assert main(["train", "--source", str(tmp_path / "src"), "--target", str(tmp_path / "tgt"),
+                 "--method", "edn", "--task", "weight", "--target-objects", str(objects),
+                 "--source-context", "hold-force", "--target-context", "hold-force",
+                 "--edn-epochs", "40", "--edn-patience", "10",
+                 "-o", str(tmp_path / "bundle")]) == 0
+    manifest = load_bundle(tmp_path / "bundle").manifest
+    params = manifest["tasks"]["weight"]["contexts"]["hold-force"]["edn_params"]
+    assert params["patience"] == 10 and params["epochs"] == 40 and params["validation"] == 0.2

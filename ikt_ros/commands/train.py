@@ -47,6 +47,10 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     p.add_argument("--kema", dest="kema_preset", default="scaled", choices=("scaled", "paper"),
                    help="KEMA configuration (see 'ikt evaluate --help')")
     p.add_argument("--edn-epochs", type=at.integer(1, 1_000_000), default=1000)
+    p.add_argument("--edn-patience", type=at.integer(0, 1_000_000), default=0, metavar="N",
+                   help="EDN early stopping: steps without a better loss on held-out target "
+                   "objects (0: the fixed --edn-epochs; recorded in the manifest; it cost "
+                   "accuracy in the simulated demo, docs/results.md)")
     p.add_argument("--device", default="cpu", choices=("cpu", "cuda", "auto"))
     p.add_argument("--seed", type=at.integer(0, 2**32 - 1), default=0)
     p.add_argument("--belief-statistics", default="auto", choices=("auto", "target", "source"),
@@ -144,6 +148,7 @@ def run(args: argparse.Namespace) -> int:
             classifier=args.classifier, augment=args.augment, seed=args.seed,
             edn_epochs=args.edn_epochs, device=args.device, kema_preset=args.kema_preset,
             gate_methods=gate_methods,
+            edn_params={"patience": args.edn_patience} if args.edn_patience else {},
         )
         print(f"training {args.method} for {task}: {len(objects)} target objects, "
               f"{len(pairs)} context pair(s)")
