@@ -1,10 +1,18 @@
 """The end-to-end demo on the embedded synthetic world (``ikt demo``).
 
-1. Simulate a Baxter session (the source robot explores every object) and a UR5 session in
-   which the target explores only a few objects; write both as MCAP bags.
-2. Extract both bags into feature datasets (the same code as ``ikt extract``).
+1. Simulate a Baxter session (the source robot explores every object; recorded as
+   :data:`SOURCE_PARTS` bags of consecutive objects) and a UR5 session in which the target
+   explores only a few objects; write them as MCAP bags.
+2. Extract the bags into feature datasets (the same code as ``ikt extract``; the source parts
+   merged into one dataset, the same as one bag would give).
 3. Train four UR5 bundles for weight and content: target-only baseline, KEMA, EDN and gated
    (the default: per context a gate weighs baseline and KEMA, see :mod:`ikt_ros.gating`).
+
+Steps 1-3 run as units on ``jobs`` worker processes (joblib/loky, one torch thread each, as the
+evaluation runner does): one unit per bag, and for training the KEMA + gated models, the
+baseline models and each context pair's EDN (then the EDN recognisers, one unit per property).
+The results do not depend on ``jobs``; ``results.json`` keeps each unit's CPU seconds
+(``unit_cpu_s``), from which :func:`schedule_s` estimates a stage on an idle machine.
 4. Simulate a UR5 session on novel objects (one per content-weight pair, none of them explored
    by the target) and replay it through bag_replay -> feature_extractor -> transfer_node once
    per bundle, exactly as ``ikt replay --beliefs`` does: per-trial predictions and, per object,
