@@ -243,6 +243,22 @@ def _timed_train_unit(kind: str, payload: Any, context: dict[str, Any]) -> tuple
     return value, time.process_time() - started
 
 
+def _replay_unit(method: str, bag: Path, bundle_path: Path, out: Path,
+                 novel: Any) -> tuple[dict[str, float], int, ObjectLevel, float]:
+    """Replay the novel bag with one bundle, as ``ikt replay --beliefs`` does (a worker unit):
+    per-trial accuracy, predictions, the object level and the CPU seconds."""
+    from ikt_ros.bundle import load_bundle
+    from ikt_ros.demo_objects import object_level
+    from ikt_ros.replay import replay
+
+    started = time.process_time()
+    replayed = replay(bag, bundle_path, "ur5", out=out / "predictions" / f"{method}.jsonl",
+                      beliefs=out / "beliefs" / f"{method}.jsonl")
+    level = object_level(method, replayed.beliefs, load_bundle(bundle_path), novel, "ur5", TASKS)
+    return (dict(replayed.accuracy), len(replayed.predictions), level,
+            time.process_time() - started)
+
+
 def schedule_s(cpu_s: Sequence[float], jobs: int) -> float:
     """Wall time of units of ``cpu_s`` seconds handed in order to ``jobs`` free cores, each to
     the first worker that is free (how joblib dispatches them): the stage's time on an idle
@@ -303,11 +319,9 @@ def run_demo(out: Path, *, quick: bool = False, seed: int = 0, n_target: int | N
     ``jobs``: worker processes for simulating, extracting and training (default: one per
     core; 1 runs everything in this process). The results do not depend on it.
     """
-    from ikt_ros.bundle import build_bundle, load_bundle
+    from ikt_ros.bundle import build_bundle
     from ikt_ros.dataset import merge
-    from ikt_ros.demo_objects import object_level
     from ikt_ros.evaluation.runner import default_jobs, run_units
-    from ikt_ros.replay import replay
     from ikt_ros.transfer import TransferOptions, projection_work
 
     plan = make_plan(quick, seed, n_target)
@@ -396,22 +410,23 @@ def run_demo(out: Path, *, quick: bool = False, seed: int = 0, n_target: int | N
     accuracy: dict[str, dict[str, float]] = {}
     counts: dict[str, int] = {}
     levels: dict[str, ObjectLevel] = {}
-    for method, bundle_path in bundle_paths.items():
-        replayed = replay(bags / "ur5_novel", bundle_path, "ur5",
-                          out=out / "predictions" / f"{method}.jsonl",
-                          beliefs=out / "beliefs" / f"{method}.jsonl")
-        accuracy[method] = dict(replayed.accuracy)
-        counts[method] = len(replayed.predictions)
-        levels[method] = object_level(method, replayed.beliefs, load_bundle(bundle_path),
-                                      datasets["ur5_novel"], "ur5", TASKS)
-        level = levels[method]
-        log(f"  {method}: {len(replayed.predictions)} predictions, " + ", ".join(
-            f"{task} {100 * acc:.1f}%" for task, acc in replayed.accuracy.items())
+    replays = run_units(_replay_unit, [(m, bags / "ur5_novel", p, out, datasets["ur5_novel"])
+                                       for m, p in bundle_paths.items()],
+                        jobs=jobs, desc="replaying", progress=progress)
+    cpu["replay"] = {}
+    for method, (acc, n_predictions, level, spent) in zip(bundle_paths, replays, strict=True):
+        accuracy[method] = acc
+        counts[method] = n_predictions
+        levels[method] = level
+        cpu["replay"][method] = round(spent, 2)
+        log(f"  {method}: {n_predictions} predictions, " + ", ".join(
+            f"{task} {100 * a:.1f}%" for task, a in acc.items())
             + "; objects, all fused: " + ", ".join(
             f"{t} {100 * level.all_fused[t]:.1f}%" for t in TASKS)
             + f"; early stop after {level.mean_distinct:.2f} behaviors: " + ", ".join(
             f"{t} {100 * level.stopped[t]:.1f}%" for t in TASKS))
     _step(log, timings, "replay", t0)
+    _log_cpu(log, cpu["replay"], jobs)
 
     timings["total"] = round(time.perf_counter() - started_all, 2)
     result = DemoResult(plan, accuracy, counts, timings, out, extraction, levels, cpu, jobs)
