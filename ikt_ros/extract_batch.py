@@ -1,15 +1,17 @@
-"""The batch form of :class:`~ikt_ros.extract_stream.RecordStream`: joint states and wrenches
-decoded and converted a run at a time (``ikt extract``'s default; ``--no-batch`` is the other).
+"""The batch form of :class:`~ikt_ros.extract_stream.RecordStream`: joint states, wrenches and
+audio decoded a run at a time (``ikt extract``'s default; ``--no-batch`` is the other).
 
-The messages of the joint-state and wrench connections are collected for ``span_s`` of log time
-(at most ``max_run`` of them), decoded with :func:`~ikt_ros.io.batch_decode.decode_run` and
-converted with the converters' rules applied to whole arrays
-(:func:`~ikt_ros.io.convert.convert_joint_block`; NaN/Inf wrench values become NaN and are
-counted as before), and handed on as :class:`~ikt_ros.records.SampleBlock` s, which the
-segmenter treats exactly as their samples one by one. Every other topic (events, audio info,
-audio) is converted message by message as before, in log-time order; the blocks therefore reach
-the segmenter up to ``span_s`` after the records around them, well inside its reorder window (it
-gives the same trials for any such order, see :mod:`ikt_ros.segmentation`).
+The messages of the joint-state, wrench and audio connections are collected for ``span_s`` of
+log time (at most ``max_run`` of them) and decoded with
+:func:`~ikt_ros.io.batch_decode.decode_run`. Joint states and wrenches are converted with the
+converters' rules applied to whole arrays (:func:`~ikt_ros.io.convert.convert_joint_block`;
+NaN/Inf wrench values become NaN and are counted as before) and handed on as
+:class:`~ikt_ros.records.SampleBlock` s, which the segmenter treats exactly as their samples one
+by one; audio chunks go through the audio decoder one by one, as before. Events and audio info
+are converted message by message, in log-time order; the runs therefore reach the segmenter up
+to ``span_s`` after the records around them, inside its reorder window (``ikt extract`` keeps
+``span_s`` at most half of it; the segmenter gives the same trials for any such order, see
+:mod:`ikt_ros.segmentation`).
 
 Whatever the batch path does not take goes the per-message way, with the same errors and counts:
 ROS 1 bags, a type whose embedded definition is not the standard one, a message the batch
@@ -42,8 +44,8 @@ BATCHED = ("joint_states", "wrench")
 class BatchRecordStream(RecordStream):
     """:class:`RecordStream` with joint states and wrenches in blocks (module docstring)."""
 
-    span_s = 0.2
-    """Log time a run may cover (s); well below the reorder window (``ikt extract``: 1 s)."""
+    span_s = 0.5
+    """Log time a run may cover (s); ``ikt extract`` caps it at half the reorder window (1 s)."""
     max_run = 2048
 
     def __iter__(self) -> Iterator[StreamItem]:
