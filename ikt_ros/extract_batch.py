@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from ikt_ros import extract_stream
 from ikt_ros.errors import DataLossError, MessageError
 from ikt_ros.extract_stream import _PROGRESS_EVERY, AUDIO_INFO_WAIT_S, RecordStream
 from ikt_ros.io.audio import PcmDecoder
@@ -65,12 +66,19 @@ class BatchRecordStream(RecordStream):
         queued = 0
         span_ns = round(self.span_s * NS_PER_S)
         unreported = 0
+        # the per-message path's cap, read where it reads it (a test lowers it there)
+        cap = int(vars(extract_stream)["MAX_MESSAGE_BYTES"])
         for conn, t_log, raw in bag.raw_messages(conns):
             self.messages += 1
             unreported += 1
             if unreported >= _PROGRESS_EVERY and self.progress is not None:
                 self.progress(unreported)
                 unreported = 0
+            if len(raw) > cap:  # refused undecoded, as on the per-message path
+                self.summary.failed_messages.add(
+                    conn.topic, f"a message of {len(raw)} bytes, more than the {cap}-byte cap "
+                    "(ikt_ros.limits.MAX_MESSAGE_BYTES); skipped undecoded")
+                continue
             if id(conn) in batched or id(conn) in audio:
                 if run_start is None:
                     run_start = t_log
@@ -203,4 +211,8 @@ class BatchRecordStream(RecordStream):
         if bad.any():
             self._wrench_nonfinite += int(bad.any(axis=1).sum())
             force[bad] = np.nan
+        absurd = np.abs(force) > self._max_force  # NaN compares False
+        if absurd.any():  # finite but implausible: dropped like a non-finite value
+            self._wrench_implausible += int(absurd.any(axis=1).sum())
+            force[absurd] = np.nan
         return SampleBlock("force", stamps, force)

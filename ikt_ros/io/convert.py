@@ -290,6 +290,10 @@ def convert_joint_block(
         if bad.any():
             stats.nonfinite += int(bad.sum())
             taken[bad] = np.nan
+        absurd = np.abs(taken) > stats.max_abs  # NaN compares False: as one message at a time
+        if absurd.any():
+            stats.implausible += int(absurd.sum())
+            taken[absurd] = np.nan
         result = np.full((n, len(conv.joints)), np.nan)
         result[:, dst] = taken
         out[name] = result
