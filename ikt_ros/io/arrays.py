@@ -102,6 +102,10 @@ def load_npz(payload: bytes, where: str, *, error: type[IktError],
             infos = archive.infolist()
             if len(infos) > MAX_ENTRIES:
                 raise error(f"{where}: {len(infos)} entries, more than {MAX_ENTRIES}")
+            for info in infos:  # every declared size, from the directory, before any read
+                if info.file_size > limit:
+                    raise error(f"{where}: entry {info.filename!r} declares {info.file_size} "
+                                f"bytes decompressed, more than the {limit}-byte limit")
             total = sum(info.file_size for info in infos)
             if total > MAX_ARRAY_FILE_BYTES:
                 raise error(f"{where}: more than {MAX_ARRAY_FILE_BYTES} bytes decompressed")
