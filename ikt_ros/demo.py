@@ -128,7 +128,7 @@ class DemoResult:
     def object_table(self) -> str:
         """Plain-text object-level table: all trials fused, and early stopping per method."""
         head = (f"{'method':<10}" + "".join(f"{'all ' + t:>13}" for t in TASKS)
-                + "".join(f"{'stop ' + t:>13}" for t in TASKS) + f"{'behaviors':>11}")
+                + "".join(f"{'stop ' + t:>13}" for t in TASKS) + f"{'trials':>13}")
         rows = [head]
         for method in METHODS:
             level = self.objects.get(method)
@@ -137,7 +137,7 @@ class DemoResult:
             rows.append(f"{method:<10}"
                         + "".join(f"{100 * level.all_fused[t]:>12.1f}%" for t in TASKS)
                         + "".join(f"{100 * level.stopped[t]:>12.1f}%" for t in TASKS)
-                        + f"{level.mean_behaviors:>6.2f} / {len(self.plan.behaviors)}")
+                        + f"{level.mean_behaviors:>7.2f} / {level.trials_per_object:g}")
         return "\n".join(rows)
 
     def floors(self) -> dict[str, Any]:
@@ -423,7 +423,8 @@ def run_demo(out: Path, *, quick: bool = False, seed: int = 0, n_target: int | N
             f"{task} {100 * a:.1f}%" for task, a in acc.items())
             + "; objects, all fused: " + ", ".join(
             f"{t} {100 * level.all_fused[t]:.1f}%" for t in TASKS)
-            + f"; early stop after {level.mean_behaviors:.2f} behaviors: " + ", ".join(
+            + f"; early stop after {level.mean_behaviors:.2f} trials "
+            f"({level.mean_distinct:.2f} behaviors): " + ", ".join(
             f"{t} {100 * level.stopped[t]:.1f}%" for t in TASKS))
     _step(log, timings, "replay", t0)
     _log_cpu(log, cpu["replay"], jobs)
@@ -491,12 +492,12 @@ def _object_lines(result: DemoResult) -> list[str]:
         "trial of an object fused). *All fused*: the belief after all "
         f"{n_trials} trials ({plan.novel_trials} per behavior) in the robot's order. *Early "
         "stop*: the robot does the behavior the plan suggests, one recorded trial at a time, "
-        "and stops when the belief says `done`; *behaviors*: how many trials it did, on "
+        "and stops when the belief says `done`; *trials*: how many trials it did, on "
         "average (a behavior the learned order repeats counts twice). Its stop is compared "
         "with *each behavior once* (one recorded trial of every behavior fused).",
         "",
         "| method | all fused: weight | all fused: content | each behavior once: weight | "
-        "each once: content | early stop: weight | early stop: content | behaviors |",
+        "each once: content | early stop: weight | early stop: content | trials |",
         "|---|---|---|---|---|---|---|---|",
     ]
     for method, level in result.objects.items():
@@ -504,14 +505,15 @@ def _object_lines(result: DemoResult) -> list[str]:
             f"| {method} | " + " | ".join(f"{100 * level.all_fused[t]:.1f} %" for t in TASKS)
             + " | " + " | ".join(f"{100 * level.once[t]:.1f} %" for t in TASKS)
             + " | " + " | ".join(f"{100 * level.stopped[t]:.1f} %" for t in TASKS)
-            + f" | {level.mean_behaviors:.2f} of {len(plan.behaviors)} |")
+            + f" | {level.mean_behaviors:.2f} of {level.trials_per_object:g} "
+            f"({level.mean_distinct:.2f} behaviors) |")
     floors = result.floors()
     best = result.objects[floors["best_method"]]
     lines += ["", "![objects](objects.png)", "",
               f"Floors (best method: {floors['best_method']}): weight all fused "
               f"{floors['weight_all_fused']} % (>= 80: {_yes(floors['weight_ok'])}), content "
               f"{floors['content_all_fused']} % (>= 50: {_yes(floors['content_ok'])}), early "
-              f"stop {floors['stop_mean_behaviors']} behaviors (< {len(plan.behaviors) / 2:g}) "
+              f"stop {floors['stop_mean_behaviors']} trials (< {len(plan.behaviors) / 2:g}) "
               f"losing {floors['stop_points_lost']} points against each behavior once (<= 2): "
               f"{_yes(floors['stop_ok'])}.",
               ""]

@@ -46,8 +46,8 @@ def run(args: argparse.Namespace) -> int:
     print(result.table())
     if result.objects:
         print(f"\nObject-level (all {result.plan.novel_trials * len(result.plan.behaviors)} "
-              "trials fused; early stop: following the plan, behaviors done of "
-              f"{len(result.plan.behaviors)}):")
+              "trials fused; early stop: following the plan, trials done until it says "
+              "done):")
         print(result.object_table())
     print(f"\nreport: {out / 'report.md'} ({result.timings_s['total']:.0f} s in all)")
     return 0
