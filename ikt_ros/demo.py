@@ -378,7 +378,8 @@ def run_demo(out: Path, *, quick: bool = False, seed: int = 0, n_target: int | N
                            source_objects=source.objects("baxter"))
     units: list[tuple[Any, ...]] = [("models", (("kema", "gated"), TASKS), context),
                                     ("models", (("baseline",), TASKS), context)]
-    units += [("fit", w, context) for w in work]
+    fit_context = {"plan": plan, "edn_params": edn_params}  # a fit needs its rows only: not
+    units += [("fit", w, fit_context) for w in work]        # the datasets, pickled per unit
     timed = run_units(_timed_train_unit, units, jobs=jobs, desc="training", progress=progress)
     results = [r for r, _ in timed]
     models: dict[str, dict[str, Any]] = {**results[0], **results[1]}
