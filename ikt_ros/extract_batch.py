@@ -98,12 +98,7 @@ class BatchRecordStream(RecordStream):
                 yield from self._give_up_waiting("none arrived within "
                                                  f"{AUDIO_INFO_WAIT_S:g} s of the first audio")
         yield from self._out(self._flush(runs, handlers, logs))
-        if self.progress is not None and unreported:
-            self.progress(unreported)
-        if self._held:
-            yield from self._give_up_waiting("none arrived before the end of the bag")
-        self._joint_notes()
-        self._stream_notes()
+        yield from self._end_of_bag(unreported)
 
     def _out(self, items: Iterator[StreamItem]) -> Iterator[StreamItem]:
         for item in items:

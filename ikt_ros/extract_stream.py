@@ -297,6 +297,11 @@ class RecordStream:
             if self._held and self._held_since is not None and self._held_limit(t_log):
                 yield from self._give_up_waiting("none arrived within "
                                                  f"{AUDIO_INFO_WAIT_S:g} s of the first audio")
+        yield from self._end_of_bag(unreported)
+
+    def _end_of_bag(self, unreported: int) -> Iterator[StreamItem]:
+        """The bag is read: progress not yet reported, a pending AudioInfo wait given up, the
+        notes of the joint converter and the streams."""
         if self.progress is not None and unreported:
             self.progress(unreported)
         if self._held:
