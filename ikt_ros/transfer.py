@@ -323,7 +323,7 @@ def train_transfer(
     is fitted once per context pair and reused; only the recognisers are trained per task.
     ``jobs``: worker processes for the projection fits (KEMA, EDN; one torch thread each); the
     same model as ``jobs=1`` with ``torch_threads=1`` (each fit is deterministic in its rows,
-    seed and thread count).
+    seed and thread count; with ``torch_threads=1`` a KEMA fit also runs BLAS on one thread).
     """
     if options.method == "gated":
         from ikt_ros.gating.model import train_gated  # gating builds on this module
@@ -526,6 +526,13 @@ def fit_projection(
     module-level function, so :func:`ikt_ros.evaluation.runner.run_units` can send it to a
     worker process (``fitted``: a projection to reuse instead)."""
     if options.method == "kema":
+        if options.torch_threads == 1 and fitted is None:
+            # one thread for BLAS too: a loky worker limits BLAS to one thread, and eigh's
+            # result differs in the last digits between thread counts
+            from threadpoolctl import threadpool_limits
+
+            with threadpool_limits(limits=1):
+                return _fit_kema(options, s_rows, t_rows, fitted)
         return _fit_kema(options, s_rows, t_rows, fitted)
     return _fit_edn(options, s_rows, t_rows, fitted)
 
