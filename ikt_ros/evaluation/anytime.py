@@ -276,6 +276,18 @@ def _padded(runs: Sequence[PlanRun]) -> list[PlanRun]:
             for r in runs]
 
 
+def _against_own(units: Sequence[AnytimeUnit], run: str, own: dict[str, Any]) -> dict[str, Any]:
+    """The summary of the borrowed-statistics ``run`` (``"source"``: chosen per fold,
+    ``"source_only"``: the source's alone), with its gain over ``own`` per order and k."""
+    summary = _statistics_summary(units, run)
+    summary["statistics"] = "source"
+    summary["gain_by_k"] = {
+        o: [round(b - a, 3) for a, b in zip(own["orders"][o]["accuracy_by_k"],
+                                            summary["orders"][o]["accuracy_by_k"], strict=False)]
+        for o in ORDERS}
+    return summary
+
+
 def _statistics_summary(units: Sequence[AnytimeUnit], stats: str) -> dict[str, Any]:
     runs = {o: _padded([u.runs[stats][o] for u in units]) for o in ORDERS}
     learned = runs["learned"]
@@ -327,24 +339,10 @@ def anytime_report(setup: EvalSetup, methods: Sequence[str], folds: Sequence[Fol
             entry["property_accuracy"] = _pct(np.concatenate([u.property_right
                                                               for u in us]).mean())
             if all("source" in u.runs for u in us) and us:
-                borrowed = _statistics_summary(us, "source")
-                borrowed["statistics"] = "source"
-                borrowed["gain_by_k"] = {
-                    o: [round(b - a, 3) for a, b in zip(
-                        entry["orders"][o]["accuracy_by_k"],
-                        borrowed["orders"][o]["accuracy_by_k"], strict=False)]
-                    for o in ORDERS}
-                borrowed["choices"] = [dict(u.choices.get("source", {})) for u in us]
-                entry["borrowed"] = borrowed
+                entry["borrowed"] = _against_own(us, "source", entry)
+                entry["borrowed"]["choices"] = [dict(u.choices.get("source", {})) for u in us]
             if all("source_only" in u.runs for u in us) and us:
-                only = _statistics_summary(us, "source_only")
-                only["statistics"] = "source"
-                only["gain_by_k"] = {
-                    o: [round(b - a, 3) for a, b in zip(
-                        entry["orders"][o]["accuracy_by_k"],
-                        only["orders"][o]["accuracy_by_k"], strict=False)]
-                    for o in ORDERS}
-                entry["borrowed_only"] = only
+                entry["borrowed_only"] = _against_own(us, "source_only", entry)
             per_count[str(c)] = entry
         report["methods"][method] = per_count
     return report
