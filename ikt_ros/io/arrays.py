@@ -59,10 +59,8 @@ def read_hashed(path: Path, *, folder: Path, error: type[IktError],
 
 def _read_entry(archive: zipfile.ZipFile, info: zipfile.ZipInfo, where: str,
                 error: type[IktError], limit: int) -> npt.NDArray[Any]:
-    """One ``.npy`` entry: its header checked against the limits, then its data read once."""
-    if info.file_size > limit:
-        raise error(f"{where}: entry {info.filename!r} declares {info.file_size} bytes "
-                    f"decompressed, more than the {limit}-byte limit")
+    """One ``.npy`` entry (its declared size already checked by :func:`load_npz`): its header
+    checked against the limits, then its data read once."""
     with archive.open(info) as fp:
         version = np.lib.format.read_magic(fp)
         if version == (1, 0):
