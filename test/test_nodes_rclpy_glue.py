@@ -20,6 +20,7 @@ import numpy as np
 import pytest
 import test_nodes_support as support
 
+from ikt_ros.errors import ConfigError
 from ikt_ros.io import convert
 from ikt_ros.io.bags import BagReader
 from ikt_ros.nodes.bag_replay import BagReplay
@@ -27,6 +28,7 @@ from ikt_ros.nodes.feature_extractor import FeatureExtractor
 from ikt_ros.runtime import messages, rclpy_host
 from ikt_ros.runtime.offline import OfflineHost
 from ikt_ros.runtime.offline_node import OfflineNode
+from ikt_ros.runtime.params import ParamRange
 from ikt_ros.runtime.qos import QosSpec, latched, sensor_data
 from ikt_ros.runtime.rclpy_host import spin, to_qos_profile
 
@@ -73,6 +75,29 @@ class InvalidParameterTypeException(ParameterException):
     pass
 
 
+class InvalidParameterValueException(ParameterException):
+    pass
+
+
+class FloatingPointRange:
+    def __init__(self, *, from_value: float, to_value: float, step: float) -> None:
+        assert all(isinstance(v, float) for v in (from_value, to_value, step))
+        self.from_value, self.to_value, self.step = from_value, to_value, step
+
+
+class IntegerRange:
+    def __init__(self, *, from_value: int, to_value: int, step: int) -> None:
+        assert all(isinstance(v, int) and abs(v) < 2**63 for v in (from_value, to_value, step))
+        self.from_value, self.to_value, self.step = from_value, to_value, step
+
+
+class ParameterDescriptor:
+    def __init__(self, *, floating_point_range: list[FloatingPointRange] | None = None,
+                 integer_range: list[IntegerRange] | None = None) -> None:
+        self.floating_point_range = floating_point_range or []
+        self.integer_range = integer_range or []
+
+
 class NameValidationException(Exception):
     pass
 
@@ -94,6 +119,7 @@ class FakeRclpy:
         self.host = host
         self.calls: list[str] = []
         self.event_callbacks: dict[tuple[str, str], Any] = {}
+        self.descriptors: dict[str, ParameterDescriptor] = {}
         self.init_error: BaseException | None = None
         fake = self
 
@@ -121,6 +147,24 @@ class FakeRclpy:
                     return self._timer(timer_period_sec, callback, steady=True)
                 return self._timer(timer_period_sec, callback, steady=False)
 
+            def declare_parameter(self, name: str, value: Any,
+                                  descriptor: ParameterDescriptor | None = None) -> Any:
+                """rclpy checks a descriptor's range against the override at declaration."""
+                if descriptor is None:
+                    return super().declare_parameter(name, value)
+                (limits,) = descriptor.floating_point_range or descriptor.integer_range
+                assert isinstance(limits, FloatingPointRange if isinstance(value, float)
+                                  else IntegerRange)
+                fake.descriptors[name] = descriptor
+                try:
+                    return super().declare_bounded_parameter(
+                        name, value, ParamRange(limits.from_value, limits.to_value))
+                except ConfigError as err:
+                    raise InvalidParameterValueException(str(err)) from err
+
+            def declare_bounded_parameter(self, *args: Any) -> Any:
+                raise AssertionError("the glue must declare ranges through a descriptor")
+
             def destroy_node(self) -> None:
                 fake.calls.append("destroy_node")
                 super().destroy_node()
@@ -144,6 +188,7 @@ class FakeRclpy:
             "rclpy.exceptions": types.SimpleNamespace(
                 ParameterException=ParameterException,
                 InvalidParameterTypeException=InvalidParameterTypeException,
+                InvalidParameterValueException=InvalidParameterValueException,
                 NameValidationException=NameValidationException),
             "rclpy.node": types.SimpleNamespace(Node=Node),
             "rclpy.qos": types.SimpleNamespace(
@@ -152,6 +197,10 @@ class FakeRclpy:
                 qos_policy_name_from_kind=lambda kind: str(kind)),
             "rclpy.executors": types.SimpleNamespace(
                 SingleThreadedExecutor=Executor, ExternalShutdownException=RuntimeError),
+            "rcl_interfaces": types.SimpleNamespace(),
+            "rcl_interfaces.msg": types.SimpleNamespace(
+                FloatingPointRange=FloatingPointRange, IntegerRange=IntegerRange,
+                ParameterDescriptor=ParameterDescriptor),
             "rosidl_runtime_py": types.SimpleNamespace(),
             "rosidl_runtime_py.utilities": types.SimpleNamespace(
                 get_message=lambda name: messages.get_message(name, "offline"),
@@ -244,6 +293,25 @@ def test_rclpy_parameter_errors_exit_2_with_one_line(
     (line,) = capsys.readouterr().err.strip().splitlines()
     assert line.startswith("bag_replay: error: Trying to set parameter 'rate'")
     assert stub.signal_handler_options is SignalHandlerOptions.NO  # see rclpy_host docstring
+
+
+def test_parameter_ranges_go_to_rclpy_as_descriptors(
+        fake: Any, capsys: pytest.CaptureFixture[str], tmp_path_factory: pytest.TempPathFactory
+) -> None:
+    bag = support.sim_bag(tmp_path_factory.getbasetemp())
+    stub = fake(OfflineHost(parameters={"bag_replay": {"bag_path": str(bag), "rate": 0.0}}))
+    spin(BagReplay, ["--ros-args"])
+    rate, burst = stub.descriptors["rate"], stub.descriptors["max_burst"]
+    assert (rate.floating_point_range[0].from_value, rate.integer_range) == (0.0, [])
+    assert (burst.integer_range[0].from_value, burst.floating_point_range) == (1, [])
+    assert burst.integer_range[0].to_value == 2**63 - 1  # "no upper bound" in an int64 field
+
+    fake(OfflineHost(parameters={"bag_replay": {"bag_path": str(bag), "rate": -1.0}}))
+    with pytest.raises(SystemExit) as exit_info:
+        spin(BagReplay, ["--ros-args"])
+    assert exit_info.value.code == 2  # rclpy's InvalidParameterValueException
+    (line,) = capsys.readouterr().err.strip().splitlines()[-1:]
+    assert line.startswith("bag_replay: error: ") and "'rate' = -1.0" in line
 
 
 class Keeper(OfflineNode):

@@ -200,7 +200,9 @@ def test_pipeline_under_rclpy(tmp_path: Path, domain: dict[str, str]) -> None:
 @pytest.mark.parametrize(("params", "code", "text"), [
     ({"bag_path": "/nonexistent/bag"}, 5, "bag_replay: error: "),
     ({"bag_path": "/nonexistent/bag", "rate": 1}, 2, "bag_replay: error: "),
-], ids=["missing-bag", "int-for-float"])
+    # a ParameterDescriptor range refuses the override at declaration (rclpy/rclpy/node.py)
+    ({"bag_path": "/nonexistent/bag", "rate": -1.0}, 2, "bag_replay: error: "),
+], ids=["missing-bag", "int-for-float", "out-of-range"])
 def test_start_up_failures_exit_with_one_line(tmp_path: Path, domain: dict[str, str],
                                               params: dict[str, Any], code: int,
                                               text: str) -> None:

@@ -64,11 +64,25 @@ from ikt_ros.io.batch_decode import Rows
 from ikt_ros.io.lookahead import DecodedChunk, decoded_chunks
 from ikt_ros.runtime.health import NodeHealth
 from ikt_ros.runtime.node import NodeBase
+from ikt_ros.runtime.params import UNBOUNDED, ParamRange
 from ikt_ros.runtime.qos import QosSpec, latched, reliable
 
-__all__ = ["BagReplay", "main"]
+__all__ = ["PARAMETER_RANGES", "BagReplay", "main"]
 
 _NS = 1_000_000_000
+
+PARAMETER_RANGES: dict[str, ParamRange] = {
+    "rate": ParamRange(0.0, UNBOUNDED),
+    "tick_s": ParamRange(1e-4, UNBOUNDED),
+    "step_s": ParamRange(1e-6, UNBOUNDED),
+    "max_burst": ParamRange(1, UNBOUNDED),
+    "tail_s": ParamRange(0.0, UNBOUNDED),
+    "queue_depth": ParamRange(1, UNBOUNDED),
+    "start_delay_s": ParamRange(0.0, UNBOUNDED),
+    "wait_timeout_s": ParamRange(0.0, UNBOUNDED),
+    "diagnostics_period_s": ParamRange(0.0, UNBOUNDED),
+}
+"""Bounds of the numeric parameters (a ``ParameterDescriptor`` range under rclpy)."""
 LATCHED_TYPES = {"audio_common_msgs/msg/AudioInfo": 1, "ikt_ros_msgs/msg/BehaviorEvent": 10}
 """Message types always published transient local, with their history depth."""
 
@@ -100,17 +114,17 @@ class BagReplay(NodeBase):
         wanted = [t.strip() for t in param("topics", "").split(",") if t.strip()]
         self.publish_clock = bool(param("publish_clock", True))
         tick_s = param("tick_s", 0.01)
-        self.step_ns = max(1, round(param("step_s", 0.05) * _NS))
-        self.max_burst = max(1, param("max_burst", 1000))
-        self.tail_ns = max(0, round(param("tail_s", 1.0) * _NS))
+        self.step_ns = round(param("step_s", 0.05) * _NS)
+        self.max_burst = param("max_burst", 1000)
+        self.tail_ns = round(param("tail_s", 1.0) * _NS)
         self.exit_on_end = bool(param("exit_on_end", True))
-        self.queue_depth = max(1, param("queue_depth", 100))
+        self.queue_depth = param("queue_depth", 100)
         self.recover = bool(param("recover", False))
         self.batch = bool(param("batch", True))
-        self.start_delay_ns = max(0, round(param("start_delay_s", 0.0) * _NS))
+        self.start_delay_ns = round(param("start_delay_s", 0.0) * _NS)
         self.wait_for_subscribers = bool(param("wait_for_subscribers", False))
         self.wait_topics = [t.strip() for t in param("wait_topics", "").split(",") if t.strip()]
-        self.wait_timeout_ns = max(0, round(param("wait_timeout_s", 30.0) * _NS))
+        self.wait_timeout_ns = round(param("wait_timeout_s", 30.0) * _NS)
         end_topic = param("end_of_stream_topic", "/ikt/end_of_stream")
         period = param("diagnostics_period_s", 1.0)
 
@@ -160,14 +174,15 @@ class BagReplay(NodeBase):
     def _declare(self, name: str, default: Any) -> Any:
         if name != "rate":
             self._startup_parameters.add(name)
+        bounds = PARAMETER_RANGES.get(name)
+        if bounds is not None:
+            return self.declare_bounded_parameter(name, default, bounds).value
         return self.declare_parameter(name, default).value
 
     def _on_parameters(self, params: list[Any]) -> Any:
         """Validation phase (rclpy's on-set callback): refuse, never apply."""
         result = self.get_message("rcl_interfaces/msg/SetParametersResult")
         for p in params:
-            if p.name == "rate" and float(p.value) < 0:
-                return result(successful=False, reason="rate must be >= 0")
             if p.name in self._startup_parameters:
                 return result(successful=False,
                               reason=f"{p.name}: read at start-up; restart the node")

@@ -67,10 +67,23 @@ from ikt_ros.records import MODALITIES, BehaviorEventRecord, SampleBlock, Trial
 from ikt_ros.runtime.health import NodeHealth
 from ikt_ros.runtime.interfaces import trial_features_msg
 from ikt_ros.runtime.node import NodeBase
+from ikt_ros.runtime.params import UNBOUNDED, ParamRange
 from ikt_ros.runtime.qos import durability, reliable, sensor_data
 from ikt_ros.segmentation import Segmenter, StreamItem, flat_modalities
 
-__all__ = ["FeatureExtractor", "main"]
+__all__ = ["PARAMETER_RANGES", "FeatureExtractor", "main"]
+
+PARAMETER_RANGES: dict[str, ParamRange] = {
+    "reorder_window_s": ParamRange(0.0, UNBOUNDED),
+    "max_gap_s": ParamRange(1e-6, UNBOUNDED),
+    "advance_period_s": ParamRange(1e-4, UNBOUNDED),
+    "sensor_queue_depth": ParamRange(1, UNBOUNDED),
+    "audio_info_timeout_s": ParamRange(0.0, UNBOUNDED),
+    "time_jump_s": ParamRange(0.0, UNBOUNDED),
+    "diagnostics_period_s": ParamRange(0.0, UNBOUNDED),
+}
+"""Bounds of the numeric parameters (a ``ParameterDescriptor`` range under rclpy); the
+segmenter also wants ``time_jump_s`` > ``reorder_window_s``."""
 
 _NS = 1_000_000_000
 _KEPT_BLOCKS = 4
@@ -247,6 +260,9 @@ class FeatureExtractor(NodeBase):
 
     def _declare(self, name: str, default: Any) -> Any:
         self._startup_parameters.add(name)
+        bounds = PARAMETER_RANGES.get(name)
+        if bounds is not None:
+            return self.declare_bounded_parameter(name, default, bounds).value
         return self.declare_parameter(name, default).value
 
     @staticmethod

@@ -57,9 +57,19 @@ from ikt_ros.runtime.interfaces import (
     trial_features_from_msg,
 )
 from ikt_ros.runtime.node import NodeBase
+from ikt_ros.runtime.params import UNBOUNDED, ParamRange
 from ikt_ros.runtime.qos import reliable
 
-__all__ = ["BELIEF", "GIVEN", "LATEST", "NAMED", "TransferNode", "main"]
+__all__ = ["BELIEF", "GIVEN", "LATEST", "NAMED", "PARAMETER_RANGES", "TransferNode", "main"]
+
+PARAMETER_RANGES: dict[str, ParamRange] = {
+    "confidence_threshold": ParamRange(0.0, 1.0),
+    "cache_size": ParamRange(1, UNBOUNDED),
+    "max_sessions": ParamRange(1, UNBOUNDED),
+    "session_idle_timeout_s": ParamRange(1e-3, UNBOUNDED),
+    "diagnostics_period_s": ParamRange(0.0, UNBOUNDED),
+}
+"""Bounds of the numeric parameters (a ``ParameterDescriptor`` range under rclpy)."""
 
 GIVEN, LATEST, NAMED, BELIEF = 0, 1, 2, 3
 MODES = {GIVEN: "GIVEN", LATEST: "LATEST", NAMED: "NAMED", BELIEF: "BELIEF"}
@@ -76,18 +86,14 @@ class TransferNode(NodeBase):
         self._staged: dict[str, Bundle] = {}  # validated, not yet applied (two-phase set)
         param = self._declare
         bundle_path = param("bundle_path", "")
-        self.threshold = self._check_threshold(param("confidence_threshold", 0.5))
+        self.threshold = float(param("confidence_threshold", 0.5))
         features_topic = param("features_topic", "/ikt/trial_features")
         predictions_topic = param("predictions_topic", "/ikt/predictions")
         service_name = param("service_name", "predict_properties")
-        self.cache_size = max(1, param("cache_size", 256))
+        self.cache_size = param("cache_size", 256)
         beliefs_topic = param("beliefs_topic", "/ikt/object_beliefs")
         self.max_sessions = int(param("max_sessions", 64))
         self.idle_timeout_s = float(param("session_idle_timeout_s", 300.0))
-        if self.max_sessions < 1:
-            raise ConfigError(f"max_sessions {self.max_sessions}: expected >= 1")
-        if not self.idle_timeout_s > 0:
-            raise ConfigError(f"session_idle_timeout_s {self.idle_timeout_s}: expected > 0")
         period = param("diagnostics_period_s", 1.0)
 
         self.health = NodeHealth(self, period_s=period)
@@ -124,13 +130,10 @@ class TransferNode(NodeBase):
     def _declare(self, name: str, default: Any) -> Any:
         if name not in ("bundle_path", "confidence_threshold"):
             self._startup_parameters.add(name)
+        bounds = PARAMETER_RANGES.get(name)
+        if bounds is not None:
+            return self.declare_bounded_parameter(name, default, bounds).value
         return self.declare_parameter(name, default).value
-
-    @staticmethod
-    def _check_threshold(value: float) -> float:
-        if not 0.0 <= value <= 1.0:
-            raise ConfigError(f"confidence_threshold {value}: expected a value in [0, 1]")
-        return float(value)
 
     # -- bundle ----------------------------------------------------------------------------------
 
@@ -161,8 +164,6 @@ class TransferNode(NodeBase):
                     if not p.value:
                         raise BundleError("an empty bundle_path would unload the bundle")
                     staged[str(p.value)] = load_bundle(str(p.value))
-                elif p.name == "confidence_threshold":
-                    self._check_threshold(float(p.value))
                 elif p.name in self._startup_parameters:
                     raise ConfigError(f"{p.name}: read at start-up; restart the node")
             except IktError as err:
@@ -181,7 +182,7 @@ class TransferNode(NodeBase):
                 path = str(p.value)
                 self._load(path, staged.get(path))
             elif p.name == "confidence_threshold":
-                self.threshold = self._check_threshold(float(p.value))
+                self.threshold = float(p.value)
                 if self.sessions is not None:
                     self.sessions.threshold = self.threshold
 

@@ -9,6 +9,7 @@ and call forms::
     create_timer(period_s, callback)                      -> Timer (.cancel())
     create_wall_timer(period_s, callback)                 -> Timer on the steady clock (extra)
     declare_parameter(name, default) / get_parameter(name).value
+    declare_bounded_parameter(name, default, bounds)      # with a ParamRange (extra)
     set_parameters([...]) / set_parameters_atomically([...])
     add_on_set_parameters_callback(callback)              # validate: list[Parameter] -> result
     add_post_set_parameters_callback(callback)            # apply: list[Parameter] -> None
@@ -30,7 +31,11 @@ Parameters follow rclpy's two-phase contract (rclpy/rclpy/node.py, jazzy,
 (nothing is set then); only when all accept are the values stored and the post-set callbacks
 called with the list. ``set_parameters`` runs that once per parameter,
 ``set_parameters_atomically`` once for all. Callbacks added later run first (rclpy inserts them
-at the front).
+at the front). A parameter declared with a :class:`~ikt_ros.runtime.params.ParamRange`
+(``declare_bounded_parameter``; under rclpy a ``ParameterDescriptor`` with that range) refuses an
+out-of-range override at declaration (:class:`~ikt_ros.errors.ConfigError`; rclpy raises
+``InvalidParameterValueException``) and an out-of-range set before any on-set callback, as
+rclpy's ``_apply_descriptors`` does.
 
 A publisher and a subscription whose QoS do not match
 (:func:`~ikt_ros.runtime.qos.incompatibility`) are reported to both nodes'
@@ -48,7 +53,7 @@ from typing import TYPE_CHECKING, Any
 
 from ikt_ros.errors import ConfigError
 from ikt_ros.runtime import messages
-from ikt_ros.runtime.params import Parameter, check_value, parameters_for
+from ikt_ros.runtime.params import Parameter, ParamRange, check_value, parameters_for
 from ikt_ros.runtime.qos import QosSpec, reliable
 
 if TYPE_CHECKING:
@@ -270,6 +275,7 @@ class OfflineNode:
         self._logger = Logger(node_name)
         self._clock = Clock(self)
         self._params: dict[str, Any] = {}
+        self._ranges: dict[str, ParamRange] = {}
         self._callbacks: list[ParametersCallback] = []
         self._post_callbacks: list[PostSetCallback] = []
         self.qos_listener: Callable[[str, str], None] | None = None
@@ -375,6 +381,20 @@ class OfflineNode:
         self._params[name] = value
         return Parameter(name, value)
 
+    def declare_bounded_parameter(self, name: str, value: Any, bounds: ParamRange) -> Parameter:
+        """:meth:`declare_parameter` of a number kept within ``bounds`` (at start-up and on set).
+
+        Not rclpy API: :class:`~ikt_ros.runtime.rclpy_host.RclpyExtras` declares the same with a
+        ``ParameterDescriptor`` holding the range.
+        """
+        where = f"node {self._name}"
+        bounds.check(name, value, f"{where}: default of")
+        if name in self.overrides:
+            bounds.check(name, check_value(name, value, self.overrides[name], where), where)
+        declared = self.declare_parameter(name, value)
+        self._ranges[name] = bounds
+        return declared
+
     def has_parameter(self, name: str) -> bool:
         """Whether ``name`` was declared."""
         return name in self._params
@@ -420,6 +440,10 @@ class OfflineNode:
                                     f"node {self._name}")
             except ConfigError as err:
                 return result_cls(successful=False, reason=str(err))
+            bounds = self._ranges.get(param.name)
+            why = bounds.error(param.name, value) if bounds is not None else None
+            if why is not None:
+                return result_cls(successful=False, reason=why)
             checked.append(Parameter(param.name, value))
         for callback in self._callbacks:
             result = callback(list(checked))

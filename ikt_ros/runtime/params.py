@@ -23,17 +23,21 @@ parameter (write ``1.0``), as rclpy refuses it too.
 
 from __future__ import annotations
 
+import math
 import re
+import sys
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 from ikt_ros.config import load_yaml
 from ikt_ros.errors import ConfigError
 
 __all__ = [
+    "UNBOUNDED",
     "ParamEntry",
+    "ParamRange",
     "Parameter",
     "check_value",
     "load_params_file",
@@ -51,6 +55,55 @@ class Parameter:
 
     name: str
     value: Any
+
+
+@dataclass(frozen=True)
+class ParamRange:
+    """Inclusive bounds of a numeric parameter: rclpy's ``FloatingPointRange`` /
+    ``IntegerRange`` with step 0.
+
+    The check is rclpy's (``Node._apply_floating_point_range`` / ``_apply_integer_range``,
+    rclpy/rclpy/node.py, jazzy): a value within ``PARAM_REL_TOL`` (1e-6, relative) of an edge
+    passes, anything else outside ``[low, high]`` is refused, and so is NaN (it is neither
+    close to an edge nor between them). rclpy checks a declared range when the parameter is
+    declared (the override from ``--ros-args`` / a parameters file) and on every set, before
+    the node's on-set callbacks; :class:`~ikt_ros.runtime.offline_node.OfflineNode` does the
+    same.
+    """
+
+    low: float
+    high: float
+
+    REL_TOL: ClassVar[float] = 1e-6
+
+    def __post_init__(self) -> None:
+        if not self.low <= self.high:
+            raise ValueError(f"ParamRange: low {self.low} > high {self.high}")
+
+    def error(self, name: str, value: Any) -> str | None:
+        """Why ``value`` is out of range for parameter ``name``, or ``None`` when it is not."""
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            return None  # the type check reports it
+        if isinstance(value, float):
+            close = (math.isclose(value, self.low, rel_tol=self.REL_TOL)
+                     or math.isclose(value, self.high, rel_tol=self.REL_TOL))
+            if close:
+                return None
+        if self.low <= value <= self.high:
+            return None
+        expected = (f">= {self.low:g}" if self.high >= UNBOUNDED
+                    else f"a value in [{self.low:g}, {self.high:g}]")
+        return f"parameter {name!r} = {value!r} is out of range: expected {expected}"
+
+    def check(self, name: str, value: Any, where: str) -> None:
+        """:class:`ConfigError` naming ``where`` when ``value`` is out of range."""
+        why = self.error(name, value)
+        if why is not None:
+            raise ConfigError(f"{where}: {why}")
+
+
+UNBOUNDED = sys.float_info.max
+"""The upper edge of a range that has none (a ``float64`` field of ``FloatingPointRange``)."""
 
 
 @dataclass(frozen=True)

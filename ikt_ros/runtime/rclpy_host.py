@@ -32,6 +32,7 @@ from typing import Any
 from ikt_ros.errors import ConfigError, IktError
 from ikt_ros.runtime.messages import get_message, get_service
 from ikt_ros.runtime.node import bind
+from ikt_ros.runtime.params import ParamRange
 from ikt_ros.runtime.qos import QosSpec
 
 __all__ = ["RclpyExtras", "node_class", "spin", "to_qos_profile"]
@@ -91,6 +92,25 @@ class RclpyExtras:
                 incompatible_qos=self._qos_event(topic, "a publisher offers"))
         return super().create_subscription(  # type: ignore[misc]
             msg_type, topic, callback, to_qos_profile(qos_profile), **kwargs)
+
+    def declare_bounded_parameter(self, name: str, value: Any, bounds: ParamRange) -> Any:
+        """``Node.declare_parameter`` with a ``ParameterDescriptor`` holding ``bounds``.
+
+        rclpy checks the range against the override at declaration (``InvalidParameterValue
+        Exception``, exit 2 in :func:`spin`) and before the on-set callbacks on every set
+        (``_apply_descriptors``, rclpy/rclpy/node.py, jazzy); ``ros2 param describe`` shows it.
+        """
+        from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+
+        if isinstance(value, int) and not isinstance(value, bool):
+            limit = 2**63 - 1  # an int64 field
+            descriptor = ParameterDescriptor(integer_range=[IntegerRange(
+                from_value=max(-limit, int(bounds.low)), to_value=min(limit, int(bounds.high)),
+                step=0)])
+        else:
+            descriptor = ParameterDescriptor(floating_point_range=[FloatingPointRange(
+                from_value=float(bounds.low), to_value=float(bounds.high), step=0.0)])
+        return self.declare_parameter(name, value, descriptor)  # type: ignore[attr-defined]
 
     def create_wall_timer(self, timer_period_sec: float, callback: Any) -> Any:
         """A timer on the steady clock, whatever ``use_sim_time`` says."""
