@@ -5,7 +5,11 @@ On disk a dataset is a folder with two files, written without pickle:
 ``index.json``
     ``{"format": "ikt_ros.dataset", "version": 1, "robots": {name: {"feature_config": {...},
     "feature_config_hash": "..."}}, "blocks": [{"robot", "context", "key", "rows", "dim"}],
-    "arrays_sha256": "..."}``
+    "arrays_sha256": "...", "index_sha256": "..."}``; ``index_sha256`` is the SHA-256 of the
+    index itself without that key (canonical JSON: sorted keys, no spaces), so an edited block
+    label or feature configuration is refused as a changed arrays file is. Datasets written
+    before it existed (no ``index_sha256``) still load; block shapes are checked against the
+    arrays either way.
 ``arrays.npz``
     for each block ``key``: ``<key>.X`` ``(rows, dim)`` float64 features, ``<key>.objects``
     ``(rows,)`` unicode object names, ``<key>.trials`` ``(rows,)`` int64 trial indices.
@@ -250,6 +254,7 @@ class FeatureDataset:
             "blocks": blocks_meta,
             "arrays_sha256": hashlib.sha256(payload).hexdigest(),
         }
+        index["index_sha256"] = _index_digest(index)
         files = {ARRAYS_FILE: payload,
                  INDEX_FILE: (json.dumps(index, indent=1) + "\n").encode("utf-8")}
         return write_folder(path, files, DATASET_FOLDER)
@@ -265,6 +270,11 @@ class FeatureDataset:
             missing=f"{folder}: not a feature dataset (no {INDEX_FILE}); create one with "
             "'ikt import-upstream' or 'ikt extract'",
         )
+        stored = index.get("index_sha256")
+        if stored is not None and stored != _index_digest(index):
+            raise DatasetError(f"{index_path}: checksum mismatch (the index was edited or "
+                               "damaged; re-create the dataset with 'ikt extract' or "
+                               "'ikt import-upstream')")
         arrays_path = folder / ARRAYS_FILE
         payload, digest = read_hashed(arrays_path, folder=folder, error=DatasetError)
         if digest != index.get("arrays_sha256"):
@@ -277,6 +287,11 @@ class FeatureDataset:
                 dataset.add_robot(robot, FeatureConfig.from_dict(meta["feature_config"], where))
             for meta in index["blocks"]:
                 key = meta["key"]
+                shape = npz[f"{key}.X"].shape
+                if tuple(shape) != (meta["rows"], meta["dim"]):
+                    raise DatasetError(
+                        f"{index_path} block {key} ({meta['robot']}/{meta['context']}): index "
+                        f"says {meta['rows']} rows x {meta['dim']}, {ARRAYS_FILE} has {shape}")
                 dataset.add(
                     meta["robot"],
                     Context.parse(meta["context"]),
@@ -288,6 +303,13 @@ class FeatureDataset:
             raise DatasetError(f"{folder}: inconsistent dataset ({err!r})") from err
         dataset.arrays_sha256 = digest
         return dataset
+
+
+def _index_digest(index: dict[str, Any]) -> str:
+    """SHA-256 of ``index`` without its ``index_sha256`` key, as canonical JSON."""
+    body = {k: v for k, v in index.items() if k != "index_sha256"}
+    text = json.dumps(body, sort_keys=True, separators=(",", ":"), ensure_ascii=True)
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()
 
 
 def _sorted_block(

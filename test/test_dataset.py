@@ -46,6 +46,30 @@ def test_tampered_arrays_are_refused(tmp_path: Path) -> None:
         FeatureDataset.load(tmp_path / "ds")
 
 
+def test_an_edited_index_is_refused_and_an_old_one_without_its_checksum_loads(
+        tmp_path: Path) -> None:
+    ds = synthetic_dataset(objects=4, trials=2)
+    ds.save(tmp_path / "ds")
+    index_path = tmp_path / "ds" / "index.json"
+    index = json.loads(index_path.read_text())
+    audio = [b for b in index["blocks"] if b["context"].endswith("-audio")]
+    first, second = audio[0], audio[1]  # two behaviors' audio blocks: same shape
+    assert first["context"] != second["context"] and first["dim"] == second["dim"]
+    first["context"], second["context"] = second["context"], first["context"]  # swapped labels
+    index_path.write_text(json.dumps(index))
+    with pytest.raises(DatasetError, match=r"index\.json: checksum mismatch"):
+        FeatureDataset.load(tmp_path / "ds")
+    del index["index_sha256"]  # as written before the index had a checksum
+    first["context"], second["context"] = second["context"], first["context"]
+    index_path.write_text(json.dumps(index))
+    back = FeatureDataset.load(tmp_path / "ds")
+    assert back.contexts("toy") == ds.contexts("toy")
+    first["rows"] += 1  # shapes are checked against the arrays even without the checksum
+    index_path.write_text(json.dumps(index))
+    with pytest.raises(DatasetError, match=f"index says {first['rows']} rows"):
+        FeatureDataset.load(tmp_path / "ds")
+
+
 def test_wrong_version_and_missing_index_are_refused(tmp_path: Path) -> None:
     with pytest.raises(DatasetError, match="not a feature dataset"):
         FeatureDataset.load(tmp_path)
