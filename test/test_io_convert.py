@@ -252,3 +252,21 @@ def test_time_helpers() -> None:
     assert convert.header_ns(SimpleNamespace(header=header)) == T
     with pytest.raises(MessageError, match="missing field 'header'"):
         convert.header_ns(SimpleNamespace())
+
+
+def test_a_bad_stamp_reads_the_same_from_rosbags_and_rclpy_classes() -> None:
+    rosbags_cls = convert.schemas.msg_class("sensor_msgs/msg/JointState")
+    assert rosbags_cls.__name__ == "sensor_msgs__msg__JointState"
+    rclpy_cls = type("JointState", (), {})  # rclpy's generated classes carry the short name
+    bad = SimpleNamespace(stamp=SimpleNamespace(sec=1, nanosec=2 * 10**9))
+    from_bag = rosbags_cls(header=bad, name=[], position=np.zeros(0), velocity=np.zeros(0),
+                           effort=np.zeros(0))
+    live = rclpy_cls()
+    live.header = bad
+    texts = []
+    for msg in (from_bag, live):
+        with pytest.raises(MessageError) as err:
+            convert.header_ns(msg)
+        texts.append(str(err.value))
+    assert texts[0] == texts[1]
+    assert texts[0].startswith("JointState.header.stamp.nanosec: expected")

@@ -98,11 +98,20 @@ def stamp_to_ns(stamp: Any, where: str = "stamp") -> int:
     return sec_i * NS_PER_S + nsec_i
 
 
+def type_label(msg: Any) -> str:
+    """The short type name of ``msg`` for error texts: ``JointState`` under rclpy and offline.
+
+    rosbags names its classes ``sensor_msgs__msg__JointState``, rclpy ``JointState``; an error
+    about one bad message reads the same whichever path decoded it.
+    """
+    return type(msg).__name__.rsplit("__", 1)[-1]
+
+
 def header_ns(msg: Any) -> int:
     """The header stamp of ``msg`` in integer nanoseconds."""
-    where = f"{type(msg).__name__}.header"
-    return stamp_to_ns(_field(_field(msg, "header", type(msg).__name__), "stamp", where),
-                       f"{where}.stamp")
+    name = type_label(msg)
+    where = f"{name}.header"
+    return stamp_to_ns(_field(_field(msg, "header", name), "stamp", where), f"{where}.stamp")
 
 
 def time_msg(t_ns: int, lookup: MsgLookup = schemas.msg_class) -> Any:
