@@ -12,8 +12,11 @@ import argparse
 import contextlib
 import importlib
 import os
+import signal
 import sys
+import threading
 from collections.abc import Sequence
+from typing import Any
 
 from ikt_ros import __version__
 from ikt_ros.errors import IktError
@@ -77,8 +80,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     :data:`SIGPIPE_EXIT`. No traceback for any of them.
     """
     command = "ikt"
+    interrupts = _InterruptWatch()
     try:
         parser = build_parser()
+        interrupts.check()  # one the import machinery swallowed counts too
         try:
             args = parser.parse_args(argv)
         except SystemExit as done:  # --help, --version or a usage error (already printed)
@@ -98,6 +103,60 @@ def main(argv: Sequence[str] | None = None) -> int:
     except BrokenPipeError:
         _quiet_stdout()
         return SIGPIPE_EXIT
+    except Exception:
+        if not interrupts.seen:
+            raise
+        # the interrupt, turned into another error on its way out (numpy's import wraps a
+        # KeyboardInterrupt raised in its C extensions into an ImportError)
+        print(f"{command}: interrupted", file=sys.stderr)
+        return INTERRUPT_EXIT
+    finally:
+        interrupts.close()
+
+
+class _InterruptWatch:
+    """Notes every SIGINT while installed, then raises ``KeyboardInterrupt`` as Python's own
+    handler does; :attr:`seen` tells :func:`main` that an error on its way out was caused by
+    one. Installed only in the main thread (where Python delivers signals), else inert.
+
+    An interrupt that lands in a callback Python cannot raise from (the import system's
+    module-lock weakref callback, a ``__del__``) goes to ``sys.unraisablehook``, which prints
+    "Exception ignored ... Traceback" and carries on: the command would then run to its end.
+    While installed, such a ``KeyboardInterrupt`` is only noted, and :meth:`check` raises it
+    again where :func:`main` can act on it.
+    """
+
+    def __init__(self) -> None:
+        self.seen = False
+        self._installed = threading.current_thread() is threading.main_thread()
+        self._previous: Any = (signal.signal(signal.SIGINT, self._on_interrupt)
+                               if self._installed else None)
+        self._previous_hook = sys.unraisablehook
+        if self._installed:
+            sys.unraisablehook = self._on_unraisable
+
+    def _on_interrupt(self, signum: int, frame: object) -> None:
+        self.seen = True
+        raise KeyboardInterrupt
+
+    def _on_unraisable(self, unraisable: Any) -> None:
+        if isinstance(unraisable.exc_value, KeyboardInterrupt):
+            self.seen = True
+            return
+        self._previous_hook(unraisable)
+
+    def check(self) -> None:
+        """Raise ``KeyboardInterrupt`` if one arrived (and was swallowed) since installed."""
+        if self.seen:
+            raise KeyboardInterrupt
+
+    def close(self) -> None:
+        """Put the previous handler back."""
+        if self._installed:  # None: the handler was not set from Python; Python's default
+            signal.signal(signal.SIGINT, self._previous if self._previous is not None
+                          else signal.default_int_handler)
+            sys.unraisablehook = self._previous_hook
+            self._installed = False
 
 
 def run() -> None:

@@ -7,6 +7,7 @@ traceback, nothing written that looks complete but is not. docs/faults.md names 
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import hashlib
 import io
@@ -146,10 +147,26 @@ def test_ctrl_c_during_start_up_imports_exits_130(
     assert capsys.readouterr().err == "ikt: interrupted\n"
 
 
+def _wait_until_importing(proc: subprocess.Popen[bytes], library: str = "numpy") -> None:
+    """Wait until ``proc`` has mapped ``library``: ``ikt`` imports it in ``main`` (through the
+    command modules), so from then on the interrupt lands inside ``main``'s handler. A fixed
+    delay from the start raced the interpreter's own start-up on a loaded machine (a Ctrl-C
+    there, before any of our code runs, is CPython's traceback and status 1)."""
+    maps = Path(f"/proc/{proc.pid}/maps")
+    deadline = time.monotonic() + 60.0
+    while time.monotonic() < deadline and proc.poll() is None:
+        with contextlib.suppress(OSError):
+            if library in maps.read_text():
+                return
+        time.sleep(0.005)
+    raise AssertionError(f"ikt never imported {library} (exit {proc.poll()})")
+
+
+@pytest.mark.skipif(not Path("/proc/self/maps").exists(), reason="needs Linux /proc")
 @pytest.mark.parametrize("when", ["importing", "running"])
 def test_ctrl_c_in_a_running_command_exits_130(tmp_path: Path, when: str) -> None:
     """130 whenever Ctrl-C lands (cli.run: CPython's unhandled-interrupt flag once gave -2)."""
-    delays = (0.3, 0.8, 1.4) if when == "importing" else (None,)
+    delays = (0.0, 0.3, 0.8) if when == "importing" else (None,)
     for k, delay in enumerate(delays):
         out = tmp_path / f"run{k}"
         out.mkdir()
@@ -160,6 +177,8 @@ def test_ctrl_c_in_a_running_command_exits_130(tmp_path: Path, when: str) -> Non
             while not any(out.iterdir()) and time.monotonic() < deadline:
                 time.sleep(0.05)
             delay = 0.5
+        else:
+            _wait_until_importing(proc)
         time.sleep(delay)
         proc.send_signal(signal.SIGINT)
         err = proc.stderr.read().decode()
