@@ -254,7 +254,7 @@ class FeatureDataset:
             "blocks": blocks_meta,
             "arrays_sha256": hashlib.sha256(payload).hexdigest(),
         }
-        index["index_sha256"] = _index_digest(index)
+        index["index_sha256"] = index_digest(index)
         files = {ARRAYS_FILE: payload,
                  INDEX_FILE: (json.dumps(index, indent=1) + "\n").encode("utf-8")}
         return write_folder(path, files, DATASET_FOLDER)
@@ -271,7 +271,7 @@ class FeatureDataset:
             "'ikt import-upstream' or 'ikt extract'",
         )
         stored = index.get("index_sha256")
-        if stored is not None and stored != _index_digest(index):
+        if stored is not None and stored != index_digest(index):
             raise DatasetError(f"{index_path}: checksum mismatch (the index was edited or "
                                "damaged; re-create the dataset with 'ikt extract' or "
                                "'ikt import-upstream')")
@@ -305,7 +305,7 @@ class FeatureDataset:
         return dataset
 
 
-def _index_digest(index: dict[str, Any]) -> str:
+def index_digest(index: dict[str, Any]) -> str:
     """SHA-256 of ``index`` without its ``index_sha256`` key, as canonical JSON."""
     body = {k: v for k, v in index.items() if k != "index_sha256"}
     text = json.dumps(body, sort_keys=True, separators=(",", ":"), ensure_ascii=True)

@@ -36,7 +36,7 @@ from ikt_ros.bundle import load_bundle
 from ikt_ros.catalogue import catalogue, parse_object
 from ikt_ros.cli import main
 from ikt_ros.config import validate_profile_dict
-from ikt_ros.dataset import FeatureDataset
+from ikt_ros.dataset import FeatureDataset, index_digest
 from ikt_ros.errors import (
     BagError,
     BundleError,
@@ -223,6 +223,7 @@ def _with_arrays(dataset: Path, tmp_path: Path, payload: bytes) -> Path:
     (copy / "arrays.npz").write_bytes(payload)
     index = json.loads((copy / "index.json").read_text(encoding="utf-8"))
     index["arrays_sha256"] = hashlib.sha256(payload).hexdigest()
+    index["index_sha256"] = index_digest(index)
     (copy / "index.json").write_text(json.dumps(index), encoding="utf-8")
     return copy
 

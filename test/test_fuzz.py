@@ -374,7 +374,7 @@ def test_fuzz_dataset_and_bundle_arrays(tmp_path_factory: pytest.TempPathFactory
                                         tmp_path: Path) -> None:
     from conftest import synthetic_dataset
 
-    from ikt_ros.dataset import FeatureDataset
+    from ikt_ros.dataset import FeatureDataset, index_digest
 
     ds = synthetic_dataset("toy", objects=8, trials=2, behaviors=("hold",)).save(tmp_path / "ds")
     bundle = tmp_path / "bundle"
@@ -387,6 +387,7 @@ def test_fuzz_dataset_and_bundle_arrays(tmp_path_factory: pytest.TempPathFactory
         (ds / "arrays.npz").write_bytes(payload)
         index = json.loads((ds / "index.json").read_text(encoding="utf-8"))
         index["arrays_sha256"] = hashlib.sha256(payload).hexdigest()  # past the checksum
+        index["index_sha256"] = index_digest(index)
         (ds / "index.json").write_text(json.dumps(index), encoding="utf-8")
         FeatureDataset.load(ds)
 
