@@ -26,6 +26,7 @@ from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from ikt_ros import extract_stream
 from ikt_ros.errors import DataLossError, MessageError
@@ -33,72 +34,172 @@ from ikt_ros.extract_stream import _PROGRESS_EVERY, AUDIO_INFO_WAIT_S, RecordStr
 from ikt_ros.io.audio import PcmDecoder
 from ikt_ros.io.batch_decode import AudioBlock, JointStateBlock, Single, WrenchBlock, decode_run
 from ikt_ros.io.convert import NS_PER_S, convert_joint_block
-from ikt_ros.records import SampleBlock
+from ikt_ros.io.mcap_chunks import Chunk, read_chunks
+from ikt_ros.records import AudioRun, SampleBlock
 from ikt_ros.segmentation import StreamItem
 
 __all__ = ["BatchRecordStream"]
 
 BATCHED = ("joint_states", "wrench")
-"""Stream keys decoded in runs."""
+"""Stream keys decoded in blocks (audio is decoded in blocks too, but kept per chunk)."""
+
+_SINGLE, _BLOCK, _AUDIO = 0, 1, 2  # how a connection's messages are handled
+Index = npt.NDArray[np.intp]
+
+
+def _grouped(messages: Iterator[tuple[Any, int, bytes]], size: int) -> Iterator[Chunk]:
+    """Consecutive messages as chunks of ``size`` (bags that are not read by MCAP chunks); a
+    damaged bag's error after the chunk of the messages read before it."""
+    chunk: Chunk = ([], [], [])
+    try:
+        for conn, t_log, raw in messages:
+            chunk[0].append(conn)
+            chunk[1].append(t_log)
+            chunk[2].append(raw)
+            if len(chunk[1]) >= size:
+                yield chunk
+                chunk = ([], [], [])
+    except DataLossError:
+        if chunk[1]:
+            yield chunk
+        raise
+    if chunk[1]:
+        yield chunk
 
 
 class BatchRecordStream(RecordStream):
     """:class:`RecordStream` with joint states and wrenches in blocks (module docstring)."""
 
     span_s = 0.5
-    """Log time a run may cover (s); ``ikt extract`` caps it at half the reorder window (1 s)."""
+    """Log time a window may cover (s); ``ikt extract`` caps it at half the reorder window."""
     max_run = 2048
+    """Messages a window holds at most."""
 
     def __iter__(self) -> Iterator[StreamItem]:
         bag, plan = self.bag, self.plan
         conns = [c for c in bag.select(plan.topics.values())
                  if c.msgtype in plan.types.get(self._keys[c.topic], (c.msgtype,))]
-        handlers = {id(c): (c.topic, c.msgtype, getattr(self, f"_on_{self._keys[c.topic]}"))
-                    for c in conns}
-        batched = {id(c) for c in conns
-                   if self._keys[c.topic] in BATCHED and bag.batch_decodable(c.msgtype)}
-        audio = {id(c) for c in conns
-                 if self._keys[c.topic] == "audio" and bag.batch_decodable(c.msgtype)}
+        self._handlers: dict[int, tuple[str, str, Any]] = {
+            id(c): (c.topic, c.msgtype, getattr(self, f"_on_{self._keys[c.topic]}"))
+            for c in conns}
+        self._kinds = {id(c): (_BLOCK if self._keys[c.topic] in BATCHED
+                               else _AUDIO if self._keys[c.topic] == "audio" else _SINGLE)
+                       if bag.batch_decodable(c.msgtype) or self._keys[c.topic] not in
+                       (*BATCHED, "audio") else _SINGLE for c in conns}
         self._templates: dict[int, list[Any]] = {}
-        runs: dict[int, list[bytes]] = {}
-        logs: dict[int, list[int]] = {}  # log times of the queued audio messages
-        run_start: int | None = None
-        queued = 0
         span_ns = round(self.span_s * NS_PER_S)
         unreported = 0
-        # the per-message path's cap, read where it reads it (a test lowers it there)
-        cap = int(vars(extract_stream)["MAX_MESSAGE_BYTES"])
-        for conn, t_log, raw in bag.raw_messages(conns):
-            self.messages += 1
-            unreported += 1
+        chunks = read_chunks(bag, conns)
+        source = chunks if chunks is not None else _grouped(bag.raw_messages(conns),
+                                                            self.max_run)
+        for chunk in source:
+            n = len(chunk[1])
+            self.messages += n
+            unreported += n
             if unreported >= _PROGRESS_EVERY and self.progress is not None:
                 self.progress(unreported)
                 unreported = 0
+            yield from self._chunk(*chunk, span_ns)
+        yield from self._end_of_bag(unreported)
+
+    def _chunk(self, conns: list[Any], times_l: list[int], raws: list[bytes],
+               span_ns: int) -> Iterator[StreamItem]:
+        """One chunk of messages (log-time order): each batched connection's messages decoded
+        and converted at once, then handed on in windows of ``span_s`` log time: the window's
+        single messages in order, then its slices of the blocks, then its audio."""
+        n = len(times_l)
+        times = np.asarray(times_l, dtype=np.int64)
+        # the per-message path's cap, read where it reads it (a test lowers it there)
+        cap = int(vars(extract_stream)["MAX_MESSAGE_BYTES"])
+        number: dict[int, int] = {}
+        firsts: list[Any] = []
+        for conn in conns:  # a handful of connections: number them in one pass
+            if id(conn) not in number:
+                number[id(conn)] = len(firsts)
+                firsts.append(conn)
+        get = number.__getitem__
+        codes = np.fromiter((get(id(c)) for c in conns), dtype=np.intp, count=n)
+        big = np.fromiter(map(len, raws), dtype=np.int64, count=n) > cap
+        lone = [np.flatnonzero(big)]  # positions handled message by message
+        blocks: list[tuple[SampleBlock, Index]] = []
+        audio: list[tuple[int, AudioBlock | None, Index]] = []  # (connection, block, positions)
+        for k, conn in enumerate(firsts):
+            where = np.flatnonzero((codes == k) & ~big) if len(firsts) > 1 or big.any() \
+                else np.arange(n)
+            kind = self._kinds[id(conn)]
+            if kind == _SINGLE or not where.size:
+                lone.append(where)
+                continue
+            positions = where.tolist()
+            at = 0
+            for block in decode_run(conn.msgtype, [raws[i] for i in positions],
+                                    self._templates.setdefault(id(conn), [])):
+                if isinstance(block, Single):
+                    if kind == _AUDIO:
+                        audio.append((id(conn), None, where[at:at + 1]))
+                    else:
+                        lone.append(where[at:at + 1])
+                    at += 1
+                    continue
+                rows = where[at:at + block.n]
+                at += block.n
+                if isinstance(block, AudioBlock):
+                    audio.append((id(conn), block, rows))
+                    continue
+                converted = self._convert(block)
+                if converted is None:  # the converters reject these: each as they do
+                    lone.append(rows)
+                elif converted.stamps.size:
+                    blocks.append((converted, rows))
+        singles = np.sort(np.concatenate(lone)) if len(lone) > 1 else lone[0]
+        audio.sort(key=lambda piece: int(piece[2][0]))
+        i = 0
+        while i < n:
+            j = max(min(int(np.searchsorted(times, times[i] + span_ns, side="right")),
+                        i + self.max_run), i + 1)
+            yield from self._window(i, j, conns, times, raws, singles, blocks, audio, cap)
+            i = j
+
+    def _window(self, i: int, j: int, conns: list[Any], times: npt.NDArray[np.int64],
+                raws: list[bytes], singles: Index, blocks: list[tuple[SampleBlock, Index]],
+                audio: list[tuple[int, AudioBlock | None, Index]],
+                cap: int) -> Iterator[StreamItem]:
+        """Messages ``i..j-1`` of a chunk (see :meth:`_chunk`)."""
+        lo, hi = np.searchsorted(singles, (i, j)).tolist()
+        for p in singles[lo:hi].tolist():
+            conn, t_log, raw = conns[p], int(times[p]), raws[p]
             if len(raw) > cap:  # refused undecoded, as on the per-message path
                 self.summary.failed_messages.add(
                     conn.topic, f"a message of {len(raw)} bytes, more than the {cap}-byte cap "
                     "(ikt_ros.limits.MAX_MESSAGE_BYTES); skipped undecoded")
                 continue
-            if id(conn) in batched or id(conn) in audio:
-                if run_start is None:
-                    run_start = t_log
-                runs.setdefault(id(conn), []).append(raw)
-                if id(conn) in audio:
-                    logs.setdefault(id(conn), []).append(t_log)
-                queued += 1
-                if queued >= self.max_run or t_log - run_start > span_ns:
-                    yield from self._out(self._flush(runs, handlers, logs))
-                    runs, logs, run_start, queued = {}, {}, None, 0
-                    if self._held and self._held_since is not None and self._held_limit(t_log):
-                        yield from self._give_up_waiting(
-                            f"none arrived within {AUDIO_INFO_WAIT_S:g} s of the first audio")
+            yield from self._out(self._single(self._handlers[id(conn)], t_log, raw))
+            yield from self._check_held(t_log)
+        for block, rows in blocks:
+            a, b = np.searchsorted(rows, (i, j)).tolist()
+            if b > a:
+                part = block if (a, b) == (0, rows.size) else SampleBlock(
+                    block.modality, block.stamps[a:b], block.values[a:b])
+                yield from self._out(iter((part,)))
+        for key, ablock, rows in audio:
+            a, b = np.searchsorted(rows, (i, j)).tolist()
+            if b <= a:
                 continue
-            yield from self._out(self._single(handlers[id(conn)], t_log, raw))
-            if self._held and self._held_since is not None and self._held_limit(t_log):
-                yield from self._give_up_waiting("none arrived within "
-                                                 f"{AUDIO_INFO_WAIT_S:g} s of the first audio")
-        yield from self._out(self._flush(runs, handlers, logs))
-        yield from self._end_of_bag(unreported)
+            handler = self._handlers[key]
+            if ablock is None:
+                p = int(rows[0])
+                yield from self._out(self._single(handler, int(times[p]), raws[p]))
+                continue
+            index = rows[a:b].tolist()
+            yield from self._out(self._audio(
+                handler, ablock if (a, b) == (0, rows.size) else ablock.rows(a, b),
+                [int(times[p]) for p in index], [raws[p] for p in index]))
+        yield from self._check_held(int(times[j - 1]))
+
+    def _check_held(self, t_log: int) -> Iterator[StreamItem]:
+        if self._held and self._held_since is not None and self._held_limit(t_log):
+            yield from self._give_up_waiting(
+                f"none arrived within {AUDIO_INFO_WAIT_S:g} s of the first audio")
 
     def _out(self, items: Iterator[StreamItem]) -> Iterator[StreamItem]:
         for item in items:
@@ -117,39 +218,40 @@ class BatchRecordStream(RecordStream):
         except (DataLossError, MessageError) as err:
             self.summary.failed_messages.add(topic, str(err))
 
-    def _audio(self, handler: tuple[str, str, Any], key: int, raws: list[bytes],
-               t_logs: list[int]) -> Iterator[StreamItem]:
-        """A run of one connection's audio messages, in order, decoded without rosbags where
-        it can be (one :func:`decode_run` for the run); each chunk is decoded by itself, as on
-        the per-message path (the segmenter counts chunks)."""
-        at = 0
-        for block in decode_run(handler[1], raws, self._templates.setdefault(key, [])):
-            if isinstance(block, Single):
-                yield from self._single(handler, t_logs[at], block.raw)
-                at += 1
-                continue
-            assert isinstance(block, AudioBlock)
-            n, first = block.n, at
-            at += n
-            decoder = self._decoder
-            if (not block.stamped or self._held or self._audio_error
-                    or not isinstance(decoder, PcmDecoder)
-                    or np.any((block.nanosec < 0) | (block.nanosec >= NS_PER_S))):
-                for i in range(n):
-                    yield from self._audio_one(handler, block, i, t_logs[first + i],
-                                               raws[first + i])
-                continue
-            rate = int(decoder.format.rate_hz)
+    def _audio(self, handler: tuple[str, str, Any], block: AudioBlock, t_logs: list[int],
+               raws: list[bytes]) -> Iterator[StreamItem]:
+        """A decoded block of one connection's audio messages: PCM decoded in one pass where
+        the per-message path would decode each chunk the same way
+        (:meth:`~ikt_ros.io.audio.PcmDecoder.decode_many`), the chunks handed on as one
+        :class:`~ikt_ros.records.AudioRun` (the segmenter still counts chunks)."""
+        n = block.n
+        decoder = self._decoder
+        if (not block.stamped or self._held or self._audio_error
+                or not isinstance(decoder, PcmDecoder)
+                or np.any((block.nanosec < 0) | (block.nanosec >= NS_PER_S))):
             for i in range(n):
-                data, t_ns = block.data[i], int(block.t_ns[i])
+                yield from self._audio_one(handler, block, i, t_logs[i], raws[i])
+            return
+        stamps = block.t_ns
+        frames = decoder.decode_many(np.stack(block.data), stamps) if n else []
+        if frames is None:  # carried bytes or partial frames: each chunk by itself
+            frames = []
+            for i in range(n):
                 try:
-                    frames = decoder.decode(data.tobytes(), t_ns)
+                    one = decoder.decode(block.data[i].tobytes(), int(stamps[i]))
                 except MessageError as err:
                     self.summary.failed_messages.add(handler[0], str(err))
                     continue
-                if frames is not None:
-                    self._clock_audio(t_ns, len(frames.samples), rate)
-                    yield frames
+                if one is not None:
+                    frames.append(one)
+        rate = int(decoder.format.rate_hz)
+        clock = self._clock_audio
+        for f in frames:
+            clock(f.t_ns, len(f.samples), rate)
+        if len(frames) == 1:
+            yield frames[0]
+        elif frames:
+            yield AudioRun(tuple(frames))
 
     def _audio_one(self, handler: tuple[str, str, Any], block: AudioBlock, i: int, t_log: int,
                    raw: bytes | memoryview) -> Iterator[StreamItem]:
@@ -162,28 +264,6 @@ class BatchRecordStream(RecordStream):
             yield from list(self._on_audio_payload(t_log, t_ns, block.data[i].tobytes()))
         except (DataLossError, MessageError) as err:
             self.summary.failed_messages.add(handler[0], str(err))
-
-    def _flush(self, runs: dict[int, list[bytes]], handlers: dict[int, tuple[str, str, Any]],
-               logs: dict[int, list[int]]) -> Iterator[StreamItem]:
-        for key, raws in runs.items():
-            msgtype = handlers[key][1]
-            if key in logs:
-                yield from self._audio(handlers[key], key, raws, logs[key])
-                continue
-            at = 0  # (the joint-state and wrench handlers do not read the log time: 0 below)
-            for block in decode_run(msgtype, raws, self._templates.setdefault(key, [])):
-                if isinstance(block, Single):
-                    at += 1
-                    yield from self._single(handlers[key], 0, block.raw)
-                    continue
-                mine = raws[at:at + block.n]
-                at += block.n
-                converted = self._convert(block)
-                if converted is None:  # the converters reject these: count each as they do
-                    for raw in mine:
-                        yield from self._single(handlers[key], 0, raw)
-                elif converted.stamps.size:
-                    yield converted
 
     def _convert(self, block: Any) -> SampleBlock | None:
         """A decoded block -> a SampleBlock (``None``: go per message; empty: nothing to add)."""

@@ -165,6 +165,24 @@ class AudioFrames:
 
 
 @dataclass(frozen=True)
+class AudioRun:
+    """Consecutive audio chunks of one stream, in stamp order (the batch form of
+    :class:`AudioFrames`): a segmenter treats a run exactly as its chunks pushed one by one
+    (each chunk stays a chunk: counts, duplicates and the audio timeline are per chunk).
+    ``t_ns``: the first chunk's stamp (for merging by stamp)."""
+
+    frames: tuple[AudioFrames, ...]
+
+    @property
+    def t_ns(self) -> int:
+        """Stamp of the first chunk (ns)."""
+        return int(self.frames[0].t_ns) if self.frames else 0
+
+    def __len__(self) -> int:
+        return len(self.frames)
+
+
+@dataclass(frozen=True)
 class AudioFormat:
     """What an ``audio_common_msgs/AudioInfo`` message says about the audio stream."""
 

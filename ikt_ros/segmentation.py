@@ -98,6 +98,7 @@ from ikt_ros.config import RobotProfile
 from ikt_ros.errors import ConfigError
 from ikt_ros.records import (
     AudioFrames,
+    AudioRun,
     BehaviorEventRecord,
     EventPhase,
     JointSample,
@@ -118,8 +119,10 @@ __all__ = [
     "segment_stream",
 ]
 
-StreamItem = JointSample | WrenchSample | AudioFrames | BehaviorEventRecord | SampleBlock
-"""What a :class:`Segmenter` consumes (a :class:`SampleBlock`: its samples, one by one)."""
+StreamItem = (JointSample | WrenchSample | AudioFrames | BehaviorEventRecord | SampleBlock
+              | AudioRun)
+"""What a :class:`Segmenter` consumes (a :class:`SampleBlock`: its samples, one by one; an
+:class:`AudioRun`: its chunks, one by one)."""
 
 _NS = 1_000_000_000
 
@@ -309,7 +312,7 @@ def _modality(item: StreamItem) -> str:
         return "effort"
     if isinstance(item, WrenchSample):
         return "force"
-    if isinstance(item, AudioFrames):
+    if isinstance(item, AudioFrames | AudioRun):
         return "audio"
     return "events"
 
@@ -444,6 +447,8 @@ class Segmenter:
         """Feed one record (any order within the reorder window); returns the finished trials."""
         if isinstance(item, SampleBlock):
             return self._push_block(item)
+        if isinstance(item, AudioRun):
+            return self.push_all(list(item.frames))
         t = int(item.t_ns)
         done: list[Trial] = []
         if (self._jump_ns is not None and self._watermark is not None
@@ -482,7 +487,7 @@ class Segmenter:
             return []
         first = stamps[0]
         window = self._window_ns
-        if (any(isinstance(item, BehaviorEventRecord | SampleBlock) for item in items)
+        if (any(isinstance(item, BehaviorEventRecord | SampleBlock | AudioRun) for item in items)
                 or any(b < a for a, b in itertools.pairwise(stamps))
                 or (self._core_ns is not None and first < self._core_ns)
                 or (self._watermark is not None and first < self._watermark - window)

@@ -199,6 +199,25 @@ class PcmDecoder:
         self._next_t_ns = start_ns + round(n * 1e9 / rate)
         return AudioFrames(t_ns=start_ns, samples=samples, rate_hz=rate)
 
+    def decode_many(self, chunks: npt.NDArray[np.uint8],
+                    t_ns: npt.NDArray[np.int64]) -> list[AudioFrames] | None:
+        """Chunks ``(n, L)`` (one a row, ``L`` bytes each) stamped ``t_ns`` ``(n,)``: the
+        frames :meth:`decode` gives for each in turn, decoded in one pass; ``None`` (nothing
+        decoded) unless no bytes are carried and ``L`` is a positive whole number of frames."""
+        n, length = chunks.shape
+        if self._pending or not length or length % self.frame_bytes:
+            return None
+        if not n:
+            return []
+        rate, channels = self.format.rate_hz, self.format.channels
+        samples = decode_pcm(np.ascontiguousarray(chunks).tobytes(), self.spec, channels)
+        per = length // self.frame_bytes
+        rows = samples.reshape(n, per, channels)
+        self.frames_out += n * per
+        stamps = t_ns.tolist()
+        self._next_t_ns = stamps[-1] + round(per * 1e9 / rate)
+        return [AudioFrames(t_ns=t, samples=rows[i], rate_hz=rate) for i, t in enumerate(stamps)]
+
 
 def to_mono(samples: F32Array) -> F32Array:
     """Average the channels: ``(n, channels)`` -> ``(n,)`` float32 (``(n,)`` passes through)."""
