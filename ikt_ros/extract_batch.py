@@ -1,23 +1,32 @@
 """The batch form of :class:`~ikt_ros.extract_stream.RecordStream`: joint states, wrenches and
 audio decoded a run at a time (``ikt extract``'s default; ``--no-batch`` is the other).
 
-The messages of the joint-state, wrench and audio connections are collected for ``span_s`` of
-log time (at most ``max_run`` of them) and decoded with
-:func:`~ikt_ros.io.batch_decode.decode_run`. Joint states and wrenches are converted with the
-converters' rules applied to whole arrays (:func:`~ikt_ros.io.convert.convert_joint_block`;
-NaN/Inf wrench values become NaN and are counted as before) and handed on as
+Reading. An MCAP bag is read a chunk at a time by :func:`~ikt_ros.io.mcap_chunks.read_chunks`
+(as the offline replay reads it, in rosbags' order); anything it does not take (sqlite3, ROS 1,
+split, recovered) is read by rosbags and cut into chunks of ``max_run`` messages. Per chunk,
+each joint-state, wrench and audio connection's messages are decoded at once with
+:func:`~ikt_ros.io.batch_decode.decode_run`; joint states and wrenches are converted once with
+the converters' rules applied to whole arrays (:func:`~ikt_ros.io.convert.convert_joint_block`;
+NaN/Inf and implausible wrench values become NaN and are counted as before).
+
+Handing on. The chunk is then handed on in windows of ``span_s`` log time (at most ``max_run``
+messages): the window's other messages (events, audio info, anything the batch path does not
+take) one by one in log-time order, slices of the converted blocks as
 :class:`~ikt_ros.records.SampleBlock` s, which the segmenter treats exactly as their samples one
-by one; audio chunks go through the audio decoder one by one, as before. Events and audio info
-are converted message by message, in log-time order; the runs therefore reach the segmenter up
-to ``span_s`` after the records around them, inside its reorder window (``ikt extract`` keeps
-``span_s`` at most half of it; the segmenter gives the same trials for any such order, see
-:mod:`ikt_ros.segmentation`).
+by one, and the window's audio, decoded in log-time order with the single messages (an AudioInfo
+changes the decoder of the chunks after it), its PCM in one pass per block
+(:meth:`~ikt_ros.io.audio.PcmDecoder.decode_many`) and its chunks as one
+:class:`~ikt_ros.records.AudioRun` (one ``Segmenter.push_all``: the same decisions as one chunk
+at a time). Records therefore reach the segmenter up to ``span_s`` out of stamp order, inside
+its reorder window (``ikt extract`` keeps ``span_s`` at most half of it; the segmenter gives the
+same trials for any such order, see :mod:`ikt_ros.segmentation`).
 
 Whatever the batch path does not take goes the per-message way, with the same errors and counts:
 ROS 1 bags, a type whose embedded definition is not the standard one, a message the batch
 decoder hands back (:class:`~ikt_ros.io.batch_decode.Single`), and a run of messages that the
 converters would reject (repeated joint names, an array longer than the names, a nanosec
-field out of range).
+field out of range), and audio that cannot be decoded in one pass (held before the first
+AudioInfo, unstamped, bytes carried between chunks, MP3).
 """
 
 from __future__ import annotations
@@ -164,9 +173,15 @@ class BatchRecordStream(RecordStream):
                 raws: list[bytes], singles: Index, blocks: list[tuple[SampleBlock, Index]],
                 audio: list[tuple[int, AudioBlock | None, Index]],
                 cap: int) -> Iterator[StreamItem]:
-        """Messages ``i..j-1`` of a chunk (see :meth:`_chunk`)."""
+        """Messages ``i..j-1`` of a chunk (see :meth:`_chunk`). Audio is decoded in log-time
+        order with the single messages (an AudioInfo between two chunks changes the decoder of
+        the second); the blocks' samples go to the segmenter by stamp, in any order."""
         lo, hi = np.searchsorted(singles, (i, j)).tolist()
+        done = i
         for p in singles[lo:hi].tolist():
+            if audio:
+                yield from self._audio_span(done, p, times, raws, audio)
+                done = p
             conn, t_log, raw = conns[p], int(times[p]), raws[p]
             if len(raw) > cap:  # refused undecoded, as on the per-message path
                 self.summary.failed_messages.add(
@@ -181,7 +196,16 @@ class BatchRecordStream(RecordStream):
                 part = block if (a, b) == (0, rows.size) else SampleBlock(
                     block.modality, block.stamps[a:b], block.values[a:b])
                 yield from self._out(iter((part,)))
+        if audio:
+            yield from self._audio_span(done, j, times, raws, audio)
+        yield from self._check_held(int(times[j - 1]))
+
+    def _audio_span(self, i: int, j: int, times: npt.NDArray[np.int64], raws: list[bytes],
+                    audio: list[tuple[int, AudioBlock | None, Index]]) -> Iterator[StreamItem]:
+        """The audio messages at chunk positions ``i..j-1``, in order."""
         for key, ablock, rows in audio:
+            if rows[-1] < i or rows[0] >= j:
+                continue
             a, b = np.searchsorted(rows, (i, j)).tolist()
             if b <= a:
                 continue
@@ -194,7 +218,6 @@ class BatchRecordStream(RecordStream):
             yield from self._out(self._audio(
                 handler, ablock if (a, b) == (0, rows.size) else ablock.rows(a, b),
                 [int(times[p]) for p in index], [raws[p] for p in index]))
-        yield from self._check_held(int(times[j - 1]))
 
     def _check_held(self, t_log: int) -> Iterator[StreamItem]:
         if self._held and self._held_since is not None and self._held_limit(t_log):

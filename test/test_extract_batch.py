@@ -81,3 +81,55 @@ def test_simulated_session_same_as_per_message(tmp_path: Path, window: float) ->
                      "--behaviors", "shake", "drop", "-o", str(bag), "--no-progress"]) == 0
     _, doc = both([bag], reorder_window_s=window)
     assert doc["extracted"] == 6
+
+
+def _audio_msg(t_ns: int, pcm: bytes) -> Any:
+    return ("/audio/audio_stamped", "audio_common_msgs/msg/AudioDataStamped", t_ns,
+            convert.audio_msg(pcm, t_ns))
+
+
+def test_odd_audio_same_as_per_message(tmp_path: Path) -> None:
+    """Audio the batch path cannot decode in one pass (carried bytes, a held stretch before a
+    late AudioInfo, a format change, a repeated chunk) gives the per-message dataset, in MCAP
+    files of small chunks (windows cut at chunk boundaries) and in sqlite3."""
+    from faults_support import write_mcap
+
+    from ikt_ros.records import AudioFormat
+
+    t = T0 + NS
+    odd = [_audio_msg(t + 11, b"\x01\x02\x03"),               # a partial frame: bytes carried
+           _audio_msg(t + 12, b"\x04" * 1281),               # ... then completed
+           _audio_msg(t + NS // 4, b"\x05\x06" * 640),        # the same stamp twice
+           _audio_msg(t + NS // 4, b"\x05\x06" * 640)]
+    stereo = ("/audio/audio_info", "audio_common_msgs/msg/AudioInfo", T0 + 3 * NS,
+              convert.audio_info_msg(AudioFormat(channels=2, rate_hz=8000,
+                                                 sample_format="S16LE", coding_format="wave")))
+    for name, msgs in (("late", _session(_trials(3), info_delay_ns=NS // 2) + odd),
+                       ("change", _session(_trials(3)) + odd + [stereo]),
+                       ("none", _session(_trials(3), with_info=False) + odd)):
+        ordered = sorted(msgs, key=lambda m: m[2])
+        _, doc = both([write_mcap(tmp_path / f"{name}.mcap", ordered, chunk_size=4000)])
+        assert doc["extracted"] == 3
+        _, doc_db3 = both([_write(tmp_path / f"{name}-db3", msgs, "sqlite3")])
+        for key in ("samples", "rows_per_context", "segmentation"):
+            assert doc_db3[key] == doc[key]
+
+
+def test_mcap_bags_are_read_by_chunks(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The batch path reads MCAP through io/mcap_chunks, anything else through rosbags."""
+    from ikt_ros import extract_batch
+    from ikt_ros.io.mcap_chunks import read_chunks
+
+    seen: list[bool] = []
+
+    def spy(bag: Any, conns: Any) -> Any:
+        chunks = read_chunks(bag, conns)
+        seen.append(chunks is not None)
+        return chunks
+
+    monkeypatch.setattr(extract_batch, "read_chunks", spy)
+    msgs = _session(_trials(2))
+    for storage in ("mcap", "sqlite3"):
+        _, summary = extract_bags([_write(tmp_path / storage, msgs, storage)], UR5)
+        assert summary.extracted == 2
+    assert seen == [True, False]

@@ -194,3 +194,28 @@ def test_to_mono() -> None:
     with pytest.raises(MessageError, match="shape"):
         to_mono(np.zeros((2, 2, 2), np.float32))
     assert concat_frames([]) is None
+
+
+@pytest.mark.parametrize(("fmt_name", "channels"), [("S16LE", 1), ("S16LE", 2), ("S24LE", 2),
+                                                     ("F32LE", 1), ("U8", 1), ("S16BE", 3)])
+def test_decode_many_equals_decode_one_by_one(fmt_name: str, channels: int) -> None:
+    fmt = AudioFormat(channels=channels, rate_hz=16000, sample_format=fmt_name,
+                      coding_format="wave")
+    one, many = PcmDecoder(fmt), PcmDecoder(fmt)
+    frame = one.frame_bytes
+    rng = np.random.default_rng(3)
+    chunks = rng.integers(0, 256, size=(7, 40 * frame), dtype=np.uint8)
+    stamps = 10**9 + np.arange(7, dtype=np.int64) * 2_500_000
+    expected = [one.decode(row.tobytes(), int(t)) for row, t in zip(chunks, stamps, strict=True)]
+    got = many.decode_many(chunks, stamps)
+    assert got is not None and len(got) == len(expected)
+    for a, b in zip(expected, got, strict=True):
+        assert a is not None and (a.t_ns, a.rate_hz) == (b.t_ns, b.rate_hz)
+        np.testing.assert_array_equal(a.samples, b.samples)
+        assert a.samples.dtype == b.samples.dtype and a.samples.shape == b.samples.shape
+    assert (one.frames_out, one._next_t_ns) == (many.frames_out, many._next_t_ns)
+    # not one pass: a partial frame per chunk, or bytes carried from an earlier chunk
+    if frame > 1:
+        assert many.decode_many(chunks[:, :-1], stamps) is None
+        many.decode(b"\x00", None)
+        assert many.pending_bytes and many.decode_many(chunks, stamps) is None

@@ -169,3 +169,28 @@ def test_push_all_equals_pushing_one_by_one(seed: int, kwargs: dict[str, Any]) -
     fast = segmenter()
     assert fast.push_all(audio_runs[:5]) == []
     assert fast.pending == (5 if options["reorder_window_s"] else 0)  # 160 ms < the window
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_audio_runs_equal_their_chunks(seed: int) -> None:
+    """An AudioRun (ikt extract's audio of one window) decides as its chunks one by one, also
+    out of order and with late or repeated chunks among them."""
+    from ikt_ros.records import AudioRun
+
+    items = stream(seed, jitter_ms=15 if seed % 2 else 0)
+    grouped: list[Any] = []
+    at = 0
+    rng = np.random.default_rng(seed)
+    while at < len(items):
+        group = items[at:at + int(rng.integers(1, 9))]
+        at += len(group)
+        audio = [it for it in group if isinstance(it, AudioFrames)]
+        grouped += [it for it in group if not isinstance(it, AudioFrames)]
+        if audio:
+            grouped.append(AudioRun(tuple(audio)))
+    flat = [f for it in grouped for f in (it.frames if isinstance(it, AudioRun) else (it,))]
+    singles, report = run(flat)
+    runs, run_report = run(grouped)
+    assert report == run_report
+    same(singles, runs)
+    assert sum(isinstance(it, AudioRun) for it in grouped) > 3
