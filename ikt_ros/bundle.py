@@ -139,6 +139,25 @@ def _classifier_from(prefix: str, arrays: Mapping[str, npt.NDArray[Any]],
     return clf
 
 
+def _estimate(model: TransferModel, p: F64Array, threshold: float) -> PropertyEstimate:
+    """The estimate of one task from its combined distribution ``p`` ``(n_classes,)``."""
+    i = int(np.argmax(p))
+    return PropertyEstimate(label=model.classes[i], probability=float(p[i]),
+                            classes=tuple(model.classes),
+                            probabilities=tuple(float(v) for v in p),
+                            low_confidence=bool(p[i] < threshold))
+
+
+def _plain(model: TransferModel) -> bool:
+    """Whether ``model.predict_proba`` is its recogniser's weighted sum of ``context_proba``."""
+    rec = type(model.recognizer)
+    return (type(model).predict_proba is TransferModel.predict_proba
+            and type(model).context_proba is TransferModel.context_proba
+            and rec.predict_proba is CombinedRecognizer.predict_proba
+            and rec.context_proba is CombinedRecognizer.context_proba
+            and rec.combine is CombinedRecognizer.combine)
+
+
 def _nan_to_none(v: float) -> float | None:
     return None if not np.isfinite(v) else round(float(v), 6)
 
@@ -232,18 +251,35 @@ class Bundle:
         out = {}
         for task, model in self.models.items():
             keys = self._task_rows(task, Xs)
+            if keys:
+                out[task] = _estimate(model, model.predict_proba(keys)[0], threshold)
+        return out
+
+    def predict_with_probabilities(
+        self,
+        behavior: str,
+        features: Mapping[str, npt.ArrayLike],
+        *,
+        config_hash: str = "",
+        threshold: float = 0.0,
+    ) -> tuple[dict[str, PropertyEstimate], dict[str, dict[str, F64Array]]]:
+        """:meth:`predict` and :meth:`context_probabilities` of one trial at once, the same
+        results: a model that combines its contexts as a plain weighted sum
+        (:class:`~ikt_ros.transfer.TransferModel` with a
+        :class:`~ikt_ros.recognition.CombinedRecognizer`) projects and classifies each context
+        once for both; others (gated) are asked twice, as the two methods would."""
+        Xs = self._trial_rows(behavior, features, config_hash)
+        estimates: dict[str, PropertyEstimate] = {}
+        probabilities: dict[str, dict[str, F64Array]] = {}
+        for task, model in self.models.items():
+            keys = self._task_rows(task, Xs)
             if not keys:
                 continue
-            p = model.predict_proba(keys)[0]
-            i = int(np.argmax(p))
-            out[task] = PropertyEstimate(
-                label=model.classes[i],
-                probability=float(p[i]),
-                classes=tuple(model.classes),
-                probabilities=tuple(float(v) for v in p),
-                low_confidence=bool(p[i] < threshold),
-            )
-        return out
+            per = {k: model.context_proba(k, x) for k, x in keys.items()}
+            p = (model.recognizer.combine(per) if _plain(model) else model.predict_proba(keys))
+            estimates[task] = _estimate(model, p[0], threshold)
+            probabilities[task] = {k: v[0] for k, v in per.items()}
+        return estimates, probabilities
 
     def context_probabilities(
         self, behavior: str, features: Mapping[str, npt.ArrayLike], *, config_hash: str = ""

@@ -422,11 +422,17 @@ class CombinedRecognizer:
             raise ModelError(f"contexts not in the model: {', '.join(unknown)}")
         if not keys:
             raise ModelError("predict: no contexts given")
+        return self.combine({k: self.context_proba(k, Xs[k]) for k in keys})
+
+    def combine(self, per_context: Mapping[str, F64Array]) -> F64Array:
+        """:meth:`predict_proba` from the contexts' :meth:`context_proba` ``(n, n_classes)``
+        (computed once by a caller that needs them too, e.g. the belief fusion)."""
         total = None
-        for k in keys:
-            contribution = self.weights_[k] * self.context_proba(k, Xs[k])
+        for k, p in per_context.items():
+            contribution = self.weights_[k] * p
             total = contribution if total is None else total + contribution
-        assert total is not None
+        if total is None:
+            raise ModelError("predict: no contexts given")
         sums = total.sum(axis=1, keepdims=True)
         sums[sums <= 0] = 1.0
         return total / sums  # type: ignore[no-any-return]

@@ -272,3 +272,23 @@ def test_active_policy_ranks_by_information_gain_per_second() -> None:
     assert stingy.next_step(belief).done  # < 1 bit in 2 s left to gain
     with pytest.raises(ModelError, match="policy"):
         ExplorationPlan(policy="greedy")
+
+
+def test_posterior_is_fused_again_when_the_evidence_changes() -> None:
+    """ObjectBelief keeps a task's posterior for the same evidence objects, not longer."""
+    from ikt_ros.belief import TaskFusion
+
+    fusion = FusionModel(tasks={"weight": TaskFusion(("a", "b", "c"), {"shake-force": 1.0})})
+    belief = ObjectBelief("o1", fusion)
+    prior = belief.posterior("weight")
+    assert belief.posterior("weight") is prior
+    first = TrialEvidence(behavior="shake", t_ns=1, trial=0,
+                          probabilities={"weight": {"shake-force": np.array([0.7, 0.2, 0.1])}})
+    belief.update(first)
+    after = belief.posterior("weight")
+    assert after != prior and after.label == fusion.tasks["weight"].classes[0]
+    assert belief.posterior("weight") is after
+    belief.evidence[0] = TrialEvidence(
+        behavior="shake", t_ns=1, trial=0,
+        probabilities={"weight": {"shake-force": np.array([0.1, 0.2, 0.7])}})
+    assert belief.posterior("weight").label == fusion.tasks["weight"].classes[2]

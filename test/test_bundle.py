@@ -75,6 +75,29 @@ def test_round_trip_predicts_identically(bundle_dir: Path,
     assert bundle.predict("hold", only_force)["weight"].label
 
 
+def test_predict_with_probabilities_equals_the_two_calls(
+        bundle_dir: Path, data: tuple[FeatureDataset, FeatureDataset]) -> None:
+    """The transfer node's one call gives exactly predict() and context_probabilities()."""
+    from ikt_ros.bundle import _plain
+
+    _, target = data
+    bundle = load_bundle(bundle_dir)
+    plain = {task: _plain(model) for task, model in bundle.models.items()}
+    assert all(plain.values()) == (bundle.manifest["method"] != "gated")
+    for behavior, row in (("shake", 0), ("hold", 7), ("shake", 31)):
+        feats = _features(target, behavior, row)
+        for given in (feats, {"force": feats["force"]}):
+            estimates, probabilities = bundle.predict_with_probabilities(
+                behavior, given, threshold=0.6)
+            assert estimates == bundle.predict(behavior, given, threshold=0.6)
+            expected = bundle.context_probabilities(behavior, given)
+            assert probabilities.keys() == expected.keys()
+            for task, per in expected.items():
+                assert probabilities[task].keys() == per.keys()
+                for key, p in per.items():
+                    np.testing.assert_array_equal(probabilities[task][key], p)
+
+
 def test_tampered_file_is_refused(bundle_dir: Path, tmp_path: Path) -> None:
     copy = tmp_path / "b"
     shutil.copytree(bundle_dir, copy)

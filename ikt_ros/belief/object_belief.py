@@ -23,6 +23,8 @@ class ObjectBelief:
     fusion: FusionModel
     label: str = ""
     evidence: list[TrialEvidence] = field(default_factory=list)
+    _memo: dict[str, tuple[FusionModel, tuple[TrialEvidence, ...], PropertyEstimate]] = field(
+        default_factory=dict, repr=False, compare=False)
 
     def update(self, trial: TrialEvidence) -> None:
         """Add one trial's evidence."""
@@ -35,12 +37,21 @@ class ObjectBelief:
 
     def posterior(self, task: str) -> PropertyEstimate:
         """The fused distribution of ``task`` (uniform before any evidence)."""
+        # asked several times per trial (the plan's stop test, the report): fused once for
+        # the same fusion model and the same evidence objects (TrialEvidence is frozen)
+        memo = self._memo.get(task)
+        evidence = self.evidence
+        if (memo is not None and memo[0] is self.fusion and len(memo[1]) == len(evidence)
+                and all(a is b for a, b in zip(memo[1], evidence, strict=True))):
+            return memo[2]
         fusion = self.fusion.tasks[task]
-        p = fusion.posterior(self.evidence, task)
+        p = fusion.posterior(evidence, task)
         i = int(np.argmax(p))
-        return PropertyEstimate(label=fusion.classes[i], probability=float(p[i]),
-                                classes=fusion.classes,
-                                probabilities=tuple(float(v) for v in p))
+        estimate = PropertyEstimate(label=fusion.classes[i], probability=float(p[i]),
+                                    classes=fusion.classes,
+                                    probabilities=tuple(float(v) for v in p))
+        self._memo[task] = (self.fusion, tuple(evidence), estimate)
+        return estimate
 
     def estimates(self) -> dict[str, PropertyEstimate]:
         """:meth:`posterior` of every task the fusion knows."""

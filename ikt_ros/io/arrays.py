@@ -23,6 +23,7 @@ import hashlib
 import io
 import math
 import os
+import re
 import zipfile
 from pathlib import Path
 from typing import Any
@@ -62,13 +63,7 @@ def _read_entry(archive: zipfile.ZipFile, info: zipfile.ZipInfo, where: str,
     """One ``.npy`` entry (its declared size already checked by :func:`load_npz`): its header
     checked against the limits, then its data read once."""
     with archive.open(info) as fp:
-        version = np.lib.format.read_magic(fp)
-        if version == (1, 0):
-            shape, fortran, dtype = np.lib.format.read_array_header_1_0(fp)
-        elif version in ((2, 0), (3, 0)):
-            shape, fortran, dtype = np.lib.format.read_array_header_2_0(fp)
-        else:  # pragma: no cover - read_magic refuses others already
-            raise ValueError(f"unsupported .npy version {version}")
+        shape, fortran, dtype = _header(fp)
         header_bytes = fp.tell()
         if dtype.hasobject:
             raise error(f"{where}: entry {info.filename!r} holds Python objects (dtype "
@@ -90,6 +85,41 @@ def _read_entry(archive: zipfile.ZipFile, info: zipfile.ZipInfo, where: str,
         fortran_array: npt.NDArray[Any] = flat.reshape(shape[::-1]).T
         return fortran_array
     return flat.reshape(shape)
+
+
+_MAGIC = b"\x93NUMPY"
+_HEADER = re.compile(r"\{'descr': '([<>|=]?[A-Za-z][0-9]*)', 'fortran_order': (True|False), "
+                     r"'shape': \(((?:[0-9]+, )*(?:[0-9]+,?)?)\), \} *\n")
+"""The header ``numpy.save`` writes (numpy's ``_write_array_header``: a dict literal with
+these keys in this order, padded with spaces to a newline); anything else goes to numpy's own
+reader."""
+
+
+def _header(fp: Any) -> tuple[tuple[int, ...], bool, np.dtype[Any]]:
+    """``(shape, fortran order, dtype)`` from a ``.npy`` header (the stream is left at the
+    data). The common header is parsed with a strict pattern: numpy's reader evaluates the
+    dict with ``ast.literal_eval``, a tenth of a millisecond per entry, which a bundle of
+    1,400 arrays pays at every load (issue 16); an unusual header gets numpy's reader."""
+    magic = fp.read(8)
+    if len(magic) == 8 and magic[:6] == _MAGIC and magic[6] in (1, 2, 3) and magic[7] == 0:
+        wide = magic[6] > 1
+        size = fp.read(4 if wide else 2)
+        length = int.from_bytes(size, "little") if len(size) == (4 if wide else 2) else -1
+        text = fp.read(length) if 0 <= length <= 10_000 else b""
+        found = _HEADER.fullmatch(text.decode("latin1")) if len(text) == length else None
+        if found is not None and (magic[6] < 3 or text.isascii()):
+            descr, order, dims = found.groups()
+            return (tuple(int(d) for d in dims.split(",") if d.strip()), order == "True",
+                    np.dtype(descr))
+        fp = io.BytesIO(magic + size + text)  # not numpy.save's form: numpy's reader decides
+    else:
+        fp = io.BytesIO(magic)
+    version = np.lib.format.read_magic(fp)
+    if version == (1, 0):
+        return np.lib.format.read_array_header_1_0(fp)
+    if version in ((2, 0), (3, 0)):
+        return np.lib.format.read_array_header_2_0(fp)
+    raise ValueError(f"unsupported .npy version {version}")  # pragma: no cover
 
 
 def load_npz(payload: bytes, where: str, *, error: type[IktError],

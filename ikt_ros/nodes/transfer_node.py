@@ -189,6 +189,12 @@ class TransferNode(NodeBase):
 
     def predict(self, received: ReceivedFeatures) -> Prediction:
         """The prediction of one trial's features; :class:`IktError` when impossible."""
+        return self._predict(received)[0]
+
+    def _predict(self, received: ReceivedFeatures, *, evidence: bool = False
+                 ) -> tuple[Prediction, dict[str, dict[str, Any]] | None]:
+        """:meth:`predict` and, with ``evidence``, the per-context distributions the belief
+        fusion takes (:meth:`Bundle.context_probabilities`), computed together."""
         bundle = self.bundle
         if bundle is None:
             raise BundleError("no bundle loaded (set the bundle_path parameter)")
@@ -198,8 +204,15 @@ class TransferNode(NodeBase):
                              "(ModalityFeatures list is empty)")
         if not features.behavior:
             raise ModelError("no behavior given: set TrialFeatures.behavior")
-        estimates = bundle.predict(features.behavior, features.features,
-                                   config_hash=received.config_hash, threshold=self.threshold)
+        probabilities = None
+        if evidence:
+            estimates, probabilities = bundle.predict_with_probabilities(
+                features.behavior, features.features, config_hash=received.config_hash,
+                threshold=self.threshold)
+        else:
+            estimates = bundle.predict(features.behavior, features.features,
+                                       config_hash=received.config_hash,
+                                       threshold=self.threshold)
         if not estimates:
             raise ModelError(f"behavior {features.behavior!r}: no task of the bundle uses the "
                              f"modalities given ({', '.join(features.features)})")
@@ -207,7 +220,7 @@ class TransferNode(NodeBase):
                          if Context.parse(k).modality in features.features)
         return Prediction(robot=features.robot, behavior=features.behavior, trial=features.trial,
                           object_label=features.object_label, stamp_ns=features.end_ns,
-                          contexts=contexts, properties=estimates)
+                          contexts=contexts, properties=estimates), probabilities
 
     def _on_features(self, msg: Any) -> None:
         received = trial_features_from_msg(msg)
@@ -218,20 +231,21 @@ class TransferNode(NodeBase):
         self.cache[key] = received
         while len(self.cache) > self.cache_size:
             self.cache.popitem(last=False)
-        prediction = self.predict(received)
+        prediction, probabilities = self._predict(received, evidence=True)
         self.publisher.publish(prediction_msg(prediction, lookup=self.get_message))
         self.health.counters["predictions published"] += 1
         if any(e.low_confidence for e in prediction.properties.values()):
             self.health.counters["low confidence predictions"] += 1
-        self._fuse(received)
+        assert probabilities is not None
+        self._fuse(received, probabilities)
 
-    def _fuse(self, received: ReceivedFeatures) -> None:
-        """Fuse the trial into its object's session and publish the session's belief."""
-        bundle, sessions = self.bundle, self.sessions
-        assert bundle is not None and sessions is not None  # predict() succeeded
+    def _fuse(self, received: ReceivedFeatures, probabilities: dict[str, dict[str, Any]]
+              ) -> None:
+        """Fuse the trial (its per-context distributions, :meth:`Bundle.context_probabilities`)
+        into its object's session and publish the session's belief."""
+        sessions = self.sessions
+        assert sessions is not None  # predict() succeeded
         f = received.features
-        probabilities = bundle.context_probabilities(f.behavior, f.features,
-                                                     config_hash=received.config_hash)
         evidence = TrialEvidence(behavior=f.behavior, t_ns=f.end_ns,
                                  probabilities=probabilities, trial=f.trial)
         session = sessions.add(evidence, object_id=f.object_id, object_label=f.object_label,
