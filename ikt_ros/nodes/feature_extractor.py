@@ -61,8 +61,9 @@ from ikt_ros.config import RobotProfile, load_profile
 from ikt_ros.errors import ConfigError, IktError, MessageError
 from ikt_ros.features.extractor import extract_trial
 from ikt_ros.io import convert
-from ikt_ros.io.audio import AudioDecoder, decoder_for, sniff_decoder
+from ikt_ros.io.audio import AudioDecoder, PcmDecoder, decoder_for, sniff_decoder
 from ikt_ros.io.batch_decode import AudioBlock, JointStateBlock, Rows
+from ikt_ros.io.convert import NS_PER_S
 from ikt_ros.records import MODALITIES, BehaviorEventRecord, SampleBlock, Trial
 from ikt_ros.runtime.health import NodeHealth
 from ikt_ros.runtime.interfaces import trial_features_msg
@@ -436,6 +437,16 @@ class FeatureExtractor(NodeBase):
         assert isinstance(block, AudioBlock)
         self.health.received[topic] += rows.n - 1  # the guard counted the span once
         frames: list[StreamItem] = []
+        decoder, lo, hi = self.decoder, rows.start, rows.stop
+        if (block.stamped and isinstance(decoder, PcmDecoder) and hi > lo
+                and not np.any((block.nanosec[lo:hi] < 0) | (block.nanosec[lo:hi] >= NS_PER_S))):
+            # every row is a valid stamp and PCM: one pass for the span (what decoding each
+            # row gives, io/audio.py decode_many), else row by row below
+            many = decoder.decode_many(np.stack(block.data[lo:hi]), block.t_ns[lo:hi])
+            if many is not None:
+                if many:
+                    self._push_all(list(many))
+                return
         for i in range(rows.start, rows.stop):
             sec, nanosec = int(block.sec[i]), int(block.nanosec[i])
             try:  # a row is handled exactly as _on_audio handles one message
