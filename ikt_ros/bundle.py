@@ -328,7 +328,10 @@ class Bundle:
                     _task_meta(tasks_meta, task)["contexts"][key]["edn_params"] = (
                         generator.get_params())
         buffer = io.BytesIO()
-        np.savez_compressed(buffer, **arrays)  # type: ignore[arg-type]
+        # stored, not deflated: support vectors and kernel coefficients hardly compress (a KEMA
+        # bundle: 15.7 MB raw, 14.9 MB deflated), and inflating them was half of load_npz's
+        # time at every load (and deflating 0.6 s at every save); load_npz reads both forms
+        np.savez(buffer, **arrays)  # type: ignore[arg-type]
         files = {ARRAYS: buffer.getvalue(), **extra_files}
         manifest = dict(self.manifest)
         manifest["files"] = {name: _sha256(data) for name, data in sorted(files.items())}

@@ -173,12 +173,49 @@ def compare(bag: Path, bundle: Path, rounds: int = 3) -> dict[str, Any]:
     }
 
 
-if __name__ == "__main__":  # python -m ikt_ros.bench.replay FOLDER [ROUNDS]
+def split(bag: Path, bundle: Path, rounds: int = 3) -> dict[str, Any]:
+    """The replay split into its set-up (:func:`ikt_ros.replay.pipeline`: bag open, bundle
+    load, nodes) and its play loop (``Pipeline.run``), with bare decode beside them,
+    ``1 + rounds`` times on one core; medians of the rounds after the first (s, CPU and wall)
+    and the speeds by CPU time."""
+    import os
+
+    from ikt_ros.replay import pipeline
+
+    parts: dict[str, list[tuple[float, float]]] = {"setup": [], "run": [], "bare_decode": []}
+    loads = [os.getloadavg()[0]]
+    with one_core():
+        for _ in range(1 + rounds):
+            w, c, pipe = _timed(lambda: pipeline(bag, bundle, "ur5"))
+            parts["setup"].append((c, w))
+            w, c, _ = _timed(pipe.run)
+            parts["run"].append((c, w))
+            w, c, _ = _timed(lambda: bare_decode(bag))
+            parts["bare_decode"].append((c, w))
+            loads.append(os.getloadavg()[0])
+    from ikt_ros.io.bags import BagReader
+
+    with BagReader(bag) as reader:
+        duration = ((reader.end_ns or 0) - (reader.start_ns or 0)) / 1e9
+    med = {k: (float(np.median([c for c, _ in v[1:]])), float(np.median([w for _, w in v[1:]])))
+           for k, v in parts.items()}
+    return {
+        "median_cpu_s": {k: round(v[0], 3) for k, v in med.items()},
+        "median_wall_s": {k: round(v[1], 3) for k, v in med.items()},
+        "x_realtime_by_cpu": {"replay": round(duration / (med["setup"][0] + med["run"][0]), 1),
+                              "play_loop": round(duration / med["run"][0], 1),
+                              "bare_decode": round(duration / med["bare_decode"][0], 1)},
+        "load_average_1min": [round(min(loads), 2), round(max(loads), 2)],
+    }
+
+
+if __name__ == "__main__":  # python -m ikt_ros.bench.replay FOLDER [ROUNDS] [split]
     import json
     import sys
 
     folder = Path(sys.argv[1])
     folder.mkdir(parents=True, exist_ok=True)
     session, kema = build_session(folder)
-    print(json.dumps(compare(session, kema, int(sys.argv[2]) if len(sys.argv) > 2 else 3),
-                     indent=1))
+    n = int(sys.argv[2]) if len(sys.argv) > 2 else 3
+    job = split if sys.argv[3:] == ["split"] else compare
+    print(json.dumps(job(session, kema, n), indent=1))
