@@ -160,6 +160,9 @@ class BatchRecordStream(RecordStream):
                     lone.append(rows)
                 elif converted.stamps.size:
                     blocks.append((converted, rows))
+        if len({key for key, _, _ in audio}) > 1:  # two audio connections share the decoder:
+            lone += [rows for _, _, rows in audio]  # message by message, in log-time order
+            audio = []
         singles = np.sort(np.concatenate(lone)) if len(lone) > 1 else lone[0]
         audio.sort(key=lambda piece: int(piece[2][0]))
         i = 0

@@ -133,3 +133,33 @@ def test_mcap_bags_are_read_by_chunks(tmp_path: Path, monkeypatch: pytest.Monkey
         _, summary = extract_bags([_write(tmp_path / storage, msgs, storage)], UR5)
         assert summary.extracted == 2
     assert seen == [True, False]
+
+
+def test_audio_topic_with_two_types_same_as_per_message(tmp_path: Path) -> None:
+    """Stamped and unstamped audio on one topic (two connections, one decoder): message by
+    message on both paths, the same dataset."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+
+    from ikt_ros.io import schemas
+
+    msgs = _session(_trials(2))
+    stamped = [m for m in msgs if m[0] == "/audio/audio_stamped"]
+    for k, (topic, _, t, msg) in enumerate(stamped):
+        if k % 3 == 1:  # every third chunk recorded as unstamped AudioData (odd size: carried)
+            data = bytes(msg.audio.data)[: 1279 if k % 2 else None]
+            msgs.remove((topic, _, t, msg))
+            cls = schemas.msg_class("audio_common_msgs/msg/AudioData")
+            msgs.append((topic, "audio_common_msgs/msg/AudioData", t,
+                         cls(data=np.frombuffer(data, dtype=np.uint8))))
+    store = schemas.typestore()
+    path = tmp_path / "two-types"
+    writer = Writer(path, version=Writer.VERSION_LATEST, storage_plugin=StoragePlugin.MCAP)
+    writer.open()
+    conns: dict[tuple[str, str], Any] = {}
+    for topic, msgtype, t, msg in sorted(msgs, key=lambda m: m[2]):
+        if (topic, msgtype) not in conns:
+            conns[topic, msgtype] = writer.add_connection(topic, msgtype, typestore=store)
+        writer.write(conns[topic, msgtype], t, store.serialize_cdr(msg, msgtype))
+    writer.close()
+    _, doc = both([path])
+    assert doc["extracted"] == 2
