@@ -26,7 +26,8 @@ ROS 1 bags, a type whose embedded definition is not the standard one, a message 
 decoder hands back (:class:`~ikt_ros.io.batch_decode.Single`), and a run of messages that the
 converters would reject (repeated joint names, an array longer than the names, a nanosec
 field out of range), and audio that cannot be decoded in one pass (held before the first
-AudioInfo, unstamped, bytes carried between chunks, MP3).
+AudioInfo, unstamped, bytes carried between chunks, MP3, or two audio connections in one chunk,
+which share the decoder).
 """
 
 from __future__ import annotations
