@@ -6,8 +6,9 @@
   is read, so a 3 GB sparse file is refused without going into memory.
 - :func:`load_npz` opens an ``.npz`` archive from those bytes and checks, before any array is
   loaded, every entry's declared decompressed size and their total (a zip bomb is refused from
-  its directory); then, entry by entry, its ``.npy`` header, read with numpy's own header
-  reader: shape, dtype (no objects, so no pickles) and that ``prod(shape) * itemsize`` is what
+  its directory); then, entry by entry, its ``.npy`` header (the form ``numpy.save`` writes
+  parsed with a strict pattern, any other by numpy's own header reader): shape, dtype (no
+  objects, so no pickles) and that ``prod(shape) * itemsize`` is what
   the entry holds, and only then its data, in the same pass (one decompression per entry;
   ``zipfile`` never returns more than an entry's declared ``file_size``; its CRC catches the
   rest).
