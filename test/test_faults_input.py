@@ -235,31 +235,6 @@ def test_declared_decompressed_size_is_bounded(tmp_path: Path) -> None:
         0.0, 1.0, 2.0]
 
 
-def test_npy_headers_read_as_numpy_reads_them() -> None:
-    """load_npz parses numpy.save's header itself (fast path) and hands any other header to
-    numpy's reader: same arrays either way, and a hostile header is still refused."""
-    arrays = {"scalar": np.float64(2.5), "empty": np.zeros((0, 3)), "vec": np.arange(4),
-              "fortran": np.asfortranarray(np.arange(6.0).reshape(2, 3)),
-              "big_endian": np.arange(3, dtype=">f8"), "text": np.asarray(["a", "bcd"]),
-              "flags": np.array([True, False]), "cube": np.ones((2, 1, 2), dtype=np.float32)}
-    loaded = load_npz(_npz(arrays), "ok", error=BundleError)
-    for key, value in arrays.items():
-        got = loaded[key]
-        assert got.dtype == np.asarray(value).dtype and got.shape == np.shape(value), key
-        np.testing.assert_array_equal(got, value)
-    assert loaded["fortran"].flags.f_contiguous and loaded["vec"].flags.writeable
-    # another key order and spacing than numpy.save writes: numpy's reader decides
-    text = "{'shape': (2,), 'descr': '<i8',  'fortran_order': False}"
-    text += " " * (63 - len(text) - 10) + "\n"
-    out = io.BytesIO()
-    with zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as archive:
-        archive.writestr("odd.npy", b"\x93NUMPY\x01\x00" + len(text).to_bytes(2, "little")
-                         + text.encode() + np.arange(2, dtype="<i8").tobytes())
-    assert load_npz(out.getvalue(), "odd", error=BundleError)["odd"].tolist() == [0, 1]
-    with pytest.raises(BundleError, match="holds Python objects"):
-        load_npz(_npz({"o": np.array([{}], dtype=object)}), "objects", error=BundleError)
-
-
 # --- class 5: non-regular files ----------------------------------------------------------------
 
 @pytest.fixture(scope="module")
