@@ -81,3 +81,85 @@ def test_simulated_session_same_as_per_message(tmp_path: Path, window: float) ->
                      "--behaviors", "shake", "drop", "-o", str(bag), "--no-progress"]) == 0
     _, doc = both([bag], reorder_window_s=window)
     assert doc["extracted"] == 6
+
+
+def _audio_msg(t_ns: int, pcm: bytes) -> Any:
+    return ("/audio/audio_stamped", "audio_common_msgs/msg/AudioDataStamped", t_ns,
+            convert.audio_msg(pcm, t_ns))
+
+
+def test_odd_audio_same_as_per_message(tmp_path: Path) -> None:
+    """Audio the batch path cannot decode in one pass (carried bytes, a held stretch before a
+    late AudioInfo, a format change, a repeated chunk) gives the per-message dataset, in MCAP
+    files of small chunks (windows cut at chunk boundaries) and in sqlite3."""
+    from faults_support import write_mcap
+
+    from ikt_ros.records import AudioFormat
+
+    t = T0 + NS
+    odd = [_audio_msg(t + 11, b"\x01\x02\x03"),               # a partial frame: bytes carried
+           _audio_msg(t + 12, b"\x04" * 1281),               # ... then completed
+           _audio_msg(t + NS // 4, b"\x05\x06" * 640),        # the same stamp twice
+           _audio_msg(t + NS // 4, b"\x05\x06" * 640)]
+    stereo = ("/audio/audio_info", "audio_common_msgs/msg/AudioInfo", T0 + 3 * NS,
+              convert.audio_info_msg(AudioFormat(channels=2, rate_hz=8000,
+                                                 sample_format="S16LE", coding_format="wave")))
+    for name, msgs in (("late", _session(_trials(3), info_delay_ns=NS // 2) + odd),
+                       ("change", _session(_trials(3)) + odd + [stereo]),
+                       ("none", _session(_trials(3), with_info=False) + odd)):
+        ordered = sorted(msgs, key=lambda m: m[2])
+        _, doc = both([write_mcap(tmp_path / f"{name}.mcap", ordered, chunk_size=4000)])
+        assert doc["extracted"] == 3
+        _, doc_db3 = both([_write(tmp_path / f"{name}-db3", msgs, "sqlite3")])
+        for key in ("samples", "rows_per_context", "segmentation"):
+            assert doc_db3[key] == doc[key]
+
+
+def test_mcap_bags_are_read_by_chunks(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The batch path reads MCAP through io/mcap_chunks, anything else through rosbags."""
+    from ikt_ros import extract_batch
+    from ikt_ros.io.mcap_chunks import read_chunks
+
+    seen: list[bool] = []
+
+    def spy(bag: Any, conns: Any) -> Any:
+        chunks = read_chunks(bag, conns)
+        seen.append(chunks is not None)
+        return chunks
+
+    monkeypatch.setattr(extract_batch, "read_chunks", spy)
+    msgs = _session(_trials(2))
+    for storage in ("mcap", "sqlite3"):
+        _, summary = extract_bags([_write(tmp_path / storage, msgs, storage)], UR5)
+        assert summary.extracted == 2
+    assert seen == [True, False]
+
+
+def test_audio_topic_with_two_types_same_as_per_message(tmp_path: Path) -> None:
+    """Stamped and unstamped audio on one topic (two connections, one decoder): message by
+    message on both paths, the same dataset."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+
+    from ikt_ros.io import schemas
+
+    msgs = _session(_trials(2))
+    stamped = [m for m in msgs if m[0] == "/audio/audio_stamped"]
+    for k, (topic, _, t, msg) in enumerate(stamped):
+        if k % 3 == 1:  # every third chunk recorded as unstamped AudioData (odd size: carried)
+            data = bytes(msg.audio.data)[: 1279 if k % 2 else None]
+            msgs.remove((topic, _, t, msg))
+            cls = schemas.msg_class("audio_common_msgs/msg/AudioData")
+            msgs.append((topic, "audio_common_msgs/msg/AudioData", t,
+                         cls(data=np.frombuffer(data, dtype=np.uint8))))
+    store = schemas.typestore()
+    path = tmp_path / "two-types"
+    writer = Writer(path, version=Writer.VERSION_LATEST, storage_plugin=StoragePlugin.MCAP)
+    writer.open()
+    conns: dict[tuple[str, str], Any] = {}
+    for topic, msgtype, t, msg in sorted(msgs, key=lambda m: m[2]):
+        if (topic, msgtype) not in conns:
+            conns[topic, msgtype] = writer.add_connection(topic, msgtype, typestore=store)
+        writer.write(conns[topic, msgtype], t, store.serialize_cdr(msg, msgtype))
+    writer.close()
+    _, doc = both([path])
+    assert doc["extracted"] == 2
