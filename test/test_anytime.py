@@ -96,10 +96,41 @@ def test_report_has_the_issue_keys_and_consistent_numbers(robots: tuple) -> None
             entry["borrowed"]["orders"]["learned"]["accuracy_by_k"], strict=False)], abs=1e-3)
         for order in entry["learned_orders"]:
             assert set(order) == set(BEHAVIORS) and len(order) <= 2 * len(BEHAVIORS)
+        # two trials recorded per object: every trial recorded = every trial a plan may do
+        assert entry["all_recorded_accuracy"] == pytest.approx(entry["all_trials_accuracy"])
+        if all(len(o) == 2 * len(BEHAVIORS) for o in entry["learned_orders"]):
+            assert entry["learned_end_accuracy"] == pytest.approx(entry["all_trials_accuracy"])
+        se = entry["borrowed"]["gain_se_by_k"]
+        assert set(se) == set(ORDERS)
+        assert all(len(se[o]) == len(entry["borrowed"]["gain_by_k"][o]) and min(se[o]) >= 0
+                   for o in ORDERS)
     full = report["methods"]["baseline"]["40"]
     assert full["all_behaviors_accuracy"] > 60.0  # chance is 25 %
     assert full["all_behaviors_accuracy"] >= full["orders"]["fixed"]["accuracy_by_k"][0]
     json.dumps(report)
+
+
+def test_gain_standard_error_is_paired_and_clustered_by_object() -> None:
+    from ikt_ros.evaluation.anytime import AnytimeUnit, PlanRun, gain_standard_error
+
+    def run(right: list[list[float]]) -> PlanRun:
+        r = np.asarray(right)
+        n = r.shape[1]
+        return PlanRun(r, r, np.ones(n), np.ones(n), r[-1])
+
+    # 4 episodes of 2 objects; after k = 1 object a gains 2 episodes, b loses 1; k = 2 ties
+    own = run([[0, 0, 1, 1], [1, 1, 1, 1]])
+    other = run([[1, 1, 0, 1], [1, 1, 1, 1]])
+    unit = AnytimeUnit("baseline", "f0", 2, {"target": {"learned": own},
+                                             "source": {"learned": other}},
+                       {}, np.zeros(4), episode_objects=("a", "a", "b", "b"))
+    se = gain_standard_error([unit], "source", "learned")
+    assert se[0] == pytest.approx(100 * np.sqrt(2 ** 2 + 1 ** 2) / 4, abs=1e-3)
+    assert se[1] == 0.0
+    # the same differences on 4 distinct objects: a smaller (unclustered) error
+    apart = AnytimeUnit("baseline", "f0", 2, unit.runs, {}, np.zeros(4),
+                        episode_objects=("a", "b", "c", "d"))
+    assert gain_standard_error([apart], "source", "learned")[0] < se[0]
 
 
 def test_walking_the_api_matches_the_vectorised_fusion(robots: tuple) -> None:

@@ -27,8 +27,8 @@ from ikt_ros.belief import ExplorationPlan, FusionModel, ObjectBelief, TrialEvid
 from ikt_ros.belief.blend import SOURCE_MASSES
 from ikt_ros.belief.durations import DURATIONS_FROM, behavior_durations
 from ikt_ros.belief.fusion import EPS
-from ikt_ros.belief.learn import BeliefFit, fit_belief, with_policy
-from ikt_ros.belief.order import repeat_rows
+from ikt_ros.belief.learn import MAX_TRIALS, BeliefFit, fit_belief, with_policy
+from ikt_ros.belief.order import prefix_posteriors, repeat_rows
 from ikt_ros.belief.source import source_tables
 from ikt_ros.belief.tables import EpisodeTable, table_from_oof, table_from_rows
 from ikt_ros.dataset import labeled_rows
@@ -70,6 +70,9 @@ class AnytimeUnit:
     orders: Mapping[str, tuple[str, ...]]
     property_right: F64Array
     choices: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+    all_trials_right: Mapping[str, F64Array] = field(default_factory=dict)
+    all_recorded_right: Mapping[str, F64Array] = field(default_factory=dict)
+    episode_objects: tuple[str, ...] = ()
 
 
 def walk(table: EpisodeTable, fusion: FusionModel, plan: ExplorationPlan, task: str,
@@ -181,6 +184,10 @@ def _anytime_unit(setup: EvalSetup, method: str, fold: Fold, count: int,
     runs: dict[str, dict[str, PlanRun]] = {}
     orders: dict[str, tuple[str, ...]] = {}
     choices: dict[str, Mapping[str, Any]] = {}
+    all_trials: dict[str, F64Array] = {}
+    all_recorded: dict[str, F64Array] = {}
+    recorded = int(np.bincount(np.unique(table.objects, return_inverse=True)[1]).max()
+                   ) if len(table) else 1
     for name, (borrowed, masses) in variants.items():
         fitted: BeliefFit = fit_belief(
             {setup.task: own}, {setup.task: model.classes}, durations_s=durations,
@@ -193,7 +200,24 @@ def _anytime_unit(setup: EvalSetup, method: str, fold: Fold, count: int,
             choices[name] = choice
         runs[name] = {order: walk(table, fitted.fusion, with_policy(fitted.plan, order),
                                   setup.task, behaviors) for order in ORDERS}
-    return AnytimeUnit(method, fold.name, count, runs, orders, property_right, choices)
+        all_trials[name] = all_trials_right(table, fitted.fusion, setup.task, behaviors)
+        all_recorded[name] = all_trials_right(table, fitted.fusion, setup.task, behaviors,
+                                              trials=recorded)
+    return AnytimeUnit(method, fold.name, count, runs, orders, property_right, choices,
+                       all_trials, all_recorded, tuple(str(o) for o in table.objects))
+
+
+def all_trials_right(table: EpisodeTable, fusion: FusionModel, task: str,
+                     behaviors: Sequence[str], *, trials: int = MAX_TRIALS) -> F64Array:
+    """``(n,)``: right after fusing ``trials`` trials of every behavior (a repeat is the
+    object's next recorded trial; :data:`~ikt_ros.belief.learn.MAX_TRIALS`: every trial a
+    plan may do; the most an object has: every trial recorded on it)."""
+    valid = table.y >= 0
+    post = prefix_posteriors(table, fusion.tasks[task], list(behaviors) * max(trials, 1))
+    if post.shape[0] == 0:
+        return np.zeros(len(table))
+    right: F64Array = ((post[-1].argmax(axis=1) == table.y) & valid).astype(np.float64)
+    return right
 
 
 def run_anytime_protocol(
@@ -285,7 +309,40 @@ def _against_own(units: Sequence[AnytimeUnit], run: str, own: dict[str, Any]) ->
         o: [round(b - a, 3) for a, b in zip(own["orders"][o]["accuracy_by_k"],
                                             summary["orders"][o]["accuracy_by_k"], strict=False)]
         for o in ORDERS}
+    if all(u.episode_objects for u in units):
+        summary["gain_se_by_k"] = {o: gain_standard_error(units, run, o) for o in ORDERS}
     return summary
+
+
+def gain_standard_error(units: Sequence[AnytimeUnit], run: str, order: str) -> list[float]:
+    """Standard error (points) of the per-k accuracy gain of ``run`` over the target's own
+    statistics, paired per episode and clustered by test object (an object's episodes share
+    its recognisers' errors): ``sqrt(sum_o D_o^2) / N`` with ``D_o`` the summed per-episode
+    differences of object ``o`` (its fold's), ``N`` the episodes."""
+    own = _padded([u.runs["target"][order] for u in units])
+    other = _padded([u.runs[run][order] for u in units])
+    K = max(own[0].right.shape[0], other[0].right.shape[0])
+
+    def steps(r: PlanRun) -> F64Array:
+        return np.vstack([r.right, np.repeat(r.right[-1:], K - r.right.shape[0], axis=0)])
+
+    sq = np.zeros(K)
+    n = 0
+    for u, a, b in zip(units, own, other, strict=True):
+        d = steps(b) - steps(a)  # (K, n_fold)
+        codes = np.unique(np.asarray(u.episode_objects), return_inverse=True)[1]
+        per_object = np.stack([np.bincount(codes, weights=row) for row in d])  # (K, objects)
+        sq += (per_object ** 2).sum(axis=1)
+        n += d.shape[1]
+    return [round(100.0 * float(np.sqrt(v)) / max(n, 1), 3) for v in sq]
+
+
+def _pooled_accuracy(key: str, rights: Sequence[Mapping[str, F64Array]],
+                     stats: str) -> dict[str, float]:
+    """``{key: percent}`` over every unit's episodes (empty where a unit lacks ``stats``)."""
+    if not rights or not all(stats in r for r in rights):
+        return {}
+    return {key: _pct(np.concatenate([r[stats] for r in rights]).mean())}
 
 
 def _statistics_summary(units: Sequence[AnytimeUnit], stats: str) -> dict[str, Any]:
@@ -306,6 +363,9 @@ def _statistics_summary(units: Sequence[AnytimeUnit], stats: str) -> dict[str, A
         "all_behaviors_accuracy": _pct(np.concatenate([r.right[-1] for r in once]).mean()),
         "all_behaviors_per_fold": [_pct(r.right[-1].mean()) for r in once],
         "learned_end_accuracy": _pct(right.mean()),
+        **_pooled_accuracy("all_trials_accuracy", [u.all_trials_right for u in units], stats),
+        **_pooled_accuracy("all_recorded_accuracy", [u.all_recorded_right for u in units],
+                           stats),
         "ece": round(ece, 4),
         "ece_by_k": ece_by_k,
         "reliability": reliability,
