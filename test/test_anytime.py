@@ -96,6 +96,9 @@ def test_report_has_the_issue_keys_and_consistent_numbers(robots: tuple) -> None
             entry["borrowed"]["orders"]["learned"]["accuracy_by_k"], strict=False)], abs=1e-3)
         for order in entry["learned_orders"]:
             assert set(order) == set(BEHAVIORS) and len(order) <= 2 * len(BEHAVIORS)
+        by_m = entry["orders"]["learned"]["accuracy_by_behaviors"]
+        assert len(by_m) == len(BEHAVIORS)
+        assert by_m[-1] == pytest.approx(entry["learned_end_accuracy"])
         # two trials recorded per object: every trial recorded = every trial a plan may do
         assert entry["all_recorded_accuracy"] == pytest.approx(entry["all_trials_accuracy"])
         if all(len(o) == 2 * len(BEHAVIORS) for o in entry["learned_orders"]):
@@ -131,6 +134,20 @@ def test_gain_standard_error_is_paired_and_clustered_by_object() -> None:
     apart = AnytimeUnit("baseline", "f0", 2, unit.runs, {}, np.zeros(4),
                         episode_objects=("a", "b", "c", "d"))
     assert gain_standard_error([apart], "source", "learned")[0] < se[0]
+
+
+def test_learned_order_read_by_distinct_behaviors() -> None:
+    from ikt_ros.evaluation.anytime import PlanRun, by_distinct_behaviors
+
+    right = np.asarray([[0, 0], [1, 0], [1, 1], [0, 1]], dtype=float)  # 4 trials, 2 episodes
+    run = PlanRun(right, right, np.ones(2), np.ones(2), right[-1])
+    # hold, hold, shake, drop: one behavior after 2 trials, two after 3, three after 4
+    out = by_distinct_behaviors([run], [("hold", "hold", "shake", "drop")])
+    assert out == {"accuracy_by_behaviors": [50.0, 100.0, 50.0],
+                   "trials_by_behaviors": [2.0, 3.0, 4.0]}
+    # folds that disagree on how many behaviors their order holds: no common reading
+    assert by_distinct_behaviors([run, run], [("hold", "hold", "shake", "drop"),
+                                              ("hold", "shake", "shake", "shake")]) == {}
 
 
 def test_walking_the_api_matches_the_vectorised_fusion(robots: tuple) -> None:

@@ -288,6 +288,31 @@ def _order_summary(runs: Sequence[PlanRun]) -> dict[str, Any]:
     }
 
 
+def by_distinct_behaviors(runs: Sequence[PlanRun],
+                          orders: Sequence[Sequence[str]]) -> dict[str, list[float]]:
+    """The learned order read by *distinct* behaviors done (a repeat is more of the same
+    behavior): accuracy (percent, all episodes) with m = 1..B behaviors done, each as often
+    as the order does it before the next new behavior, and the mean trials that took."""
+    right: dict[int, list[F64Array]] = {}
+    trials: dict[int, list[float]] = {}
+    for run, order in zip(runs, orders, strict=True):
+        steps = min(len(order), run.right.shape[0])
+        seen: list[str] = []
+        last: dict[int, int] = {}
+        for k, behavior in enumerate(order[:steps]):
+            if behavior not in seen:
+                seen.append(behavior)
+            last[len(seen)] = k
+        for m, k in last.items():
+            right.setdefault(m, []).append(run.right[k])
+            trials.setdefault(m, []).extend([k + 1.0] * run.right.shape[1])
+    if not right or len({len(r) for r in right.values()}) != 1:
+        return {}  # a fold whose order lacks some behavior: no common reading
+    ms = sorted(right)
+    return {"accuracy_by_behaviors": [_pct(np.concatenate(right[m]).mean()) for m in ms],
+            "trials_by_behaviors": [round(float(np.mean(trials[m])), 3) for m in ms]}
+
+
 def _padded(runs: Sequence[PlanRun]) -> list[PlanRun]:
     """Runs with as many steps as the longest (orders of folds may differ in repeats): after
     its last step an episode keeps its final belief."""
@@ -358,8 +383,12 @@ def _statistics_summary(units: Sequence[AnytimeUnit], stats: str) -> dict[str, A
         np.concatenate([r.right[k] for r in learned]))[0], 4)
         for k in range(learned[0].right.shape[0])]
     orders = [list(u.orders[stats]) for u in units]
+    by_behaviors = by_distinct_behaviors([u.runs[stats]["learned"] for u in units],
+                                         [u.orders[stats] for u in units])
+    summaries = {o: _order_summary(rs) for o, rs in runs.items()}
+    summaries["learned"].update(by_behaviors)
     return {
-        "orders": {o: _order_summary(rs) for o, rs in runs.items()},
+        "orders": summaries,
         "all_behaviors_accuracy": _pct(np.concatenate([r.right[-1] for r in once]).mean()),
         "all_behaviors_per_fold": [_pct(r.right[-1].mean()) for r in once],
         "learned_end_accuracy": _pct(right.mean()),

@@ -49,6 +49,10 @@ def plot_anytime(report: dict[str, Any], path: Path) -> list[Path]:
                         color=ORDER_COLORS.get(order), ls="none")
         ax.axhline(entry["all_behaviors_accuracy"], color="black", ls=":", lw=1,
                    label=f"all behaviors fused ({entry['all_behaviors_accuracy']:.1f} %)")
+        if "all_recorded_accuracy" in entry:
+            ax.axhline(entry["all_recorded_accuracy"], color="black", ls="--", lw=1,
+                       label="every recorded trial fused "
+                       f"({entry['all_recorded_accuracy']:.1f} %)")
         if "property_accuracy" in entry:
             ax.axhline(entry["property_accuracy"], color="#b83280", ls="-.", lw=1,
                        label="property protocol, all contexts "
@@ -103,6 +107,9 @@ def print_anytime(report: dict[str, Any]) -> None:
         for stats, block in blocks:
             print(f"{method}, {count} objects, {stats} statistics: all behaviors "
                   f"{block['all_behaviors_accuracy']:.1f} %, ECE {block['ece']:.3f}"
+                  + "".join(f", {name} {block[key]:.1f} %" for key, name in (
+                      ("all_trials_accuracy", "every trial a plan may do"),
+                      ("all_recorded_accuracy", "every recorded trial")) if key in block)
                   + (f", property protocol {entry['property_accuracy']:.1f} %"
                      if stats == "target" else ""))
             for order, res in block["orders"].items():
@@ -110,6 +117,10 @@ def print_anytime(report: dict[str, Any]) -> None:
                 s = res["stopping"]
                 print(f"  {order:>8}: {acc} | stop {s['mean_behaviors']:.2f} behaviors, "
                       f"{s['mean_seconds']:.1f} s, {s['accuracy']:.1f} %")
+                if "gain_se_by_k" in block:
+                    gain = " ".join(f"{g:+5.1f}" for g in block["gain_by_k"][order])
+                    se = " ".join(f"{g:5.1f}" for g in block["gain_se_by_k"][order])
+                    print(f"  {'gain':>8}: {gain}\n  {'its SE':>8}: {se}")
             for choice in block.get("choices", []):
                 print(f"    fold: {choice.get('used')} (source mass "
                       f"{choice.get('source_mass')}), {choice.get('why')}")
