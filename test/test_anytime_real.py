@@ -47,6 +47,11 @@ def test_object_belief_on_real_ur5(ur5: FeatureDataset, task: str, by_k: int,
     assert full >= entry["property_accuracy"] - 2.2
     assert entry["learned_end_accuracy"] >= max(learned["accuracy_by_k"]) - 3.2
     assert entry["learned_end_accuracy"] >= full
+    # every recorded trial fused (each behavior 5 times) is the most evidence: no prefix of
+    # the learned order beats it by more than an episode (10 folds: docs/belief.md)
+    assert entry["all_recorded_accuracy"] >= entry["all_trials_accuracy"] - 1.1
+    assert entry["all_recorded_accuracy"] >= max(learned["accuracy_by_k"]) - 1.1
+    assert entry["all_trials_accuracy"] >= full
     # the learned order gets there early, the paper's fixed order does not
     assert learned["accuracy_by_k"][by_k - 1] >= full - 3.2
     assert learned["accuracy_by_k"][0] >= fixed[0] + 15
