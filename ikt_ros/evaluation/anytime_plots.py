@@ -48,7 +48,7 @@ def plot_anytime(report: dict[str, Any], path: Path) -> list[Path]:
                         marker="*" if stats == "target" else "P", ms=11,
                         color=ORDER_COLORS.get(order), ls="none")
         ax.axhline(entry["all_behaviors_accuracy"], color="black", ls=":", lw=1,
-                   label=f"all behaviors fused ({entry['all_behaviors_accuracy']:.1f} %)")
+                   label=f"every behavior once fused ({entry['all_behaviors_accuracy']:.1f} %)")
         if "all_recorded_accuracy" in entry:
             ax.axhline(entry["all_recorded_accuracy"], color="black", ls="--", lw=1,
                        label="every recorded trial fused "
