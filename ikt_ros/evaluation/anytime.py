@@ -27,8 +27,8 @@ from ikt_ros.belief import ExplorationPlan, FusionModel, ObjectBelief, TrialEvid
 from ikt_ros.belief.blend import SOURCE_MASSES
 from ikt_ros.belief.durations import DURATIONS_FROM, behavior_durations
 from ikt_ros.belief.fusion import EPS
-from ikt_ros.belief.learn import BeliefFit, fit_belief, with_policy
-from ikt_ros.belief.order import repeat_rows
+from ikt_ros.belief.learn import MAX_TRIALS, BeliefFit, fit_belief, with_policy
+from ikt_ros.belief.order import prefix_posteriors, repeat_rows
 from ikt_ros.belief.source import source_tables
 from ikt_ros.belief.tables import EpisodeTable, table_from_oof, table_from_rows
 from ikt_ros.dataset import labeled_rows
@@ -70,6 +70,9 @@ class AnytimeUnit:
     orders: Mapping[str, tuple[str, ...]]
     property_right: F64Array
     choices: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+    all_trials_right: Mapping[str, F64Array] = field(default_factory=dict)
+    all_recorded_right: Mapping[str, F64Array] = field(default_factory=dict)
+    episode_objects: tuple[str, ...] = ()
 
 
 def walk(table: EpisodeTable, fusion: FusionModel, plan: ExplorationPlan, task: str,
@@ -181,6 +184,10 @@ def _anytime_unit(setup: EvalSetup, method: str, fold: Fold, count: int,
     runs: dict[str, dict[str, PlanRun]] = {}
     orders: dict[str, tuple[str, ...]] = {}
     choices: dict[str, Mapping[str, Any]] = {}
+    all_trials: dict[str, F64Array] = {}
+    all_recorded: dict[str, F64Array] = {}
+    recorded = int(np.bincount(np.unique(table.objects, return_inverse=True)[1]).max()
+                   ) if len(table) else 1
     for name, (borrowed, masses) in variants.items():
         fitted: BeliefFit = fit_belief(
             {setup.task: own}, {setup.task: model.classes}, durations_s=durations,
@@ -193,7 +200,24 @@ def _anytime_unit(setup: EvalSetup, method: str, fold: Fold, count: int,
             choices[name] = choice
         runs[name] = {order: walk(table, fitted.fusion, with_policy(fitted.plan, order),
                                   setup.task, behaviors) for order in ORDERS}
-    return AnytimeUnit(method, fold.name, count, runs, orders, property_right, choices)
+        all_trials[name] = all_trials_right(table, fitted.fusion, setup.task, behaviors)
+        all_recorded[name] = all_trials_right(table, fitted.fusion, setup.task, behaviors,
+                                              trials=recorded)
+    return AnytimeUnit(method, fold.name, count, runs, orders, property_right, choices,
+                       all_trials, all_recorded, tuple(str(o) for o in table.objects))
+
+
+def all_trials_right(table: EpisodeTable, fusion: FusionModel, task: str,
+                     behaviors: Sequence[str], *, trials: int = MAX_TRIALS) -> F64Array:
+    """``(n,)``: right after fusing ``trials`` trials of every behavior (a repeat is the
+    object's next recorded trial; :data:`~ikt_ros.belief.learn.MAX_TRIALS`: every trial a
+    plan may do; the most an object has: every trial recorded on it)."""
+    valid = table.y >= 0
+    post = prefix_posteriors(table, fusion.tasks[task], list(behaviors) * max(trials, 1))
+    if post.shape[0] == 0:
+        return np.zeros(len(table))
+    right: F64Array = ((post[-1].argmax(axis=1) == table.y) & valid).astype(np.float64)
+    return right
 
 
 def run_anytime_protocol(
@@ -264,6 +288,31 @@ def _order_summary(runs: Sequence[PlanRun]) -> dict[str, Any]:
     }
 
 
+def by_distinct_behaviors(runs: Sequence[PlanRun],
+                          orders: Sequence[Sequence[str]]) -> dict[str, list[float]]:
+    """The learned order read by *distinct* behaviors done (a repeat is more of the same
+    behavior): accuracy (percent, all episodes) with m = 1..B behaviors done, each as often
+    as the order does it before the next new behavior, and the mean trials that took."""
+    right: dict[int, list[F64Array]] = {}
+    trials: dict[int, list[float]] = {}
+    for run, order in zip(runs, orders, strict=True):
+        steps = min(len(order), run.right.shape[0])
+        seen: list[str] = []
+        last: dict[int, int] = {}
+        for k, behavior in enumerate(order[:steps]):
+            if behavior not in seen:
+                seen.append(behavior)
+            last[len(seen)] = k
+        for m, k in last.items():
+            right.setdefault(m, []).append(run.right[k])
+            trials.setdefault(m, []).extend([k + 1.0] * run.right.shape[1])
+    if not right or len({len(r) for r in right.values()}) != 1:
+        return {}  # a fold whose order lacks some behavior: no common reading
+    ms = sorted(right)
+    return {"accuracy_by_behaviors": [_pct(np.concatenate(right[m]).mean()) for m in ms],
+            "trials_by_behaviors": [round(float(np.mean(trials[m])), 3) for m in ms]}
+
+
 def _padded(runs: Sequence[PlanRun]) -> list[PlanRun]:
     """Runs with as many steps as the longest (orders of folds may differ in repeats): after
     its last step an episode keeps its final belief."""
@@ -285,7 +334,40 @@ def _against_own(units: Sequence[AnytimeUnit], run: str, own: dict[str, Any]) ->
         o: [round(b - a, 3) for a, b in zip(own["orders"][o]["accuracy_by_k"],
                                             summary["orders"][o]["accuracy_by_k"], strict=False)]
         for o in ORDERS}
+    if all(u.episode_objects for u in units):
+        summary["gain_se_by_k"] = {o: gain_standard_error(units, run, o) for o in ORDERS}
     return summary
+
+
+def gain_standard_error(units: Sequence[AnytimeUnit], run: str, order: str) -> list[float]:
+    """Standard error (points) of the per-k accuracy gain of ``run`` over the target's own
+    statistics, paired per episode and clustered by test object (an object's episodes share
+    its recognisers' errors): ``sqrt(sum_o D_o^2) / N`` with ``D_o`` the summed per-episode
+    differences of object ``o`` (its fold's), ``N`` the episodes."""
+    own = _padded([u.runs["target"][order] for u in units])
+    other = _padded([u.runs[run][order] for u in units])
+    K = max(own[0].right.shape[0], other[0].right.shape[0])
+
+    def steps(r: PlanRun) -> F64Array:
+        return np.vstack([r.right, np.repeat(r.right[-1:], K - r.right.shape[0], axis=0)])
+
+    sq = np.zeros(K)
+    n = 0
+    for u, a, b in zip(units, own, other, strict=True):
+        d = steps(b) - steps(a)  # (K, n_fold)
+        codes = np.unique(np.asarray(u.episode_objects), return_inverse=True)[1]
+        per_object = np.stack([np.bincount(codes, weights=row) for row in d])  # (K, objects)
+        sq += (per_object ** 2).sum(axis=1)
+        n += d.shape[1]
+    return [round(100.0 * float(np.sqrt(v)) / max(n, 1), 3) for v in sq]
+
+
+def _pooled_accuracy(key: str, rights: Sequence[Mapping[str, F64Array]],
+                     stats: str) -> dict[str, float]:
+    """``{key: percent}`` over every unit's episodes (empty where a unit lacks ``stats``)."""
+    if not rights or not all(stats in r for r in rights):
+        return {}
+    return {key: _pct(np.concatenate([r[stats] for r in rights]).mean())}
 
 
 def _statistics_summary(units: Sequence[AnytimeUnit], stats: str) -> dict[str, Any]:
@@ -301,11 +383,18 @@ def _statistics_summary(units: Sequence[AnytimeUnit], stats: str) -> dict[str, A
         np.concatenate([r.right[k] for r in learned]))[0], 4)
         for k in range(learned[0].right.shape[0])]
     orders = [list(u.orders[stats]) for u in units]
+    by_behaviors = by_distinct_behaviors([u.runs[stats]["learned"] for u in units],
+                                         [u.orders[stats] for u in units])
+    summaries = {o: _order_summary(rs) for o, rs in runs.items()}
+    summaries["learned"].update(by_behaviors)
     return {
-        "orders": {o: _order_summary(rs) for o, rs in runs.items()},
+        "orders": summaries,
         "all_behaviors_accuracy": _pct(np.concatenate([r.right[-1] for r in once]).mean()),
         "all_behaviors_per_fold": [_pct(r.right[-1].mean()) for r in once],
         "learned_end_accuracy": _pct(right.mean()),
+        **_pooled_accuracy("all_trials_accuracy", [u.all_trials_right for u in units], stats),
+        **_pooled_accuracy("all_recorded_accuracy", [u.all_recorded_right for u in units],
+                           stats),
         "ece": round(ece, 4),
         "ece_by_k": ece_by_k,
         "reliability": reliability,
