@@ -319,3 +319,45 @@ def test_evaluate_cli_reports_gates_and_candidates(
                 str(tmp_path / "bad.json")])
     assert bad != 0
     assert "gate-methods" in capsys.readouterr().err
+
+
+def test_the_gated_belief_is_fitted_on_the_pooled_out_of_fold_view(
+    robots: tuple[FeatureDataset, FeatureDataset]
+) -> None:
+    """The belief of a gated bundle is fitted and calibrated on the gate's pooled out-of-fold
+    probabilities of the target's own rows (the product of experts it answers with), not on one
+    candidate's, and never without: a learned plan with temperatures, from the target."""
+    from ikt_ros.belief.tables import table_from_oof
+    from ikt_ros.gating.gate import pool as pool_rule
+
+    source, target = robots
+    pairs = [(c, c) for c in target.contexts("tgt")]
+    train = target.objects("tgt")[:10]
+    model = train_transfer(TransferOptions(method="gated", augment=2), target, "tgt", train,
+                           pairs, source=source, source_robot="src",
+                           source_objects=source.objects("src")[10:])
+    assert isinstance(model, GatedModel)
+    oof = model.recognizer.oof_
+    assert set(oof) == set(model.gates)
+    key = "hold-force"
+    view = oof[key]
+    real = view.trials >= 0  # the target's recorded trials (augmented rows: -1)
+    assert set(view.groups[real]) == set(train) and real.sum() == 10 * 5
+    candidates = {}
+    for m, comp in model.components.items():
+        o = comp.recognizer.oof_[key]
+        rows = np.flatnonzero(o.trials >= 0)  # KEMA's rows: source rows first, then target
+        p = np.zeros((len(rows), len(model.classes)))
+        p[:, np.searchsorted(model.classes, comp.recognizer.classes_)] = o.proba[rows]
+        candidates[m] = p
+        assert np.array_equal(o.groups[rows], view.groups[real])
+    assert np.allclose(view.proba[real], pool_rule(model.gates[key].weights, candidates, "log"))
+    table = table_from_oof(model.recognizer)
+    assert table is not None and set(table.objects) <= set(train)
+    bundle = build_bundle({"weight": model}, target_robot="tgt",
+                          target_config=target.feature_config("tgt"), source_robot="src",
+                          source_config=source.feature_config("src"), target_objects=train)
+    belief = bundle.manifest["belief"]
+    assert belief["plan"]["policy"] == "learned"
+    assert belief["temperatures_from"] == {"weight": "target"}
+    assert len(belief["fusion"]["tasks"]["weight"]["temperatures"]) == 1  # one behavior

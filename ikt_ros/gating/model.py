@@ -22,7 +22,7 @@ import numpy.typing as npt
 from ikt_ros.dataset import FeatureDataset, labeled_rows
 from ikt_ros.errors import ModelError
 from ikt_ros.gating.gate import GateDecision, GateEvidence, decide, pool
-from ikt_ros.recognition import CombinedRecognizer, ContextData
+from ikt_ros.recognition import CombinedRecognizer, ContextData, OutOfFold
 from ikt_ros.records import Context, F64Array
 from ikt_ros.transfer import (
     SourceSide,
@@ -135,7 +135,8 @@ def train_gated(
         t_rows = _augmented(t_rows, options.augment, options.task, rng)
         n_t = len(t_rows.y)
         if "baseline" in methods:
-            data["baseline"][t_ctx.key] = ContextData(t_rows.X, t_rows.y, t_rows.groups)
+            data["baseline"][t_ctx.key] = ContextData(t_rows.X, t_rows.y, t_rows.groups,
+                                                      t_rows.trials)
             target_slices["baseline"][t_ctx.key] = slice(0, n_t)
         if not transfer:
             continue
@@ -192,17 +193,61 @@ def train_gated(
     total = sum(raw.values())
     model.context_weights = ({k: v / total for k, v in raw.items()} if total > 0 else
                              {k: 1.0 / len(raw) for k in raw})
-    model.recognizer = facade(model)
+    model.recognizer = facade(model, pooled_oof(model, data, target_slices))
     return model
 
 
-def facade(model: GatedModel) -> CombinedRecognizer:
+def facade(model: GatedModel, oof: Mapping[str, OutOfFold] | None = None) -> CombinedRecognizer:
     """A recogniser view of a gated model for code that reads ``model.recognizer``: the
     context keys (first candidate's classifiers), the gated context weights and the union of
-    classes. Probabilities come from :meth:`GatedModel.context_proba`, not from it."""
+    classes. Probabilities come from :meth:`GatedModel.context_proba`, not from it.
+
+    ``oof``: the gated out-of-fold view of the target's rows (:func:`pooled_oof`; what the
+    belief is fitted and calibrated on); without it (a loaded bundle) there is none."""
     first = next(iter(model.components.values())).recognizer
     return dataclasses.replace(first, weights_=dict(model.context_weights),
-                               classes_=model.classes)
+                               classes_=model.classes, oof_=dict(oof or {}))
+
+
+def pooled_oof(model: GatedModel, data: Mapping[str, Mapping[str, ContextData]],
+               target_slices: Mapping[str, Mapping[str, slice]]) -> dict[str, OutOfFold]:
+    """Per context, the candidates' out-of-fold probabilities of the target's rows pooled by
+    the context's gate, as :meth:`GatedModel.context_proba` pools them at test time.
+
+    Without it the belief of a gated bundle would be fitted on (or, with no trial index, fall
+    back from) one candidate's probabilities, and the product of experts, sharper than any
+    candidate, would make the fused posterior overconfident. A row is valid when its true class
+    has a probability above 0 (a class the fold's target-only recogniser did not know is named
+    by the transfer candidate, as for a novel object's class at test time). The gate's weights
+    were chosen on these rows (shrunk towards a prior), so this view is slightly optimistic.
+    """
+    classes = model.classes
+    out: dict[str, OutOfFold] = {}
+    for key, gate in model.gates.items():
+        proba: dict[str, F64Array] = {}
+        ref: ContextData | None = None
+        rows = slice(0, 0)
+        for m, w in gate.weights.items():
+            if w <= 0:
+                continue
+            clf = model.components[m].recognizer.classifiers_[key]
+            if clf.oof_proba_ is None:
+                break
+            rows = target_slices[m][key]
+            p = np.zeros((rows.stop - rows.start, len(classes)))
+            p[:, _class_columns(classes, clf.classes_)] = clf.oof_proba_[rows]
+            proba[m] = p
+            ref = data[m][key]
+        else:
+            if ref is None or ref.trials is None:
+                continue
+            pooled = pool(gate.weights, proba, gate.pool)
+            y = np.asarray(ref.y[rows], dtype=np.str_)
+            idx = np.searchsorted(np.asarray(classes), y)
+            valid = pooled[np.arange(len(y)), idx] > 0
+            out[key] = OutOfFold(pooled, y, np.asarray(ref.groups[rows], dtype=np.str_),
+                                 np.asarray(ref.trials[rows], dtype=np.int64), valid)
+    return out
 
 
 def _evidence(components: Mapping[str, TransferModel],
