@@ -321,25 +321,29 @@ def test_evaluate_cli_reports_gates_and_candidates(
     assert "gate-methods" in capsys.readouterr().err
 
 
-def test_the_gated_belief_is_fitted_on_the_pooled_out_of_fold_view(
+def test_the_gated_belief_is_fitted_on_the_pooled_held_out_view(
     robots: tuple[FeatureDataset, FeatureDataset]
 ) -> None:
-    """The belief of a gated bundle is fitted and calibrated on the gate's pooled out-of-fold
-    probabilities of the target's own rows (the product of experts it answers with), not on one
-    candidate's, and never without: a learned plan with temperatures, from the target."""
+    """The belief of a gated bundle is fitted and calibrated on the gate's pooled view of the
+    target's own rows, the product of experts it answers with, each row seen by recognisers
+    (and, for KEMA, a projection) fitted without its object: a learned plan with temperatures,
+    from the target. KEMA's own out-of-fold view, whose projection aligned the held-out object
+    with its source rows, is not used."""
     from ikt_ros.belief.tables import table_from_oof
     from ikt_ros.gating.gate import pool as pool_rule
 
     source, target = robots
     pairs = [(c, c) for c in target.contexts("tgt")]
     train = target.objects("tgt")[:10]
-    model = train_transfer(TransferOptions(method="gated", augment=2), target, "tgt", train,
-                           pairs, source=source, source_robot="src",
+    model = train_transfer(TransferOptions(method="gated", augment=2, gate_params=UNIFORM),
+                           target, "tgt", train, pairs, source=source, source_robot="src",
                            source_objects=source.objects("src")[10:])
     assert isinstance(model, GatedModel)
     oof = model.recognizer.oof_
     assert set(oof) == set(model.gates)
     key = "hold-force"
+    gate = model.gates[key]
+    assert 0 < gate.weights["kema"] < 1
     view = oof[key]
     real = view.trials >= 0  # the target's recorded trials (augmented rows: -1)
     assert set(view.groups[real]) == set(train) and real.sum() == 10 * 5
@@ -351,7 +355,8 @@ def test_the_gated_belief_is_fitted_on_the_pooled_out_of_fold_view(
         p[:, np.searchsorted(model.classes, comp.recognizer.classes_)] = o.proba[rows]
         candidates[m] = p
         assert np.array_equal(o.groups[rows], view.groups[real])
-    assert np.allclose(view.proba[real], pool_rule(model.gates[key].weights, candidates, "log"))
+    assert np.allclose(view.proba[real].sum(axis=1), 1.0)
+    assert not np.allclose(view.proba[real], pool_rule(gate.weights, candidates, "log"))
     table = table_from_oof(model.recognizer)
     assert table is not None and set(table.objects) <= set(train)
     bundle = build_bundle({"weight": model}, target_robot="tgt",
@@ -361,3 +366,29 @@ def test_the_gated_belief_is_fitted_on_the_pooled_out_of_fold_view(
     assert belief["plan"]["policy"] == "learned"
     assert belief["temperatures_from"] == {"weight": "target"}
     assert len(belief["fusion"]["tasks"]["weight"]["temperatures"]) == 1  # one behavior
+
+
+def test_held_out_kema_never_sees_the_rows_object(
+    robots: tuple[FeatureDataset, FeatureDataset]
+) -> None:
+    """A row's held-out KEMA probabilities do not depend on its object's other rows (they are
+    out of the projection and the recogniser), and every row gets a distribution."""
+    from ikt_ros.dataset import LabeledRows, labeled_rows
+    from ikt_ros.gating.model import held_out_kema_proba
+
+    source, target = robots
+    ctx = Context("hold", "force")
+    train = target.objects("tgt")[:10]
+    t_rows = labeled_rows(target, "tgt", ctx, train, "weight")
+    s_rows = [labeled_rows(source, "src", ctx, source.objects("src")[10:], "weight")]
+    classes = sorted(set(s_rows[0].y.tolist()))
+    options = TransferOptions(method="gated")
+    base = held_out_kema_proba(options, s_rows, t_rows, classes)
+    assert base.shape == (len(t_rows.y), len(classes))
+    assert np.allclose(base.sum(axis=1), 1.0)
+    first = np.flatnonzero(t_rows.groups == train[0])
+    X = t_rows.X.copy()
+    X[first[1:]] += 0.5 * X.std(axis=0)  # the object's other trials
+    moved = held_out_kema_proba(options, s_rows,
+                                LabeledRows(X, t_rows.y, t_rows.groups, t_rows.trials), classes)
+    assert np.allclose(moved[first[0]], base[first[0]])

@@ -19,10 +19,10 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from ikt_ros.dataset import FeatureDataset, labeled_rows
+from ikt_ros.dataset import FeatureDataset, LabeledRows, labeled_rows
 from ikt_ros.errors import ModelError
 from ikt_ros.gating.gate import GateDecision, GateEvidence, decide, pool
-from ikt_ros.recognition import CombinedRecognizer, ContextData, OutOfFold
+from ikt_ros.recognition import CombinedRecognizer, ContextClassifier, ContextData, OutOfFold
 from ikt_ros.records import Context, F64Array
 from ikt_ros.transfer import (
     SourceSide,
@@ -129,6 +129,7 @@ def train_gated(
     projections: dict[str, dict[str, Any]] = {m: {} for m in methods}
     target_slices: dict[str, dict[str, slice]] = {m: {} for m in methods}
     source_slices: dict[str, dict[str, slice]] = {m: {} for m in methods}
+    kema_rows: dict[str, tuple[Context, list[LabeledRows], LabeledRows]] = {}
     for s_ctx, t_ctx in pairs:
         t_rows = labeled_rows(target, target_robot, t_ctx, target_objects, options.task,
                               trial_subset=target_trials)
@@ -145,6 +146,7 @@ def train_gated(
                              options.augment, options.task, rng)
                   for c in source_contexts(s_ctx)]
         n_s = sum(len(r.y) for r in s_rows)
+        kema_rows[t_ctx.key] = (s_ctx, s_rows, t_rows)
         for m in transfer:
             sub = dataclasses.replace(options, method=m)
             cache_key: tuple[Any, ...] | None = None
@@ -193,8 +195,57 @@ def train_gated(
     total = sum(raw.values())
     model.context_weights = ({k: v / total for k, v in raw.items()} if total > 0 else
                              {k: 1.0 / len(raw) for k in raw})
-    model.recognizer = facade(model, pooled_oof(model, data, target_slices))
+    held_out: dict[str, F64Array] = {}
+    if "kema" in methods and options.correspondence == "object":
+        for key, gate in model.gates.items():
+            if gate.weights.get("kema", 0.0) > 0:
+                s_ctx, s_rows, t_rows = kema_rows[key]
+                held_out[key] = held_out_kema_proba(
+                    options, s_rows, t_rows, classes, projection_cache,
+                    (s_ctx, key, tuple(target_objects), tuple(source_objects)))
+    model.recognizer = facade(model, pooled_oof(model, data, target_slices,
+                                                {"kema": held_out}))
     return model
+
+
+HELD_OUT_FOLDS = 5
+"""Folds of the target's objects for :func:`held_out_kema_proba`."""
+
+
+def held_out_kema_proba(options: TransferOptions, s_rows: Sequence[LabeledRows],
+                        t_rows: LabeledRows, classes: Sequence[str],
+                        cache: dict[tuple[Any, ...], Any] | None = None,
+                        cache_key: tuple[Any, ...] = ()) -> F64Array:
+    """KEMA's probabilities of the target's rows ``(n_t, len(classes))``, each row from a
+    KEMA *and* a recogniser fitted without its object (:data:`HELD_OUT_FOLDS` folds of the
+    target's objects).
+
+    The recogniser's own out-of-fold probabilities are not held out from the projection: with
+    object correspondence KEMA aligns a held-out object's target rows with its source rows, so
+    they look far better than a novel object's (simulated demo, seed 1: mean per-context
+    accuracy 63.5 % out of fold, 51.9 % on the novel objects). A belief calibrated on them is
+    overconfident. The fold fits do not depend on the property: ``cache`` keeps them.
+    """
+    objects = list(dict.fromkeys(str(g) for g in t_rows.groups))
+    out = np.zeros((len(t_rows.y), len(classes)))
+    folds = [objects[i::HELD_OUT_FOLDS] for i in range(min(HELD_OUT_FOLDS, len(objects)))]
+    sub = dataclasses.replace(options, method="kema")
+    for fold in folds:
+        held = np.isin(t_rows.groups, fold)
+        fit = LabeledRows(t_rows.X[~held], t_rows.y[~held], t_rows.groups[~held],
+                          t_rows.trials[~held])
+        key = ("kema-held-out", *cache_key, tuple(fold), options.augment, options.seed,
+               options.kema_preset, tuple(sorted(options.kema_params.items())))
+        cached = cache.get(key) if cache is not None else None
+        kema, ctx_data = _fit_kema(sub, s_rows, fit, cached)
+        if cache is not None:
+            cache[key] = kema
+        clf = ContextClassifier(options.classifier, seed=options.seed,
+                                balanced=False).fit(ctx_data.X, ctx_data.y, ctx_data.groups)
+        Z = kema.transform(t_rows.X[held], domain=len(s_rows))
+        out[np.ix_(np.flatnonzero(held), _class_columns(classes, clf.classes_))] = \
+            clf.predict_proba(Z)
+    return out
 
 
 def facade(model: GatedModel, oof: Mapping[str, OutOfFold] | None = None) -> CombinedRecognizer:
@@ -210,9 +261,14 @@ def facade(model: GatedModel, oof: Mapping[str, OutOfFold] | None = None) -> Com
 
 
 def pooled_oof(model: GatedModel, data: Mapping[str, Mapping[str, ContextData]],
-               target_slices: Mapping[str, Mapping[str, slice]]) -> dict[str, OutOfFold]:
+               target_slices: Mapping[str, Mapping[str, slice]],
+               held_out: Mapping[str, Mapping[str, F64Array]] | None = None,
+               ) -> dict[str, OutOfFold]:
     """Per context, the candidates' out-of-fold probabilities of the target's rows pooled by
     the context's gate, as :meth:`GatedModel.context_proba` pools them at test time.
+
+    ``held_out[m][key]`` ``(n_t, n_classes)``: candidate ``m``'s probabilities held out from
+    its projection too (:func:`held_out_kema_proba`), used instead of its recogniser's.
 
     Without it the belief of a gated bundle would be fitted on (or, with no trial index, fall
     back from) one candidate's probabilities, and the product of experts, sharper than any
@@ -234,6 +290,11 @@ def pooled_oof(model: GatedModel, data: Mapping[str, Mapping[str, ContextData]],
             if clf.oof_proba_ is None:
                 break
             rows = target_slices[m][key]
+            honest = (held_out or {}).get(m, {}).get(key)
+            if honest is not None:
+                proba[m] = honest
+                ref = data[m][key]
+                continue
             p = np.zeros((rows.stop - rows.start, len(classes)))
             p[:, _class_columns(classes, clf.classes_)] = clf.oof_proba_[rows]
             proba[m] = p
