@@ -206,3 +206,86 @@ def test_repeats_sharpen_the_belief_by_a_fitted_gain() -> None:
     assert fitted.fusion.tasks["weight"].repeat_gain > 0
     single = _table({"hold": 0.6}, objects=80, trials=1, seed=12, prefix="o")
     assert fit_repeat_gain(single, fitted.fusion.tasks["weight"]) == 0.0  # nothing to repeat
+
+
+def test_overconfident_evidence_gets_a_temperature_above_one_and_stops_later() -> None:
+    """Pooled probabilities sharper than they are right (a product of experts) get a fitted
+    temperature above 1 on the training episodes; the tempered belief is calibrated, and the
+    plan, reading the same threshold, stops later than on the raw belief."""
+    from ikt_ros.belief import (
+        ExplorationPlan,
+        FusionModel,
+        ObjectBelief,
+        TaskFusion,
+        TrialEvidence,
+    )
+    from ikt_ros.belief.fit import fit_temperatures
+    from ikt_ros.belief.fusion import EPS
+    from ikt_ros.belief.order import prefix_posteriors
+    from ikt_ros.evaluation.anytime import expected_calibration_error
+
+    honest = _table({"hold": 0.55, "grasp": 0.55, "shake": 0.55}, objects=80, trials=2,
+                    seed=11, prefix="o")
+    sharp = {}
+    for key, lp in honest.log_p.items():
+        p = (np.exp(lp) - EPS) ** 4  # as sure as four agreeing experts, right as often as one
+        sharp[key] = np.log(EPS + p / p.sum(axis=1, keepdims=True))
+    table = EpisodeTable(honest.classes, honest.y, honest.objects, honest.trials, sharp)
+    weights = dict.fromkeys(table.log_p, 1.0)
+    temperatures = fit_temperatures(table, weights)
+    assert len(temperatures) == 3 and all(t > 1.3 for t in temperatures)
+    raw = TaskFusion(CLASSES, weights)
+    tempered = TaskFusion(CLASSES, weights, temperatures=temperatures)
+    order = ("hold", "grasp", "shake")
+
+    def calibration(fusion: TaskFusion) -> float:
+        post = prefix_posteriors(table, fusion, order)
+        right = (post.argmax(axis=2) == table.y[None]).astype(float)
+        return expected_calibration_error(post.max(axis=2).ravel(), right.ravel())[0]
+
+    assert calibration(tempered) < 0.05 < calibration(raw)
+    plan = ExplorationPlan(order=order, threshold=0.9)
+
+    def trials_done(fusion: TaskFusion) -> float:
+        done = []
+        for e in range(len(table)):
+            belief = ObjectBelief(str(e), FusionModel(tasks={"w": fusion}))
+            while not (step := plan.next_step(belief)).done:
+                b = str(step.behavior)
+                p = np.exp(table.log_p[f"{b}-effort"][e]) - EPS
+                belief.update(TrialEvidence(b, len(belief.behaviors), {"w": {f"{b}-effort": p}}))
+            done.append(len(belief.behaviors))
+        return float(np.mean(done))
+
+    assert trials_done(tempered) > trials_done(raw) + 0.3
+
+
+def test_an_unsure_property_may_settle_below_the_usual_floor() -> None:
+    """A property whose every-behavior belief is right about half the time (out of fold) gets
+    per-k thresholds down to that accuracy, so the robot can stop before the end; one learned
+    well keeps the usual floor (0.8)."""
+    from ikt_ros.belief.learn import SETTLED_MIN, learn_thresholds_by_k, settled_floor
+
+    assert settled_floor(0.93) == SETTLED_MIN == 0.8
+    assert settled_floor(0.5) == 0.5 and settled_floor(0.05) == 0.3
+    rng = np.random.default_rng(12)
+    y = np.repeat(rng.integers(0, len(CLASSES), 80), 2)
+    proba = {}
+    for b in BEHAVIORS:  # each context names the truth 45 % of the time, a wrong class else
+        said = np.where(rng.random(len(y)) < 0.45, y, (y + rng.integers(1, 4, len(y))) % 4)
+        p = np.full((len(y), len(CLASSES)), 0.6 / 3)
+        p[np.arange(len(y)), said] = 0.4
+        proba[f"{b}-effort"] = p
+    weak = table_from_rows(CLASSES, [CLASSES[i] for i in y], [f"o{i // 2}" for i in range(160)],
+                           np.tile(np.arange(2), 80), proba)
+    fitted = fit_belief({"weight": weak}, {"weight": CLASSES},
+                        durations_s=behavior_durations(BEHAVIORS), durations_from="test",
+                        behaviors=BEHAVIORS)
+    taus = fitted.plan.thresholds_by_k["weight"]
+    assert min(taus) < SETTLED_MIN
+    strong = _table({"hold": 0.9, "grasp": 0.6}, objects=80, trials=2, seed=8, prefix="o")
+    sure = fit_belief({"weight": strong}, {"weight": CLASSES},
+                      durations_s=behavior_durations(BEHAVIORS), durations_from="test",
+                      behaviors=BEHAVIORS)
+    assert min(learn_thresholds_by_k(strong, sure.fusion.tasks["weight"], sure.plan.order)) \
+        >= SETTLED_MIN

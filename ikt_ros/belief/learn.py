@@ -48,7 +48,8 @@ SETTLED_MIN = 0.8
 posterior is not an answer. Lower ones look free out of fold and are not: on the real UR5
 weight folds (a one-off experiment, no repeats), letting them go to 0.5 stopped after 1.6
 behaviors losing 1.9 points on the test objects (0.5 out of fold); from 0.8, 2.2 behaviors
-and 0.6 points (docs/belief.md)."""
+and 0.6 points (docs/belief.md). A property that is not learned that well has a lower floor
+(:func:`settled_floor`)."""
 
 MAX_TRIALS = 2
 """The learned order may do a behavior up to this many times (another recorded trial)."""
@@ -90,13 +91,32 @@ def learn_threshold(table: EpisodeTable, fusion: TaskFusion, order: Sequence[str
     return chosen
 
 
+LOW_THRESHOLDS: tuple[float, ...] = (0.3, 0.35, 0.4, 0.45)
+"""Thresholds below :data:`THRESHOLDS`, open only to a property whose every-behavior belief is
+itself unsure (:func:`settled_floor`)."""
+
+
+def settled_floor(full_accuracy: float) -> float:
+    """The lowest per-k threshold of a property whose every-behavior accuracy (out of fold,
+    fraction) is ``full_accuracy``: :data:`SETTLED_MIN`, or that accuracy where it is lower.
+
+    A calibrated posterior is right about as often as its maximum says; one as sure as the
+    every-behavior belief is on average is as settled as the property gets. With 10 target
+    objects a 7-class contents belief is right about half the time even after every behavior,
+    so it would never reach 0.8 and the robot would never stop early. Where the property is
+    learned well (every-behavior accuracy >= 0.8, as on the real UR5 with 76 objects) this is
+    :data:`SETTLED_MIN` unchanged."""
+    return min(SETTLED_MIN, max(full_accuracy, LOW_THRESHOLDS[0]))
+
+
 def learn_thresholds_by_k(table: EpisodeTable, fusion: TaskFusion, order: Sequence[str], *,
                           margin: float = MARGIN) -> tuple[float, ...]:
     """Thresholds after k = 1..K-1 trials along ``order``, learned greedily on ``table``.
 
     Start from never stopping early (1.0 for every k); then, step by step, lower one k's
     threshold to the next smaller value of :data:`THRESHOLDS` (not below
-    :data:`SETTLED_MIN`), taking the move that saves the
+    :data:`SETTLED_MIN`, or the property's every-behavior accuracy where that is lower,
+    :func:`settled_floor`; then :data:`LOW_THRESHOLDS` too), taking the move that saves the
     most behaviors per accuracy point lost, as long as the (episode-weighted) accuracy at the
     stop stays within ``margin`` points of fusing every behavior once (the all-behaviors
     mark; an order with repeats may end above it, and stopping may give that extra back).
@@ -115,7 +135,8 @@ def learn_thresholds_by_k(table: EpisodeTable, fusion: TaskFusion, order: Sequen
     B, n = right.shape
     once = prefix_posteriors(table.subset(valid), fusion, list(dict.fromkeys(order)))[-1]
     full = 100.0 * float(w @ (once.argmax(axis=1) == y))
-    grid = tuple(t for t in THRESHOLDS if t >= SETTLED_MIN)
+    floor = settled_floor(full / 100.0)
+    grid = tuple(t for t in (*LOW_THRESHOLDS, *THRESHOLDS) if t >= floor - 1e-9)
 
     def evaluate(idx: Sequence[int]) -> tuple[float, float]:
         settled = np.vstack([conf[:-1] >= np.asarray([grid[i] for i in idx])[:, None],
