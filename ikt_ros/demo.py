@@ -146,9 +146,9 @@ class DemoResult:
             return {}
         best = max(self.objects, key=lambda m: np.mean(list(self.objects[m].all_fused.values())))
         level = self.objects[best]
-        half = len(self.plan.behaviors) / 2
-        # compare the stop with every behavior once; count trials (the plan may repeat one)
-        lost = {t: round(100 * (level.once[t] - level.stopped[t]), 1) for t in TASKS}
+        # fewer than half the trials recorded per object, at most 2 points below fusing them all
+        half = level.trials_per_object / 2
+        lost = {t: round(100 * (level.all_fused[t] - level.stopped[t]), 1) for t in TASKS}
         return {
             "best_method": best,
             "weight_all_fused": round(100 * level.all_fused["weight"], 1),
@@ -156,6 +156,7 @@ class DemoResult:
             "content_all_fused": round(100 * level.all_fused["content"], 1),
             "content_ok": bool(level.all_fused["content"] >= 0.5),
             "stop_mean_behaviors": round(level.mean_behaviors, 2),
+            "stop_half_of": half,
             "stop_points_lost": lost,
             "stop_ok": bool(level.mean_behaviors < half and max(lost.values()) <= 2.0),
         }
@@ -495,11 +496,15 @@ def _object_lines(result: DemoResult) -> list[str]:
         "stop*: the robot does the behavior the plan suggests, one recorded trial at a time, "
         "and stops when the belief says `done`; *trials*: how many trials it did, on "
         "average (a behavior the learned order repeats counts twice). Its stop is compared "
-        "with *each behavior once* (one recorded trial of every behavior fused).",
+        "with *all fused*; *each behavior once* (one recorded trial of every behavior fused) "
+        "is shown beside. *ECE*: expected calibration error of the published beliefs (every "
+        "trial of every object; in brackets, mean top probability minus accuracy: > 0 is "
+        "over-confident).",
         "",
         "| method | all fused: weight | all fused: content | each behavior once: weight | "
-        "each once: content | early stop: weight | early stop: content | trials |",
-        "|---|---|---|---|---|---|---|---|",
+        "each once: content | early stop: weight | early stop: content | trials | "
+        "ECE weight | ECE content |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for method, level in result.objects.items():
         lines.append(
@@ -507,15 +512,18 @@ def _object_lines(result: DemoResult) -> list[str]:
             + " | " + " | ".join(f"{100 * level.once[t]:.1f} %" for t in TASKS)
             + " | " + " | ".join(f"{100 * level.stopped[t]:.1f} %" for t in TASKS)
             + f" | {level.mean_behaviors:.2f} of {level.trials_per_object:g} "
-            f"({level.mean_distinct:.2f} behaviors) |")
+            f"({level.mean_distinct:.2f} behaviors) | "
+            + " | ".join(f"{level.ece.get(t, float('nan')):.3f} "
+                         f"({level.overconfidence.get(t, float('nan')):+.3f})" for t in TASKS)
+            + " |")
     floors = result.floors()
     best = result.objects[floors["best_method"]]
     lines += ["", "![objects](objects.png)", "",
               f"Floors (best method: {floors['best_method']}): weight all fused "
               f"{floors['weight_all_fused']} % (>= 80: {_yes(floors['weight_ok'])}), content "
               f"{floors['content_all_fused']} % (>= 50: {_yes(floors['content_ok'])}), early "
-              f"stop {floors['stop_mean_behaviors']} trials (< {len(plan.behaviors) / 2:g}) "
-              f"losing {floors['stop_points_lost']} points against each behavior once (<= 2): "
+              f"stop {floors['stop_mean_behaviors']} trials (< {floors['stop_half_of']:g}) "
+              f"losing {floors['stop_points_lost']} points against all fused (<= 2): "
               f"{_yes(floors['stop_ok'])}.",
               ""]
     if not floors["content_ok"]:

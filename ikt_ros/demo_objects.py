@@ -26,7 +26,8 @@ from ikt_ros.belief import BeliefReport, ExplorationPlan, FusionModel, ObjectBel
 from ikt_ros.catalogue import task_label
 from ikt_ros.records import Context
 
-__all__ = ["ObjectLevel", "follow_plan", "live_curve", "object_level", "trial_evidence"]
+__all__ = ["ObjectLevel", "follow_plan", "live_calibration", "live_curve", "object_level",
+           "trial_evidence"]
 
 
 @dataclass
@@ -52,6 +53,11 @@ class ObjectLevel:
     once: dict[str, float] = field(default_factory=dict)
     context_accuracy: dict[str, dict[str, float]] = field(default_factory=dict)
     live_agrees: int = 0
+    ece: dict[str, float] = field(default_factory=dict)
+    """Expected calibration error (fraction, :data:`~ikt_ros.evaluation.anytime.ECE_BINS`
+    bins) of the published beliefs' top probability, every trial of every object."""
+    overconfidence: dict[str, float] = field(default_factory=dict)
+    """Mean top probability minus accuracy over the same beliefs (> 0: over-confident)."""
 
     @property
     def mean_behaviors(self) -> float:
@@ -80,6 +86,8 @@ class ObjectLevel:
             "context_accuracy": {t: {k: round(100 * v, 1) for k, v in c.items()}
                                  for t, c in self.context_accuracy.items()},
             "live_agrees_with_core": self.live_agrees,
+            "ece": {t: round(v, 4) for t, v in self.ece.items()},
+            "overconfidence": {t: round(v, 4) for t, v in self.overconfidence.items()},
         }
 
 
@@ -95,6 +103,21 @@ def live_curve(beliefs: Sequence[BeliefReport], tasks: Sequence[str]
     curve = {task: [float(np.mean([_right(v[k], task) for v in by_key.values()]))
                     for k in range(depth)] for task in tasks}
     return final, curve
+
+
+def live_calibration(beliefs: Sequence[BeliefReport], tasks: Sequence[str]
+                     ) -> tuple[dict[str, float], dict[str, float]]:
+    """ECE and mean confidence minus accuracy, per task, of every published belief."""
+    from ikt_ros.evaluation.anytime import expected_calibration_error
+
+    ece, gap = {}, {}
+    for task in tasks:
+        conf = np.array([b.properties[task].probability for b in beliefs], dtype=np.float64)
+        right = np.array([_right(b, task) for b in beliefs], dtype=np.float64)
+        if len(conf):
+            ece[task] = expected_calibration_error(conf, right)[0]
+            gap[task] = float(conf.mean() - right.mean())
+    return ece, gap
 
 
 def _right(belief: BeliefReport, task: str) -> bool:
@@ -180,6 +203,7 @@ def object_level(method: str, beliefs: Sequence[BeliefReport], bundle: Any, data
                                     for t in tasks):
             agrees += 1
     depths = [len(b.behaviors) for b in final.values()]
+    ece, gap = live_calibration(beliefs, tasks)
     return ObjectLevel(
         method=method, objects=len(final),
         all_fused={t: float(np.mean([_right(b, t) for b in final.values()])) for t in tasks},
@@ -188,4 +212,5 @@ def object_level(method: str, beliefs: Sequence[BeliefReport], bundle: Any, data
         once={t: float(np.mean(v)) for t, v in once_right.items()},
         used=used, trials_per_object=float(np.mean(depths)) if depths else 0.0,
         context_accuracy=_context_accuracy(evidence, fusion, tasks), live_agrees=agrees,
+        ece=ece, overconfidence=gap,
     )
