@@ -129,7 +129,7 @@ def train_gated(
     projections: dict[str, dict[str, Any]] = {m: {} for m in methods}
     target_slices: dict[str, dict[str, slice]] = {m: {} for m in methods}
     source_slices: dict[str, dict[str, slice]] = {m: {} for m in methods}
-    kema_rows: dict[str, tuple[Context, list[LabeledRows], LabeledRows]] = {}
+    kema_rows: dict[str, tuple[SourceSide, list[LabeledRows], LabeledRows]] = {}
     for s_ctx, t_ctx in pairs:
         t_rows = labeled_rows(target, target_robot, t_ctx, target_objects, options.task,
                               trial_subset=target_trials)
