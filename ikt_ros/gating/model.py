@@ -222,7 +222,8 @@ def held_out_kema_proba(options: TransferOptions, s_rows: Sequence[LabeledRows],
 
     The recogniser's own out-of-fold probabilities are not held out from the projection: with
     object correspondence KEMA aligns a held-out object's target rows with its source rows, so
-    they look far better than a novel object's (simulated demo, seed 1: mean per-context
+    they look far better than a novel object's (whose source rows it has, as here, but whose
+    target rows it never aligned) (simulated demo, seed 1: mean per-context
     accuracy 63.5 % out of fold, 51.9 % on the novel objects). A belief calibrated on them is
     overconfident. The fold fits do not depend on the property: ``cache`` keeps them.
     """
@@ -271,11 +272,12 @@ def pooled_oof(model: GatedModel, data: Mapping[str, Mapping[str, ContextData]],
     its projection too (:func:`held_out_kema_proba`), used instead of its recogniser's.
 
     Without it the belief of a gated bundle would be fitted on (or, with no trial index, fall
-    back from) one candidate's probabilities, and the product of experts, sharper than any
-    candidate, would make the fused posterior overconfident. A row is valid when its true class
-    has a probability above 0 (a class the fold's target-only recogniser did not know is named
-    by the transfer candidate, as for a novel object's class at test time). The gate's weights
-    were chosen on these rows (shrunk towards a prior), so this view is slightly optimistic.
+    back from) one candidate's probabilities, not on the product of experts it answers with
+    (the fallback's posterior was nearly uniform: demo weight ECE 0.40). A row is valid when
+    its true class has a probability above 0 (a class the fold's target-only recogniser did
+    not know is named by the transfer candidate, as for a novel object's class at test time).
+    The gate's weights were chosen on these rows (shrunk towards a prior), so this view is
+    slightly optimistic.
     """
     classes = model.classes
     out: dict[str, OutOfFold] = {}
