@@ -141,12 +141,75 @@ def test_transfer_significantly_worse_on_the_target_gives_the_baseline() -> None
 def test_weak_evidence_does_not_trip_the_guard() -> None:
     """Too few objects to test, or a gain whose sign the objects do not settle: the prior
     (shrunk evidence) stays, nothing jumps to either side."""
-    few = decide(_significance_evidence(kema_right=0.0, n_objects=3))  # < min_objects
+    no_skill = {"skill_slope": 0.0}  # the guard alone (the skill rule: tests below)
+    few = decide(_significance_evidence(kema_right=0.0, n_objects=3), no_skill)
     assert "p_worse_than_baseline" not in few.evidence
     assert 0.3 < few.weights["kema"] < 0.7
-    mixed = decide(_significance_evidence(kema_right=0.5, n_objects=8, seed=3))
+    mixed = decide(_significance_evidence(kema_right=0.5, n_objects=8, seed=3), no_skill)
     assert mixed.evidence["p_worse_than_baseline"] >= GATE_DEFAULTS["alpha"]
     assert 0.3 < mixed.weights["kema"] < 0.7
+    # with the skill rule the baseline, right on its own held-out objects, leads; no jump
+    # to the baseline alone
+    led = decide(_significance_evidence(kema_right=0.0, n_objects=3))
+    assert led.weights["baseline"] == pytest.approx(GATE_DEFAULTS["skill_max"])
+
+
+def _leaky_evidence(baseline_right: float, n_pairs: int = 2, singletons: int = 2,
+                    seed: int = 0) -> GateEvidence:
+    """The simulated effort pairs at 6 objects: ``n_pairs`` classes with two objects, the rest
+    single. KEMA is sure and right on every row out of fold (its alignment saw the held-out
+    objects' labels); the baseline is fairly sure, right on ``baseline_right`` of its rows
+    (wrong: a random other class)."""
+    rng = np.random.default_rng(seed)
+    rows = 5
+    labels = [c for c in range(n_pairs) for _ in range(2)]
+    labels += list(range(n_pairs, n_pairs + singletons))
+    y = np.repeat(np.array(labels), rows)
+    groups = np.repeat(np.array([f"o{i}" for i in range(len(labels))]), rows)
+    wrong = rng.random(len(y)) >= baseline_right
+    guess = np.where(wrong, (y + rng.integers(1, 4, len(y))) % 4, y)
+    base = np.full((len(y), 4), 0.1)
+    base[np.arange(len(y)), guess] = 0.7
+    single = np.isin(groups, [f"o{i}" for i in range(2 * n_pairs, len(labels))])
+    base[single, y[single]] = 0.0  # alone in its class: never known out of fold
+    base /= base.sum(axis=1, keepdims=True)
+    kema = np.full((len(y), 4), 0.02)
+    kema[np.arange(len(y)), y] = 0.94
+    return GateEvidence(proba={"baseline": base, "kema": kema}, y=y, groups=groups,
+                        source_accuracy={"kema": 0.85})
+
+
+def test_a_skilled_baseline_with_thin_evidence_takes_the_lead() -> None:
+    """Round 4: the baseline right on its own held-out objects (honest evidence) leads at
+    the skill cap although KEMA's (optimistic) out-of-fold evidence is better, and the pooled
+    answer follows the baseline where the two disagree with equal confidence."""
+    ev = _leaky_evidence(baseline_right=1.0)
+    decision = decide(ev)
+    assert decision.weights["baseline"] == pytest.approx(GATE_DEFAULTS["skill_max"])
+    assert decision.method == "mix"
+    assert decision.evidence["baseline_oof_skill"] > 0.5
+    assert "out-of-fold skill" in decision.why and "optimistic" in decision.why
+    # round 2 (no skill rule) follows KEMA's leaky evidence
+    assert decide(ev, {"skill_slope": 0.0}).weights["baseline"] <= 0.5
+    disagree = {"baseline": np.array([[0.7, 0.1, 0.1, 0.1]]),
+                "kema": np.array([[0.1, 0.7, 0.1, 0.1]])}
+    assert np.argmax(pool(decision.weights, disagree, decision.pool)) == 0
+
+
+def test_a_baseline_at_chance_keeps_transfer_weight() -> None:
+    """A baseline no better than chance on its held-out objects (within one standard error),
+    or evidence from more than ``skill_objects`` objects: the rule leaves round 2's weights,
+    so transfer keeps its share."""
+    for seed in range(3):
+        ev = _leaky_evidence(baseline_right=0.25, seed=seed)
+        decision = decide(ev)
+        assert decision.weights == decide(ev, {"skill_slope": 0.0}).weights
+        assert decision.weights["kema"] >= 0.5
+        assert "skill_floor" not in decision.evidence
+    many = _leaky_evidence(baseline_right=1.0, n_pairs=4, singletons=0)  # 8 objects: applies
+    assert decide(many).weights["baseline"] == pytest.approx(GATE_DEFAULTS["skill_max"])
+    ev = _significance_evidence(kema_right=1.0, n_objects=12)  # 12 objects with a class-mate
+    assert decide(ev).weights == decide(ev, {"skill_slope": 0.0}).weights
 
 
 def test_a_source_at_chance_with_no_target_evidence_gives_the_baseline() -> None:

@@ -18,6 +18,17 @@ baseline: when the target's own objects show the pooled recogniser *significantl
 the baseline (one-sided t-test over objects of the per-object mean log-likelihood gain,
 ``p < alpha``, at least ``min_objects`` objects), the weights are the baseline's alone.
 
+Only the baseline's out-of-fold evidence is honest: a transfer candidate's alignment (KEMA with
+object correspondence) was fitted with *every* target object's labels, the held-out one's too,
+so its out-of-fold accuracy on the target's rows is optimistic by construction (on the simulated
+effort pairs KEMA looks 20-40 points better than the baseline out of fold and is 5-20 points
+worse on the test objects; docs/simulator.md, "gate floors"). The baseline therefore earns
+weight by its own out-of-fold skill: with 1..``skill_objects`` target objects that have a
+class-mate (the thin-evidence counts where the alignment dips), its share is raised to at least
+``min(skill_max, prior + skill_slope * skill)``, ``skill = (acc - chance) / (1 - chance)`` its
+out-of-fold accuracy on those objects' rows (the other weights scaled down in proportion); a
+baseline at or below chance out of fold leaves the weights as they are.
+
 The prior weighs the candidates as ``GATE_DEFAULTS`` says, except that a transfer candidate
 whose recogniser does not beat chance on the *source's* held-out objects in the shared space
 (what the source knows) is dropped from it. Nothing here sees a test object: the evidence is
@@ -39,15 +50,20 @@ from ikt_ros.errors import ModelError
 from ikt_ros.records import F64Array
 
 GATE_DEFAULTS: dict[str, float] = {"step": 0.1, "shrink": 64.0, "prior_kema": 1.0,
-                                   "log_pool": 1.0, "alpha": 0.05, "min_objects": 4.0}
+                                   "log_pool": 1.0, "alpha": 0.05, "min_objects": 4.0,
+                                   "skill_slope": 4.0, "skill_max": 0.7, "skill_objects": 8.0,
+                                   "skill_z": 1.0}
 """Grid step over the simplex, the shrinkage constant (objects) towards the prior,
 ``prior_<method>`` (1 unless given) the prior's unnormalised weight of a candidate, ``log_pool``
-(1: product of experts, 0: linear mix of probabilities), and the significance guard (``alpha``,
-0 disables it; ``min_objects``). Chosen on seed-0 folds of the four real UR5 pairs only
-(docs/results.md, section 2d): the prior is 1/2 baseline, 1/2 KEMA in log space, and 20 target
-objects of evidence move the weights 5/21 of the way to the out-of-fold optimum (the evidence on
-a handful of objects barely predicts which candidate wins on the test objects). Bundles written
-before ``log_pool`` existed have no such key in their decisions and stay linear."""
+(1: product of experts, 0: linear mix of probabilities), the significance guard (``alpha``,
+0 disables it; ``min_objects``), and the baseline's skill rule (``skill_slope``, 0 disables
+it; ``skill_max``; ``skill_objects``: the most target objects with a class-mate it applies to).
+Round 2 (docs/results.md, section 2d) chose the first six on seed-0 folds of the four real UR5
+pairs: the prior is 1/2 baseline, 1/2 KEMA in log space, and 20 target objects of evidence move
+the weights 5/21 of the way to the out-of-fold optimum. Round 4 (issue 14, gate floors) chose
+the skill rule on seed-0 folds of the real pairs and the 12 simulated Baxter -> UR5 pairs
+together (docs/simulator.md). Bundles store the decided weights, so a bundle keeps the rule it
+was trained with; bundles written before ``log_pool`` existed stay linear."""
 
 
 
@@ -189,6 +205,37 @@ def _significantly_worse(gain: F64Array, alpha: float, min_objects: int) -> floa
     return float(stats.t.cdf(t, len(gain) - 1))
 
 
+def _baseline_skill(evidence: GateEvidence, methods: Sequence[str], weights: F64Array,
+                    prior: F64Array, valid: npt.NDArray[np.bool_], n_objects: int,
+                    cfg: Mapping[str, float], info: dict[str, Any],
+                    notes: list[str]) -> F64Array:
+    """The skill rule (module docstring): the baseline's share raised to its floor ``(M,)``."""
+    slope, cap = float(cfg["skill_slope"]), float(cfg["skill_max"])
+    if (slope <= 0 or "baseline" not in methods or len(methods) < 2
+            or not 0 < n_objects <= float(cfg["skill_objects"])):
+        return weights
+    b = methods.index("baseline")
+    hit = np.argmax(evidence.proba["baseline"], axis=1) == evidence.y
+    per_object = np.array([hit[valid & (evidence.groups == o)].mean()
+                           for o in np.unique(evidence.groups[valid])])
+    spread = float(np.std(per_object, ddof=1)) / np.sqrt(len(per_object)) if n_objects > 1 else 0.0
+    acc = float(np.mean(per_object)) - float(cfg["skill_z"]) * spread
+    skill = (acc - evidence.chance) / (1.0 - evidence.chance)
+    info["baseline_oof_skill"] = round(skill, 4)
+    floor = min(cap, float(prior[b]) + slope * skill)
+    if skill <= 0 or weights[b] >= floor:
+        return weights
+    others = 1.0 - weights[b]
+    out = np.where(np.arange(len(methods)) == b, floor,
+                   weights * (1.0 - floor) / others if others > 0 else 0.0)
+    info["skill_floor"] = round(floor, 4)
+    notes.append(f"the baseline's own out-of-fold skill on {n_objects} target object(s) "
+                 f"(skill {skill:.2f} of the way from chance to perfect; transfer's out-of-fold evidence is optimistic, "
+                 f"its alignment saw every target object's labels) raises its weight to "
+                 f"{floor:.2f}")
+    return out
+
+
 def decide(evidence: GateEvidence, params: Mapping[str, float] | None = None) -> GateDecision:
     """The gate's weights for one context (see the module docstring)."""
     cfg = {**GATE_DEFAULTS, **(params or {})}
@@ -226,6 +273,8 @@ def decide(evidence: GateEvidence, params: Mapping[str, float] | None = None) ->
         notes.insert(0, f"out-of-fold log-likelihood on {n_objects} target object(s) prefers "
                      + ", ".join(f"{m} {w:.1f}" for m, w in zip(methods, best, strict=True))
                      + f"; shrunk towards the prior by {1 - lam:.2f}")
+        weights = _baseline_skill(evidence, methods, weights, prior, valid, n_objects, cfg,
+                                  info, notes)
         if "baseline" in methods and weights[methods.index("baseline")] < 1.0:
             gain = _per_object_gain(evidence, dict(zip(methods, weights, strict=True)), rule,
                                     valid)
