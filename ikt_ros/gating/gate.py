@@ -230,9 +230,9 @@ def _baseline_skill(evidence: GateEvidence, methods: Sequence[str], weights: F64
                    weights * (1.0 - floor) / others if others > 0 else 0.0)
     info["skill_floor"] = round(floor, 4)
     notes.append(f"the baseline's own out-of-fold skill on {n_objects} target object(s) "
-                 f"(skill {skill:.2f} of the way from chance to perfect; transfer's out-of-fold evidence is optimistic, "
-                 f"its alignment saw every target object's labels) raises its weight to "
-                 f"{floor:.2f}")
+                 f"({skill:.2f} of the way from chance to perfect, one standard error "
+                 f"down; transfer's out-of-fold evidence is optimistic, its alignment saw "
+                 f"every target object's labels) raises its weight to {floor:.2f}")
     return out
 
 

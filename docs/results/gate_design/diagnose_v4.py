@@ -5,8 +5,8 @@ source-kNN vote on the target's projected rows). Usage: python diagnose_v4.py DI
 import sys
 
 import numpy as np
-
 from score_v4 import acc, features, load
+
 from ikt_ros.gating.gate import decide, pool
 
 

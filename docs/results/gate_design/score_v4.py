@@ -20,7 +20,8 @@ def acc(p, y):
 def load(pattern):
     out = {}
     for path in sorted(glob.glob(pattern)):
-        units = json.load(open(path))
+        with open(path) as fh:
+            units = json.load(fh)
         for u in units:
             u["y_test"] = np.asarray(u["y_test"])
             u["test_p"] = {m: np.asarray(p) for m, p in u["test_p"].items()}
