@@ -66,6 +66,19 @@ VARIANTS = {
     "round 2 (log 1:1, shrink 64, guard)": gate({"skill_slope": 0.0}),
     "round 4 (shipped: round 2 + baseline skill rule)": gate(),
 }
+for _wb in (0.6, 0.7, 0.8, 0.9):
+    VARIANTS[f"fixed log pool, baseline {_wb}"] = fixed(_wb)
+for _guard in ({"min_objects": 2.0}, {"min_objects": 3.0, "alpha": 0.1}):
+    VARIANTS[f"round 2, guard {_guard}"] = gate({"skill_slope": 0.0, **_guard})
+for _z in (0.0, 1.0):
+    for _slope in (2.0, 4.0):
+        for _cap in (0.7, 0.8):
+            for _objects in (5.0, 8.0, 99.0):
+                VARIANTS[f"skill z {_z} slope {_slope} max {_cap} objects <= {_objects:g}"] = \
+                    gate({"skill_z": _z, "skill_slope": _slope, "skill_max": _cap,
+                          "skill_objects": _objects})
+VARIANTS["skill as a band: baseline 0.7 at 1-8 objects with a class-mate"] = gate(
+    {"skill_z": 0.0, "skill_slope": 1000.0})
 AUDIO = ["content_shake-audio_shake-audio", "content_drop-audio_drop-audio",
          "content_lower-audio_lower-audio", "content_pick-audio_pick-audio"]
 
