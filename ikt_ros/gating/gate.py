@@ -21,13 +21,14 @@ the baseline (one-sided t-test over objects of the per-object mean log-likelihoo
 Only the baseline's out-of-fold evidence is honest: a transfer candidate's alignment (KEMA with
 object correspondence) was fitted with *every* target object's labels, the held-out one's too,
 so its out-of-fold accuracy on the target's rows is optimistic by construction (on the simulated
-effort pairs KEMA looks 20-40 points better than the baseline out of fold and is 5-20 points
-worse on the test objects; docs/simulator.md, "gate floors"). The baseline therefore earns
+effort pairs KEMA looks up to 40 points better than the baseline out of fold and is up to 22 points
+worse on the test objects; docs/simulator.md, "Gate round 4"). The baseline therefore earns
 weight by its own out-of-fold skill: with 1..``skill_objects`` target objects that have a
 class-mate (the thin-evidence counts where the alignment dips), its share is raised to at least
-``min(skill_max, prior + skill_slope * skill)``, ``skill = (acc - chance) / (1 - chance)`` its
-out-of-fold accuracy on those objects' rows (the other weights scaled down in proportion); a
-baseline at or below chance out of fold leaves the weights as they are.
+``min(skill_max, prior + skill_slope * skill)``, ``skill = (acc - chance) / (1 - chance)``
+with ``acc`` its out-of-fold accuracy averaged over those objects less ``skill_z`` standard
+errors over objects (the other weights scaled down in proportion); a baseline at or below
+chance by that measure leaves the weights as they are.
 
 The prior weighs the candidates as ``GATE_DEFAULTS`` says, except that a transfer candidate
 whose recogniser does not beat chance on the *source's* held-out objects in the shared space
