@@ -8,11 +8,14 @@
 3. Train four UR5 bundles for weight and content: target-only baseline, KEMA, EDN and gated
    (the default: per context a gate weighs baseline and KEMA, see :mod:`ikt_ros.gating`).
 
-Steps 1-3 run as units on ``jobs`` worker processes (joblib/loky, one torch thread each, as the
-evaluation runner does): one unit per bag, and for training the KEMA + gated models, the
-baseline models and each context pair's EDN (then the EDN recognisers, one unit per property).
-The results do not depend on ``jobs``; ``results.json`` keeps each unit's CPU seconds
-(``unit_cpu_s``), from which :func:`schedule_s` estimates a stage on an idle machine.
+Steps 1-4 run as one graph of units on ``jobs`` worker processes (joblib/loky, one thread
+each; :mod:`ikt_ros.evaluation.graph`): a unit per bag to simulate and to extract, for training
+the KEMA + gated models, the baseline models and each context pair's EDN (then the EDN
+recognisers, one unit per property), and a unit per replay. A unit starts as soon as the
+units it needs are done, the longest remaining chain first, so the stages overlap. The results
+do not depend on ``jobs``; ``results.json`` keeps each unit's CPU seconds (``unit_cpu_s``,
+from which :func:`schedule_s` estimates a stage alone on an idle machine) and the timeline
+(``timeline``: each unit's worker, start and end).
 4. Simulate a UR5 session on novel objects (one per content-weight pair, none of them explored
    by the target) and replay it through bag_replay -> feature_extractor -> transfer_node once
    per bundle, exactly as ``ikt replay --beliefs`` does: per-trial predictions and, per object,
@@ -41,6 +44,7 @@ from ikt_ros.catalogue import catalogue, parse_object
 from ikt_ros.config import load_profile
 from ikt_ros.demo_objects import ObjectLevel
 from ikt_ros.errors import ConfigError
+from ikt_ros.evaluation.graph import Span, Unit
 from ikt_ros.io.outputs import save_figure, write_file_atomic
 from ikt_ros.records import BEHAVIORS
 
@@ -124,6 +128,8 @@ class DemoResult:
     cpu_s: dict[str, dict[str, float]] = field(default_factory=dict)
     """CPU seconds of each worker unit, per stage (load-independent, unlike ``timings_s``)."""
     jobs: int = 1
+    timeline: list[dict[str, Any]] = field(default_factory=list)
+    """Every unit's :class:`~ikt_ros.evaluation.graph.Span` (where and when it ran)."""
 
     def object_table(self) -> str:
         """Plain-text object-level table: all trials fused, and early stopping per method."""
@@ -170,12 +176,6 @@ class DemoResult:
         return "\n".join(rows)
 
 
-def _step(log: Callable[[str], None], timings: dict[str, float], name: str,
-          started: float) -> None:
-    timings[name] = round(time.perf_counter() - started, 2)
-    log(f"  {name}: {timings[name]:.1f} s")
-
-
 SOURCE_PARTS = 2
 """The source session is recorded as this many bags (consecutive objects; instance keys go on
 across them), simulated and extracted in parallel; the trials are those of one bag."""
@@ -213,50 +213,38 @@ def _sessions(plan: DemoPlan, seed: int) -> list[_Session]:
     ]
 
 
-def _simulate_bag(session: _Session, behaviors: tuple[str, ...], path: Path) -> float:
-    """Write one simulated bag; returns the CPU seconds it took (a worker-process unit)."""
+def _simulate_bag(session: _Session, behaviors: tuple[str, ...], path: Path) -> Path:
+    """Write one simulated bag (a worker-process unit); its path."""
     from ikt_ros.sim.bag import write_bag
     from ikt_ros.sim.session import simulate
 
-    started = time.process_time()
     profile = load_profile(session.robot)
     write_bag(path, profile, simulate(profile, session.objects, behaviors, session.trials,
                                       session.seed, start_ns=session.start_ns,
                                       first_object=session.first))
-    return time.process_time() - started
+    return path
 
 
-def _extract_bag(path: Path, robot: str) -> tuple[Any, int, Any, float]:
-    """Extract one bag: (dataset, trials extracted, problems, CPU seconds); a worker-process
-    unit."""
+def _extract_bag(path: Path, robot: str) -> tuple[Any, int, Any]:
+    """Extract one bag: (dataset, trials extracted, problems); a worker-process unit."""
     from ikt_ros.extract import extract_bags
 
-    started = time.process_time()
     ds, summary = extract_bags([path], load_profile(robot))
-    return ds, summary.extracted, summary.problems, time.process_time() - started
+    return ds, summary.extracted, summary.problems
 
 
-def _timed_train_unit(kind: str, payload: Any, context: dict[str, Any]) -> tuple[Any, float]:
-    """:func:`_train_unit` and the CPU seconds it took."""
-    started = time.process_time()
-    value = _train_unit(kind, payload, context)
-    return value, time.process_time() - started
-
-
-def _replay_unit(method: str, bag: Path, bundle_path: Path, out: Path,
-                 novel: Any) -> tuple[dict[str, float], int, ObjectLevel, float]:
+def _replay_unit(method: str, bag: Path, out: Path, bundle_path: Path,
+                 novel: Any) -> tuple[dict[str, float], int, ObjectLevel]:
     """Replay the novel bag with one bundle, as ``ikt replay --beliefs`` does (a worker unit):
-    per-trial accuracy, predictions, the object level and the CPU seconds."""
+    per-trial accuracy, predictions and the object level."""
     from ikt_ros.bundle import load_bundle
     from ikt_ros.demo_objects import object_level
     from ikt_ros.replay import replay
 
-    started = time.process_time()
     replayed = replay(bag, bundle_path, "ur5", out=out / "predictions" / f"{method}.jsonl",
                       beliefs=out / "beliefs" / f"{method}.jsonl")
     level = object_level(method, replayed.beliefs, load_bundle(bundle_path), novel, "ur5", TASKS)
-    return (dict(replayed.accuracy), len(replayed.predictions), level,
-            time.process_time() - started)
+    return dict(replayed.accuracy), len(replayed.predictions), level
 
 
 def schedule_s(cpu_s: Sequence[float], jobs: int) -> float:
@@ -311,25 +299,35 @@ def _log_cpu(log: Callable[[str], None], units: dict[str, float], jobs: int,
         f"{', ...' if len(shown) < len(units) else ''}); on {jobs} idle core(s): ~{wall:.0f} s")
 
 
+COST_PER = {"simulate_trial": 0.018, "extract_trial": 0.011, "edn_epoch": 0.018,
+            "kema_gated_context": 1.3, "baseline_context": 0.13, "edn_models_context": 0.4,
+            "replay_trial": 0.02}
+"""Rough CPU seconds per trial, epoch or context of each kind of unit (the reference run's
+``unit_cpu_s`` on a 2-core AMD EPYC): :func:`run_demo` starts the unit with the longest
+expected remaining path first; the estimates set the order only, never a result."""
+
+STAGES = ("simulate", "extract", "train", "replay")
+
+
 def run_demo(out: Path, *, quick: bool = False, seed: int = 0, n_target: int | None = None,
              log: Callable[[str], None] = print, progress: bool = True,
              jobs: int | None = None) -> DemoResult:
     """Run every step (module docstring) and write the report folder ``out``.
 
-    ``jobs``: worker processes for simulating, extracting and training (default: one per
-    core; 1 runs everything in this process). The results do not depend on it.
+    ``jobs``: worker processes (default: one per core; 1 runs everything in this process).
+    The results do not depend on it. Every unit of every stage is one graph
+    (:func:`ikt_ros.evaluation.graph.run_graph`): a unit starts as soon as the units it needs
+    are done, so stages overlap (a bag is extracted while another is simulated, replays start
+    while the EDNs train); ``timings_s`` gives each stage's first start to last end.
     """
-    from ikt_ros.bundle import build_bundle
-    from ikt_ros.dataset import merge
-    from ikt_ros.evaluation.runner import default_jobs, run_units
-    from ikt_ros.transfer import TransferOptions, projection_work
+    from ikt_ros.evaluation.graph import run_graph, stage_times
+    from ikt_ros.evaluation.runner import default_jobs
 
     plan = make_plan(quick, seed, n_target)
     jobs = default_jobs() if jobs is None else max(1, jobs)
     out.mkdir(parents=True, exist_ok=True)
     bags = out / "bags"
     bags.mkdir(exist_ok=True)
-    timings: dict[str, float] = {}
     started_all = time.perf_counter()
 
     sessions = _sessions(plan, seed)
@@ -339,87 +337,38 @@ def run_demo(out: Path, *, quick: bool = False, seed: int = 0, n_target: int | N
     log(f"1/5 simulating {len(sessions)} bags ({len(plan.behaviors)} behaviors; source "
         f"{len(plan.source_objects)} objects in {SOURCE_PARTS} bags, target "
         f"{len(plan.target_objects)}, novel {len(plan.novel_objects)}; {jobs} worker(s))")
-    t0 = time.perf_counter()
-    seconds = run_units(_simulate_bag, [(s, plan.behaviors, bags / s.name) for s in sessions],
-                        jobs=jobs, desc="simulating", progress=progress)
-    _step(log, timings, "simulate", t0)
-    cpu: dict[str, dict[str, float]] = {
-        "simulate": {s.name: round(t, 2) for s, t in zip(sessions, seconds, strict=True)}}
-    _log_cpu(log, cpu["simulate"], jobs)
-
     log("2/5 extracting features from the source, target and novel bags")
-    t0 = time.perf_counter()
-    extracted = run_units(_extract_bag, [(bags / s.name, s.robot) for s in sessions],
-                          jobs=jobs, desc="extracting", progress=progress)
-    _step(log, timings, "extract", t0)
-    cpu["extract"] = {s.name: round(e[3], 2) for s, e in zip(sessions, extracted, strict=True)}
-    _log_cpu(log, cpu["extract"], jobs)
-    by_name = dict(zip((s.name for s in sessions), extracted, strict=True))
-    source_parts = [s.name for s in sessions if s.robot == "baxter"]
-    datasets = {"baxter_source": merge(by_name[n][0] for n in source_parts),
-                "ur5_target": by_name["ur5_target"][0], "ur5_novel": by_name["ur5_novel"][0]}
-    extraction = {name: {"extracted": e[1], "problems": e[2]} for name, e in by_name.items()}
-    for name, ds in datasets.items():
-        ds.save(out / "datasets" / name)
-
     log("3/5 training bundles: baseline, KEMA, EDN, gated (weight and content)")
-    t0 = time.perf_counter()
-    source, target = datasets["baxter_source"], datasets["ur5_target"]
-    pairs = [(c, c) for c in target.contexts("ur5") if c in set(source.contexts("baxter"))]
-    edn_params = dict(plan.edn_params)
-    context = {"plan": plan, "target": target, "source": source, "pairs": pairs,
-               "source_objects": source.objects("baxter"), "edn_params": edn_params}
-    # With object correspondence the EDN of a pair does not depend on the property: fit each
-    # pair's EDN once, as its own unit, beside the other methods' models.
-    edn_options = TransferOptions(method="edn", augment=plan.augment, seed=seed,
-                                  edn_epochs=plan.edn_epochs, edn_params=edn_params)
-    work = projection_work(edn_options, target, "ur5", list(plan.target_objects), pairs,
-                           source=source, source_robot="baxter",
-                           source_objects=source.objects("baxter"))
-    units: list[tuple[Any, ...]] = [("models", (("kema", "gated"), TASKS), context),
-                                    ("models", (("baseline",), TASKS), context)]
-    fit_context = {"plan": plan, "edn_params": edn_params}  # a fit needs its rows only: not
-    units += [("fit", w, fit_context) for w in work]        # the datasets, pickled per unit
-    timed = run_units(_timed_train_unit, units, jobs=jobs, desc="training", progress=progress)
-    results = [r for r, _ in timed]
-    models: dict[str, dict[str, Any]] = {**results[0], **results[1]}
-    cache = {w.key: edn for w, edn in zip(work, results[2:], strict=True)}
-    with_edn = {**context, "cache": cache}
-    edn_timed = run_units(_timed_train_unit,
-                          [("models", (("edn",), (t,)), with_edn) for t in TASKS],
-                          jobs=jobs, desc="training edn", progress=progress)
-    for part, _ in edn_timed:
-        models.setdefault("edn", {}).update(part["edn"])
-    names = ["kema+gated", "baseline"] + [f"edn fit {w.target_context.key}" for w in work]
-    cpu["train"] = {n: round(t, 2) for n, (_, t) in zip(names, timed, strict=True)}
-    cpu["train_edn_recognisers"] = {f"edn {task}": round(t, 2)
-                                    for task, (_, t) in zip(TASKS, edn_timed, strict=True)}
-    _log_cpu(log, cpu["train"], jobs, cpu["train_edn_recognisers"])
-    bundle_paths = {}
-    for method in METHODS:
-        bundle = build_bundle(models[method], target_robot="ur5",
-                              target_config=target.feature_config("ur5"),
-                              source_robot="baxter",
-                              source_config=source.feature_config("baxter"),
-                              target_objects=plan.target_objects)
-        bundle_paths[method] = bundle.save(out / "bundles" / method)
-        log(f"  {method} bundle: {bundle_paths[method]}")
-    _step(log, timings, "train", t0)
-
     log("4/5 replaying the novel-object UR5 session through the nodes, once per bundle")
-    t0 = time.perf_counter()
+    log("   (one graph of units: each starts when the units it needs are done, so the stages "
+        "overlap)")
+    graph = _DemoGraph(plan, seed, out, sessions, log)
+    results, spans = run_graph(graph.first_units(), jobs=jobs, desc="demo", progress=progress,
+                               on_done=graph.on_done)
+
+    spent = stage_times(spans)
+    timings = {stage: round(spent[stage][1] - spent[stage][0], 2)
+               for stage in STAGES if stage in spent}
+    cpu = graph.cpu(spans)
+    for stage in STAGES:
+        log(f"  {stage}: {timings.get(stage, 0.0):.1f} s")
+        if stage == "train":
+            _log_cpu(log, cpu["train"], jobs, cpu["train_edn_recognisers"])
+        else:
+            _log_cpu(log, cpu[stage], jobs)
+    busy = sum(s.cpu_s for s in spans if s.worker) if jobs > 1 else sum(s.cpu_s for s in spans)
+    wall = max(s.end_s for s in spans)
+    log(f"   units: {len(spans)}, CPU {busy:.1f} s in {wall:.1f} s on {jobs} worker(s) "
+        f"({100 * busy / (jobs * wall):.0f} % busy)")
+
     accuracy: dict[str, dict[str, float]] = {}
     counts: dict[str, int] = {}
     levels: dict[str, ObjectLevel] = {}
-    replays = run_units(_replay_unit, [(m, bags / "ur5_novel", p, out, datasets["ur5_novel"])
-                                       for m, p in bundle_paths.items()],
-                        jobs=jobs, desc="replaying", progress=progress)
-    cpu["replay"] = {}
-    for method, (acc, n_predictions, level, spent) in zip(bundle_paths, replays, strict=True):
+    for method in METHODS:
+        acc, n_predictions, level = results[f"replay {method}"]
         accuracy[method] = acc
         counts[method] = n_predictions
         levels[method] = level
-        cpu["replay"][method] = round(spent, 2)
         log(f"  {method}: {n_predictions} predictions, " + ", ".join(
             f"{task} {100 * a:.1f}%" for task, a in acc.items())
             + "; objects, all fused: " + ", ".join(
@@ -427,14 +376,180 @@ def run_demo(out: Path, *, quick: bool = False, seed: int = 0, n_target: int | N
             + f"; early stop after {level.mean_behaviors:.2f} trials "
             f"({level.mean_distinct:.2f} behaviors): " + ", ".join(
             f"{t} {100 * level.stopped[t]:.1f}%" for t in TASKS))
-    _step(log, timings, "replay", t0)
-    _log_cpu(log, cpu["replay"], jobs)
 
     timings["total"] = round(time.perf_counter() - started_all, 2)
-    result = DemoResult(plan, accuracy, counts, timings, out, extraction, levels, cpu, jobs)
+    result = DemoResult(plan, accuracy, counts, timings, out, graph.extraction(results), levels,
+                        cpu, jobs, [s.to_dict() for s in spans])
     log("5/5 writing the report")
     write_report(result)
     return result
+
+
+class _DemoGraph:
+    """The demo's units (simulate, extract, train, replay) and the glue between them.
+
+    Simulating and extracting each bag are worker units; merging and saving the datasets, the
+    training rows and each bundle are local ones. The training and replay units are added when
+    the training rows are known (one EDN fit per context pair the datasets share).
+    """
+
+    def __init__(self, plan: DemoPlan, seed: int, out: Path, sessions: Sequence[_Session],
+                 log: Callable[[str], None]) -> None:
+        self.plan, self.seed, self.out, self.sessions, self.log = plan, seed, out, sessions, log
+        self.bags = out / "bags"
+        self.work: list[Any] = []
+
+    def first_units(self) -> list[Unit]:
+        """Simulate and extract each bag, then save the three datasets and build the rows."""
+        from ikt_ros.evaluation.graph import Unit
+
+        plan, units = self.plan, []
+        for s in self.sessions:
+            trials = len(s.objects) * len(plan.behaviors) * s.trials
+            units.append(Unit(f"simulate {s.name}", _simulate_bag,
+                              (s, plan.behaviors, self.bags / s.name),
+                              cost=COST_PER["simulate_trial"] * trials, stage="simulate"))
+            units.append(Unit(f"extract {s.name}", _extract_bag, (self.bags / s.name, s.robot),
+                              deps=(f"simulate {s.name}",),
+                              cost=COST_PER["extract_trial"] * trials, stage="extract"))
+        parts = tuple(f"extract {s.name}" for s in self.sessions if s.robot == "baxter")
+        datasets = self.out / "datasets"
+        units.append(Unit("dataset baxter_source", _merge_and_save,
+                          _pick(parts, datasets / "baxter_source"), deps=parts, stage="extract",
+                          local=True))
+        for name in ("ur5_target", "ur5_novel"):
+            units.append(Unit(f"dataset {name}", _merge_and_save,
+                              _pick((f"extract {name}",), datasets / name),
+                              deps=(f"extract {name}",), stage="extract", local=True))
+        rows = ("dataset baxter_source", "dataset ur5_target")
+        units.append(Unit("training rows", _training_rows, _pick(rows, plan, self.seed),
+                          deps=rows, stage="train", local=True))
+        return units
+
+    def on_done(self, name: str, result: Any) -> list[Unit]:
+        """Log bundles as they are saved; add the training and replay units to the graph."""
+        if name.startswith("bundle "):
+            self.log(f"  {name.removeprefix('bundle ')} bundle: {result}")
+        if name != "training rows":
+            return []
+        from ikt_ros.evaluation.graph import Unit
+
+        context, work = result
+        self.work = work
+        plan, n = self.plan, len(context["pairs"])
+        fit_context = {"plan": plan, "edn_params": context["edn_params"]}  # a fit needs its
+        fits = tuple(f"edn fit {w.target_context.key}" for w in work)  # rows only, not the
+        units = [                                                          # datasets
+            Unit("kema+gated", _train_unit, ("models", (("kema", "gated"), TASKS), context),
+                 deps=(name,), cost=COST_PER["kema_gated_context"] * n, stage="train"),
+            Unit("baseline", _train_unit, ("models", (("baseline",), TASKS), context),
+                 deps=(name,), cost=COST_PER["baseline_context"] * n, stage="train"),
+        ]
+        units += [Unit(f, _train_unit, ("fit", w, fit_context), deps=(name,),
+                       cost=COST_PER["edn_epoch"] * plan.edn_epochs, stage="train")
+                  for f, w in zip(fits, work, strict=True)]
+
+        def with_cache(task: str) -> Callable[[Mapping[str, Any]], tuple[Any, ...]]:
+            def args(r: Mapping[str, Any]) -> tuple[Any, ...]:
+                cache = {w.key: r[f] for f, w in zip(fits, work, strict=True)}
+                return "models", (("edn",), (task,)), {**context, "cache": cache}
+            return args
+
+        units += [Unit(f"edn {task}", _train_unit, with_cache(task), deps=(name, *fits),
+                       cost=COST_PER["edn_models_context"] * n, stage="train")
+                  for task in TASKS]
+        trained = {"kema": ("kema+gated",), "gated": ("kema+gated",), "baseline": ("baseline",),
+                   "edn": tuple(f"edn {t}" for t in TASKS)}
+        for method in METHODS:
+            units.append(Unit(f"bundle {method}", _save_bundle,
+                              _pick(trained[method], method, context,
+                                    self.out / "bundles" / method),
+                              deps=trained[method], stage="train", local=True))
+        novel = plan.novel_trials * len(plan.novel_objects) * len(plan.behaviors)
+        units += [Unit(f"replay {m}", _replay_unit,
+                       _pick((f"bundle {m}", "dataset ur5_novel"), m, self.bags / "ur5_novel",
+                             self.out),
+                       deps=(f"bundle {m}", "dataset ur5_novel"),
+                       cost=COST_PER["replay_trial"] * novel, stage="replay")
+                  for m in METHODS]
+        return units
+
+    def cpu(self, spans: Sequence[Span]) -> dict[str, dict[str, float]]:
+        """CPU seconds of the worker units per stage (``results.json``'s ``unit_cpu_s``)."""
+        out: dict[str, dict[str, float]] = {
+            "simulate": {}, "extract": {}, "train": {}, "train_edn_recognisers": {},
+            "replay": {}}
+        by_name = {s.name: s.cpu_s for s in spans}
+        for s in self.sessions:
+            out["simulate"][s.name] = round(by_name[f"simulate {s.name}"], 2)
+            out["extract"][s.name] = round(by_name[f"extract {s.name}"], 2)
+        for name in ("kema+gated", "baseline",
+                     *(f"edn fit {w.target_context.key}" for w in self.work)):
+            out["train"][name] = round(by_name[name], 2)
+        for task in TASKS:
+            out["train_edn_recognisers"][f"edn {task}"] = round(by_name[f"edn {task}"], 2)
+        for method in METHODS:
+            out["replay"][method] = round(by_name[f"replay {method}"], 2)
+        return out
+
+    def extraction(self, results: Mapping[str, Any]) -> dict[str, Any]:
+        """Trials extracted and problems, per bag."""
+        return {s.name: {"extracted": results[f"extract {s.name}"][1],
+                         "problems": results[f"extract {s.name}"][2]} for s in self.sessions}
+
+
+def _pick(names: Sequence[str], *first: Any) -> Callable[[Mapping[str, Any]], tuple[Any, ...]]:
+    """A unit's arguments: ``first``, then the results of the units ``names``."""
+    def args(results: Mapping[str, Any]) -> tuple[Any, ...]:
+        return (*first, *(results[n] for n in names))
+    return args
+
+
+def _merge_and_save(path: Path, *extracted: tuple[Any, ...]) -> Any:
+    """One dataset of the :func:`_extract_bag` results (a local unit), saved under ``path``."""
+    from ikt_ros.dataset import merge
+
+    parts = [e[0] for e in extracted]
+    ds = merge(parts) if len(parts) > 1 else parts[0]
+    ds.save(path)
+    return ds
+
+
+def _training_rows(plan: DemoPlan, seed: int, source: Any, target: Any) -> tuple[Any, Any]:
+    """The training context (datasets, context pairs) and each pair's EDN rows (a local unit).
+
+    With object correspondence the EDN of a pair does not depend on the property: each pair's
+    EDN is fitted once, as its own unit, beside the other methods' models.
+    """
+    from ikt_ros.transfer import TransferOptions, projection_work
+
+    pairs = [(c, c) for c in target.contexts("ur5") if c in set(source.contexts("baxter"))]
+    edn_params = dict(plan.edn_params)
+    context = {"plan": plan, "target": target, "source": source, "pairs": pairs,
+               "source_objects": source.objects("baxter"), "edn_params": edn_params}
+    edn_options = TransferOptions(method="edn", augment=plan.augment, seed=seed,
+                                  edn_epochs=plan.edn_epochs, edn_params=edn_params)
+    work = projection_work(edn_options, target, "ur5", list(plan.target_objects), pairs,
+                           source=source, source_robot="baxter",
+                           source_objects=source.objects("baxter"))
+    return context, work
+
+
+def _save_bundle(method: str, context: Mapping[str, Any], path: Path,
+                 *parts: Mapping[str, Any]) -> Path:
+    """The ``method`` bundle from the training units' models (a local unit); its path."""
+    from ikt_ros.bundle import build_bundle
+
+    models: dict[str, Any] = {}
+    for part in parts:
+        models.update(part[method])
+    plan: DemoPlan = context["plan"]
+    source, target = context["source"], context["target"]
+    bundle = build_bundle(models, target_robot="ur5",
+                          target_config=target.feature_config("ur5"), source_robot="baxter",
+                          source_config=source.feature_config("baxter"),
+                          target_objects=plan.target_objects)
+    return bundle.save(path)
 
 
 def write_report(result: DemoResult) -> None:
@@ -443,7 +558,7 @@ def write_report(result: DemoResult) -> None:
     doc = {"plan": result.plan.to_dict(), "default_bundle": DEFAULT_METHOD,
            "accuracy": result.accuracy,
            "predictions": result.predictions, "timings_s": result.timings_s,
-           "jobs": result.jobs, "unit_cpu_s": result.cpu_s,
+           "jobs": result.jobs, "unit_cpu_s": result.cpu_s, "timeline": result.timeline,
            "extraction": result.extraction,
            "objects": {m: level.to_dict() for m, level in result.objects.items()},
            "floors": result.floors()}
@@ -476,7 +591,8 @@ def write_report(result: DemoResult) -> None:
               "says per context which recogniser the gate chose, with which weight and why).",
               "", "![accuracy](accuracy.png)", ""]
     lines += _object_lines(result)
-    lines += ["Timings (s): " + ", ".join(f"{k} {v}" for k, v in result.timings_s.items()),
+    lines += ["Timings (s; a stage from its first unit's start to its last unit's end, so they "
+              "overlap): " + ", ".join(f"{k} {v}" for k, v in result.timings_s.items()),
               "", "Files: `bags/`, `datasets/`, `bundles/`, `predictions/*.jsonl`, "
               "`beliefs/*.jsonl`, `results.json`.", ""]
     write_file_atomic(out / "report.md", "\n".join(lines))
