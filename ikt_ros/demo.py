@@ -421,9 +421,16 @@ class _DemoGraph:
             units.append(Unit(f"dataset {name}", _merge_and_save,
                               _pick((f"extract {name}",), datasets / name),
                               deps=(f"extract {name}",), stage="extract", local=True))
+        # The units after the rows exist once the rows do (on_done); until then the rows
+        # stand for the longest chain after them (an EDN fit, its recogniser, a replay), so
+        # the target's bag is simulated and extracted before the novel one.
+        n_ctx = 3 * len(plan.behaviors)  # audio, effort, force
+        novel = plan.novel_trials * len(plan.novel_objects) * len(plan.behaviors)
+        chain = (COST_PER["edn_epoch"] * plan.edn_epochs + COST_PER["edn_models_context"] * n_ctx
+                 + COST_PER["replay_trial"] * novel)
         rows = ("dataset baxter_source", "dataset ur5_target")
         units.append(Unit("training rows", _training_rows, _pick(rows, plan, self.seed),
-                          deps=rows, stage="train", local=True))
+                          deps=rows, cost=chain, stage="train", local=True))
         return units
 
     def on_done(self, name: str, result: Any) -> list[Unit]:

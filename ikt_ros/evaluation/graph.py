@@ -164,8 +164,9 @@ def run_graph(
         value, t0, t1, cpu, _ = _timed(unit.fn, _arguments(unit, results))
         finish(name, value, Span(name, unit.stage, 0, t0 - start, t1 - start, cpu))
 
-    def pop_best(local_only: bool = False) -> str | None:
-        candidates = [n for n in ready if by_name[n].local or not local_only]
+    def pop_best(local_only: bool = False, workers_only: bool = False) -> str | None:
+        candidates = [n for n in ready if not (local_only and not by_name[n].local)
+                      and not (workers_only and by_name[n].local)]
         if not candidates:
             return None
         # highest rank first; ties in the order the units were given
@@ -182,14 +183,15 @@ def run_graph(
             running: dict[Future[Any], str] = {}
             failure: BaseException | None = None
             while True:
-                while failure is None and (name := pop_best(local_only=True)) is not None:
-                    run_here(name)
-                while failure is None and len(running) < jobs and (name := pop_best()):
+                # Keep every worker busy first, then do the local glue while they run (a
+                # local unit may make more worker units ready: go round again).
+                while failure is None and len(running) < jobs and (name := pop_best(
+                        workers_only=True)):
                     unit = by_name[name]
-                    if unit.local:
-                        run_here(name)
-                        continue
                     running[executor.submit(_timed, unit.fn, _arguments(unit, results))] = name
+                if failure is None and (name := pop_best(local_only=True)) is not None:
+                    run_here(name)
+                    continue
                 if not running:
                     break
                 done, _ = wait(list(running), return_when=FIRST_COMPLETED)
@@ -250,4 +252,6 @@ def _executor(jobs: int) -> Any:
     from joblib.parallel import ParallelBackendBase
 
     env = {var: "1" for var in ParallelBackendBase.MAX_NUM_THREADS_VARS}
-    return get_reusable_executor(max_workers=jobs, env=env)
+    # a worker idle while this process does local work must not be shut down (loky's
+    # default is 10 s) and restarted, importing everything again
+    return get_reusable_executor(max_workers=jobs, env=env, timeout=600)
