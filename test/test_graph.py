@@ -76,7 +76,7 @@ def test_units_added_by_on_done_join_the_graph() -> None:
                                    progress=False, on_done=more)
         assert results["sum"] == 3 + 4 + 5
         assert set(stage_times(spans)) == {"plan", "work"}
-        first, last, _ = stage_times(spans)["work"]
+        first, _, _ = stage_times(spans)["work"]
         assert first >= stage_times(spans)["plan"][1]
 
 

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import struct
 from collections import Counter
 from collections.abc import Iterable, Sequence
 from pathlib import Path
@@ -69,6 +70,39 @@ Compression = Literal["none", "zstd"]
 _CHUNK_COMPRESSION: dict[str, CompressionFormat | None] = {
     "none": None, "zstd": CompressionFormat.ZSTD,
 }
+
+_MESSAGE_HEADER = struct.Struct("<BQHIQQ")
+"""An MCAP Message record's opcode, length, channel id, sequence, log and publish time."""
+_MCAP_CHUNK_BYTES = 2**20
+"""rosbags' McapWriter closes a chunk once it holds more than this (storage_mcap.py, write)."""
+
+
+_FAST_MCAP_ROSBAGS = frozenset({"0.11.9"})
+"""rosbags versions whose ``Writer.write`` + ``McapWriter.write`` :meth:`BagWriter.write_many`
+reproduces (test_bag_writer_many.py checks the bytes); any other goes message by message."""
+
+
+def _fast_mcap(writer: Writer, storage: Any) -> bool:
+    """Whether :meth:`BagWriter.write_many` may append to ``storage``'s chunk itself: rosbags'
+    MCAP writer (storage-side or no compression) of a version it was checked against."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        from rosbags.rosbag2.storage_mcap import McapWriter
+
+        if version("rosbags") not in _FAST_MCAP_ROSBAGS:
+            return False
+    except (ImportError, PackageNotFoundError):  # pragma: no cover - another rosbags layout
+        return False
+    if type(storage) is not McapWriter or writer.compression_mode == CompressionMode.MESSAGE:
+        return False
+    chunk = getattr(storage, "chunk", None)
+    return (all(hasattr(chunk, a) for a in ("message_start_time", "message_end_time", "bio",
+                                            "msgs"))
+            and all(hasattr(storage, a) for a in ("message_start_time", "message_end_time",
+                                                  "channel_stats", "close_chunk"))
+            and isinstance(getattr(writer, "counts", None), dict)
+            and hasattr(writer, "min_timestamp") and hasattr(writer, "max_timestamp"))
 
 
 class BagWriter:
@@ -163,6 +197,15 @@ class BagWriter:
     def write(self, topic: str, t_ns: int, msg: Any) -> None:
         """Serialise ``msg`` (CDR) and write it on ``topic`` at log time ``t_ns`` (int ns >= 0)."""
         writer = self._open_writer()
+        data = self.serialize(topic, msg)
+        if t_ns < 0:
+            raise BagError(f"{self.path}: topic {topic}: log time {t_ns} ns is negative")
+        writer.write(self._conns[topic], int(t_ns), data)
+        self.counts[topic] += 1
+
+    def serialize(self, topic: str, msg: Any) -> bytes:
+        """The CDR bytes of ``msg`` for ``topic`` (checked against the topic's type), as
+        :meth:`write` would write them (for :meth:`write_many`)."""
         conn = self._conns.get(topic)
         if conn is None:
             raise BagError(f"{self.path}: topic {topic} was not added (call add_topic first)")
@@ -170,15 +213,68 @@ class BagWriter:
         if have != conn.msgtype:
             raise MessageError(f"{self.path}: topic {topic} has type {conn.msgtype}, "
                                f"got a {have} message")
-        if t_ns < 0:
-            raise BagError(f"{self.path}: topic {topic}: log time {t_ns} ns is negative")
         try:
-            data = self.typestore.serialize_cdr(msg, conn.msgtype)
+            return bytes(self.typestore.serialize_cdr(msg, conn.msgtype))
         except Exception as err:  # SerdeError, struct.error, AttributeError, ...
             raise MessageError(f"{self.path}: topic {topic}: cannot serialise the "
                                f"{conn.msgtype} message: {error_reason(err)}") from err
-        writer.write(conn, int(t_ns), data)
-        self.counts[topic] += 1
+
+    def write_many(self, items: Iterable[tuple[str, int, bytes]]) -> None:
+        """Write serialised payloads ``(topic, t_ns, data)`` in the given order: the same bag,
+        byte for byte, as :meth:`write_raw` on each (the bytes are not checked here).
+
+        MCAP: the message records go straight into rosbags' pending chunk, as its
+        ``McapWriter.write`` puts them there, without the per-message calls (about 5 us a
+        message; a simulated source session has 2 million). Any other storage, or a rosbags
+        whose writer does not look as expected, goes through :meth:`write_raw`.
+        """
+        writer = self._open_writer()
+        storage = getattr(writer, "storage", None)
+        if not _fast_mcap(writer, storage):
+            for topic, t_ns, data in items:
+                self.write_raw(topic, t_ns, data)
+            return
+        assert storage is not None
+        ids = {topic: conn.id for topic, conn in self._conns.items()}
+        written: Counter[str] = Counter()
+        pack = _MESSAGE_HEADER.pack
+        limit = _MCAP_CHUNK_BYTES
+        chunk = storage.chunk
+        bio, msgs = chunk.bio, chunk.msgs
+        first, last = storage.message_start_time, storage.message_end_time
+        try:
+            for topic, t_ns, data in items:
+                cid = ids.get(topic)
+                if cid is None:
+                    raise BagError(f"{self.path}: topic {topic} was not added (call add_topic "
+                                   "first)")
+                if t_ns < 0:
+                    raise BagError(f"{self.path}: topic {topic}: log time {t_ns} ns is negative")
+                first = min(first, t_ns)
+                last = max(last, t_ns)
+                if t_ns < chunk.message_start_time:
+                    chunk.message_start_time = t_ns
+                if t_ns > chunk.message_end_time:
+                    chunk.message_end_time = t_ns
+                msgs[cid].append((t_ns, bio.tell()))
+                # opcode 0x05 (Message), record length, channel, sequence 0, log and publish
+                # time, then the payload: McapWriter.write's bytes
+                bio.write(pack(0x05, 22 + len(data), cid, 0, t_ns, t_ns))
+                bio.write(data)
+                written[topic] += 1
+                if bio.tell() > limit:
+                    storage.close_chunk()
+                    chunk = storage.chunk
+                    bio, msgs = chunk.bio, chunk.msgs
+        finally:
+            storage.message_start_time, storage.message_end_time = first, last
+            if written:
+                writer.min_timestamp = min(writer.min_timestamp, first)
+                writer.max_timestamp = max(writer.max_timestamp, last)
+            for topic, n in written.items():
+                storage.channel_stats[ids[topic]] += n
+                writer.counts[ids[topic]] += n
+                self.counts[topic] += n
 
     def write_raw(self, topic: str, t_ns: int, data: bytes) -> None:
         """Write an already serialised CDR payload of ``topic``'s type at log time ``t_ns``

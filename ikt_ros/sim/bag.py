@@ -77,7 +77,8 @@ def _dir_size(path: Path) -> int:
 
 def _write_segment(bag: BagWriter, profile: RobotProfile, segment: SimSegment) -> None:
     """All messages of one segment, in stamp order; joint states and wrenches serialised a
-    segment at a time (:mod:`ikt_ros.io.batch_encode`: rosbags' bytes, about 3x cheaper)."""
+    segment at a time (:mod:`ikt_ros.io.batch_encode`: rosbags' bytes, about 3x cheaper), and
+    the segment written in one :meth:`~ikt_ros.io.bags.BagWriter.write_many`."""
     topics = profile.topics
     chunk = max(1, round(AUDIO_CHUNK_S * segment.audio_rate_hz))
     n_audio = segment.audio.size
@@ -110,19 +111,23 @@ def _write_segment(bag: BagWriter, profile: RobotProfile, segment: SimSegment) -
                                      segment.velocity, segment.effort, store)
     wrench_raws = encode_wrenches(segment.wrench_t_ns, segment.wrench_frame, segment.force,
                                   segment.torque, store)
+    items: list[tuple[str, int, bytes]] = []
     for kind, i, t_ns in zip(
         kinds[order].tolist(), index[order].tolist(), stamps[order].tolist(), strict=True
     ):
         if kind == 1:
-            bag.write_raw(topics.joint_states, t_ns, joint_raws[i])
+            items.append((topics.joint_states, t_ns, joint_raws[i]))
         elif kind == 2:
-            bag.write_raw(topics.wrench, t_ns, wrench_raws[i])
+            items.append((topics.wrench, t_ns, wrench_raws[i]))
         elif kind == 3:
             start = int(audio_starts[i]) * 2
             data = pcm[start : start + 2 * chunk]
-            bag.write(topics.audio, t_ns, convert.audio_msg(data, t_ns))
+            items.append((topics.audio, t_ns,
+                          bag.serialize(topics.audio, convert.audio_msg(data, t_ns))))
         else:
-            bag.write(topics.events, t_ns, convert.behavior_event_msg(events[i]))
+            items.append((topics.events, t_ns,
+                          bag.serialize(topics.events, convert.behavior_event_msg(events[i]))))
+    bag.write_many(items)  # one call: rosbags' per-message overhead was a fifth of the time
 
 
 def write_bag(
