@@ -573,6 +573,8 @@ def write_report(result: DemoResult) -> None:
     _plot_accuracy(result, out / "accuracy.png")
     if result.objects:
         _plot_objects(result, out / "objects.png")
+    if result.timeline:
+        plot_timeline(result.timeline, out / "timeline.png")
     plan = result.plan
     lines = [
         "# ikt demo report",
@@ -598,6 +600,8 @@ def write_report(result: DemoResult) -> None:
               "says per context which recogniser the gate chose, with which weight and why).",
               "", "![accuracy](accuracy.png)", ""]
     lines += _object_lines(result)
+    if result.timeline:
+        lines += ["![timeline](timeline.png) (each unit's process, start and end)", ""]
     lines += ["Timings (s; a stage from its first unit's start to its last unit's end, so they "
               "overlap): " + ", ".join(f"{k} {v}" for k, v in result.timings_s.items()),
               "", "Files: `bags/`, `datasets/`, `bundles/`, `predictions/*.jsonl`, "
@@ -690,6 +694,39 @@ def _plot_objects(result: DemoResult, path: Path) -> None:
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
+
+
+STAGE_COLORS = {"simulate": "#805ad5", "extract": "#dd6b20", "train": "#2f855a",
+                "replay": "#2b6cb0"}
+
+
+def plot_timeline(timeline: Sequence[Mapping[str, Any]], path: Path) -> Path:
+    """One row per process (this one, then each worker), a bar per unit from its start to its
+    end, coloured by stage: where a core sat idle (results.json's ``timeline``)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    workers = sorted({int(s["worker"]) for s in timeline})
+    fig, ax = plt.subplots(figsize=(10.0, 1.2 + 0.5 * len(workers)), dpi=110)
+    for row, worker in enumerate(workers):
+        for span in (s for s in timeline if int(s["worker"]) == worker):
+            start, end = float(span["start_s"]), float(span["end_s"])
+            ax.barh(row, max(end - start, 0.2), left=start, height=0.7, edgecolor="white",
+                    linewidth=0.5, color=STAGE_COLORS.get(str(span["stage"]), "gray"))
+    ax.set_yticks(range(len(workers)),
+                  ["this process" if w == 0 else f"worker {i}" for i, w in enumerate(workers)])
+    ax.invert_yaxis()
+    ax.set_xlabel("seconds from the start of the demo")
+    handles = [matplotlib.patches.Patch(color=c, label=k) for k, c in STAGE_COLORS.items()]
+    ax.legend(handles=handles, fontsize=8, ncol=len(handles), loc="upper center",
+              bbox_to_anchor=(0.5, 1.35 if len(workers) < 3 else 1.2), frameon=False)
+    fig.tight_layout()
+    try:
+        return save_figure(fig, path)
+    finally:
+        plt.close(fig)
 
 
 def _plot_accuracy(result: DemoResult, path: Path) -> None:
