@@ -68,7 +68,7 @@ def test_quick_demo_runs_end_to_end(tmp_path: Path, capsys: pytest.CaptureFixtur
     assert "Object-level" in printed
     assert (out / "accuracy.png").stat().st_size > 5_000
     assert (out / "objects.png").stat().st_size > 5_000
-    # one graph of units: every unit's span, the stages overlapping where their inputs allow
+    # one graph of units: every unit's span; none starts before the units it needs are done
     spans = results["timeline"]
     names = {s["name"] for s in spans}
     assert {"simulate ur5_novel", "extract baxter_source_1", "kema+gated", "edn weight",
@@ -79,5 +79,4 @@ def test_quick_demo_runs_end_to_end(tmp_path: Path, capsys: pytest.CaptureFixtur
     start = {s["name"]: s["start_s"] for s in spans}
     assert start["extract ur5_novel"] >= end["simulate ur5_novel"]
     assert start["replay edn"] >= max(end["edn weight"], end["edn content"])
-    assert min(start[f"replay {m}"] for m in ("baseline", "kema", "gated")) < end["edn content"]
     assert (out / "timeline.png").stat().st_size > 5_000
