@@ -99,6 +99,15 @@ def test_local_units_run_here_between_worker_units() -> None:
     assert {s.name: s.worker == 0 for s in spans} == {"w": False, "here": True, "w2": False}
 
 
+def test_joblib_parallel_still_works_after_a_graph_in_the_same_process() -> None:
+    from ikt_ros.evaluation.runner import run_units
+
+    run_graph([Unit("a", _matmul_sum, (1,)), Unit("b", _matmul_sum, (2,))], jobs=2,
+              progress=False)
+    assert run_units(_matmul_sum, [(1,), (2,)], jobs=2, progress=False) == [
+        _matmul_sum(1), _matmul_sum(2)]
+
+
 def test_a_failing_unit_stops_the_run_with_its_error() -> None:
     units = [Unit("bad", _fail), Unit("after", _add, deps=("bad",))]
     for jobs in (1, 2):

@@ -246,12 +246,14 @@ def _timed(fn: Callable[..., Any], args: tuple[Any, ...]) -> tuple[Any, float, f
 
 
 def _executor(jobs: int) -> Any:
-    """loky's reusable process pool of ``jobs`` workers, one thread per library in each (as
-    joblib gives a worker when there are as many jobs as cores)."""
-    from joblib.externals.loky import get_reusable_executor
+    """joblib's reusable process pool of ``jobs`` workers, one thread per library in each (as
+    joblib gives a worker when there are as many jobs as cores). joblib's own executor, not
+    loky's plain one: the pool is a process-wide singleton, and a later ``joblib.Parallel``
+    in this process expects its kind (arguments are pickled whole: ``max_nbytes=None``)."""
+    from joblib.executor import get_memmapping_executor
     from joblib.parallel import ParallelBackendBase
 
     env = {var: "1" for var in ParallelBackendBase.MAX_NUM_THREADS_VARS}
-    # a worker idle while this process does local work must not be shut down (loky's
-    # default is 10 s) and restarted, importing everything again
-    return get_reusable_executor(max_workers=jobs, env=env, timeout=600)
+    # a worker idle while this process does local work must not be shut down and restarted,
+    # importing everything again
+    return get_memmapping_executor(jobs, timeout=600, env=env, max_nbytes=None)
