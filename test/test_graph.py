@@ -104,8 +104,10 @@ def test_joblib_parallel_still_works_after_a_graph_in_the_same_process() -> None
 
     run_graph([Unit("a", _matmul_sum, (1,)), Unit("b", _matmul_sum, (2,))], jobs=2,
               progress=False)
-    assert run_units(_matmul_sum, [(1,), (2,)], jobs=2, progress=False) == [
-        _matmul_sum(1), _matmul_sum(2)]
+    # computed here with this process's BLAS threads, in the workers with one: the last digit
+    # may differ (the point is that the workers answer at all)
+    assert run_units(_matmul_sum, [(1,), (2,)], jobs=2, progress=False) == pytest.approx(
+        [_matmul_sum(1), _matmul_sum(2)], rel=1e-12)
 
 
 def test_a_failing_unit_stops_the_run_with_its_error() -> None:
