@@ -21,8 +21,10 @@ Labels are strings; ``classes_`` are sorted. ``groups`` are object names (for gr
 from __future__ import annotations
 
 import warnings
+from collections import OrderedDict
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -38,6 +40,7 @@ from ikt_ros.svm import SvmState, ovo_decision, ovr_scores
 CLASSIFIERS: tuple[str, ...] = ("default", "upstream")
 
 StrArray = npt.NDArray[np.str_]
+IntArray = npt.NDArray[np.intp]
 
 
 @dataclass
@@ -247,6 +250,48 @@ def _fit_svm(x: F64Array, y: npt.NDArray[np.intp], C: float, gamma: str,
     )
 
 
+_FOLDS_CACHE: OrderedDict[tuple[Any, ...], list[tuple[IntArray, IntArray]]] = OrderedDict()
+_FOLDS_CACHE_SIZE = 256
+
+
+def _grouped_folds(y: npt.NDArray[np.intp], groups: StrArray, splits: int,
+                   seed: int) -> list[tuple[IntArray, IntArray]]:
+    """The object-grouped folds ``[(train, test)]`` of ``(y, groups)``: stratified when every
+    class has ``splits`` objects, else plain grouped.
+
+    The folds depend only on the labels, the groups, ``splits`` and ``seed``, and every
+    context of a robot has the same rows, so one training asks for the same folds dozens of
+    times; ``StratifiedGroupKFold`` takes about 50 ms a split in Python (a gated demo bundle:
+    16 of its 140 profiled seconds). Kept per process, the last
+    :data:`_FOLDS_CACHE_SIZE`; the folds handed out are read-only.
+    """
+    cacheable = y.dtype.kind in "iu" and groups.dtype.kind in "US"  # bytes are the values
+    key = (splits, seed, y.dtype.str, y.tobytes(), groups.dtype.str, groups.tobytes())
+    cached = _FOLDS_CACHE.get(key) if cacheable else None
+    if cached is not None:
+        _FOLDS_CACHE.move_to_end(key)
+        return cached
+    per_class_groups = [len(np.unique(groups[y == c])) for c in np.unique(y)]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        if min(per_class_groups) >= splits:
+            cv: GroupKFold | StratifiedGroupKFold = StratifiedGroupKFold(
+                n_splits=splits, shuffle=True, random_state=seed
+            )
+        else:
+            cv = GroupKFold(n_splits=splits)
+        folds = list(cv.split(np.zeros((len(y), 1)), y, groups))
+    for train, test in folds:
+        train.setflags(write=False)
+        test.setflags(write=False)
+    if not cacheable:
+        return folds
+    _FOLDS_CACHE[key] = folds
+    if len(_FOLDS_CACHE) > _FOLDS_CACHE_SIZE:
+        _FOLDS_CACHE.popitem(last=False)
+    return folds
+
+
 def _grouped_oof_scores(
     x: F64Array,
     y: npt.NDArray[np.intp],
@@ -266,16 +311,7 @@ def _grouped_oof_scores(
     splits = min(n_splits, n_groups)
     if splits < 2:
         return None
-    per_class_groups = [len(np.unique(groups[y == c])) for c in np.unique(y)]
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        if min(per_class_groups) >= splits:
-            cv: GroupKFold | StratifiedGroupKFold = StratifiedGroupKFold(
-                n_splits=splits, shuffle=True, random_state=seed
-            )
-        else:
-            cv = GroupKFold(n_splits=splits)
-        folds = list(cv.split(x, y, groups))
+    folds = _grouped_folds(y, groups, splits, seed)
     oof = np.full((len(y), n_classes), -np.inf)
     for train, test in folds:
         present = np.unique(y[train])

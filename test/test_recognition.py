@@ -128,3 +128,29 @@ def test_scaled_default_beats_unscaled_upstream_on_mixed_units() -> None:
     acc_default = np.mean(default.predict(Xte) == te.y)
     acc_upstream = np.mean(upstream.predict(Xte) == te.y)
     assert acc_default > acc_upstream
+
+
+def test_grouped_folds_are_computed_once_per_labelling_and_equal_a_fresh_split() -> None:
+    from sklearn.model_selection import StratifiedGroupKFold
+
+    from ikt_ros import recognition
+
+    rng = np.random.default_rng(3)
+    groups = np.repeat(np.array([f"obj{i}" for i in range(12)], dtype=np.str_), 4)
+    y = np.repeat(np.arange(12) % 3, 4).astype(np.intp)
+    recognition._FOLDS_CACHE.clear()
+    first = recognition._grouped_folds(y, groups, 4, seed=7)
+    fresh = list(StratifiedGroupKFold(n_splits=4, shuffle=True, random_state=7).split(
+        np.zeros((len(y), 1)), y, groups))
+    assert all(np.array_equal(a, c) and np.array_equal(b, d)
+               for (a, b), (c, d) in zip(first, fresh, strict=True))
+    again = recognition._grouped_folds(y.copy(), groups.copy(), 4, seed=7)  # equal values
+    assert again is first and len(recognition._FOLDS_CACHE) == 1
+    with pytest.raises(ValueError, match="read-only"):
+        first[0][0][0] = 99  # shared between callers, so never written
+    shuffled = rng.permutation(y)  # another labelling, another seed: other folds
+    assert recognition._grouped_folds(shuffled, groups, 4, seed=7) is not first
+    assert recognition._grouped_folds(y, groups, 4, seed=8) is not first
+    as_objects = groups.astype(object)  # bytes of an object array are pointers: not cached
+    recognition._grouped_folds(y, as_objects, 4, seed=7)
+    assert len(recognition._FOLDS_CACHE) == 3
