@@ -98,8 +98,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         sys.stdout.flush()  # a closed pipe shows here, not in the interpreter's exit
         return code
     except KeyboardInterrupt:
-        print(f"{command}: interrupted", file=sys.stderr)
-        return INTERRUPT_EXIT
+        return _interrupted(command)
     except BrokenPipeError:
         _quiet_stdout()
         return SIGPIPE_EXIT
@@ -108,10 +107,15 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise
         # the interrupt, turned into another error on its way out (numpy's import wraps a
         # KeyboardInterrupt raised in its C extensions into an ImportError)
-        print(f"{command}: interrupted", file=sys.stderr)
-        return INTERRUPT_EXIT
+        return _interrupted(command)
     finally:
         interrupts.close()
+
+
+def _interrupted(command: str) -> int:
+    """Say that ``command`` was interrupted (one line, no traceback); its exit code."""
+    print(f"{command}: interrupted", file=sys.stderr)
+    return INTERRUPT_EXIT
 
 
 class _InterruptWatch:

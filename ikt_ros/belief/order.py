@@ -27,12 +27,12 @@ def repeat_rows(table: EpisodeTable, r: int) -> npt.NDArray[np.intp]:
     n = len(table)
     if n == 0:
         return np.zeros(0, dtype=np.intp)
-    codes = np.unique(table.objects, return_inverse=True)[1]
+    codes = np.asarray(np.unique(table.objects, return_inverse=True)[1], dtype=np.intp)
     sort = np.lexsort((table.trials, codes))
     sorted_codes = codes[sort]
     starts = np.searchsorted(sorted_codes, sorted_codes, side="left")
     sizes = np.bincount(codes)[sorted_codes]
-    target = starts + (np.arange(n) - starts + r) % sizes
+    target = np.asarray(starts + (np.arange(n) - starts + r) % sizes, dtype=np.intp)
     rows = np.empty(n, dtype=np.intp)
     rows[sort] = sort[target]
     return rows

@@ -150,7 +150,7 @@ def dense_kema_eig(
     Wd = different * (W.sum() / different.sum())  # different label, rescaled
 
     def laplacian(M: F64) -> F64:
-        return np.diag(M.sum(axis=1)) - M
+        return np.asarray(np.diag(M.sum(axis=1)) - M, dtype=np.float64)
 
     A = (1.0 - mu) * laplacian(W) + mu * laplacian(Ws)
     B = laplacian(Wd)

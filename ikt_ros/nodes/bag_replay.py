@@ -64,7 +64,7 @@ from ikt_ros.io.batch_decode import Rows
 from ikt_ros.io.lookahead import DecodedChunk, decoded_chunks
 from ikt_ros.runtime.health import NodeHealth
 from ikt_ros.runtime.node import NodeBase
-from ikt_ros.runtime.params import UNBOUNDED, ParamRange
+from ikt_ros.runtime.params import UNBOUNDED, ParamRange, declare_in_range
 from ikt_ros.runtime.qos import QosSpec, latched, reliable
 
 __all__ = ["PARAMETER_RANGES", "BagReplay", "main"]
@@ -174,10 +174,7 @@ class BagReplay(NodeBase):
     def _declare(self, name: str, default: Any) -> Any:
         if name != "rate":
             self._startup_parameters.add(name)
-        bounds = PARAMETER_RANGES.get(name)
-        if bounds is not None:
-            return self.declare_bounded_parameter(name, default, bounds).value
-        return self.declare_parameter(name, default).value
+        return declare_in_range(self, name, default, PARAMETER_RANGES)
 
     def _on_parameters(self, params: list[Any]) -> Any:
         """Validation phase (rclpy's on-set callback): refuse, never apply."""

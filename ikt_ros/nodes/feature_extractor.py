@@ -68,7 +68,7 @@ from ikt_ros.records import MODALITIES, BehaviorEventRecord, SampleBlock, Trial
 from ikt_ros.runtime.health import NodeHealth
 from ikt_ros.runtime.interfaces import trial_features_msg
 from ikt_ros.runtime.node import NodeBase
-from ikt_ros.runtime.params import UNBOUNDED, ParamRange
+from ikt_ros.runtime.params import UNBOUNDED, ParamRange, declare_in_range
 from ikt_ros.runtime.qos import durability, reliable, sensor_data
 from ikt_ros.segmentation import Segmenter, StreamItem, flat_modalities
 
@@ -261,10 +261,7 @@ class FeatureExtractor(NodeBase):
 
     def _declare(self, name: str, default: Any) -> Any:
         self._startup_parameters.add(name)
-        bounds = PARAMETER_RANGES.get(name)
-        if bounds is not None:
-            return self.declare_bounded_parameter(name, default, bounds).value
-        return self.declare_parameter(name, default).value
+        return declare_in_range(self, name, default, PARAMETER_RANGES)
 
     @staticmethod
     def _bind_topic(callback: Any, topic: str) -> Any:

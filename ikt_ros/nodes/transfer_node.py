@@ -57,7 +57,7 @@ from ikt_ros.runtime.interfaces import (
     trial_features_from_msg,
 )
 from ikt_ros.runtime.node import NodeBase
-from ikt_ros.runtime.params import UNBOUNDED, ParamRange
+from ikt_ros.runtime.params import UNBOUNDED, ParamRange, declare_in_range
 from ikt_ros.runtime.qos import reliable
 
 __all__ = ["BELIEF", "GIVEN", "LATEST", "NAMED", "PARAMETER_RANGES", "TransferNode", "main"]
@@ -130,10 +130,7 @@ class TransferNode(NodeBase):
     def _declare(self, name: str, default: Any) -> Any:
         if name not in ("bundle_path", "confidence_threshold"):
             self._startup_parameters.add(name)
-        bounds = PARAMETER_RANGES.get(name)
-        if bounds is not None:
-            return self.declare_bounded_parameter(name, default, bounds).value
-        return self.declare_parameter(name, default).value
+        return declare_in_range(self, name, default, PARAMETER_RANGES)
 
     # -- bundle ----------------------------------------------------------------------------------
 

@@ -106,6 +106,16 @@ UNBOUNDED = sys.float_info.max
 """The upper edge of a range that has none (a ``float64`` field of ``FloatingPointRange``)."""
 
 
+def declare_in_range(node: Any, name: str, default: Any,
+                     ranges: Mapping[str, ParamRange]) -> Any:
+    """The value of parameter ``name`` declared on ``node`` (an OfflineNode or an rclpy node
+    with :class:`~ikt_ros.runtime.rclpy_host.RclpyExtras`), bounded when ``ranges`` names it."""
+    bounds = ranges.get(name)
+    if bounds is not None:
+        return node.declare_bounded_parameter(name, default, bounds).value
+    return node.declare_parameter(name, default).value
+
+
 @dataclass(frozen=True)
 class ParamEntry:
     """One node pattern of a parameters file and its flattened parameters."""
