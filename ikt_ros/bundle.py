@@ -43,6 +43,7 @@ refuses features computed with another feature configuration (hash mismatch).
 from __future__ import annotations
 
 import datetime as _dt
+import functools
 import hashlib
 import io
 import json
@@ -148,6 +149,13 @@ def _estimate(model: TransferModel, p: F64Array, threshold: float) -> PropertyEs
                             low_confidence=bool(p[i] < threshold))
 
 
+@functools.lru_cache(maxsize=4096)
+def context_of(key: str) -> Context:
+    """:meth:`Context.parse` of a context key, kept (a bundle asks for the same few keys at
+    every trial); :class:`~ikt_ros.errors.ConfigError` like it."""
+    return Context.parse(key)
+
+
 def _plain(model: TransferModel) -> bool:
     """Whether ``model.predict_proba`` is its recogniser's weighted sum of ``context_proba``."""
     rec = type(model.recognizer)
@@ -186,7 +194,7 @@ class Bundle:
         keys = sorted({k for m in self.models.values() for k in m.recognizer.classifiers_})
         if behavior is None:
             return keys
-        return [k for k in keys if Context.parse(k).behavior == behavior]
+        return [k for k in keys if context_of(k).behavior == behavior]
 
     def check_features(self, config_hash: str, where: str = "features") -> None:
         """Refuse features computed with another feature configuration."""
@@ -210,7 +218,7 @@ class Bundle:
             )
         Xs: dict[str, F64Array] = {}
         for key in known:
-            modality = Context.parse(key).modality
+            modality = context_of(key).modality
             if modality not in features:
                 continue
             x = np.asarray(features[modality], dtype=np.float64).reshape(1, -1)
@@ -504,7 +512,8 @@ def load_bundle(path: str | os.PathLike[str]) -> Bundle:
         config = FeatureConfig.from_dict(manifest["feature_config"], str(manifest_path))
         if config.config_hash() != manifest["feature_config_hash"]:
             raise BundleError(f"{manifest_path}: feature_config does not match its hash")
-        models = {task: _model_from(manifest, task, arrays) for task in manifest["tasks"]}
+        kema = _kema_arrays(arrays)
+        models = {task: _model_from(manifest, task, arrays, kema) for task in manifest["tasks"]}
     except BundleError:
         raise
     except (KeyError, TypeError, ValueError, AttributeError, IndexError, IktError) as err:
@@ -514,22 +523,22 @@ def load_bundle(path: str | os.PathLike[str]) -> Bundle:
     return Bundle(manifest=manifest, models=models, path=folder)
 
 
-def _model_from(manifest: Mapping[str, Any], task: str,
-                arrays: Mapping[str, npt.NDArray[Any]]) -> TransferModel:
+def _model_from(manifest: Mapping[str, Any], task: str, arrays: Mapping[str, npt.NDArray[Any]],
+                kema: Mapping[str, Mapping[str, Any]]) -> TransferModel:
     if manifest["method"] == "gated":
-        return _gated_from(manifest, task, arrays)
+        return _gated_from(manifest, task, arrays, kema)
     return _plain_model_from(manifest, task, arrays, manifest["tasks"][task],
-                             str(manifest["method"]), task)
+                             str(manifest["method"]), task, kema)
 
 
-def _gated_from(manifest: Mapping[str, Any], task: str,
-                arrays: Mapping[str, npt.NDArray[Any]]) -> TransferModel:
+def _gated_from(manifest: Mapping[str, Any], task: str, arrays: Mapping[str, npt.NDArray[Any]],
+                kema: Mapping[str, Mapping[str, Any]]) -> TransferModel:
     from ikt_ros.gating.gate import GateDecision
     from ikt_ros.gating.model import GatedModel, facade
 
     meta = manifest["tasks"][task]
     components = {
-        m: _plain_model_from(manifest, task, arrays, cmeta, m, f"{task}@{m}")
+        m: _plain_model_from(manifest, task, arrays, cmeta, m, f"{task}@{m}", kema)
         for m, cmeta in meta["components"].items()
     }
     gates = {k: GateDecision.from_dict(c["gate"]) for k, c in meta["contexts"].items()}
@@ -553,9 +562,21 @@ def _gated_from(manifest: Mapping[str, Any], task: str,
     return model
 
 
+def _kema_arrays(arrays: Mapping[str, npt.NDArray[Any]]) -> dict[str, dict[str, Any]]:
+    """``arrays`` ``"<task>/<context>/kema/<name>"`` grouped as ``{"<task>/<context>/kema/":
+    {name: array}}``, in one pass over the archive (not one pass per context)."""
+    groups: dict[str, dict[str, Any]] = {}
+    for k, v in arrays.items():
+        at = k.find("/kema/")
+        if at >= 0:
+            groups.setdefault(k[:at + 6], {})[k[at + 6:]] = v
+    return groups
+
+
 def _plain_model_from(manifest: Mapping[str, Any], task: str,
                       arrays: Mapping[str, npt.NDArray[Any]], meta: Mapping[str, Any],
-                      method: str, prefix_task: str) -> TransferModel:
+                      method: str, prefix_task: str,
+                      kema: Mapping[str, Mapping[str, Any]]) -> TransferModel:
     from ikt_ros.transfer import ScaledKEMA
 
     kind = manifest["classifier"]
@@ -565,10 +586,8 @@ def _plain_model_from(manifest: Mapping[str, Any], task: str,
         recognizer.classifiers_[key] = _classifier_from(f"{prefix_task}/{key}/clf", arrays, kind)
         recognizer.weights_[key] = float(arrays[f"{prefix_task}/{key}/clf/weights"][0])
         if ctx["projection"] == "kema":
-            prefix = f"{prefix_task}/{key}/kema/"
             projections[key] = ScaledKEMA.from_arrays(
-                {k[len(prefix):]: v for k, v in arrays.items() if k.startswith(prefix)}
-            )
+                dict(kema.get(f"{prefix_task}/{key}/kema/", {})))
     recognizer.classes_ = tuple(meta["classes"])
     options = TransferOptions(
         method=method, task=task, correspondence=manifest["correspondence"],

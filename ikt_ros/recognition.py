@@ -443,9 +443,26 @@ class CombinedRecognizer:
                 f"context {key!r} is not in the model (contexts: {', '.join(self.classifiers_)})"
             ) from None
         p = clf.predict_proba(X)
+        columns = self._columns(key, clf)
+        if columns is None:  # the classifier knows every class, in this order: p as it is
+            return p
         out = np.zeros((p.shape[0], len(self.classes_)))
-        out[:, np.searchsorted(np.asarray(self.classes_), np.asarray(clf.classes_))] = p
+        out[:, columns] = p
         return out
+
+    def _columns(self, key: str, clf: ContextClassifier) -> npt.NDArray[np.intp] | None:
+        """Where ``clf``'s classes sit in ``classes_`` (None: the same tuple), kept per
+        context for as long as neither class tuple is replaced (a refit)."""
+        cache: dict[str, tuple[Any, Any, npt.NDArray[np.intp] | None]] = \
+            self.__dict__.setdefault("_columns_cache", {})
+        known = cache.get(key)
+        if known is not None and known[0] is self.classes_ and known[1] is clf.classes_:
+            return known[2]
+        columns: npt.NDArray[np.intp] | None = None
+        if tuple(clf.classes_) != tuple(self.classes_):
+            columns = np.searchsorted(np.asarray(self.classes_), np.asarray(clf.classes_))
+        cache[key] = (self.classes_, clf.classes_, columns)
+        return columns
 
     def predict_proba(self, Xs: Mapping[str, npt.ArrayLike]) -> F64Array:
         """Weighted, renormalised sum over the given contexts ``(n, n_classes)``.

@@ -66,6 +66,14 @@ class SvmState:
         # dataclass allows (equality and the bundle only look at the fields).
         return _build_pairs(self)
 
+    @cached_property
+    def _sv_sq(self) -> F64Array:
+        """``|sv|^2`` per support vector ``(n_sv,)``, computed once (the same numbers every
+        :func:`ovo_decision` call would compute again)."""
+        sv = self.support_vectors
+        out: F64Array = np.einsum("ij,ij->i", sv, sv)
+        return out
+
 
 def ovo_decision(state: SvmState, X: F64Array) -> F64Array:
     """One-vs-one decision values ``(n, n_pairs)``; pair ``(i, j)`` > 0 votes for class ``i``.
@@ -73,7 +81,7 @@ def ovo_decision(state: SvmState, X: F64Array) -> F64Array:
     (For a binary SVC the sign is scikit-learn's: > 0 means the second class.)
     """
     sv = state.support_vectors
-    sq = np.einsum("ij,ij->i", X, X)[:, None] + np.einsum("ij,ij->i", sv, sv)[None, :]
+    sq = np.einsum("ij,ij->i", X, X)[:, None] + state._sv_sq[None, :]
     sq -= 2.0 * (X @ sv.T)
     np.maximum(sq, 0.0, out=sq)
     K = np.exp(-state.gamma * sq)  # (n, n_sv)

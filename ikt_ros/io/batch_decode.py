@@ -106,9 +106,10 @@ class _Stamps:
         """Messages ``start`` to ``stop - 1`` as a block of the same kind (views, no copies)."""
         changes: dict[str, Any] = {"sec": self.sec[start:stop],
                                    "nanosec": self.nanosec[start:stop]}
-        for name in ("position", "velocity", "effort", "force", "torque", "data"):
-            if hasattr(self, name):
-                changes[name] = getattr(self, name)[start:stop]
+        for name in ("position", "velocity", "effort", "force", "torque", "data", "matrix"):
+            value = getattr(self, name, None)
+            if value is not None:
+                changes[name] = value[start:stop]
         return dataclasses.replace(self, **changes)
 
     @property
@@ -150,6 +151,9 @@ class AudioBlock(_Stamps):
 
     data: tuple[U8, ...]
     stamped: bool
+    matrix: U8 | None = None
+    """The same bytes as one ``(n, L)`` array when every message has ``L`` bytes (a decoded
+    block: ``data`` holds its rows), else None."""
 
 
 @dataclass(frozen=True)
@@ -456,4 +460,4 @@ def _block(msgtype: str, tpl: _Template, matrix: U8) -> Block:
     offset, count = tpl.arrays[0]
     data = np.ascontiguousarray(matrix[:, offset:offset + count])
     return AudioBlock(sec, nanosec, tpl.frame_id, data=tuple(data),
-                      stamped=msgtype == AUDIO_DATA_STAMPED)
+                      stamped=msgtype == AUDIO_DATA_STAMPED, matrix=data)

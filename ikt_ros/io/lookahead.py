@@ -83,19 +83,22 @@ class DecodedChunk:
         return list(self.singles[lo:hi].tolist())
 
 
+def _numbered(conns: list[Any]) -> tuple[list[Any], Index]:
+    """The distinct connections of ``conns`` in order of first appearance, and the number of
+    each message's connection in that list ``(n,)`` (by identity; numpy does the pass)."""
+    ids = np.fromiter(map(id, conns), dtype=np.uintp, count=len(conns))
+    if not ids.size or bool((ids == ids[0]).all()):
+        return conns[:1], np.zeros(len(conns), dtype=np.intp)
+    _, first_at, inverse = np.unique(ids, return_index=True, return_inverse=True)
+    order = np.argsort(first_at)  # the distinct ids by first appearance
+    rank = np.empty(order.size, dtype=np.intp)
+    rank[order] = np.arange(order.size)
+    return [conns[i] for i in first_at[order].tolist()], rank[inverse.ravel()]
+
+
 def _decode(conns: list[Any], times: list[int], raws: list[bytes],
             decodable: Callable[[Any], bool], templates: dict[int, list[Any]]) -> DecodedChunk:
-    number: dict[int, int] = {}
-    firsts: list[Any] = []
-    for conn in conns:  # usually a handful of connections: one pass to number them
-        if id(conn) not in number:
-            number[id(conn)] = len(firsts)
-            firsts.append(conn)
-    if len(firsts) == 1:
-        codes = np.zeros(len(conns), dtype=np.intp)
-    else:
-        get = number.__getitem__
-        codes = np.fromiter((get(id(c)) for c in conns), dtype=np.intp, count=len(conns))
+    firsts, codes = _numbered(conns)
     runs: list[Run] = []
     singles: list[npt.NDArray[np.intp]] = []
     for k, conn in enumerate(firsts):

@@ -263,5 +263,5 @@ def _indexed(bio: Any, chunk: Any, data: bytes, channels: dict[int, Any]) -> Chu
     pick = np.flatnonzero(wanted)
     pick = pick[np.argsort(times[pick], kind="stable")]  # by time, file order among equals
     starts, stops_l = (offs[pick] + 31).tolist(), stops[pick].tolist()
-    return ([channels[c] for c in ids[pick].tolist()], times[pick].tolist(),
+    return (list(map(channels.__getitem__, ids[pick].tolist())), times[pick].tolist(),
             [data[a:b] for a, b in zip(starts, stops_l, strict=True)])

@@ -147,6 +147,7 @@ class BagReplay(NodeBase):
         self._wall0: int | None = None
         self._target = 0
         self._clock_cls = self.get_message("rosgraph_msgs/msg/Clock")
+        self._time_cls = self.get_message("builtin_interfaces/msg/Time")
         self._clock_pub = self.create_publisher(self._clock_cls, "/clock", reliable(10))
         self._end_cls = self.get_message("std_msgs/msg/String")
         self._end_pub = (self.create_publisher(self._end_cls, end_topic, reliable(10))
@@ -364,11 +365,17 @@ class BagReplay(NodeBase):
                 self._next = None
         self._target = target
         if self.publish_clock:  # the clock leads, as with ros2 bag play
-            self._clock_pub.publish(self._clock_cls(clock=convert.time_msg(target,
-                                                                           self.get_message)))
+            self._clock_pub.publish(self._clock_msg(target))
         for item in batch:  # one failing message must not cost the rest of the batch
             self._send_guarded(*item)
         self._after_tick(target, self._next is None)
+
+    def _clock_msg(self, t_ns: int) -> Any:
+        """``rosgraph_msgs/Clock`` at ``t_ns`` (the message classes looked up once)."""
+        return self._clock_cls(clock=convert.time_msg(t_ns, self._time_class))
+
+    def _time_class(self, _name: str) -> Any:
+        return self._time_cls
 
     def _upcoming_ns(self) -> int | None:
         """Log time of the next message to play (None: none left)."""
@@ -438,8 +445,7 @@ class BagReplay(NodeBase):
             self._load_chunk()
         self._target = target
         if self.publish_clock:  # the clock leads, as with ros2 bag play
-            self._clock_pub.publish(self._clock_cls(clock=convert.time_msg(target,
-                                                                           self.get_message)))
+            self._clock_pub.publish(self._clock_msg(target))
         for chunk, pos, stop in spans:
             self._send_span(chunk, pos, stop)
         self._after_tick(target, self._chunk is None)

@@ -215,6 +215,7 @@ class FeatureExtractor(NodeBase):
                                                   max_abs=self.profile.plausible["effort"])
         self.max_force = float(self.profile.plausible["force"])
         self._blocks: dict[str, list[_Converted]] = {}  # per topic: blocks batches come from
+        self._audio_checked: tuple[AudioBlock, list[int]] | None = None  # its bad stamps
         self.decoder: AudioDecoder | None = None
         self._no_info: tuple[int, int] | None = None  # stamps of the first, last audio w/o info
         self.config_hash = self.profile.features.config_hash()
@@ -455,10 +456,12 @@ class FeatureExtractor(NodeBase):
         frames: list[StreamItem] = []
         decoder, lo, hi = self.decoder, rows.start, rows.stop
         if (block.stamped and isinstance(decoder, PcmDecoder) and hi > lo
-                and not np.any((block.nanosec[lo:hi] < 0) | (block.nanosec[lo:hi] >= NS_PER_S))):
+                and not self._bad_stamps(block, lo, hi)):
             # every row is a valid stamp and PCM: one pass for the span (what decoding each
             # row gives, io/audio.py decode_many), else row by row below
-            many = decoder.decode_many(np.stack(block.data[lo:hi]), block.t_ns[lo:hi])
+            data = block.matrix[lo:hi] if block.matrix is not None else np.stack(
+                block.data[lo:hi])
+            many = decoder.decode_many(data, block.sec[lo:hi] * _NS + block.nanosec[lo:hi])
             if many is not None:
                 if many:
                     self._push_all(list(many))
@@ -473,6 +476,17 @@ class FeatureExtractor(NodeBase):
                 self.health.reject(topic, type(err).__name__, str(err))
         if frames:  # decoding does not depend on the segmenter: push them together
             self._push_all(frames)
+
+    def _bad_stamps(self, block: AudioBlock, lo: int, hi: int) -> bool:
+        """Whether a row ``lo..hi-1`` of ``block`` has a nanosec field out of range (the
+        block's rows checked once, when its first span arrives)."""
+        if self._audio_checked is None or self._audio_checked[0] is not block:
+            bad = (block.nanosec < 0) | (block.nanosec >= NS_PER_S)
+            count = np.zeros(bad.size + 1, dtype=np.intp)
+            np.cumsum(bad, out=count[1:])
+            self._audio_checked = (block, count.tolist())
+        count_at = self._audio_checked[1]
+        return bool(count_at[hi] - count_at[lo])
 
     # -- trials --------------------------------------------------------------------------------
 

@@ -46,9 +46,9 @@ from collections import OrderedDict
 from typing import Any
 
 from ikt_ros.belief import ExplorationPlan, FusionModel, SessionTable, TrialEvidence
-from ikt_ros.bundle import Bundle, load_bundle
+from ikt_ros.bundle import Bundle, context_of, load_bundle
 from ikt_ros.errors import BundleError, ConfigError, IktError, ModelError
-from ikt_ros.records import Context, Prediction, TrialFeatures
+from ikt_ros.records import Prediction, TrialFeatures
 from ikt_ros.runtime.health import NodeHealth
 from ikt_ros.runtime.interfaces import (
     ReceivedFeatures,
@@ -218,7 +218,7 @@ class TransferNode(NodeBase):
             raise ModelError(f"behavior {features.behavior!r}: no task of the bundle uses the "
                              f"modalities given ({', '.join(features.features)})")
         contexts = tuple(k for k in bundle.contexts(features.behavior)
-                         if Context.parse(k).modality in features.features)
+                         if context_of(k).modality in features.features)
         return Prediction(robot=features.robot, behavior=features.behavior, trial=features.trial,
                           object_label=features.object_label, stamp_ns=features.end_ns,
                           contexts=contexts, properties=estimates), probabilities

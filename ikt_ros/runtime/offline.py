@@ -341,7 +341,7 @@ class OfflineHost:
 
     def _fire_due(self, sim: bool) -> int:
         now = self.now_ns(sim)
-        due = sorted((t for t in self._timers if self._active(t, sim) and t.next_ns <= now),
+        due = sorted((t for t in self._timers if t.next_ns <= now and self._active(t, sim)),
                      key=lambda t: t.next_ns)
         for timer in due:
             if not self._active(timer, sim):  # canceled by an earlier callback
