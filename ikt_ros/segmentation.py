@@ -85,7 +85,6 @@ from __future__ import annotations
 import bisect
 import enum
 import heapq
-import itertools
 import math
 from collections import Counter, deque
 from collections.abc import Callable, Iterable, Iterator
@@ -263,6 +262,7 @@ class _Pending:
     values: npt.NDArray[np.float64]
     seq0: int  # sample i arrived as record number seq0 + i
     times: list[int] = field(default_factory=list)  # stamps as ints (bisect beats numpy here)
+    distinct: bool = False  # known: no two samples share a stamp (so no inner duplicates)
 
     def __post_init__(self) -> None:
         if not self.times:
@@ -281,8 +281,10 @@ class _Pending:
 
     def split(self, k: int) -> tuple[_Pending, _Pending]:
         """The first ``k`` samples and the rest."""
-        return (_Pending(self.stamps[:k], self.values[:k], self.seq0, self.times[:k]),
-                _Pending(self.stamps[k:], self.values[k:], self.seq0 + k, self.times[k:]))
+        return (_Pending(self.stamps[:k], self.values[:k], self.seq0, self.times[:k],
+                         self.distinct),
+                _Pending(self.stamps[k:], self.values[k:], self.seq0 + k, self.times[k:],
+                         self.distinct))
 
 
 _Identity = tuple[str | int, ...]
@@ -296,6 +298,8 @@ def _identity(event: BehaviorEventRecord) -> _Identity:
 
 
 _NO_VALUES = np.full(0, np.nan)
+_NOT_RECORDS = (BehaviorEventRecord, SampleBlock, AudioRun)
+"""What :meth:`Segmenter.push_all` hands to :meth:`Segmenter.push` one by one."""
 
 
 def _single(modality: str, t_ns: int, row: npt.NDArray[np.float64]) -> JointSample | WrenchSample:
@@ -487,8 +491,8 @@ class Segmenter:
             return []
         first = stamps[0]
         window = self._window_ns
-        if (any(isinstance(item, BehaviorEventRecord | SampleBlock | AudioRun) for item in items)
-                or any(b < a for a, b in itertools.pairwise(stamps))
+        if (any(isinstance(item, _NOT_RECORDS) for item in items)
+                or stamps != sorted(stamps)
                 or (self._core_ns is not None and first < self._core_ns)
                 or (self._watermark is not None and first < self._watermark - window)
                 or self.pending + len(items) > self.max_pending):
@@ -612,20 +616,21 @@ class Segmenter:
         if n == 0:
             return []
         queue = self._blocks[modality]
-        if (np.any(np.diff(stamps) < 0) or (queue and stamps[0] < queue[-1].times[-1])
+        times = stamps.tolist()
+        if (times != sorted(times) or (queue and times[0] < queue[-1].times[-1])
                 or self.pending + n > self.max_pending):
             return self._push_singly(modality, stamps, values)  # exact, per sample
-        if self._core_ns is not None and stamps[0] < self._core_ns:
-            late = int(np.searchsorted(stamps, self._core_ns, side="left"))
+        if self._core_ns is not None and times[0] < self._core_ns:
+            late = bisect.bisect_left(times, self._core_ns)
             self.report.late_samples[modality] += late
-            stamps, values = stamps[late:], values[late:]
+            stamps, values, times = stamps[late:], values[late:], times[late:]
             n -= late
             if n == 0:
                 return []
-        queue.append(_Pending(stamps, values, self._seq))
+        queue.append(_Pending(stamps, values, self._seq, times, len(set(times)) == n))
         self._seq += n
         self._block_rows += n
-        newest = int(stamps[-1])
+        newest = times[-1]
         self._watermark = newest if self._watermark is None else max(self._watermark, newest)
         return self._release(self._watermark - self._window_ns)
 
@@ -707,7 +712,7 @@ class Segmenter:
             prev = newest.get(m, self._last_stamp.get(m))
             times, stamps = p.times, p.stamps
             newest[m] = times[-1]
-            if times[0] != prev and not np.any(stamps[1:] == stamps[:-1]):
+            if times[0] != prev and (p.distinct or not np.any(stamps[1:] == stamps[:-1])):
                 unique.append((m, p))
                 continue
             dup = np.empty(stamps.size, dtype=bool)
@@ -720,7 +725,8 @@ class Segmenter:
         return unique, dups, newest
 
     def _commit_duplicates(self, dups: Counter[str], newest: dict[str, int]) -> None:
-        self.report.duplicate_samples.update(dups)
+        if dups:
+            self.report.duplicate_samples.update(dups)
         self._last_stamp.update(newest)
 
     def _process_singly(self, parts: list[tuple[str, _Pending]], trials: list[Trial]) -> None:
@@ -731,11 +737,7 @@ class Segmenter:
 
     def _check_sample(self, item: StreamItem) -> StreamItem | _Chunk | None:
         """Validate a sample's shape; audio becomes a mono :class:`_Chunk`. ``None``: dropped."""
-        if isinstance(item, JointSample):
-            ok = np.shape(item.effort) == (self.n_joints,)
-        elif isinstance(item, WrenchSample):
-            ok = np.shape(item.force) == (3,)
-        elif isinstance(item, AudioFrames):
+        if isinstance(item, AudioFrames):
             samples = np.asarray(item.samples)
             ok = samples.ndim in (1, 2) and item.rate_hz > 0 and samples.size > 0
             if ok:  # one channel: the mean over it is the channel itself
@@ -743,6 +745,10 @@ class Segmenter:
                         if samples.shape[1] == 1 else samples.mean(axis=1))
                 return _Chunk(int(item.t_ns), np.asarray(mono, dtype=np.float32),
                               int(item.rate_hz))
+        elif isinstance(item, JointSample):
+            ok = np.shape(item.effort) == (self.n_joints,)
+        elif isinstance(item, WrenchSample):
+            ok = np.shape(item.force) == (3,)
         else:
             ok = False
         if not ok:

@@ -80,15 +80,20 @@ class TaskFusion:
         """Unnormalised log posterior ``(n_classes,)`` of ``task`` from every trial seen."""
         sums: dict[str, F64Array] = {}
         counts: dict[str, int] = {}
+        n_classes = len(self.classes)
         for trial in evidence:
+            logs = _log_terms(trial, task, n_classes)
             for key, p in trial.probabilities.get(task, {}).items():
                 if float(self.context_weights.get(key, 0.0)) <= 0:
                     continue
-                arr = np.asarray(p, dtype=np.float64)
-                if arr.shape != (len(self.classes),):
-                    raise ModelError(f"evidence {task}/{key}: {arr.shape[0]} classes, the "
-                                     f"fusion expects {len(self.classes)}")
-                sums[key] = sums.get(key, 0.0) + np.log(EPS + arr)
+                log_p = logs.get(key)
+                if log_p is None:
+                    arr = np.asarray(p, dtype=np.float64)
+                    if arr.shape != (n_classes,):
+                        raise ModelError(f"evidence {task}/{key}: {arr.shape[0]} classes, the "
+                                         f"fusion expects {n_classes}")
+                    log_p = logs[key] = np.log(EPS + arr)
+                sums[key] = sums.get(key, 0.0) + log_p
                 counts[key] = counts.get(key, 0) + 1
         total = np.zeros(len(self.classes))
         for key, s in sums.items():
@@ -122,6 +127,15 @@ class TaskFusion:
         z = z - z.max()
         p = np.exp(z)
         return p / p.sum()  # type: ignore[no-any-return]
+
+
+def _log_terms(trial: TrialEvidence, task: str, n_classes: int) -> dict[str, F64Array]:
+    """``log(EPS + p)`` of ``trial``'s ``(n_classes,)`` distributions of ``task`` computed so
+    far, by context (kept on the frozen trial: a session fuses all its trials again after
+    every new one, and the same numbers come out)."""
+    kept: dict[tuple[str, int], dict[str, F64Array]] = trial.__dict__.setdefault(
+        "_log_terms", {})
+    return kept.setdefault((task, n_classes), {})
 
 
 def softmax_rows(z: F64Array) -> F64Array:
