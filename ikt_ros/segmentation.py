@@ -1009,7 +1009,9 @@ def flat_modalities(trial: Trial) -> tuple[str, ...]:
     out = []
     for modality, values in (("audio", trial.audio), ("effort", trial.effort),
                              ("force", trial.force)):
-        data = np.asarray(values, dtype=np.float64)
+        data = np.asarray(values)
+        if data.dtype.kind != "f":  # float32 audio is compared as it is (no float64 copy):
+            data = data.astype(np.float64)  # equal after the exact widening iff equal before
         if data.shape[0] < 2:
             continue
         finite = data[np.isfinite(data).all(axis=-1)] if data.ndim == 2 else data[

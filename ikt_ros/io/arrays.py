@@ -25,7 +25,9 @@ import io
 import math
 import os
 import re
+import struct
 import zipfile
+import zlib
 from pathlib import Path
 from typing import Any
 
@@ -59,11 +61,43 @@ def read_hashed(path: Path, *, folder: Path, error: type[IktError],
     return bytes(out), digest.hexdigest()
 
 
+_LOCAL = struct.Struct("<4s22xHH")  # signature, ..., file name length, extra field length
+
+
+def _stored(payload: memoryview, info: zipfile.ZipInfo) -> memoryview | None:
+    """The bytes of a stored (uncompressed, unencrypted) entry, located by its local header in
+    ``payload`` and checked as ``zipfile`` checks them (signature, file name, size, CRC-32);
+    None for any other entry or anything that does not add up (``zipfile`` then reads it, and
+    reports what is wrong). ``numpy.savez`` stores entries so: no inflate, no per-entry file
+    object (issue 16: 1,428 entries per bundle load)."""
+    if info.compress_type != zipfile.ZIP_STORED or info.flag_bits & 0x1 \
+            or info.compress_size != info.file_size:
+        return None
+    at = info.header_offset
+    if at < 0 or at + _LOCAL.size > len(payload):
+        return None
+    signature, name_length, extra_length = _LOCAL.unpack_from(payload, at)
+    if signature != b"PK\x03\x04":
+        return None
+    name_at = at + _LOCAL.size
+    name = info.orig_filename.encode("utf-8" if info.flag_bits & 0x800 else "cp437")
+    if payload[name_at:name_at + name_length] != name:
+        return None
+    start = name_at + name_length + extra_length
+    data = payload[start:start + info.file_size]
+    if len(data) != info.file_size or zlib.crc32(data) != info.CRC:
+        return None
+    return data
+
+
 def _read_entry(archive: zipfile.ZipFile, info: zipfile.ZipInfo, where: str,
-                error: type[IktError], limit: int) -> npt.NDArray[Any]:
+                error: type[IktError], limit: int,
+                payload: memoryview | None = None) -> npt.NDArray[Any]:
     """One ``.npy`` entry (its declared size already checked by :func:`load_npz`): its header
-    checked against the limits, then its data read once."""
-    with archive.open(info) as fp:
+    checked against the limits, then its data read once (from ``payload``, the archive's
+    bytes, when the entry is stored: :func:`_stored`)."""
+    stored = _stored(payload, info) if payload is not None else None
+    with (io.BytesIO(stored) if stored is not None else archive.open(info)) as fp:
         shape, fortran, dtype = _header(fp)
         header_bytes = fp.tell()
         if dtype.hasobject:
@@ -78,7 +112,8 @@ def _read_entry(archive: zipfile.ZipFile, info: zipfile.ZipInfo, where: str,
         if header_bytes + nbytes != info.file_size:
             raise error(f"{where}: entry {info.filename!r} declares shape {shape} of {dtype} "
                         f"({nbytes} bytes) but holds {info.file_size - header_bytes}")
-        data = bytearray(fp.read(nbytes))  # bytearray: the array stays writable
+        data = bytearray(fp.read(nbytes) if stored is None  # bytearray: a writable array
+                         else stored[header_bytes:header_bytes + nbytes])
     if len(data) != nbytes:  # pragma: no cover - zipfile checks sizes and CRCs itself
         raise error(f"{where}: entry {info.filename!r} is truncated")
     flat = np.frombuffer(data, dtype=dtype)
@@ -126,6 +161,7 @@ def _header(fp: Any) -> tuple[tuple[int, ...], bool, np.dtype[Any]]:
 def load_npz(payload: bytes, where: str, *, error: type[IktError],
              limit: int = MAX_ARRAY_BYTES) -> dict[str, npt.NDArray[Any]]:
     """Every array of the ``.npz`` archive ``payload``, checked before loading (see above)."""
+    view = memoryview(payload)
     try:
         with zipfile.ZipFile(io.BytesIO(payload)) as archive:
             infos = archive.infolist()
@@ -143,7 +179,7 @@ def load_npz(payload: bytes, where: str, *, error: type[IktError],
                 key = info.filename[:-4] if info.filename.endswith(".npy") else info.filename
                 if key in arrays:
                     raise error(f"{where}: entry {info.filename!r} appears twice")
-                arrays[key] = _read_entry(archive, info, where, error, limit)
+                arrays[key] = _read_entry(archive, info, where, error, limit, view)
             return arrays
     except IktError:
         raise

@@ -360,7 +360,7 @@ def decode_run(msgtype: str, raws: Sequence[bytes | memoryview],
         return [Single(r) for r in raws]
     out: list[Block | Single] = []
     templates = [] if templates is None else templates
-    items = [r if isinstance(r, bytes) else bytes(r) for r in raws]
+    items = list(map(bytes, raws))  # bytes(b) is b itself for bytes, a copy for views
     lengths = np.fromiter(map(len, items), dtype=np.int64, count=len(items))
     at, n = 0, len(items)
     while at < n:

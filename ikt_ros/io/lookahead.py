@@ -24,6 +24,7 @@ damaged one; otherwise every message read before the damage).
 
 from __future__ import annotations
 
+import bisect
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -51,10 +52,13 @@ class Run:
     block: Block
     index: Index
 
+    def __post_init__(self) -> None:
+        self._positions: list[int] = self.index.tolist()  # bisect on a list beats numpy here
+
     def rows_in(self, start: int, stop: int) -> tuple[int, int]:
         """The rows ``(lo, hi)`` whose messages are at chunk positions ``start..stop-1``."""
-        lo, hi = np.searchsorted(self.index, (start, stop)).tolist()
-        return int(lo), int(hi)
+        positions = self._positions
+        return bisect.bisect_left(positions, start), bisect.bisect_left(positions, stop)
 
 
 @dataclass(eq=False)
@@ -68,6 +72,10 @@ class DecodedChunk:
     runs: list[Run]
     singles: Index
 
+    def __post_init__(self) -> None:
+        self._times: list[int] = self.times.tolist()  # bisect on lists beats numpy here
+        self._singles: list[int] = self.singles.tolist()
+
     @property
     def n(self) -> int:
         """Messages in the chunk."""
@@ -75,12 +83,12 @@ class DecodedChunk:
 
     def upto(self, t_ns: int) -> int:
         """How many messages are stamped at or before ``t_ns``."""
-        return int(np.searchsorted(self.times, t_ns, side="right"))
+        return bisect.bisect_right(self._times, t_ns)
 
     def singles_in(self, start: int, stop: int) -> list[int]:
         """Positions of the single messages in ``start..stop-1``, ascending."""
-        lo, hi = np.searchsorted(self.singles, (start, stop)).tolist()
-        return list(self.singles[lo:hi].tolist())
+        singles = self._singles
+        return singles[bisect.bisect_left(singles, start):bisect.bisect_left(singles, stop)]
 
 
 def _numbered(conns: list[Any]) -> tuple[list[Any], Index]:
@@ -109,7 +117,7 @@ def _decode(conns: list[Any], times: list[int], raws: list[bytes],
         at = 0
         positions = where.tolist()
         lone: list[int] = []
-        for block in decode_run(conn.msgtype, [raws[i] for i in positions],
+        for block in decode_run(conn.msgtype, list(map(raws.__getitem__, positions)),
                                 templates.setdefault(id(conn), [])):
             if isinstance(block, Single):
                 lone.append(positions[at])

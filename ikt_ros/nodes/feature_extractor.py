@@ -524,7 +524,7 @@ class FeatureExtractor(NodeBase):
                 if modality in result.features.features:
                     self.health.counters[f"flat-lined {modality} (constant in a trial)"] += 1
             msg = trial_features_msg(result.features, self.profile.features,
-                                     lookup=self.get_message)
+                                     lookup=self.get_message, config_hash=self.config_hash)
             self.publisher.publish(msg)
             self.health.counters["trials published"] += 1
 

@@ -72,8 +72,12 @@ def trial_features_msg(
     *,
     frame_id: str = "",
     lookup: MsgLookup = schemas.msg_class,
+    config_hash: str | None = None,
 ) -> Any:
-    """:class:`TrialFeatures` -> ``ikt_ros_msgs/TrialFeatures`` (header stamp = END)."""
+    """:class:`TrialFeatures` -> ``ikt_ros_msgs/TrialFeatures`` (header stamp = END).
+
+    ``config_hash``: ``config.config_hash()``, when the caller keeps it (it is recomputed
+    otherwise)."""
     modality_cls = lookup("ikt_ros_msgs/msg/ModalityFeatures")
     entries = []
     for name in [m for m in MODALITIES if m in features.features] + sorted(
@@ -96,7 +100,7 @@ def trial_features_msg(
         trial=int(features.trial),
         start=convert.time_msg(features.start_ns, lookup),
         end=convert.time_msg(features.end_ns, lookup),
-        feature_config_hash=config.config_hash(),
+        feature_config_hash=config.config_hash() if config_hash is None else config_hash,
         modalities=entries,
         object_id=features.object_id,
     )
