@@ -151,3 +151,41 @@ def test_npy_headers_read_as_numpy_reads_them() -> None:
     assert load_npz(out.getvalue(), "odd", error=BundleError)["odd"].tolist() == [0, 1]
     with pytest.raises(BundleError, match="holds Python objects"):
         load_npz(_npz_of({"o": np.array([{}], dtype=object)}), "objects", error=BundleError)
+
+
+def _archive(compressed: bool) -> tuple[bytes, dict[str, np.ndarray]]:
+    rng = np.random.default_rng(3)
+    arrays = {"a/x": rng.normal(size=(7, 5)), "b": np.arange(12, dtype=np.int64).reshape(3, 4),
+              "f": np.asfortranarray(rng.normal(size=(4, 6)).astype(np.float32)),
+              "empty": np.zeros((0, 3)), "scalar": np.asarray(2.5)}
+    buffer = io.BytesIO()
+    (np.savez_compressed if compressed else np.savez)(buffer, **arrays)
+    return buffer.getvalue(), arrays
+
+
+@pytest.mark.parametrize("compressed", [False, True])
+def test_stored_and_deflated_archives_load_as_numpy_loads_them(compressed: bool) -> None:
+    payload, arrays = _archive(compressed)
+    with zipfile.ZipFile(io.BytesIO(payload)) as archive:
+        kinds = {i.compress_type for i in archive.infolist()}
+    assert kinds == {zipfile.ZIP_DEFLATED if compressed else zipfile.ZIP_STORED}
+    loaded = load_npz(payload, "test.npz", error=BundleError)
+    assert sorted(loaded) == sorted(arrays)
+    for key, value in arrays.items():
+        assert loaded[key].dtype == value.dtype and loaded[key].shape == value.shape
+        assert np.array_equal(loaded[key], value)
+        assert loaded[key].flags.writeable
+
+
+def test_a_damaged_stored_entry_is_refused_by_its_crc() -> None:
+    payload, arrays = _archive(False)
+    with zipfile.ZipFile(io.BytesIO(payload)) as archive:
+        info = archive.getinfo("b.npy")
+    # the entry's last data byte, inside the stored data (not its header)
+    at = payload.index(b"PK\x03\x04", info.header_offset)
+    name_length = int.from_bytes(payload[at + 26:at + 28], "little")
+    extra_length = int.from_bytes(payload[at + 28:at + 30], "little")
+    last = at + 30 + name_length + extra_length + info.file_size - 1
+    damaged = payload[:last] + bytes([payload[last] ^ 0xFF]) + payload[last + 1:]
+    with pytest.raises(BundleError, match="test.npz: unreadable arrays"):
+        load_npz(damaged, "test.npz", error=BundleError)
