@@ -155,11 +155,13 @@ def test_npy_headers_read_as_numpy_reads_them() -> None:
 
 def _archive(compressed: bool) -> tuple[bytes, dict[str, np.ndarray]]:
     rng = np.random.default_rng(3)
-    arrays = {"a/x": rng.normal(size=(7, 5)), "b": np.arange(12, dtype=np.int64).reshape(3, 4),
-              "f": np.asfortranarray(rng.normal(size=(4, 6)).astype(np.float32)),
-              "empty": np.zeros((0, 3)), "scalar": np.asarray(2.5)}
+    arrays: dict[str, np.ndarray] = {
+        "a/x": rng.normal(size=(7, 5)), "b": np.arange(12, dtype=np.int64).reshape(3, 4),
+        "f": np.asfortranarray(rng.normal(size=(4, 6)).astype(np.float32)),
+        "empty": np.zeros((0, 3)), "scalar": np.asarray(2.5)}
     buffer = io.BytesIO()
-    (np.savez_compressed if compressed else np.savez)(buffer, **arrays)
+    save: Any = np.savez_compressed if compressed else np.savez
+    save(buffer, **arrays)
     return buffer.getvalue(), arrays
 
 
@@ -178,7 +180,7 @@ def test_stored_and_deflated_archives_load_as_numpy_loads_them(compressed: bool)
 
 
 def test_a_damaged_stored_entry_is_refused_by_its_crc() -> None:
-    payload, arrays = _archive(False)
+    payload, _ = _archive(False)
     with zipfile.ZipFile(io.BytesIO(payload)) as archive:
         info = archive.getinfo("b.npy")
     # the entry's last data byte, inside the stored data (not its header)
@@ -187,5 +189,5 @@ def test_a_damaged_stored_entry_is_refused_by_its_crc() -> None:
     extra_length = int.from_bytes(payload[at + 28:at + 30], "little")
     last = at + 30 + name_length + extra_length + info.file_size - 1
     damaged = payload[:last] + bytes([payload[last] ^ 0xFF]) + payload[last + 1:]
-    with pytest.raises(BundleError, match="test.npz: unreadable arrays"):
+    with pytest.raises(BundleError, match=r"test\.npz: unreadable arrays"):
         load_npz(damaged, "test.npz", error=BundleError)
