@@ -455,3 +455,85 @@ def test_held_out_kema_never_sees_the_rows_object(
     moved = held_out_kema_proba(options, s_rows,
                                 LabeledRows(X, t_rows.y, t_rows.groups, t_rows.trials), classes)
     assert np.allclose(moved[first[0]], base[first[0]])
+
+
+def _with_held_out(ev: GateEvidence, kema_right: float, seed: int = 0) -> GateEvidence:
+    """``ev`` with a held-out KEMA view that is fairly sure (0.6-0.95) and right on a share
+    ``kema_right`` of the objects, of a wrong class on the others (in-projection view
+    unchanged)."""
+    rng = np.random.default_rng(seed)
+    objects = np.unique(ev.groups)
+    wrong_objects = objects[rng.permutation(len(objects))[:round((1 - kema_right)
+                                                                  * len(objects))]]
+    wrong = np.isin(ev.groups, wrong_objects)
+    guess = np.where(wrong, (ev.y + 1) % 4, ev.y)
+    sure = rng.uniform(0.6, 0.95, len(ev.y))  # how sure, row by row
+    held = np.repeat(((1 - sure) / 3)[:, None], 4, axis=1)
+    held[np.arange(len(ev.y)), guess] = sure
+    return GateEvidence(proba=ev.proba, y=ev.y, groups=ev.groups,
+                        source_accuracy=ev.source_accuracy, chance=ev.chance,
+                        held_out={"kema": held})
+
+
+HONEST = {"held_out": 1.0}
+"""Round 5's reading of the evidence: KEMA's held-out view in place of its in-projection one."""
+
+
+def test_a_bad_held_out_view_takes_kemas_weight_away() -> None:
+    """KEMA looks perfect out of fold (its projection saw the held-out objects' labels) but is
+    wrong on every object once held out of the projection too: read honestly, the evidence
+    gives the baseline the lead; read as round 4 did, KEMA keeps a share."""
+    ev = _with_held_out(_significance_evidence(kema_right=1.0, n_objects=8), kema_right=0.0)
+    honest = decide(ev, HONEST)
+    leaky = decide(ev, {"held_out": 0.0})
+    assert honest.evidence["oof_accuracy_kema"] == 0.0
+    assert leaky.evidence["oof_accuracy_kema"] == 1.0
+    assert leaky.weights["kema"] >= 0.25  # the skill rule's cap leaves KEMA 0.3
+    assert honest.weights["baseline"] > 0.75 > honest.weights["kema"]
+    assert honest.method == "baseline"
+
+
+def test_a_good_held_out_view_keeps_kemas_weight() -> None:
+    """The held-out view right where the baseline is at chance: KEMA leads, as its
+    in-projection evidence alone would also have said; and evidence without a held-out view
+    (EDN, property correspondence) is read as before."""
+    base = _evidence("kema", n_objects=8)
+    ev = _with_held_out(base, kema_right=1.0)
+    honest = decide(ev, {**UNIFORM, **HONEST})
+    assert honest.weights["kema"] > 0.75
+    assert honest.evidence["oof_accuracy_kema"] == 1.0
+    assert decide(base, {**UNIFORM, **HONEST}).weights == decide(base, UNIFORM).weights
+    assert ev.honest().proba["baseline"] is ev.proba["baseline"]
+
+
+def test_train_gated_gives_the_gate_kemas_held_out_view(
+    robots: tuple[FeatureDataset, FeatureDataset], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Every context's gate gets KEMA's held-out view of the target's rows (one distribution
+    per row, the rows of the out-of-fold evidence), and its decision reads it."""
+    import ikt_ros.gating.model as gm
+
+    seen: list[GateEvidence] = []
+    real_decide = gm.decide
+
+    def spy(ev: GateEvidence, params: dict[str, float] | None = None) -> GateDecision:
+        seen.append(ev)
+        return real_decide(ev, params)
+
+    monkeypatch.setattr(gm, "decide", spy)
+    source, target = robots
+    pairs = [(c, c) for c in target.contexts("tgt")]
+    model = train_transfer(TransferOptions(method="gated", augment=1, gate_params=HONEST),
+                           target, "tgt", target.objects("tgt")[:10], pairs, source=source,
+                           source_robot="src", source_objects=source.objects("src")[10:])
+    assert isinstance(model, GatedModel)
+    assert len(seen) == len(pairs)
+    for ev, key in zip(seen, model.gates, strict=True):
+        held = ev.held_out["kema"]
+        assert held.shape == ev.proba["kema"].shape
+        assert np.allclose(held.sum(axis=1), 1.0)
+        assert not np.allclose(held, ev.proba["kema"])
+        valid = ev.honest().valid()
+        expected = np.mean((np.argmax(held, axis=1) == ev.y)[valid])
+        assert model.gates[key].evidence["oof_accuracy_kema"] == pytest.approx(expected,
+                                                                                abs=1e-4)

@@ -38,6 +38,7 @@ computed inside the training call.
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -53,7 +54,7 @@ from ikt_ros.records import F64Array
 GATE_DEFAULTS: dict[str, float] = {"step": 0.1, "shrink": 64.0, "prior_kema": 1.0,
                                    "log_pool": 1.0, "alpha": 0.05, "min_objects": 4.0,
                                    "skill_slope": 4.0, "skill_max": 0.7, "skill_objects": 8.0,
-                                   "skill_z": 1.0}
+                                   "skill_z": 1.0, "held_out": 1.0}
 """Grid step over the simplex, the shrinkage constant (objects) towards the prior,
 ``prior_<method>`` (1 unless given) the prior's unnormalised weight of a candidate, ``log_pool``
 (1: product of experts, 0: linear mix of probabilities), the significance guard (``alpha``,
@@ -75,7 +76,10 @@ class GateEvidence:
     ``proba[m]``: candidate ``m``'s calibrated out-of-fold probabilities ``(n, C)`` (columns in
     one class order, 0 for a class the fold's recogniser did not know); ``y``: ``(n,)`` index of
     the true class; ``groups``: ``(n,)`` object names; ``source_accuracy[m]``: out-of-fold
-    accuracy of a transfer candidate on the source's rows (NaN: unknown); ``chance``: 1 / C.
+    accuracy of a transfer candidate on the source's rows (NaN: unknown); ``chance``: 1 / C;
+    ``held_out[m]``: ``(n, C)`` candidate ``m``'s probabilities from a projection *and* a
+    recogniser fitted without the row's object (KEMA with object correspondence:
+    :func:`ikt_ros.gating.model.held_out_kema_proba`), absent where there is none.
     """
 
     proba: Mapping[str, F64Array]
@@ -83,6 +87,15 @@ class GateEvidence:
     groups: npt.NDArray[np.str_]
     source_accuracy: Mapping[str, float] = field(default_factory=dict)
     chance: float = 0.25
+    held_out: Mapping[str, F64Array] = field(default_factory=dict)
+
+    def honest(self) -> GateEvidence:
+        """The same evidence with each candidate's ``held_out`` view ``(n, C)`` (held out from
+        its projection too) in place of its out-of-fold probabilities."""
+        if not self.held_out:
+            return self
+        return dataclasses.replace(self, proba={m: self.held_out.get(m, p)
+                                                for m, p in self.proba.items()})
 
     def valid(self) -> npt.NDArray[np.bool_]:
         """Rows whose true class every candidate knew out of fold ``(n,)``."""
@@ -240,6 +253,8 @@ def _baseline_skill(evidence: GateEvidence, methods: Sequence[str], weights: F64
 def decide(evidence: GateEvidence, params: Mapping[str, float] | None = None) -> GateDecision:
     """The gate's weights for one context (see the module docstring)."""
     cfg = {**GATE_DEFAULTS, **(params or {})}
+    if float(cfg["held_out"]) > 0:
+        evidence = evidence.honest()
     rule = "log" if float(cfg["log_pool"]) > 0 else "linear"
     methods = list(evidence.proba)
     if not methods:

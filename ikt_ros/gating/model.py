@@ -186,25 +186,29 @@ def train_gated(
     model = GatedModel(options=options, pairs={t.key: source_key(s) for s, t in pairs},
                        recognizer=components[methods[0]].recognizer, components=components)
     classes = model.classes
+    # KEMA's view of the target's rows held out from the projection too: the gate's honest
+    # evidence for KEMA (round 5) and, where KEMA keeps weight, what the belief is fitted on
+    held_out: dict[str, F64Array] = {}
+    if "kema" in methods and options.correspondence == "object":
+        for key, (s_ctx, s_rows, t_rows) in kema_rows.items():
+            held_out[key] = held_out_kema_proba(
+                options, s_rows, t_rows, classes, projection_cache,
+                (s_ctx, key, tuple(target_objects), tuple(source_objects)))
     for _, t_ctx in pairs:
         key = t_ctx.key
-        model.gates[key] = decide(_evidence(components, data, target_slices, source_slices,
-                                            key, classes), options.gate_params)
+        model.gates[key] = decide(
+            _evidence(components, data, target_slices, source_slices, key, classes,
+                      {"kema": held_out[key]} if key in held_out else {}),
+            options.gate_params)
     raw = {key: sum(w * components[m].recognizer.weights_[key]
                     for m, w in model.gates[key].weights.items()) for key in model.gates}
     total = sum(raw.values())
     model.context_weights = ({k: v / total for k, v in raw.items()} if total > 0 else
                              {k: 1.0 / len(raw) for k in raw})
-    held_out: dict[str, F64Array] = {}
-    if "kema" in methods and options.correspondence == "object":
-        for key, gate in model.gates.items():
-            if gate.weights.get("kema", 0.0) > 0:
-                s_ctx, s_rows, t_rows = kema_rows[key]
-                held_out[key] = held_out_kema_proba(
-                    options, s_rows, t_rows, classes, projection_cache,
-                    (s_ctx, key, tuple(target_objects), tuple(source_objects)))
-    model.recognizer = facade(model, pooled_oof(model, data, target_slices,
-                                                {"kema": held_out}))
+    model.recognizer = facade(model, pooled_oof(
+        model, data, target_slices,
+        {"kema": {k: p for k, p in held_out.items()
+                  if model.gates[k].weights.get("kema", 0.0) > 0}}))
     return model
 
 
@@ -317,7 +321,11 @@ def _evidence(components: Mapping[str, TransferModel],
               data: Mapping[str, Mapping[str, ContextData]],
               target_slices: Mapping[str, Mapping[str, slice]],
               source_slices: Mapping[str, Mapping[str, slice]],
-              key: str, classes: Sequence[str]) -> GateEvidence:
+              key: str, classes: Sequence[str],
+              held_out: Mapping[str, F64Array] | None = None) -> GateEvidence:
+    """The gate's evidence for context ``key``: every candidate's out-of-fold probabilities
+    of the target's rows, ``held_out[m]`` ``(n_t, len(classes))`` candidate ``m``'s view held
+    out from its projection too (:func:`held_out_kema_proba`), the source accuracies."""
     proba: dict[str, F64Array] = {}
     source_accuracy: dict[str, float] = {}
     y_ref: npt.NDArray[np.str_] | None = None
@@ -345,4 +353,4 @@ def _evidence(components: Mapping[str, TransferModel],
     assert y_ref is not None and groups_ref is not None
     return GateEvidence(proba=proba, y=np.searchsorted(np.asarray(classes), y_ref),
                         groups=groups_ref, source_accuracy=source_accuracy,
-                        chance=1.0 / max(len(classes), 1))
+                        chance=1.0 / max(len(classes), 1), held_out=dict(held_out or {}))
