@@ -30,6 +30,11 @@ with ``acc`` its out-of-fold accuracy averaged over those objects less ``skill_z
 errors over objects (the other weights scaled down in proportion); a baseline at or below
 chance by that measure leaves the weights as they are.
 
+Where the evidence has a held-out view of a candidate (KEMA with object correspondence: its
+projection *and* recogniser fitted without the row's object), ``held_out`` 1 reads it instead of
+the in-projection one; the decision's evidence reports both views' accuracies either way
+(``held_out_accuracy_kema``, ``in_projection_accuracy_kema``, ``evidence_view_kema``).
+
 The prior weighs the candidates as ``GATE_DEFAULTS`` says, except that a transfer candidate
 whose recogniser does not beat chance on the *source's* held-out objects in the shared space
 (what the source knows) is dropped from it. Nothing here sees a test object: the evidence is
@@ -54,18 +59,24 @@ from ikt_ros.records import F64Array
 GATE_DEFAULTS: dict[str, float] = {"step": 0.1, "shrink": 64.0, "prior_kema": 1.0,
                                    "log_pool": 1.0, "alpha": 0.05, "min_objects": 4.0,
                                    "skill_slope": 4.0, "skill_max": 0.7, "skill_objects": 8.0,
-                                   "skill_z": 1.0, "held_out": 1.0}
+                                   "skill_z": 1.0, "held_out": 0.0}
 """Grid step over the simplex, the shrinkage constant (objects) towards the prior,
 ``prior_<method>`` (1 unless given) the prior's unnormalised weight of a candidate, ``log_pool``
 (1: product of experts, 0: linear mix of probabilities), the significance guard (``alpha``,
 0 disables it; ``min_objects``), and the baseline's skill rule (``skill_slope``, 0 disables
-it; ``skill_max``; ``skill_objects``: the most target objects with a class-mate it applies to).
+it; ``skill_max``; ``skill_objects``: the most target objects with a class-mate it applies to),
+and ``held_out`` (1: a transfer candidate's evidence is its held-out view,
+``GateEvidence.held_out``, where there is one; 0, the default: its in-projection view, as round 4).
 Round 2 (docs/results.md, section 2d) chose the first six on seed-0 folds of the four real UR5
 pairs: the prior is 1/2 baseline, 1/2 KEMA in log space, and 20 target objects of evidence move
 the weights 5/21 of the way to the out-of-fold optimum. Round 4 (issue 14, gate floors) chose
 the skill rule on seed-0 folds of the real pairs and the 12 simulated Baxter -> UR5 pairs
-together (docs/simulator.md). Bundles store the decided weights, so a bundle keeps the rule it
-was trained with; bundles written before ``log_pool`` existed stay linear."""
+together (docs/simulator.md). Round 5 (KEMA's held-out view as its evidence, ``held_out`` 1)
+was measured on seed-0 folds and not adopted: the held-out view is pessimistic for KEMA on the
+real pairs and on the audio pairs too, so it took gain from the real pairs for a smaller gain on
+the simulated effort pairs (docs/results.md 2d, round 5). Bundles store the decided weights,
+so a bundle keeps the rule it was trained with; bundles written before ``log_pool`` existed stay
+linear."""
 
 
 
@@ -253,6 +264,7 @@ def _baseline_skill(evidence: GateEvidence, methods: Sequence[str], weights: F64
 def decide(evidence: GateEvidence, params: Mapping[str, float] | None = None) -> GateDecision:
     """The gate's weights for one context (see the module docstring)."""
     cfg = {**GATE_DEFAULTS, **(params or {})}
+    given = evidence
     if float(cfg["held_out"]) > 0:
         evidence = evidence.honest()
     rule = "log" if float(cfg["log_pool"]) > 0 else "linear"
@@ -269,6 +281,13 @@ def decide(evidence: GateEvidence, params: Mapping[str, float] | None = None) ->
         info[f"oof_accuracy_{m}"] = round(float(np.mean(hit[valid])), 4) if valid.any() else None
         if m in evidence.source_accuracy and np.isfinite(evidence.source_accuracy[m]):
             info[f"source_accuracy_{m}"] = round(float(evidence.source_accuracy[m]), 4)
+    for m in (m for m in methods if m in given.held_out):
+        # both views of a transfer candidate, on the rows the decision reads
+        for view, p in (("held_out", given.held_out[m]), ("in_projection", given.proba[m])):
+            hit = np.argmax(p, axis=1) == evidence.y
+            info[f"{view}_accuracy_{m}"] = (round(float(np.mean(hit[valid])), 4)
+                                            if valid.any() else None)
+        info[f"evidence_view_{m}"] = "held-out" if evidence is not given else "in-projection"
     notes = [f"{m} dropped from the prior (source held-out accuracy at or below chance)"
              for m in dropped]
     if n_objects == 0:

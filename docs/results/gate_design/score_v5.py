@@ -52,13 +52,13 @@ def fixed(wb, rule="log"):
     return lambda u: ({"baseline": wb, "kema": 1 - wb}, rule)
 
 
-R4_OFF = {"held_out": 0.0}  # round 4's reading of the evidence, whatever the defaults say
+R4_OFF = {"held_out": 0.0}  # round 4's reading of the evidence (the default)
 VARIANTS = {
     "baseline": fixed(1.0, "linear"),
     "kema": fixed(0.0, "linear"),
     "round 2 (log 1:1, shrink 64, guard)": gate({**R4_OFF, "skill_slope": 0.0}),
     "round 4 (round 2 + baseline skill rule)": gate(R4_OFF),
-    "round 5 (shipped)": gate(),
+    "round 5 (held-out view in round 4's rule; not adopted)": gate({"held_out": 1.0}),
 }
 for _shrink in (64.0, 16.0, 8.0, 4.0, 1.0):
     for _skill in (0.0, 4.0):
@@ -66,6 +66,100 @@ for _shrink in (64.0, 16.0, 8.0, 4.0, 1.0):
             VARIANTS[f"honest: shrink {_shrink:g}, skill slope {_skill:g}, guard {_alpha:g}"] = \
                 gate({**R4_OFF, "shrink": _shrink, "skill_slope": _skill, "alpha": _alpha},
                      honest=True)
+
+
+def _per_object(hit, groups):
+    objs = np.unique(groups)
+    return np.array([hit[groups == o].mean() for o in objs])
+
+
+def honest_guard(alpha=0.05, base=None):
+    """Round 4's weights, then the guard re-run on the honest evidence (held-out KEMA): the
+    pooled recogniser significantly worse than the baseline there -> baseline only."""
+    from ikt_ros.gating.gate import _per_object_gain, _significantly_worse
+
+    def fn(u):
+        w, rule = (base or gate(R4_OFF))(u)
+        if w.get("kema", 0.0) <= 0:
+            return w, rule
+        ev = u["ev"].honest()
+        v = ev.valid()
+        if not v.any():
+            return w, rule
+        p = _significantly_worse(_per_object_gain(ev, w, rule, v), alpha, 4)
+        if p is not None and p < alpha:
+            return {"baseline": 1.0, "kema": 0.0}, rule
+        return w, rule
+    return fn
+
+
+def margin(delta, w_kema=0.0, z=0.0, base=None):
+    """Round 4's weights unless KEMA's held-out accuracy on the rows with a class-mate is
+    below the baseline's out-of-fold accuracy by more than ``delta`` (per-object mean
+    difference, less ``z`` standard errors): then KEMA's weight is cut to ``w_kema``."""
+    def fn(u):
+        w, rule = (base or gate(R4_OFF))(u)
+        ev = u["ev"].honest()
+        v = ev.valid()
+        if not v.any() or w.get("kema", 0.0) <= w_kema:
+            return w, rule
+        hb = np.argmax(ev.proba["baseline"], 1) == ev.y
+        hk = np.argmax(ev.proba["kema"], 1) == ev.y
+        d = _per_object(hb[v].astype(float) - hk[v], ev.groups[v])
+        se = d.std(ddof=1) / np.sqrt(len(d)) if len(d) > 1 else 0.0
+        if d.mean() - z * se > delta:
+            return {"baseline": 1.0 - w_kema, "kema": w_kema}, rule
+        return w, rule
+    return fn
+
+
+def kema_prior(slope, cap, z=1.0, base=None):
+    """Where no target object has a class-mate (the gate is its prior), KEMA's weight from
+    its held-out skill on every target row: ``min(cap, 0.5 + slope * skill)``, ``skill`` its
+    per-object mean accuracy less ``z`` SE, as a share of the way from chance."""
+    def fn(u):
+        w, rule = (base or gate(R4_OFF))(u)
+        ev = u["ev"]
+        if ev.valid().any() or "kema" not in ev.held_out:
+            return w, rule
+        hk = np.argmax(ev.held_out["kema"], 1) == ev.y
+        a = _per_object(hk.astype(float), ev.groups)
+        se = a.std(ddof=1) / np.sqrt(len(a)) if len(a) > 1 else 0.0
+        skill = (a.mean() - z * se - ev.chance) / (1 - ev.chance)
+        if skill <= 0:
+            return w, rule
+        wk = max(w["kema"], min(cap, 0.5 + slope * skill))
+        return {"baseline": 1.0 - wk, "kema": wk}, rule
+    return fn
+
+
+def blended(share, params=None):
+    """Round 4's rule on KEMA evidence mixed from both views: ``share`` of the held-out one
+    and the rest of the in-projection one (their biases point opposite ways)."""
+    import dataclasses
+
+    def fn(u):
+        ev = u["ev"]
+        k = share * ev.held_out["kema"] + (1 - share) * ev.proba["kema"]
+        mixed = dataclasses.replace(ev, proba={**ev.proba, "kema": k}, held_out={})
+        d = decide(mixed, {**R4_OFF, **(params or {})})
+        return d.weights, d.pool
+    return fn
+
+
+for _share in (0.5,):
+    for _skill in (0.0, 4.0):
+        VARIANTS[f"blend {_share:g} held-out + in-projection, skill slope {_skill:g}"] = \
+            blended(_share, {"skill_slope": _skill})
+for _alpha in (0.05, 0.2):
+    VARIANTS[f"round 4 + honest guard p < {_alpha:g}"] = honest_guard(_alpha)
+for _delta in (0.1, 0.2, 0.3):
+    for _wk in (0.0, 0.3):
+        VARIANTS[f"round 4, KEMA -> {_wk:g} if held-out below baseline by > {_delta:g}"] = \
+            margin(_delta, _wk)
+for _slope, _cap in ((1.0, 0.7), (2.0, 0.8), (4.0, 0.8), (100.0, 0.8), (100.0, 0.9)):
+    VARIANTS[f"round 4 + KEMA prior from held-out skill, slope {_slope:g}, cap {_cap:g}"] = \
+        kema_prior(_slope, _cap)
 AUDIO = ["content_shake-audio_shake-audio", "content_drop-audio_drop-audio",
          "content_lower-audio_lower-audio", "content_pick-audio_pick-audio",
          "content_shake-audio_drop-audio"]
