@@ -549,14 +549,24 @@ def _save_bundle(method: str, context: Mapping[str, Any], path: Path,
     from ikt_ros.bundle import build_bundle
 
     models: dict[str, Any] = {}
+    gated: dict[str, Any] = {}
     for part in parts:
         models.update(part[method])
+        gated.update(part.get("gated", {}))
+    view: dict[str, Any] = {}
+    if method == "kema" and gated:
+        # the KEMA bundle's belief is fitted on the view held out from its projection that the
+        # gated model computed in the same training unit (no new fit; docs/belief.md)
+        from ikt_ros.gating.model import with_held_out_view
+
+        models, view = with_held_out_view(models, gated)
     plan: DemoPlan = context["plan"]
     source, target = context["source"], context["target"]
     bundle = build_bundle(models, target_robot="ur5",
                           target_config=target.feature_config("ur5"), source_robot="baxter",
                           source_config=source.feature_config("baxter"),
                           target_objects=plan.target_objects)
+    bundle.manifest["belief"].update(view)
     return bundle.save(path)
 
 

@@ -289,3 +289,62 @@ def test_an_unsure_property_may_settle_below_the_usual_floor() -> None:
                       behaviors=BEHAVIORS)
     assert min(learn_thresholds_by_k(strong, sure.fusion.tasks["weight"], sure.plan.order)) \
         >= SETTLED_MIN
+
+
+def _two_tasks(seed: int) -> tuple[EpisodeTable, EpisodeTable]:
+    """The same 80 objects x 2 trials for two properties: hold is sure of the first, shake of
+    the second, grasp a weaker second opinion on both."""
+    first = _table({"hold": 0.9, "grasp": 0.6}, objects=80, trials=2, seed=seed, prefix="o")
+    second = _table({"shake": 0.9, "grasp": 0.6}, objects=80, trials=2, seed=seed, prefix="o")
+    return first, second
+
+
+def test_joint_thresholds_stop_no_later_and_keep_every_property_within_the_margin() -> None:
+    """Under the plan's stop (every property settled) thresholds learned together stop no
+    later than those learned one property at a time, on the same out-of-fold episodes, and
+    neither property loses more than the margin against every behavior once; no threshold is
+    below the floor, and nothing stops before one behavior."""
+    from ikt_ros.belief.learn import (
+        SETTLED_MIN,
+        learn_thresholds_by_k,
+        learn_thresholds_joint,
+    )
+    from ikt_ros.belief.order import prefix_posteriors
+
+    a, b = _two_tasks(13)
+    tables = {"weight": a, "content": b}
+    fitted = fit_belief(tables, {"weight": CLASSES, "content": CLASSES},
+                        durations_s=behavior_durations(BEHAVIORS), durations_from="test",
+                        behaviors=BEHAVIORS, stop="separate")
+    fusions, order = fitted.fusion.tasks, fitted.plan.order
+    joint = learn_thresholds_joint(tables, fusions, order, margin=0.5)
+    separate = {t: learn_thresholds_by_k(tables[t], fusions[t], order, margin=0.5)
+                for t in tables}
+    assert set(joint) == set(tables)
+    assert all(len(v) == len(order) - 1 and min(v) >= SETTLED_MIN for v in joint.values())
+    post = {t: prefix_posteriors(tables[t], fusions[t], order) for t in tables}
+
+    def stops(taus: dict[str, tuple[float, ...]]) -> np.ndarray:
+        n = len(a)
+        settled = np.ones((len(order), n), dtype=bool)
+        for t in tables:
+            settled[:-1] &= post[t][:-1].max(axis=2) >= np.asarray(taus[t])[:, None]
+        return np.argmax(settled, axis=0)
+
+    k_joint, k_sep = stops(joint), stops(separate)
+    assert k_joint.mean() <= k_sep.mean() and k_joint.min() >= 0
+    assert np.mean(k_joint == 0) > 0  # some objects are sure of both after one behavior
+    for t, tab in tables.items():
+        once = prefix_posteriors(tab, fusions[t], list(dict.fromkeys(order)))[-1]
+        mark = 100 * (once.argmax(axis=1) == tab.y).mean()
+        at_stop = post[t].argmax(axis=2)[k_joint, np.arange(len(tab))] == tab.y
+        assert 100 * at_stop.mean() >= mark - 0.5
+    chosen = fit_belief(tables, {"weight": CLASSES, "content": CLASSES},
+                        durations_s=behavior_durations(BEHAVIORS), durations_from="test",
+                        behaviors=BEHAVIORS, stop="joint")
+    assert chosen.plan.thresholds_by_k == {t: tuple(v) for t, v in joint.items()}
+    assert chosen.info["stop"] == "joint"
+    with pytest.raises(ModelError, match="stop rule"):
+        fit_belief(tables, {"weight": CLASSES, "content": CLASSES},
+                   durations_s=behavior_durations(BEHAVIORS), durations_from="test",
+                   behaviors=BEHAVIORS, stop="sometimes")

@@ -455,3 +455,57 @@ def test_held_out_kema_never_sees_the_rows_object(
     moved = held_out_kema_proba(options, s_rows,
                                 LabeledRows(X, t_rows.y, t_rows.groups, t_rows.trials), classes)
     assert np.allclose(moved[first[0]], base[first[0]])
+
+
+def test_a_kema_bundle_fitted_on_the_gated_held_out_view_says_so(
+    robots: tuple[FeatureDataset, FeatureDataset]
+) -> None:
+    """The KEMA bundle trained beside a gated one takes, per context, the gated model's view of
+    the target's rows held out from KEMA's projection (no new fit): its episodes are those
+    rows, its manifest names the view, and a KEMA model whose rows do not line up is refused."""
+    import dataclasses
+
+    from ikt_ros.belief.tables import table_from_oof
+    from ikt_ros.gating.model import HELD_OUT_VIEW, held_out_view, with_held_out_view
+
+    source, target = robots
+    pairs = [(c, c) for c in target.contexts("tgt")]
+    train = target.objects("tgt")[:10]
+    kw = dict(source=source, source_robot="src", source_objects=source.objects("src")[10:])
+    cache: dict = {}
+    kema = train_transfer(TransferOptions(method="kema", augment=2), target, "tgt", train, pairs,
+                          projection_cache=cache, **kw)
+    gated = train_transfer(TransferOptions(method="gated", augment=2, gate_params=UNIFORM),
+                           target, "tgt", train, pairs, projection_cache=cache, **kw)
+    assert isinstance(gated, GatedModel)
+    key = "hold-force"
+    held = gated.held_out["kema"][key]
+    oof, keys = held_out_view(kema.recognizer, gated)
+    assert key in keys and set(keys) == set(gated.held_out["kema"])
+    own = kema.recognizer.oof_[key]
+    real = own.trials >= 0
+    assert np.array_equal(oof[key].groups, own.groups[real])
+    # the probabilities are the held-out ones, not the recogniser's (which saw the object)
+    cols = np.searchsorted(kema.recognizer.classes_, gated.classes)
+    assert np.allclose(oof[key].proba[:, cols], held.proba[held.trials >= 0])
+    assert not np.allclose(oof[key].proba, own.proba[real])
+    models, info = with_held_out_view({"weight": kema}, {"weight": gated})
+    assert info == {"fitted_on": HELD_OUT_VIEW, "held_out_contexts": {"weight": len(keys)}}
+    before, after = table_from_oof(kema.recognizer), table_from_oof(models["weight"].recognizer)
+    assert before is not None and after is not None
+    assert not np.allclose(before.log_p[key], after.log_p[key])
+    bundle = build_bundle(models, target_robot="tgt", target_config=target.feature_config("tgt"),
+                          source_robot="src", source_config=source.feature_config("src"),
+                          target_objects=train)
+    assert bundle.manifest["belief"]["fitted_on"] == "recogniser out of fold"
+    bundle.manifest["belief"].update(info)  # as the demo records it
+    assert bundle.manifest["belief"]["fitted_on"] == HELD_OUT_VIEW
+    # a recogniser trained on other rows cannot take the view
+    other = train_transfer(TransferOptions(method="kema", augment=1), target, "tgt", train,
+                           pairs, **kw)
+    with pytest.raises(ModelError, match="do not line up"):
+        held_out_view(other.recognizer, gated)
+    # nothing held out (a gate that gives KEMA no weight): the recogniser's view is kept
+    none = dataclasses.replace(gated, held_out={})
+    kept, info = with_held_out_view({"weight": kema}, {"weight": none})
+    assert kept["weight"] is kema and info["fitted_on"] == "recogniser out of fold"

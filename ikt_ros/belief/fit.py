@@ -110,10 +110,10 @@ def fit_weights(table: EpisodeTable, *, l1: float = L1, seed: int = 0,
 
 
 def fit_temperatures(table: EpisodeTable, weights: dict[str, float], *, max_subsets: int = 21,
-                     seed: int = 0) -> tuple[float, ...]:
+                     seed: int = 0, prior: float | None = None) -> tuple[float, ...]:
     """Temperature ``T_m`` after ``m`` = 1..B behaviors: minimises the NLL of the fused
     posterior over (up to ``max_subsets`` seeded) subsets of ``m`` behaviors, plus a weak
-    prior on ``log T`` (:data:`TEMPERATURE_PRIOR`)."""
+    prior on ``log T`` worth ``prior`` episodes (default :data:`TEMPERATURE_PRIOR`)."""
     import itertools
 
     valid = table.y >= 0
@@ -124,7 +124,8 @@ def fit_temperatures(table: EpisodeTable, weights: dict[str, float], *, max_subs
     L = _stack(table.subset(valid), keys)
     y = table.y[valid]
     ew = table.weights()[valid]
-    prior = 0.5 * TEMPERATURE_PRIOR / float(ew.sum())  # per episode, like the NLL
+    # per episode, like the NLL
+    prior = 0.5 * (TEMPERATURE_PRIOR if prior is None else prior) / float(ew.sum())
     rng = np.random.default_rng(seed)
     w = np.asarray([weights[k] for k in keys])
     out = []

@@ -34,6 +34,7 @@ from ikt_ros.belief.fusion import EPS, FusionModel, TaskFusion, softmax_rows
 from ikt_ros.belief.order import learn_order, prefix_posteriors
 from ikt_ros.belief.plan import ExplorationPlan
 from ikt_ros.belief.tables import EpisodeTable, table_from_oof
+from ikt_ros.errors import ModelError
 from ikt_ros.records import BEHAVIORS, F64Array
 
 THRESHOLDS: tuple[float, ...] = (0.5, 0.6, 0.7, 0.8, 0.85, 0.9, 0.93, 0.95, 0.97, 0.98, 0.99,
@@ -50,6 +51,12 @@ weight folds (a one-off experiment, no repeats), letting them go to 0.5 stopped 
 behaviors losing 1.9 points on the test objects (0.5 out of fold); from 0.8, 2.2 behaviors
 and 0.6 points (docs/belief.md). A property that is not learned that well has a lower floor
 (:func:`settled_floor`)."""
+
+STOPS: tuple[str, ...] = ("separate", "joint")
+"""How the per-k stopping thresholds are learned (:func:`fit_belief`'s ``stop``)."""
+
+STOP = "separate"
+"""The default of :data:`STOPS`."""
 
 MAX_TRIALS = 2
 """The learned order may do a behavior up to this many times (another recorded trial)."""
@@ -165,6 +172,87 @@ def learn_thresholds_by_k(table: EpisodeTable, fusion: TaskFusion, order: Sequen
     return tuple(grid[i] for i in idx)
 
 
+def learn_thresholds_joint(tables: Mapping[str, EpisodeTable],
+                           fusions: Mapping[str, TaskFusion], order: Sequence[str], *,
+                           margin: float = MARGIN) -> dict[str, tuple[float, ...]]:
+    """Per-k thresholds of every task learned *together*, for the stop the plan makes: an
+    object stops once every property is settled (:meth:`ExplorationPlan.settled`).
+
+    :func:`learn_thresholds_by_k` learns each property's thresholds as if that property alone
+    decided the stop; under the joint rule a property that settles early waits for the other
+    anyway, so both are more cautious than the margin asks. Here the greedy path lowers one
+    (task, k) threshold at a time on the episodes every table holds (same object and trial),
+    scoring the joint stop, and every task's accuracy at the stop must stay within ``margin``
+    points of fusing every behavior once. Grids and floors as in
+    :func:`learn_thresholds_by_k`. Falls back to it per task when fewer than 2 tasks share
+    episodes."""
+    names = [t for t, tab in tables.items() if np.any(tab.y >= 0)]
+    if len(order) < 2 or not names:
+        return {}
+    keysets = []
+    for t in names:
+        tab = tables[t]
+        v = tab.y >= 0
+        keysets.append({(str(o), int(r)) for o, r in zip(tab.objects[v], tab.trials[v],
+                                                         strict=True)})
+    common = sorted(set.intersection(*keysets))
+    if len(names) < 2 or len(common) < 4:
+        return {t: learn_thresholds_by_k(tables[t], fusions[t], order, margin=margin)
+                for t in names}
+    conf, right, grids, full = {}, {}, {}, {}
+    w: F64Array | None = None
+    for t in names:
+        tab = tables[t]
+        index = {(str(o), int(r)): i for i, (o, r) in enumerate(zip(tab.objects, tab.trials,
+                                                                     strict=True))}
+        sub = tab.subset(np.asarray([index[e] for e in common], dtype=np.intp))
+        post = prefix_posteriors(sub, fusions[t], order)
+        once = prefix_posteriors(sub, fusions[t], list(dict.fromkeys(order)))[-1]
+        if w is None:
+            w = sub.weights() / sub.weights().sum()
+        right[t] = (post.argmax(axis=2) == sub.y[None, :]).astype(np.float64)
+        conf[t] = post.max(axis=2)
+        full[t] = 100.0 * float(w @ (once.argmax(axis=1) == sub.y))
+        floor = settled_floor(full[t] / 100.0)
+        grids[t] = tuple(v for v in (*LOW_THRESHOLDS, *THRESHOLDS) if v >= floor - 1e-9)
+    assert w is not None
+    B, n = right[names[0]].shape
+
+    def evaluate(idx: Mapping[str, Sequence[int]]) -> tuple[float, dict[str, float]]:
+        settled = np.ones((B, n), dtype=bool)
+        for t in names:
+            tau = np.asarray([grids[t][i] for i in idx[t]])[:, None]
+            settled[:-1] &= conf[t][:-1] >= tau
+        k = np.argmax(settled, axis=0)
+        return float(w @ (k + 1.0)), {t: 100.0 * float(w @ right[t][k, np.arange(n)])
+                                      for t in names}
+
+    idx = {t: [len(grids[t]) - 1] * (B - 1) for t in names}
+    used, acc = evaluate(idx)
+    while True:
+        best: tuple[float, dict[str, list[int]], float, dict[str, float]] | None = None
+        for t in names:
+            for j in range(B - 1):
+                if idx[t][j] == 0:
+                    continue
+                cand = {u: list(v) for u, v in idx.items()}
+                cand[t][j] -= 1
+                u, a = evaluate(cand)
+                if any(a[x] < full[x] - margin for x in names):
+                    continue
+                lost = sum(max(acc[x] - a[x], 0.0) for x in names)
+                # under the joint stop one property's move may save nothing until the other
+                # one's follows: such a move is taken only when none saves, the cheapest first
+                # (thresholds only fall, so the path ends)
+                rate = (used - u) / max(lost, 1e-3) if used - u > 1e-12 else -lost
+                if best is None or rate > best[0]:
+                    best = (rate, cand, u, a)
+        if best is None:
+            break
+        _, idx, used, acc = best
+    return {t: tuple(grids[t][i] for i in idx[t]) for t in names}
+
+
 def behavior_confusions(table: EpisodeTable, fusion: TaskFusion,
                         behaviors: Sequence[str]) -> dict[str, tuple[tuple[float, ...], ...]]:
     """Row-normalised confusion ``C[true, said]`` of each behavior's own fused contexts."""
@@ -230,6 +318,9 @@ def fit_belief(
     behaviors: Sequence[str] | None = None,
     seed: int = 0,
     source_masses: Sequence[float] = SOURCE_MASSES,
+    margin: float | None = None,
+    temperature_prior: float | None = None,
+    stop: str | None = None,
 ) -> BeliefFit:
     """Fit the belief of every task (``tables[task]``: the target's out-of-fold episodes).
 
@@ -238,8 +329,17 @@ def fit_belief(
     (:mod:`ikt_ros.belief.blend`; ``(inf,)`` forces the source's); ``info["statistics_by_task"]``
     says which and why. A task without episodes on either side, or whose fit gives every
     context weight 0 (nothing beats the prior out of fold), keeps ``fallback_weights[task]``
-    (the recognisers' own; listed in ``info["fallback_weights"]``).
+    (the recognisers' own; listed in ``info["fallback_weights"]``). ``margin``: accuracy
+    points the learned stop may lose out of fold (default :data:`MARGIN`);
+    ``temperature_prior``: episodes' worth of the prior on ``log T`` (default
+    :data:`ikt_ros.belief.fit.TEMPERATURE_PRIOR`); ``stop``: how the per-k thresholds are
+    learned, ``"separate"`` per property (:func:`learn_thresholds_by_k`) or ``"joint"``
+    (:func:`learn_thresholds_joint`; default :data:`STOP`).
     """
+    margin = MARGIN if margin is None else margin
+    stop = STOP if stop is None else stop
+    if stop not in STOPS:
+        raise ModelError(f"belief stop rule {stop!r}: expected one of {', '.join(STOPS)}")
     fit_on: dict[str, EpisodeTable] = {}
     own_tables: dict[str, EpisodeTable] = {}
     choices: dict[str, SourceMassChoice] = {}
@@ -282,7 +382,8 @@ def fit_belief(
             if own is not None:
                 # the target's recognisers (fewer objects) are less sure than the source's
                 calibrate, calibrated_on[task] = own, "target"
-            temperatures = fit_temperatures(calibrate, weights, seed=seed)
+            temperatures = fit_temperatures(calibrate, weights, seed=seed,
+                                            prior=temperature_prior)
         else:
             weights = dict((fallback_weights or {}).get(task, {}))
         tasks[task] = TaskFusion(classes=tuple(cls), context_weights=weights,
@@ -296,8 +397,12 @@ def fit_belief(
     fitted = {t: tasks[t] for t in fit_on}
     if fit_on:
         order = learn_order(fit_on, fitted, behaviors, max_trials=MAX_TRIALS)
-        thresholds = {t: learn_threshold(fit_on[t], fitted[t], order) for t in fit_on}
-        by_k = {t: learn_thresholds_by_k(fit_on[t], fitted[t], order) for t in fit_on}
+        thresholds = {t: learn_threshold(fit_on[t], fitted[t], order, margin=margin)
+                      for t in fit_on}
+        by_k = (learn_thresholds_joint(fit_on, fitted, order, margin=margin)
+                if stop == "joint" else
+                {t: learn_thresholds_by_k(fit_on[t], fitted[t], order, margin=margin)
+                 for t in fit_on})
         confusions = {t: behavior_confusions(fit_on[t], fitted[t], behaviors) for t in fit_on}
         plan = ExplorationPlan(order=order, durations_s=dict(durations_s), threshold=0.9,
                                policy="learned", statistics=statistics, gain="bits",
@@ -307,7 +412,7 @@ def fit_belief(
         plan = ExplorationPlan(order=tuple(b for b in BEHAVIORS if b in behaviors)
                                or BEHAVIORS, durations_s=dict(durations_s),
                                statistics=statistics)
-    info = {"durations_from": durations_from,
+    info = {"durations_from": durations_from, "stop": stop, "margin": margin,
             "episodes": {t: len(v) for t, v in fit_on.items()},
             "temperatures_from": calibrated_on, "fallback_weights": fallbacks,
             "statistics_by_task": {t: c.to_dict() for t, c in choices.items()}}
@@ -328,12 +433,25 @@ def belief_from_models(
     behaviors = sorted({k.split("-", 1)[0] for m in models.values()
                         for k in m.recognizer.classifiers_},
                        key=lambda b: (BEHAVIORS.index(b) if b in BEHAVIORS else 99, b))
-    return fit_belief(tables, {t: tuple(m.classes) for t, m in models.items()},
-                      durations_s=durations_s, durations_from=durations_from,
-                      source_tables=source_tables,
-                      fallback_weights={t: dict(m.recognizer.weights_)
-                                        for t, m in models.items()},
-                      behaviors=behaviors, seed=seed, source_masses=source_masses)
+    fitted = fit_belief(tables, {t: tuple(m.classes) for t, m in models.items()},
+                        durations_s=durations_s, durations_from=durations_from,
+                        source_tables=source_tables,
+                        fallback_weights={t: dict(m.recognizer.weights_)
+                                          for t, m in models.items()},
+                        behaviors=behaviors, seed=seed, source_masses=source_masses)
+    gated = any(hasattr(m, "gates") for m in models.values())
+    return replace(fitted, info={**fitted.info, "fitted_on": FITTED_ON_GATED if gated
+                                 else FITTED_ON_RECOGNISER})
+
+
+FITTED_ON_RECOGNISER = "recogniser out of fold"
+"""``manifest["belief"]["fitted_on"]``: the recognisers' own out-of-fold view (for KEMA and EDN
+it saw the held-out object in the projection; the demo's KEMA bundle is fitted on
+:data:`ikt_ros.gating.model.HELD_OUT_VIEW` instead)."""
+
+FITTED_ON_GATED = "gated pool out of fold, KEMA held out from its projection"
+"""``manifest["belief"]["fitted_on"]`` of a gated bundle
+(:func:`ikt_ros.gating.model.pooled_oof`)."""
 
 
 def with_policy(plan: ExplorationPlan, policy: str) -> ExplorationPlan:

@@ -50,6 +50,11 @@ class GatedModel(TransferModel):
     components: dict[str, TransferModel] = field(default_factory=dict)
     gates: dict[str, GateDecision] = field(default_factory=dict)
     context_weights: dict[str, float] = field(default_factory=dict)
+    held_out: dict[str, dict[str, OutOfFold]] = field(default_factory=dict, repr=False)
+    """``held_out[m][key]``: candidate ``m``'s view of the target's training rows held out
+    from its projection too (:func:`held_out_kema_proba`; contexts where the gate weighs it),
+    in :attr:`classes`' order; set by :func:`train_gated`, not saved in bundles. The ``kema``
+    bundle trained beside the gated one fits its belief on it (:func:`held_out_view`)."""
 
     @property
     def classes(self) -> tuple[str, ...]:
@@ -205,7 +210,27 @@ def train_gated(
                     (s_ctx, key, tuple(target_objects), tuple(source_objects)))
     model.recognizer = facade(model, pooled_oof(model, data, target_slices,
                                                 {"kema": held_out}))
+    if held_out:
+        ref = data["kema"]
+        model.held_out = {"kema": {
+            key: OutOfFold(p, np.asarray(ref[key].y[target_slices["kema"][key]], dtype=np.str_),
+                           np.asarray(ref[key].groups[target_slices["kema"][key]],
+                                      dtype=np.str_),
+                           np.asarray(ref[key].trials[target_slices["kema"][key]]
+                                      if ref[key].trials is not None
+                                      else np.full(len(p), -1), dtype=np.int64),
+                           _true_class_seen(p, ref[key].y[target_slices["kema"][key]], classes))
+            for key, p in held_out.items()}}
     return model
+
+
+def _true_class_seen(proba: F64Array, y: npt.ArrayLike, classes: Sequence[str]
+                     ) -> npt.NDArray[np.bool_]:
+    """``(n,)``: the row's true class has a probability above 0 (its fold knew the class)."""
+    idx = np.searchsorted(np.asarray(classes), np.asarray(y, dtype=np.str_))
+    idx = np.clip(idx, 0, len(classes) - 1)
+    return np.asarray((np.asarray(classes)[idx] == np.asarray(y, dtype=np.str_))
+                      & (proba[np.arange(len(idx)), idx] > 0))
 
 
 HELD_OUT_FOLDS = 5
@@ -346,3 +371,64 @@ def _evidence(components: Mapping[str, TransferModel],
     return GateEvidence(proba=proba, y=np.searchsorted(np.asarray(classes), y_ref),
                         groups=groups_ref, source_accuracy=source_accuracy,
                         chance=1.0 / max(len(classes), 1))
+
+
+def held_out_view(recognizer: CombinedRecognizer, gated: GatedModel, method: str = "kema",
+                  ) -> tuple[dict[str, OutOfFold], list[str]]:
+    """``recognizer``'s out-of-fold view (``oof_``) with every context that ``gated`` held out
+    from ``method``'s projection too (:attr:`GatedModel.held_out`) replaced by that view, in
+    ``recognizer.classes_``' order; and the keys replaced.
+
+    ``recognizer`` is the ``method`` bundle's own (trained on the same augmented rows as the
+    gated model's candidate, which :func:`train_gated` checks row by row here: a mismatch
+    raises). Contexts the gate gives ``method`` no weight keep the recogniser's view.
+    """
+    held = gated.held_out.get(method, {})
+    out = dict(recognizer.oof_)
+    replaced: list[str] = []
+    if held and not set(gated.classes) <= set(recognizer.classes_):
+        raise ModelError(f"held-out view: classes {gated.classes} not all in "
+                         f"{recognizer.classes_}")
+    cols = _class_columns(recognizer.classes_, gated.classes)
+    for key, own in recognizer.oof_.items():
+        h = held.get(key)
+        if h is None:
+            continue
+        mine, theirs = own.trials >= 0, h.trials >= 0  # the target's recorded trials
+        if (mine.sum() != theirs.sum() or not np.array_equal(own.y[mine], h.y[theirs])
+                or not np.array_equal(own.groups[mine], h.groups[theirs])
+                or not np.array_equal(own.trials[mine], h.trials[theirs])):
+            raise ModelError(f"held-out view {key}: the {method} recogniser's target rows do "
+                             "not line up with the gated model's")
+        proba = np.zeros((int(theirs.sum()), len(recognizer.classes_)))
+        proba[:, cols] = h.proba[theirs]
+        out[key] = OutOfFold(proba, h.y[theirs], h.groups[theirs], h.trials[theirs],
+                             h.valid[theirs])
+        replaced.append(key)
+    return out, replaced
+
+
+HELD_OUT_VIEW = "held out from the projection (the gated model's KEMA fold fits)"
+"""``manifest["belief"]["fitted_on"]`` of a KEMA bundle fitted on :func:`held_out_view`."""
+
+
+def with_held_out_view(models: Mapping[str, TransferModel], gated: Mapping[str, GatedModel],
+                       method: str = "kema") -> tuple[dict[str, TransferModel], dict[str, Any]]:
+    """``method``'s task models with their recognisers' out-of-fold view replaced by the gated
+    models' held-out view of the same task (:func:`held_out_view`; no new fit), and what to
+    record in ``manifest["belief"]`` (``fitted_on``; ``held_out_contexts`` per task).
+
+    A task whose gated model held nothing out keeps its recogniser's view (listed with 0)."""
+    out: dict[str, TransferModel] = {}
+    counts: dict[str, int] = {}
+    for task, model in models.items():
+        g = gated.get(task)
+        if g is None or not g.held_out.get(method):
+            out[task], counts[task] = model, 0
+            continue
+        oof, keys = held_out_view(model.recognizer, g, method)
+        out[task] = dataclasses.replace(
+            model, recognizer=dataclasses.replace(model.recognizer, oof_=oof))
+        counts[task] = len(keys)
+    fitted_on = HELD_OUT_VIEW if any(counts.values()) else "recogniser out of fold"
+    return out, {"fitted_on": fitted_on, "held_out_contexts": counts}

@@ -3,7 +3,7 @@ what the belief is fitted on (the bundles' out-of-fold episode tables) and the n
 
 Usage: python prep.py SEED OUT_FOLDER baseline,kema,gated  (bags in OUT_FOLDER are reused).
 """
-import json, sys, time
+import dataclasses, json, sys, time
 from pathlib import Path
 import numpy as np
 from ikt_ros import demo as D
@@ -11,6 +11,7 @@ from ikt_ros.dataset import merge
 from ikt_ros.bundle import build_bundle
 from ikt_ros.belief.tables import table_from_oof
 from ikt_ros.demo_objects import trial_evidence
+from ikt_ros.gating.model import held_out_view
 
 seed = int(sys.argv[1]); out = Path(sys.argv[2]); methods = sys.argv[3].split(",")
 out.mkdir(parents=True, exist_ok=True)
@@ -41,19 +42,29 @@ for m in methods:
     bundle = build_bundle(models[m], target_robot="ur5", target_config=target.feature_config("ur5"),
                           source_robot="baxter", source_config=source.feature_config("baxter"),
                           target_objects=plan.target_objects, belief={})
-    tabs = {}
-    for task, model in models[m].items():
-        t = table_from_oof(model.recognizer)
-        tabs[task] = None if t is None else {
+    def dump(t):
+        return None if t is None else {
             "classes": list(t.classes), "y": t.y.tolist(), "objects": t.objects.tolist(),
             "trials": t.trials.tolist(),
             "p": {k: (np.exp(v) - 0.01).clip(0).tolist() for k, v in t.log_p.items()}}
+    tabs, views, replaced = {}, {}, {}
+    for task, model in models[m].items():
+        tabs[task] = dump(table_from_oof(model.recognizer))
+        if m == "kema" and "gated" in models:
+            # direction 1: the KEMA bundle's belief fitted on the gated unit's held-out view
+            oof, keys = held_out_view(model.recognizer, models["gated"][task])
+            replaced[task] = keys
+            rec = dataclasses.replace(model.recognizer, oof_=oof)
+            views.setdefault("mixed", {})[task] = dump(table_from_oof(rec))
+            only = dataclasses.replace(model.recognizer, oof_={k: oof[k] for k in keys})
+            views.setdefault("held_out_only", {})[task] = dump(table_from_oof(only))
     ev = trial_evidence(bundle, novel, "ur5")
     evd = {o: {b: [{"trial": e.trial, "p": {t: {k: np.asarray(v).tolist() for k, v in pc.items()}
                                             for t, pc in e.probabilities.items()}} for e in trs]
                for b, trs in per.items()} for o, per in ev.items()}
     classes = {t: list(model.classes) for t, model in models[m].items()}
     fb = {t: dict(model.recognizer.weights_) for t, model in models[m].items()}
-    doc["methods"][m] = {"tables": tabs, "evidence": evd, "classes": classes, "fallback": fb}
+    doc["methods"][m] = {"tables": tabs, "evidence": evd, "classes": classes, "fallback": fb,
+                         "views": views, "held_out_contexts": replaced}
 (out / "inputs.json").write_text(json.dumps(doc))
 print("done", time.time() - t0, flush=True)
