@@ -414,6 +414,7 @@ def build_bundle(
     source_tables: Mapping[str, Any] | None = None,
     sources: Sequence[Mapping[str, Any]] | None = None,
     source_masses: Sequence[float] | None = None,
+    belief_options: Mapping[str, Any] | None = None,
 ) -> Bundle:
     """Wrap trained task models (all of one method) in a :class:`Bundle` with its manifest.
 
@@ -423,6 +424,8 @@ def build_bundle(
     (:func:`ikt_ros.belief.source.source_tables`) are given; ``source_masses``: the candidate
     weights of the source's episodes (default :data:`ikt_ros.belief.blend.SOURCE_MASSES`,
     chosen on the target's held-out objects; ``(inf,)``: the source's alone).
+    ``belief_options``: more keyword arguments of :func:`ikt_ros.belief.learn.fit_belief`
+    (``margin``, ``temperature_prior``, ``stop``; the demo's, :data:`ikt_ros.demo.DEMO_BELIEF`).
     ``sources``: ``manifest["sources"]``, one entry per source robot
     (:meth:`ikt_ros.sources.Sources.manifest`); with several, ``source_robot`` reads
     ``baxter+fetch`` and ``source_config`` is the first one's.
@@ -442,7 +445,7 @@ def build_bundle(
                                     source_tables=source_tables,
                                     seed=first_options.seed,
                                     source_masses=tuple(source_masses or SOURCE_MASSES),
-                                    ).to_manifest()
+                                    **dict(belief_options or {})).to_manifest()
     first = next(iter(models.values())).options
     tasks: dict[str, Any] = {}
     for task, model in models.items():

@@ -543,6 +543,11 @@ def _training_rows(plan: DemoPlan, seed: int, source: Any, target: Any) -> tuple
     return context, work
 
 
+DEMO_BELIEF: dict[str, Any] = {}
+"""Options of the demo bundles' belief fit (:func:`ikt_ros.belief.learn.fit_belief`), chosen
+on demo seeds 1-3, never on seed 0's novel objects (docs/belief.md); empty: the defaults."""
+
+
 def _save_bundle(method: str, context: Mapping[str, Any], path: Path,
                  *parts: Mapping[str, Any]) -> Path:
     """The ``method`` bundle from the training units' models (a local unit); its path."""
@@ -565,7 +570,7 @@ def _save_bundle(method: str, context: Mapping[str, Any], path: Path,
     bundle = build_bundle(models, target_robot="ur5",
                           target_config=target.feature_config("ur5"), source_robot="baxter",
                           source_config=source.feature_config("baxter"),
-                          target_objects=plan.target_objects)
+                          target_objects=plan.target_objects, belief_options=DEMO_BELIEF)
     bundle.manifest["belief"].update(view)
     return bundle.save(path)
 

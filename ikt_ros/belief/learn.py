@@ -427,8 +427,10 @@ def belief_from_models(
     source_tables: Mapping[str, EpisodeTable] | None = None,
     seed: int = 0,
     source_masses: Sequence[float] = SOURCE_MASSES,
+    **options: Any,
 ) -> BeliefFit:
-    """:func:`fit_belief` on trained :class:`~ikt_ros.transfer.TransferModel` s (per task)."""
+    """:func:`fit_belief` on trained :class:`~ikt_ros.transfer.TransferModel` s (per task);
+    ``options``: more keyword arguments of :func:`fit_belief` (``margin``, ...)."""
     tables = {t: table_from_oof(m.recognizer) for t, m in models.items()}
     behaviors = sorted({k.split("-", 1)[0] for m in models.values()
                         for k in m.recognizer.classifiers_},
@@ -438,7 +440,8 @@ def belief_from_models(
                         source_tables=source_tables,
                         fallback_weights={t: dict(m.recognizer.weights_)
                                           for t, m in models.items()},
-                        behaviors=behaviors, seed=seed, source_masses=source_masses)
+                        behaviors=behaviors, seed=seed, source_masses=source_masses,
+                        **options)
     gated = any(hasattr(m, "gates") for m in models.values())
     return replace(fitted, info={**fitted.info, "fitted_on": FITTED_ON_GATED if gated
                                  else FITTED_ON_RECOGNISER})

@@ -6,7 +6,6 @@ Usage: python ev2.py OUT.json /tmp/seed1/inputs.json /tmp/seed2/inputs.json ...
 """
 import contextlib, json, sys
 import numpy as np
-import ikt_ros.belief.fit as F
 import ikt_ros.belief.learn as L
 from ikt_ros.belief import ObjectBelief
 from ikt_ros.catalogue import task_label
@@ -94,13 +93,13 @@ def score(bf, ev):
 
 
 if __name__ == "__main__":
-    VARIANTS = {"now": {}, "prior 0": {"temperature_prior": 0.0},
-                "prior 50": {"temperature_prior": 50.0},
+    VARIANTS = {"now": {}, "joint": {"stop": "joint"},
+                "joint margin 1": {"stop": "joint", "margin": 1.0},
+                "joint margin 2": {"stop": "joint", "margin": 2.0},
                 "margin 1": {"margin": 1.0}, "margin 2": {"margin": 2.0},
+                "prior 0": {"temperature_prior": 0.0}, "prior 50": {"temperature_prior": 50.0},
                 "l1 0.0005": {"l1": 0.0005}, "l1 0.005": {"l1": 0.005},
                 "min 0.7": {"settled_min": 0.7},
-                "joint": {"stop": "joint"}, "joint margin 1": {"stop": "joint", "margin": 1.0},
-                "joint margin 2": {"stop": "joint", "margin": 2.0},
                 "joint min 0.7": {"stop": "joint", "settled_min": 0.7}}
     if len(sys.argv) > 2 and sys.argv[1] == "--only":
         VARIANTS = {k: VARIANTS[k] for k in sys.argv[2].split(",")}
@@ -109,13 +108,22 @@ if __name__ == "__main__":
     for path in sys.argv[2:]:
         seed, inputs, held = load(path)
         doc[f"seed {seed}"] = {"held_out_contexts": {t: len(v) for t, v in held.items()}}
+        print(seed, "held-out contexts", doc[f"seed {seed}"]["held_out_contexts"], flush=True)
         for vname, kw in VARIANTS.items():
             for m, inp in inputs.items():
+                if vname != "now" and m in ("baseline", "kema"):
+                    continue  # the variants are for the candidates of the best method
+                if m == "kema:held_out_only" and all(
+                        len(v) == len(inputs["kema:mixed"][0][t].log_p) for t, v in held.items()
+                        if inputs["kema:mixed"][0][t]):
+                    continue  # every context was held out: the same as kema:mixed
                 fkw = {k: v for k, v in kw.items() if k not in ("l1", "settled_min")}
                 with knobs(l1=kw.get("l1"), settled_min=kw.get("settled_min")):
                     s = score(fit(inp, **fkw), inp[1])
                 s["all_recogniser_weights"] = fallback_all(inp)
                 doc[f"seed {seed}"][f"{m} | {vname}"] = s
                 print(seed, f"{m:22s} {vname:10s} all {s['all']} stop {s['stop']} trials {s['trials']}"
-                      f" ({s['distinct']}) ece {s['ece']}", flush=True)
+                      f" ({s['distinct']}) ece {s['ece']} recw {s['all_recogniser_weights']}",
+                      flush=True)
+                json.dump(doc, open(sys.argv[1], "w"), indent=1)
     json.dump(doc, open(sys.argv[1], "w"), indent=1)
