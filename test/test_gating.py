@@ -500,9 +500,9 @@ def test_a_kema_bundle_fitted_on_the_gated_held_out_view_says_so(
     assert bundle.manifest["belief"]["fitted_on"] == "recogniser out of fold"
     bundle.manifest["belief"].update(info)  # as the demo records it
     assert bundle.manifest["belief"]["fitted_on"] == HELD_OUT_VIEW
-    # a recogniser trained on other rows cannot take the view
-    other = train_transfer(TransferOptions(method="kema", augment=1), target, "tgt", train,
-                           pairs, **kw)
+    # a recogniser trained on other objects' rows cannot take the view
+    other = train_transfer(TransferOptions(method="kema", augment=2), target, "tgt",
+                           target.objects("tgt")[1:11], pairs, **kw)
     with pytest.raises(ModelError, match="do not line up"):
         held_out_view(other.recognizer, gated)
     # nothing held out (a gate that gives KEMA no weight): the recogniser's view is kept
