@@ -216,12 +216,16 @@ def train_gated(
             key: OutOfFold(p, np.asarray(ref[key].y[target_slices["kema"][key]], dtype=np.str_),
                            np.asarray(ref[key].groups[target_slices["kema"][key]],
                                       dtype=np.str_),
-                           np.asarray(ref[key].trials[target_slices["kema"][key]]
-                                      if ref[key].trials is not None
-                                      else np.full(len(p), -1), dtype=np.int64),
+                           _trials(ref[key], target_slices["kema"][key], len(p)),
                            _true_class_seen(p, ref[key].y[target_slices["kema"][key]], classes))
             for key, p in held_out.items()}}
     return model
+
+
+def _trials(d: ContextData, rows: slice, n: int) -> npt.NDArray[np.int64]:
+    """``(n,)`` trial indices of ``d``'s rows ``rows`` (all ``-1`` when unknown)."""
+    t = d.trials
+    return np.full(n, -1, dtype=np.int64) if t is None else np.asarray(t[rows], dtype=np.int64)
 
 
 def _true_class_seen(proba: F64Array, y: npt.ArrayLike, classes: Sequence[str]
