@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from ikt_ros.io import schemas
-from ikt_ros.io.batch_encode import encode_joint_states, encode_wrenches
+from ikt_ros.io.batch_encode import encode_audio, encode_joint_states, encode_wrenches
 
 STORE = schemas.typestore()
 T = STORE.types
@@ -73,3 +73,29 @@ def test_a_typestore_that_disagrees_gets_its_own_serialisation_for_every_row() -
     raws = encode_joint_states(t_ns, ["a", "b"], np.ones((2, 2)), np.zeros((2, 2)),
                                np.full((2, 2), 3.0), _OtherLayout())
     assert all(r.startswith(b"other") for r in raws) and raws[0] != raws[1]
+
+
+@pytest.mark.parametrize(("n_bytes", "chunk", "frame"),
+                         [(1280 * 4, 1280, ""), (1280 * 4 + 6, 1280, ""), (7, 1280, "mic"),
+                          (33, 3, "x"), (1, 1, "")])
+def test_audio_equals_rosbags_serialisation(n_bytes: int, chunk: int, frame: str) -> None:
+    rng = np.random.default_rng(n_bytes)
+    pcm = rng.integers(0, 256, n_bytes, dtype=np.uint8).tobytes()
+    n = -(-n_bytes // chunk)
+    t_ns = 1_700_000_000 * 10**9 + 123 + np.arange(n) * 40_000_000
+    raws = encode_audio(t_ns, pcm, chunk, STORE, frame)
+    assert len(raws) == n
+    kind = "audio_common_msgs/msg/AudioDataStamped"
+    for i in range(n):
+        data = np.frombuffer(pcm[i * chunk:(i + 1) * chunk], dtype=np.uint8)
+        msg = T[kind](header=_header(int(t_ns[i]), frame),
+                      audio=T["audio_common_msgs/msg/AudioData"](data=data))
+        assert raws[i] == bytes(STORE.serialize_cdr(msg, kind))
+
+
+def test_audio_checks_its_stamps_and_chunk() -> None:
+    assert encode_audio(np.zeros(0, dtype=np.int64), b"", 4, STORE) == []
+    with pytest.raises(ValueError, match="make 2 messages, got 3 stamps"):
+        encode_audio(np.arange(3), b"12345", 4, STORE)
+    with pytest.raises(ValueError, match="chunk_bytes must be >= 1"):
+        encode_audio(np.arange(1), b"1", 0, STORE)

@@ -302,3 +302,45 @@ def test_kema_and_augment_do_not_import_torch() -> None:
         "sys.exit('torch' in sys.modules)"
     )
     assert subprocess.run([sys.executable, "-c", code], check=False).returncode == 0
+
+
+def test_folds_sharing_a_source_domain_reuse_its_memo_bit_for_bit() -> None:
+    """Held-out folds (gating.model.held_out_kema_proba) refit KEMA with the same source rows
+    and a part of the target's: the memoised source graph, kernel factors and training kernel
+    give exactly the numbers of fits computed from scratch."""
+    from ikt_ros.projection import kema as kema_module
+
+    toy = Toy(3)
+    Xs, ys = toy.sample(0, 30)  # 120 rows: 14 400 kernel cells, above MEMO_MIN_CELLS
+    Xt, yt = toy.sample(1, 15)
+    folds = [np.arange(yt.size) % 3 == i for i in range(3)]
+
+    def fits() -> list[tuple[np.ndarray, ...]]:
+        out = []
+        for held in folds:
+            model = KEMA(n_neighbors=5, max_components=6).fit(
+                [Xs, Xt[~held]], [ys.astype(str), yt[~held].astype(str)])
+            out.append((model.transform(Xs, 0), model.transform(Xt[held], 1),
+                        model.eigenvalues_, *model.alpha_))
+        return out
+
+    fresh = []
+    for held in folds:  # each fit from an empty memo
+        kema_module.clear_memo()
+        model = KEMA(n_neighbors=5, max_components=6).fit(
+            [Xs, Xt[~held]], [ys.astype(str), yt[~held].astype(str)])
+        fresh.append((model.transform(Xs, 0), model.transform(Xt[held], 1),
+                      model.eigenvalues_, *model.alpha_))
+    kema_module.clear_memo()
+    shared = fits()
+    assert len(kema_module._MEMO) <= kema_module.MEMO_ENTRIES
+    keys = [k[0] for k in kema_module._MEMO]
+    assert keys.count("factor") >= 1 and keys.count("graph") >= 1
+    for a, b in zip(fresh, shared, strict=True):
+        for x, y in zip(a, b, strict=True):
+            assert x.shape == y.shape and np.array_equal(x, y)
+    # a source domain with different rows is not mistaken for the memoised one
+    other = Xs.copy()
+    other[0, 0] += 1e-9
+    assert kema_module._digest(other) != kema_module._digest(Xs)
+    kema_module.clear_memo()

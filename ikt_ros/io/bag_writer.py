@@ -21,6 +21,7 @@ Also available from :mod:`ikt_ros.io.bags`.
 
 from __future__ import annotations
 
+import functools
 import os
 import shutil
 import struct
@@ -82,17 +83,26 @@ _FAST_MCAP_ROSBAGS = frozenset({"0.11.9"})
 reproduces (test_bag_writer_many.py checks the bytes); any other goes message by message."""
 
 
-def _fast_mcap(writer: Writer, storage: Any) -> bool:
-    """Whether :meth:`BagWriter.write_many` may append to ``storage``'s chunk itself: rosbags'
-    MCAP writer (storage-side or no compression) of a version it was checked against."""
+@functools.lru_cache(maxsize=1)
+def _rosbags_version() -> str | None:
+    """The installed rosbags' version (read once: ``importlib.metadata`` parses the package's
+    metadata on every call, about 2 ms, once per :meth:`BagWriter.write_many`)."""
     from importlib.metadata import PackageNotFoundError, version
 
     try:
-        from rosbags.rosbag2.storage_mcap import McapWriter
+        return version("rosbags")
+    except PackageNotFoundError:  # pragma: no cover - rosbags installed without metadata
+        return None
 
-        if version("rosbags") not in _FAST_MCAP_ROSBAGS:
-            return False
-    except (ImportError, PackageNotFoundError):  # pragma: no cover - another rosbags layout
+
+def _fast_mcap(writer: Writer, storage: Any) -> bool:
+    """Whether :meth:`BagWriter.write_many` may append to ``storage``'s chunk itself: rosbags'
+    MCAP writer (storage-side or no compression) of a version it was checked against."""
+    try:
+        from rosbags.rosbag2.storage_mcap import McapWriter
+    except ImportError:  # pragma: no cover - another rosbags layout
+        return False
+    if _rosbags_version() not in _FAST_MCAP_ROSBAGS:
         return False
     if type(storage) is not McapWriter or writer.compression_mode == CompressionMode.MESSAGE:
         return False

@@ -4,6 +4,7 @@
 
     raws = encode_joint_states(t_ns, names, position, velocity, effort, typestore)  # list[bytes]
     raws = encode_wrenches(t_ns, frame_id, force, torque, typestore)
+    raws = encode_audio(t_ns, pcm, chunk_bytes, typestore)                 # AudioDataStamped
 
 The inverse of :mod:`ikt_ros.io.batch_decode` for a stretch of messages with one layout (the
 same joint names, array lengths and frame id): the layout of little-endian CDR (encapsulation
@@ -11,7 +12,8 @@ same joint names, array lengths and frame id): the layout of little-endian CDR (
 ``serialize_cdr`` of the same message, and every row is then written into one ``(n, length)``
 byte matrix (stamps and doubles at fixed offsets). Should the check ever fail (a typestore whose
 definitions differ), every row is serialised by rosbags instead: the bytes are rosbags' either
-way. Types: ``sensor_msgs/msg/JointState``, ``geometry_msgs/msg/WrenchStamped``.
+way. Types: ``sensor_msgs/msg/JointState``, ``geometry_msgs/msg/WrenchStamped``,
+``audio_common_msgs/msg/AudioDataStamped``.
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["encode_joint_states", "encode_wrenches"]
+__all__ = ["encode_audio", "encode_joint_states", "encode_wrenches"]
 
 _NS = 1_000_000_000
 _HEAD = b"\x00\x01\x00\x00"  # CDR little endian; offsets below are relative to its end
@@ -56,6 +58,12 @@ class _Layout:
         self.buf += b"\x00" * 8  # sec int32, nanosec uint32
         self.string(frame_id)
 
+    def octets(self, name: str, n: int) -> None:
+        """A ``uint8[]`` of ``n`` bytes (its count, then the bytes; no alignment)."""
+        self.uint32(n)
+        self.fields[name] = (len(self.buf), n)
+        self.buf += b"\x00" * n
+
     def doubles(self, name: str, n: int, sequence: bool) -> None:
         if sequence:
             self.uint32(n)
@@ -66,10 +74,12 @@ class _Layout:
 
 
 def _fill(layout: _Layout, t_ns: npt.NDArray[np.int64],
-          arrays: dict[str, npt.NDArray[np.float64]]) -> list[bytes]:
-    """Every row's payload with its stamp and arrays written into the template."""
+          arrays: dict[str, npt.NDArray[Any]], dtype: str = "<f8") -> list[bytes]:
+    """Every row's payload with its stamp and arrays (of ``dtype``: doubles, or bytes
+    ``|u1``) written into the template."""
     n = t_ns.shape[0]
     size = len(_HEAD) + len(layout.buf)
+    width = np.dtype(dtype).itemsize
     rows = np.empty((n, size), dtype=np.uint8)
     rows[:] = np.frombuffer(_HEAD + bytes(layout.buf), dtype=np.uint8)
     sec, nanosec = np.divmod(np.asarray(t_ns, dtype=np.int64), _NS)
@@ -80,8 +90,8 @@ def _fill(layout: _Layout, t_ns: npt.NDArray[np.int64],
         offset, count = layout.fields[name]
         if count:
             at = len(_HEAD) + offset
-            block = np.ascontiguousarray(values, dtype="<f8").reshape(n, count)
-            rows[:, at:at + 8 * count] = block.view(np.uint8).reshape(n, 8 * count)
+            block = np.ascontiguousarray(values, dtype=dtype).reshape(n, count)
+            rows[:, at:at + width * count] = block.view(np.uint8).reshape(n, width * count)
     flat = rows.tobytes()
     return [flat[i * size:(i + 1) * size] for i in range(n)]
 
@@ -164,3 +174,50 @@ def encode_wrenches(
 
     return _checked(raws, message(0) if n else None, "geometry_msgs/msg/WrenchStamped",
                     typestore, message)
+
+
+def encode_audio(
+    t_ns: npt.ArrayLike,
+    pcm: bytes,
+    chunk_bytes: int,
+    typestore: Any,
+    frame_id: str = "",
+) -> list[bytes]:
+    """``audio_common_msgs/msg/AudioDataStamped`` payloads of consecutive chunks of ``pcm``:
+    message ``i`` carries ``pcm[i * chunk_bytes : (i + 1) * chunk_bytes]`` (the last may be
+    shorter) and stamp ``t_ns[i]`` (``(n,)`` int ns >= 0, ``n = ceil(len(pcm) / chunk_bytes)``).
+
+    The full-length chunks are written into one byte matrix; a shorter last chunk, and any
+    chunk whose first full-length row does not match rosbags, is serialised by rosbags.
+    """
+    stamps = np.asarray(t_ns, dtype=np.int64)
+    n = stamps.shape[0]
+    if chunk_bytes < 1:
+        raise ValueError(f"encode_audio: chunk_bytes must be >= 1, got {chunk_bytes}")
+    if n != -(-len(pcm) // chunk_bytes):
+        raise ValueError(f"encode_audio: {len(pcm)} bytes in chunks of {chunk_bytes} make "
+                         f"{-(-len(pcm) // chunk_bytes)} messages, got {n} stamps")
+    types = typestore.types
+    data_cls = types["audio_common_msgs/msg/AudioData"]
+    msgtype = "audio_common_msgs/msg/AudioDataStamped"
+
+    def message(i: int) -> Any:
+        sec, nanosec = divmod(int(stamps[i]), _NS)
+        data = np.frombuffer(pcm[i * chunk_bytes:(i + 1) * chunk_bytes], dtype=np.uint8)
+        return types[msgtype](
+            header=types["std_msgs/msg/Header"](
+                stamp=types["builtin_interfaces/msg/Time"](sec=sec, nanosec=nanosec),
+                frame_id=frame_id),
+            audio=data_cls(data=data))
+
+    full = len(pcm) // chunk_bytes
+    layout = _Layout()
+    layout.header(frame_id)
+    layout.octets("data", chunk_bytes)
+    blocks = np.frombuffer(pcm, dtype=np.uint8, count=full * chunk_bytes)
+    blocks = blocks.reshape(full, chunk_bytes)
+    raws = _checked(_fill(layout, stamps[:full], {"data": blocks}, "|u1"),
+                    message(0) if full else None, msgtype, typestore, message)
+    if full < n:
+        raws.append(bytes(typestore.serialize_cdr(message(full), msgtype)))
+    return raws

@@ -43,8 +43,10 @@ a landmark it is the exact method.
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
-from typing import Any
+import hashlib
+from collections import OrderedDict
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any, TypeVar
 
 import numpy as np
 import numpy.typing as npt
@@ -61,6 +63,51 @@ APPROXIMATIONS: tuple[str, ...] = ("exact", "nystroem")
 
 FORMAT_VERSION = 1
 """Version of the :meth:`KEMA.to_arrays` layout."""
+
+MEMO_ENTRIES = 8
+"""Per-domain results :func:`_memo` keeps (least recently used out): a domain's kNN graph,
+its kernel's factors and its training kernel, each a function of the domain's rows only."""
+
+MEMO_MIN_CELLS = 10_000
+"""Kernels smaller than this many entries are computed, not looked up (run-time rows)."""
+
+_MEMO: OrderedDict[tuple[Any, ...], Any] = OrderedDict()
+_T = TypeVar("_T")
+
+
+def _digest(X: F64) -> tuple[Any, ...]:
+    """A key for the content of ``X``: shape, dtype, memory order and a hash of the bytes."""
+    view = np.ascontiguousarray(X)
+    return (X.shape, X.dtype.str, bool(X.flags.c_contiguous),
+            hashlib.blake2b(view.data, digest_size=16).digest())
+
+
+def _memo(key: tuple[Any, ...], compute: Callable[[], _T]) -> _T:
+    """``compute()``, or its earlier result for the same ``key`` in this process.
+
+    Fits of one context's held-out folds (:func:`ikt_ros.gating.model.held_out_kema_proba`)
+    share the source domain's rows: its kNN graph, the eigen-decomposition of its kernel and
+    the kernel of its training rows are then computed once, not once a fold (the same numbers:
+    the results of the first computation). Callers must not modify what it returns.
+    """
+    if key in _MEMO:
+        _MEMO.move_to_end(key)
+        return _MEMO[key]  # type: ignore[no-any-return]
+    value = compute()
+    _MEMO[key] = value
+    while len(_MEMO) > MEMO_ENTRIES:
+        _MEMO.popitem(last=False)
+    return value
+
+
+def _graph_of(X: F64, k: int) -> Callable[[], tuple[float, sp.csr_matrix]]:
+    """``distance_graph(X, k)``, deferred (for :func:`_memo`)."""
+    return lambda: distance_graph(X, k)
+
+
+def clear_memo() -> None:
+    """Forget every memoised per-domain result (:func:`_memo`)."""
+    _MEMO.clear()
 
 
 class KEMA:
@@ -140,7 +187,8 @@ class KEMA:
         sigmas: list[float] = []
         graphs: list[sp.csr_matrix] = []
         for d, X in enumerate(X_list):
-            mean_distance, W_d = distance_graph(X, min(self.n_neighbors, X.shape[0] - 1))
+            k = min(self.n_neighbors, X.shape[0] - 1)
+            mean_distance, W_d = _memo(("graph", _digest(X), k), _graph_of(X, k))
             sigma = self.sigma_scale * mean_distance if self.sigmas is None else self.sigmas[d]
             if not sigma > 0.0:
                 raise ModelError(f"KEMA: domain {d} has all rows identical (sigma = 0)")
@@ -206,7 +254,7 @@ class KEMA:
                 f"KEMA.transform: domain {d} has {self.n_features_in_[d]} features, "
                 f"X has {X64.shape[1]}"
             )
-        Z = rbf_kernel(X64, self.basis_[d], float(self.sigmas_[d])) @ self.alpha_[d]
+        Z = self._kernel(X64, self.basis_[d], float(self.sigmas_[d])) @ self.alpha_[d]
         out: F64 = (Z - self.mean_[d]) / self.std_[d]
         return out
 
@@ -356,9 +404,24 @@ class KEMA:
             lam, U = truncated_eigh(K_nm[landmarks], self.tol)  # K_mm = U lam U'
             coef = U / np.sqrt(lam)
             return basis, coef, K_nm @ coef
-        K_d = rbf_kernel(X, X, sigma)  # K_d: (n, n)
-        lam, V = truncated_eigh(K_d, self.tol)  # K_d = V lam V'
-        return X, V / np.sqrt(lam), V * np.sqrt(lam)
+        tol = float(self.tol)
+
+        def factor() -> tuple[F64, F64]:
+            K_d = self._kernel(X, X, sigma)  # K_d: (n, n)
+            lam, V = truncated_eigh(K_d, tol)  # K_d = V lam V'
+            return V / np.sqrt(lam), V * np.sqrt(lam)
+
+        coef, phi = _memo(("factor", _digest(X), sigma, tol), factor)
+        return X, coef, phi
+
+    @staticmethod
+    def _kernel(A: F64, B: F64, sigma: float) -> F64:
+        """``rbf_kernel(A, B, sigma)``, memoised for large kernels (a domain's training rows
+        against themselves, in :meth:`fit` and again in :meth:`transform` of those rows)."""
+        if A.shape[0] * B.shape[0] < MEMO_MIN_CELLS:
+            return rbf_kernel(A, B, sigma)
+        return _memo(("kernel", _digest(A), _digest(B), sigma),
+                     lambda: rbf_kernel(A, B, sigma))
 
     def _check_fitted(self) -> None:
         if not hasattr(self, "alpha_"):

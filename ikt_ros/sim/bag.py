@@ -28,7 +28,7 @@ from ikt_ros.errors import BagError
 from ikt_ros.io import convert
 from ikt_ros.io.bag_writer import Compression
 from ikt_ros.io.bags import BagWriter, Storage
-from ikt_ros.io.batch_encode import encode_joint_states, encode_wrenches
+from ikt_ros.io.batch_encode import encode_audio, encode_joint_states, encode_wrenches
 from ikt_ros.records import AudioFormat
 from ikt_ros.sim.session import SimSegment
 
@@ -76,8 +76,8 @@ def _dir_size(path: Path) -> int:
 
 
 def _write_segment(bag: BagWriter, profile: RobotProfile, segment: SimSegment) -> None:
-    """All messages of one segment, in stamp order; joint states and wrenches serialised a
-    segment at a time (:mod:`ikt_ros.io.batch_encode`: rosbags' bytes, about 3x cheaper), and
+    """All messages of one segment, in stamp order; joint states, wrenches and audio chunks
+    serialised a segment at a time (:mod:`ikt_ros.io.batch_encode`: rosbags' bytes), and
     the segment written in one :meth:`~ikt_ros.io.bags.BagWriter.write_many`."""
     topics = profile.topics
     chunk = max(1, round(AUDIO_CHUNK_S * segment.audio_rate_hz))
@@ -98,12 +98,6 @@ def _write_segment(bag: BagWriter, profile: RobotProfile, segment: SimSegment) -
         np.full(segment.wrench_t_ns.size, 2),
         np.full(audio_t.size, 3),
     ])
-    index = np.concatenate([
-        np.arange(len(events)),
-        np.arange(segment.joint_t_ns.size),
-        np.arange(segment.wrench_t_ns.size),
-        np.arange(audio_t.size),
-    ])
     order = np.lexsort((kinds, stamps))
     pcm = segment.audio.astype("<i2").tobytes()
     store = bag.typestore
@@ -111,22 +105,14 @@ def _write_segment(bag: BagWriter, profile: RobotProfile, segment: SimSegment) -
                                      segment.velocity, segment.effort, store)
     wrench_raws = encode_wrenches(segment.wrench_t_ns, segment.wrench_frame, segment.force,
                                   segment.torque, store)
-    items: list[tuple[str, int, bytes]] = []
-    for kind, i, t_ns in zip(
-        kinds[order].tolist(), index[order].tolist(), stamps[order].tolist(), strict=True
-    ):
-        if kind == 1:
-            items.append((topics.joint_states, t_ns, joint_raws[i]))
-        elif kind == 2:
-            items.append((topics.wrench, t_ns, wrench_raws[i]))
-        elif kind == 3:
-            start = int(audio_starts[i]) * 2
-            data = pcm[start : start + 2 * chunk]
-            items.append((topics.audio, t_ns,
-                          bag.serialize(topics.audio, convert.audio_msg(data, t_ns))))
-        else:
-            items.append((topics.events, t_ns,
-                          bag.serialize(topics.events, convert.behavior_event_msg(events[i]))))
+    audio_raws = encode_audio(audio_t.astype(np.int64), pcm, 2 * chunk, store)
+    event_raws = [bag.serialize(topics.events, convert.behavior_event_msg(e)) for e in events]
+    # The payloads and topics in the order of ``stamps``, then picked in the merged order.
+    payloads = [*event_raws, *joint_raws, *wrench_raws, *audio_raws]
+    names = [topics.events, topics.joint_states, topics.wrench, topics.audio]
+    topic_of = [names[k] for k in kinds[order].tolist()]
+    picked = [payloads[i] for i in order.tolist()]
+    items = list(zip(topic_of, stamps[order].tolist(), picked, strict=True))
     bag.write_many(items)  # one call: rosbags' per-message overhead was a fifth of the time
 
 
