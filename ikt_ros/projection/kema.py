@@ -420,7 +420,9 @@ class KEMA:
         against themselves, in :meth:`fit` and again in :meth:`transform` of those rows)."""
         if A.shape[0] * B.shape[0] < MEMO_MIN_CELLS:
             return rbf_kernel(A, B, sigma)
-        return _memo(("kernel", _digest(A), _digest(B), sigma),
+        # ``A is B`` in the key: numpy multiplies ``X @ X.T`` by a symmetric product (syrk),
+        # whose last bits differ from those of a copy of X times X (gemm)
+        return _memo(("kernel", _digest(A), _digest(B), A is B, sigma),
                      lambda: rbf_kernel(A, B, sigma))
 
     def _check_fitted(self) -> None:
