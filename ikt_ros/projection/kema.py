@@ -94,10 +94,23 @@ def _memo(key: tuple[Any, ...], compute: Callable[[], _T]) -> _T:
         _MEMO.move_to_end(key)
         return _MEMO[key]  # type: ignore[no-any-return]
     value = compute()
+    _read_only(value)
     _MEMO[key] = value
     while len(_MEMO) > MEMO_ENTRIES:
         _MEMO.popitem(last=False)
     return value
+
+
+def _read_only(value: Any) -> None:
+    """Make every numpy array in ``value`` (a tuple of arrays, a sparse matrix) read-only, so
+    that a caller that writes into a memoised result fails instead of changing later fits."""
+    items = value if isinstance(value, tuple) else (value,)
+    for item in items:
+        arrays = [getattr(item, name, None) for name in ("data", "indices", "indptr")] \
+            if sp.issparse(item) else [item]
+        for array in arrays:
+            if isinstance(array, np.ndarray):
+                array.flags.writeable = False
 
 
 def _graph_of(X: F64, k: int) -> Callable[[], tuple[float, sp.csr_matrix]]:
