@@ -134,16 +134,10 @@ def learn_thresholds_by_k(table: EpisodeTable, fusion: TaskFusion, order: Sequen
     valid = table.y >= 0
     if not np.any(valid) or len(order) < 2:
         return ()
-    post = prefix_posteriors(table.subset(valid), fusion, order)
-    y, w = table.y[valid], table.weights()[valid]
-    w = w / w.sum()
-    right = (post.argmax(axis=2) == y[None, :]).astype(np.float64)  # (B, n)
-    conf = post.max(axis=2)
+    sub = table.subset(valid)
+    w = sub.weights() / sub.weights().sum()
+    right, conf, full, grid = _stop_curves(sub, fusion, order, w)
     B, n = right.shape
-    once = prefix_posteriors(table.subset(valid), fusion, list(dict.fromkeys(order)))[-1]
-    full = 100.0 * float(w @ (once.argmax(axis=1) == y))
-    floor = settled_floor(full / 100.0)
-    grid = tuple(t for t in (*LOW_THRESHOLDS, *THRESHOLDS) if t >= floor - 1e-9)
 
     def evaluate(idx: Sequence[int]) -> tuple[float, float]:
         settled = np.vstack([conf[:-1] >= np.asarray([grid[i] for i in idx])[:, None],
@@ -170,6 +164,22 @@ def learn_thresholds_by_k(table: EpisodeTable, fusion: TaskFusion, order: Sequen
             break
         _, idx, used, acc = best
     return tuple(grid[i] for i in idx)
+
+
+def _stop_curves(table: EpisodeTable, fusion: TaskFusion, order: Sequence[str],
+                 w: F64Array) -> tuple[F64Array, F64Array, float, tuple[float, ...]]:
+    """What the stop learners score, on ``table``'s episodes (all valid) weighted by ``w``
+    ``(n,)`` (summing to 1): whether the fused posterior is right ``(B, n)`` and its top
+    probability ``(B, n)`` after each step of ``order``; the accuracy in percent of fusing
+    every behavior once; and the thresholds a property may use (the grid from its
+    :func:`settled_floor`)."""
+    post = prefix_posteriors(table, fusion, order)
+    right = (post.argmax(axis=2) == table.y[None, :]).astype(np.float64)
+    once = prefix_posteriors(table, fusion, list(dict.fromkeys(order)))[-1]
+    full = 100.0 * float(w @ (once.argmax(axis=1) == table.y))
+    floor = settled_floor(full / 100.0)
+    grid = tuple(t for t in (*LOW_THRESHOLDS, *THRESHOLDS) if t >= floor - 1e-9)
+    return right, post.max(axis=2), full, grid
 
 
 def learn_thresholds_joint(tables: Mapping[str, EpisodeTable],
@@ -206,15 +216,9 @@ def learn_thresholds_joint(tables: Mapping[str, EpisodeTable],
         index = {(str(o), int(r)): i for i, (o, r) in enumerate(zip(tab.objects, tab.trials,
                                                                      strict=True))}
         sub = tab.subset(np.asarray([index[e] for e in common], dtype=np.intp))
-        post = prefix_posteriors(sub, fusions[t], order)
-        once = prefix_posteriors(sub, fusions[t], list(dict.fromkeys(order)))[-1]
         if w is None:
             w = sub.weights() / sub.weights().sum()
-        right[t] = (post.argmax(axis=2) == sub.y[None, :]).astype(np.float64)
-        conf[t] = post.max(axis=2)
-        full[t] = 100.0 * float(w @ (once.argmax(axis=1) == sub.y))
-        floor = settled_floor(full[t] / 100.0)
-        grids[t] = tuple(v for v in (*LOW_THRESHOLDS, *THRESHOLDS) if v >= floor - 1e-9)
+        right[t], conf[t], full[t], grids[t] = _stop_curves(sub, fusions[t], order, w)
     assert w is not None
     B, n = right[names[0]].shape
 
