@@ -543,9 +543,11 @@ def _training_rows(plan: DemoPlan, seed: int, source: Any, target: Any) -> tuple
     return context, work
 
 
-DEMO_BELIEF: dict[str, Any] = {}
+DEMO_BELIEF: dict[str, Any] = {"temperature_prior": 0.0}
 """Options of the demo bundles' belief fit (:func:`ikt_ros.belief.learn.fit_belief`), chosen
-on demo seeds 1-3, never on seed 0's novel objects (docs/belief.md); empty: the defaults."""
+on demo seeds 1-3, never on seed 0's novel objects (docs/belief.md, session 7): no prior on
+the temperatures (the gated bundle's stop met the early-stop floor on all three seeds, 2.3-6.6
+trials, none lost; with the default prior of 5 episodes on two, 2.8-10.1 trials)."""
 
 
 def _save_bundle(method: str, context: Mapping[str, Any], path: Path,

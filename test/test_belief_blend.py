@@ -348,3 +348,31 @@ def test_joint_thresholds_stop_no_later_and_keep_every_property_within_the_margi
         fit_belief(tables, {"weight": CLASSES, "content": CLASSES},
                    durations_s=behavior_durations(BEHAVIORS), durations_from="test",
                    behaviors=BEHAVIORS, stop="sometimes")
+
+
+def test_the_temperature_prior_pulls_few_episodes_towards_one_and_is_recorded() -> None:
+    """Few, over-sharp out-of-fold episodes: without the prior (``temperature_prior=0``, the
+    demo's choice) the fitted temperatures move further from 1 than with the default prior,
+    and the belief's manifest says which prior it was fitted with."""
+    from ikt_ros.belief.fit import TEMPERATURE_PRIOR
+    from ikt_ros.belief.fusion import EPS
+
+    honest = _table({"hold": 0.55, "grasp": 0.55, "shake": 0.55}, objects=8, trials=2,
+                    seed=5, prefix="o")
+    sharp = {}
+    for key, lp in honest.log_p.items():
+        p = (np.exp(lp) - EPS) ** 4
+        sharp[key] = np.log(EPS + p / p.sum(axis=1, keepdims=True))
+    table = EpisodeTable(honest.classes, honest.y, honest.objects, honest.trials, sharp)
+
+    def fitted(**kw: float) -> tuple[float, dict[str, object]]:
+        f = fit_belief({"w": table}, {"w": CLASSES}, durations_s=behavior_durations(BEHAVIORS),
+                       durations_from="test", behaviors=BEHAVIORS, **kw)
+        temps = f.fusion.tasks["w"].temperatures
+        return float(np.max(np.abs(np.log(temps)))), f.to_manifest()
+
+    spread_free, manifest_free = fitted(temperature_prior=0.0)
+    spread_default, manifest_default = fitted()
+    assert spread_free > spread_default > 0.0
+    assert manifest_free["temperature_prior"] == 0.0
+    assert manifest_default["temperature_prior"] == TEMPERATURE_PRIOR

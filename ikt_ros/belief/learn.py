@@ -29,7 +29,13 @@ from typing import Any
 import numpy as np
 
 from ikt_ros.belief.blend import SOURCE_MASSES, SourceMassChoice, choose_source_mass, fitting_table
-from ikt_ros.belief.fit import L1, fit_repeat_gain, fit_temperatures, fit_weights
+from ikt_ros.belief.fit import (
+    L1,
+    TEMPERATURE_PRIOR,
+    fit_repeat_gain,
+    fit_temperatures,
+    fit_weights,
+)
 from ikt_ros.belief.fusion import EPS, FusionModel, TaskFusion, softmax_rows
 from ikt_ros.belief.order import learn_order, prefix_posteriors
 from ikt_ros.belief.plan import ExplorationPlan
@@ -417,6 +423,8 @@ def fit_belief(
                                or BEHAVIORS, durations_s=dict(durations_s),
                                statistics=statistics)
     info = {"durations_from": durations_from, "stop": stop, "margin": margin,
+            "temperature_prior": (TEMPERATURE_PRIOR if temperature_prior is None
+                                  else float(temperature_prior)),
             "episodes": {t: len(v) for t, v in fit_on.items()},
             "temperatures_from": calibrated_on, "fallback_weights": fallbacks,
             "statistics_by_task": {t: c.to_dict() for t, c in choices.items()}}
