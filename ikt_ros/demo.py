@@ -152,9 +152,8 @@ class DemoResult:
             return {}
         best = max(self.objects, key=lambda m: np.mean(list(self.objects[m].all_fused.values())))
         level = self.objects[best]
-        # fewer than half the trials recorded per object, at most 2 points below fusing them all
         half = level.trials_per_object / 2
-        lost = {t: round(100 * (level.all_fused[t] - level.stopped[t]), 1) for t in TASKS}
+        lost = _points_lost(level)
         return {
             "best_method": best,
             "weight_all_fused": round(100 * level.all_fused["weight"], 1),
@@ -164,7 +163,8 @@ class DemoResult:
             "stop_mean_behaviors": round(level.mean_behaviors, 2),
             "stop_half_of": half,
             "stop_points_lost": lost,
-            "stop_ok": bool(level.mean_behaviors < half and max(lost.values()) <= 2.0),
+            "stop_ok": _stops_early(level),
+            "stop_ok_methods": [m for m, lv in self.objects.items() if _stops_early(lv)],
         }
 
     def table(self) -> str:
@@ -668,7 +668,8 @@ def _object_lines(result: DemoResult) -> list[str]:
               f"{floors['content_all_fused']} % (>= 50: {_yes(floors['content_ok'])}), early "
               f"stop {floors['stop_mean_behaviors']} trials (< {floors['stop_half_of']:g}) "
               f"losing {floors['stop_points_lost']} points against all fused (<= 2): "
-              f"{_yes(floors['stop_ok'])}.",
+              f"{_yes(floors['stop_ok'])}. Methods whose own early stop meets that: "
+              f"{', '.join(floors['stop_ok_methods']) or 'none'}.",
               ""]
     if not floors["content_ok"]:
         ranked = sorted(best.context_accuracy["content"].items(), key=lambda kv: -kv[1])
@@ -685,6 +686,18 @@ def _object_lines(result: DemoResult) -> list[str]:
     lines += [f"Live beliefs agree with the core fusion of the same trials on: {agree} objects.",
               ""]
     return lines
+
+
+def _points_lost(level: ObjectLevel) -> dict[str, float]:
+    """Accuracy points the early stop loses against fusing every trial, per property."""
+    return {t: round(100 * (level.all_fused[t] - level.stopped[t]), 1) for t in TASKS}
+
+
+def _stops_early(level: ObjectLevel) -> bool:
+    """The issue's early-stop floor on one method: fewer than half the trials recorded per
+    object, at most 2 points below fusing them all on every property."""
+    return bool(level.mean_behaviors < level.trials_per_object / 2
+                and max(_points_lost(level).values()) <= 2.0)
 
 
 def _yes(flag: bool) -> str:

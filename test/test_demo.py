@@ -62,7 +62,19 @@ def test_quick_demo_runs_end_to_end(tmp_path: Path, capsys: pytest.CaptureFixtur
         for task in ("weight", "content"):
             assert 0 <= objects["all_behaviors_accuracy"][task] <= 100
             assert 0 <= stop["accuracy"][task] <= 100
-    assert set(results["floors"]) >= {"best_method", "weight_ok", "content_ok", "stop_ok"}
+    assert set(results["floors"]) >= {"best_method", "weight_ok", "content_ok", "stop_ok",
+                                      "stop_ok_methods"}
+    for method, objects in results["objects"].items():
+        # a method is listed exactly when its own stop uses fewer than half the trials and
+        # loses at most 2 points on every property against fusing them all
+        lost = max(objects["all_behaviors_accuracy"][t] - objects["stopping"]["accuracy"][t]
+                   for t in ("weight", "content"))
+        early = objects["stopping"]["mean_behaviors"] < objects["trials_per_object"] / 2
+        listed = method in results["floors"]["stop_ok_methods"]
+        if listed:  # the JSON rounds to 0.1 point
+            assert early and lost <= 2.0 + 0.11, method
+        else:
+            assert not early or lost > 2.0 - 0.11, method
     report = (out / "report.md").read_text()
     assert report.startswith("# ikt demo report") and "Object-level accuracy" in report
     assert "Object-level" in printed
