@@ -275,11 +275,14 @@ def _train_unit(kind: str, payload: Any, context: dict[str, Any]) -> Any:
 
     set_torch_threads(1)
     cache: dict[tuple[Any, ...], Any] = dict(context.get("cache", {}))
-    out: dict[str, dict[str, Any]] = {}
     methods, tasks = payload
-    for method in methods:
-        out[method] = {}
-        for task in tasks:
+    out: dict[str, dict[str, Any]] = {method: {} for method in methods}
+    for task in tasks:
+        # ``gated`` first: it fits each context's KEMA and then, at once, that context's
+        # held-out KEMA folds (sharing the source domain's kernel factors in KEMA's memo);
+        # ``kema`` then reuses its projections and its KEMA recogniser from ``cache`` (the
+        # same rows: the same fits, bit for bit, as in the other order)
+        for method in sorted(methods, key=lambda m: m != "gated"):
             options = TransferOptions(method=method, task=task, augment=plan.augment,
                                       seed=plan.seed, edn_epochs=plan.edn_epochs,
                                       edn_params=context["edn_params"])

@@ -113,9 +113,15 @@ class ContextClassifier:
 
     # -- fitting ----------------------------------------------------------------------------
     def fit(
-        self, X: npt.ArrayLike, y: Sequence[str] | StrArray, groups: Sequence[str] | StrArray
+        self, X: npt.ArrayLike, y: Sequence[str] | StrArray, groups: Sequence[str] | StrArray,
+        *, score_training: bool = True,
     ) -> ContextClassifier:
-        """Fit on rows ``X`` ``(n, D)`` with labels ``y`` and object names ``groups``."""
+        """Fit on rows ``X`` ``(n, D)`` with labels ``y`` and object names ``groups``.
+
+        ``score_training=False`` leaves ``train_accuracy_`` NaN instead of predicting every
+        training row again (``default`` only; for a classifier that is only asked for
+        probabilities and never stored, e.g. :func:`ikt_ros.gating.model.held_out_kema_proba`'s
+        fold fits); nothing else changes."""
         x = np.asarray(X, dtype=np.float64)
         labels = np.asarray(y, dtype=np.str_)
         objs = np.asarray(groups, dtype=np.str_)
@@ -126,12 +132,13 @@ class ContextClassifier:
         self.classes_ = tuple(sorted(set(labels.tolist())))
         y_idx = np.searchsorted(np.asarray(self.classes_), labels)
         if self.kind == "default":
-            self._fit_default(x, y_idx, objs)
+            self._fit_default(x, y_idx, objs, score_training)
         else:
             self._fit_upstream(x, y_idx)
         return self
 
-    def _fit_default(self, x: F64Array, y: npt.NDArray[np.intp], groups: StrArray) -> None:
+    def _fit_default(self, x: F64Array, y: npt.NDArray[np.intp], groups: StrArray,
+                     score_training: bool = True) -> None:
         n_classes = len(self.classes_)
         weight = "balanced" if self.balanced else None
         oof = _grouped_oof_scores(x, y, groups, n_classes, self.C, self.n_splits, self.seed,
@@ -158,7 +165,8 @@ class ContextClassifier:
             self.oof_proba_ = _softmax(self.temperature_ * np.where(np.isfinite(oof), oof, -1e9))
             self.oof_proba_[~np.isfinite(oof)] = 0.0
             self.oof_valid_ = valid
-        self.train_accuracy_ = float(np.mean(self.predict_index(x) == y))
+        self.train_accuracy_ = (float(np.mean(self.predict_index(x) == y)) if score_training
+                                else float("nan"))
 
     def _fit_upstream(self, x: F64Array, y: npt.NDArray[np.intp]) -> None:
         self.scaler_ = ScalerState.identity(x.shape[1])

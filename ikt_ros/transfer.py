@@ -36,6 +36,7 @@ separately, before any pairing.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -376,8 +377,8 @@ def train_transfer(
     # Class balancing helps a target-only recogniser trained on a few, unevenly drawn objects;
     # the transfer recognisers learn mostly from the source's rows of every object, where it
     # cost 3-7 points on the real UR5 pairs (docs/results.md), so they keep natural weights.
-    recognizer = CombinedRecognizer(kind=options.classifier, seed=options.seed,
-                                    balanced=options.method == "baseline").fit(data)
+    recognizer = fit_recognizer(options.classifier, options.seed, options.method == "baseline",
+                                data, projection_cache)
     return TransferModel(
         options=options,
         pairs={t.key: source_key(s) for s, t in pairs},
@@ -385,6 +386,41 @@ def train_transfer(
         projections=projections,
         generators=generators,
     )
+
+
+def _data_digest(data: Mapping[str, ContextData]) -> bytes:
+    """A hash of every context's rows (key, X, y, groups, trials: shapes, dtypes, bytes)."""
+    h = hashlib.blake2b(digest_size=16)
+    for key, d in data.items():
+        h.update(repr(key).encode())
+        for a in (d.X, d.y, d.groups, d.trials):
+            if a is None:
+                h.update(b"none")
+                continue
+            arr = np.ascontiguousarray(a)
+            h.update(repr((arr.shape, arr.dtype.str)).encode())
+            h.update(arr.data)
+    return h.digest()
+
+
+def fit_recognizer(kind: str, seed: int, balanced: bool, data: Mapping[str, ContextData],
+                   cache: dict[tuple[Any, ...], Any] | None = None) -> CombinedRecognizer:
+    """``CombinedRecognizer(kind, seed, balanced).fit(data)``, or the recogniser fitted earlier
+    on the same rows with the same options, from ``cache`` (a training's projection cache).
+
+    The ``gated`` model's KEMA candidate is trained on the rows the ``kema`` model's
+    recogniser is (same projections, same augmented rows): trained beside it, it reuses that
+    fit (the same object; a fit is deterministic in its rows and options) instead of fitting
+    its 6 SVMs per context again. Callers must not modify the recogniser it returns.
+    """
+    key = ("recognizer", kind, seed, balanced, _data_digest(data)) if cache is not None else None
+    if cache is not None and key in cache:
+        cached: CombinedRecognizer = cache[key]
+        return cached
+    recognizer = CombinedRecognizer(kind=kind, seed=seed, balanced=balanced).fit(data)
+    if cache is not None and key is not None:
+        cache[key] = recognizer
+    return recognizer
 
 
 @dataclass(frozen=True)

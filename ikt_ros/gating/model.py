@@ -31,6 +31,7 @@ from ikt_ros.transfer import (
     _augmented,
     _fit_edn,
     _fit_kema,
+    fit_recognizer,
     source_contexts,
     source_key,
     source_rows,
@@ -134,11 +135,29 @@ def train_gated(
     projections: dict[str, dict[str, Any]] = {m: {} for m in methods}
     target_slices: dict[str, dict[str, slice]] = {m: {} for m in methods}
     source_slices: dict[str, dict[str, slice]] = {m: {} for m in methods}
-    kema_rows: dict[str, tuple[SourceSide, list[LabeledRows], LabeledRows]] = {}
+    # Every pair's rows first, in the order they were always drawn (one random stream: the
+    # target's rows, then the source's, pair by pair), so that the union of the candidates'
+    # classes is known before any fit ...
+    rows: list[tuple[SourceSide, Context, LabeledRows, list[LabeledRows]]] = []
     for s_ctx, t_ctx in pairs:
         t_rows = labeled_rows(target, target_robot, t_ctx, target_objects, options.task,
                               trial_subset=target_trials)
         t_rows = _augmented(t_rows, options.augment, options.task, rng)
+        s_rows: list[LabeledRows] = []
+        if transfer:
+            assert source is not None and source_robot is not None
+            s_rows = [_augmented(source_rows(source, source_robot, c, source_objects,
+                                             options.task), options.augment, options.task, rng)
+                      for c in source_contexts(s_ctx)]
+        rows.append((s_ctx, t_ctx, t_rows, s_rows))
+    classes = _candidate_classes(rows, bool(transfer))
+    # ... and each context's held-out KEMA folds (the gate's honest evidence for KEMA, round
+    # 5; where KEMA keeps weight, what the belief is fitted on) are fitted right after that
+    # context's full KEMA fit, while KEMA's per-process memo still holds the context's source
+    # kernel factors (fitted after every context's full fit, each context's source factor
+    # was computed twice: 1 s of a 950-row eigh, 21 times in the demo's kema+gated unit)
+    held_out: dict[str, F64Array] = {}
+    for s_ctx, t_ctx, t_rows, s_rows in rows:
         n_t = len(t_rows.y)
         if "baseline" in methods:
             data["baseline"][t_ctx.key] = ContextData(t_rows.X, t_rows.y, t_rows.groups,
@@ -146,12 +165,7 @@ def train_gated(
             target_slices["baseline"][t_ctx.key] = slice(0, n_t)
         if not transfer:
             continue
-        assert source is not None and source_robot is not None
-        s_rows = [_augmented(source_rows(source, source_robot, c, source_objects, options.task),
-                             options.augment, options.task, rng)
-                  for c in source_contexts(s_ctx)]
         n_s = sum(len(r.y) for r in s_rows)
-        kema_rows[t_ctx.key] = (s_ctx, s_rows, t_rows)
         for m in transfer:
             sub = dataclasses.replace(options, method=m)
             cache_key: tuple[Any, ...] | None = None
@@ -177,10 +191,14 @@ def train_gated(
                 projection_cache[cache_key] = fitted
             projections[m][t_ctx.key] = fitted
             data[m][t_ctx.key] = ctx_data
+            if m == "kema" and options.correspondence == "object":
+                held_out[t_ctx.key] = held_out_kema_proba(
+                    options, s_rows, t_rows, classes, projection_cache,
+                    (s_ctx, t_ctx.key, tuple(target_objects), tuple(source_objects)))
     components: dict[str, TransferModel] = {}
     for m in methods:
-        recognizer = CombinedRecognizer(kind=options.classifier, seed=options.seed,
-                                        balanced=m == "baseline").fit(data[m])
+        recognizer = fit_recognizer(options.classifier, options.seed, m == "baseline", data[m],
+                                    projection_cache)
         components[m] = TransferModel(
             options=dataclasses.replace(options, method=m),
             pairs={t.key: source_key(s) for s, t in pairs},
@@ -190,15 +208,9 @@ def train_gated(
         )
     model = GatedModel(options=options, pairs={t.key: source_key(s) for s, t in pairs},
                        recognizer=components[methods[0]].recognizer, components=components)
-    classes = model.classes
-    # KEMA's view of the target's rows held out from the projection too: the gate's honest
-    # evidence for KEMA (round 5) and, where KEMA keeps weight, what the belief is fitted on
-    held_out: dict[str, F64Array] = {}
-    if "kema" in methods and options.correspondence == "object":
-        for key, (s_ctx, s_rows, t_rows) in kema_rows.items():
-            held_out[key] = held_out_kema_proba(
-                options, s_rows, t_rows, classes, projection_cache,
-                (s_ctx, key, tuple(target_objects), tuple(source_objects)))
+    if model.classes != classes:  # the candidates' classes are their rows' labels
+        raise ModelError(f"gated: candidates' classes {model.classes} are not their rows' "
+                         f"labels {classes}")
     for _, t_ctx in pairs:
         key = t_ctx.key
         model.gates[key] = decide(
@@ -224,6 +236,21 @@ def train_gated(
                            _true_class_seen(p, ref[key].y[target_slices["kema"][key]], classes))
             for key, p in held_out.items()}}
     return model
+
+
+def _candidate_classes(rows: Sequence[tuple[Any, Any, LabeledRows, Sequence[LabeledRows]]],
+                       transfer: bool) -> tuple[str, ...]:
+    """The union of the labels of every pair's target rows (and, with a transfer candidate,
+    source rows), sorted: :attr:`GatedModel.classes` of the candidates trained on them (each
+    recogniser's classes are the labels of its rows; EDN's generated rows carry source
+    labels)."""
+    labels: set[str] = set()
+    for _, _, t_rows, s_rows in rows:
+        labels.update(str(v) for v in t_rows.y.tolist())
+        if transfer:
+            for r in s_rows:
+                labels.update(str(v) for v in r.y.tolist())
+    return tuple(sorted(labels))
 
 
 def _trials(d: ContextData, rows: slice, n: int) -> npt.NDArray[np.int64]:
@@ -274,8 +301,10 @@ def held_out_kema_proba(options: TransferOptions, s_rows: Sequence[LabeledRows],
         kema, ctx_data = _fit_kema(sub, s_rows, fit, cached)
         if cache is not None:
             cache[key] = kema
-        clf = ContextClassifier(options.classifier, seed=options.seed,
-                                balanced=False).fit(ctx_data.X, ctx_data.y, ctx_data.groups)
+        # only its probabilities are read: no resubstitution accuracy (the fold's SVM
+        # predicting every training row again, a fifth of this function's time)
+        clf = ContextClassifier(options.classifier, seed=options.seed, balanced=False).fit(
+            ctx_data.X, ctx_data.y, ctx_data.groups, score_training=False)
         Z = kema.transform(t_rows.X[held], domain=len(s_rows))
         out[np.ix_(np.flatnonzero(held), _class_columns(classes, clf.classes_))] = \
             clf.predict_proba(Z)

@@ -24,13 +24,13 @@ from __future__ import annotations
 import functools
 import os
 import shutil
-import struct
 from collections import Counter
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 from types import TracebackType
 from typing import TYPE_CHECKING, Any, Literal
 
+import numpy as np
 from rosbags.interfaces import (
     Connection,
     Qos,
@@ -44,6 +44,7 @@ from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, W
 
 from ikt_ros.errors import BagError, MessageError, error_reason
 from ikt_ros.io import schemas
+from ikt_ros.io.mcap_write import append_block
 
 if TYPE_CHECKING:
     from rosbags.typesys.store import Typestore
@@ -72,8 +73,6 @@ _CHUNK_COMPRESSION: dict[str, CompressionFormat | None] = {
     "none": None, "zstd": CompressionFormat.ZSTD,
 }
 
-_MESSAGE_HEADER = struct.Struct("<BQHIQQ")
-"""An MCAP Message record's opcode, length, channel id, sequence, log and publish time."""
 _MCAP_CHUNK_BYTES = 2**20
 """rosbags' McapWriter closes a chunk once it holds more than this (storage_mcap.py, write)."""
 
@@ -110,7 +109,8 @@ def _fast_mcap(writer: Writer, storage: Any) -> bool:
     return (all(hasattr(chunk, a) for a in ("message_start_time", "message_end_time", "bio",
                                             "msgs"))
             and all(hasattr(storage, a) for a in ("message_start_time", "message_end_time",
-                                                  "channel_stats", "close_chunk"))
+                                                  "channel_stats", "close_chunk", "compressor",
+                                                  "compression", "bio", "chunks"))
             and isinstance(getattr(writer, "counts", None), dict)
             and hasattr(writer, "min_timestamp") and hasattr(writer, "max_timestamp"))
 
@@ -234,8 +234,10 @@ class BagWriter:
         byte for byte, as :meth:`write_raw` on each (the bytes are not checked here).
 
         MCAP: the message records go straight into rosbags' pending chunk, as its
-        ``McapWriter.write`` puts them there, without the per-message calls (about 5 us a
-        message; a simulated source session has 2 million). Any other storage, or a rosbags
+        ``McapWriter.write`` puts them there, built and indexed by numpy
+        (:mod:`ikt_ros.io.mcap_write`), without the per-message calls (about 5 us a message;
+        a simulated source session has 2 million); errors (an unknown topic, a negative stamp)
+        are raised before anything is written. Any other storage, or a rosbags
         whose writer does not look as expected, goes through :meth:`write_raw`.
         """
         writer = self._open_writer()
@@ -245,46 +247,30 @@ class BagWriter:
                 self.write_raw(topic, t_ns, data)
             return
         assert storage is not None
+        rows = list(items)
+        if not rows:
+            return
+        topics, stamps, payloads = (list(column) for column in zip(*rows, strict=True))
         ids = {topic: conn.id for topic, conn in self._conns.items()}
-        written: Counter[str] = Counter()
-        pack = _MESSAGE_HEADER.pack
-        limit = _MCAP_CHUNK_BYTES
-        chunk = storage.chunk
-        bio, msgs = chunk.bio, chunk.msgs
-        first, last = storage.message_start_time, storage.message_end_time
-        try:
-            for topic, t_ns, data in items:
-                cid = ids.get(topic)
-                if cid is None:
-                    raise BagError(f"{self.path}: topic {topic} was not added (call add_topic "
-                                   "first)")
-                if t_ns < 0:
-                    raise BagError(f"{self.path}: topic {topic}: log time {t_ns} ns is negative")
-                first = min(first, t_ns)
-                last = max(last, t_ns)
-                if t_ns < chunk.message_start_time:
-                    chunk.message_start_time = t_ns
-                if t_ns > chunk.message_end_time:
-                    chunk.message_end_time = t_ns
-                msgs[cid].append((t_ns, bio.tell()))
-                # opcode 0x05 (Message), record length, channel, sequence 0, log and publish
-                # time, then the payload: McapWriter.write's bytes
-                bio.write(pack(0x05, 22 + len(data), cid, 0, t_ns, t_ns))
-                bio.write(data)
-                written[topic] += 1
-                if bio.tell() > limit:
-                    storage.close_chunk()
-                    chunk = storage.chunk
-                    bio, msgs = chunk.bio, chunk.msgs
-        finally:
-            storage.message_start_time, storage.message_end_time = first, last
-            if written:
-                writer.min_timestamp = min(writer.min_timestamp, first)
-                writer.max_timestamp = max(writer.max_timestamp, last)
-            for topic, n in written.items():
-                storage.channel_stats[ids[topic]] += n
-                writer.counts[ids[topic]] += n
-                self.counts[topic] += n
+        for topic in dict.fromkeys(topics):
+            if topic not in ids:
+                raise BagError(f"{self.path}: topic {topic} was not added (call add_topic "
+                               "first)")
+        t_ns = np.asarray(stamps, dtype=np.int64)
+        if t_ns.min() < 0:
+            i = int(np.argmax(t_ns < 0))
+            raise BagError(f"{self.path}: topic {topics[i]}: log time {stamps[i]} ns is "
+                           "negative")
+        cids = np.fromiter((ids[topic] for topic in topics), dtype=np.int64, count=len(topics))
+        # the records go into rosbags' pending chunk, and full chunks are closed, as
+        # McapWriter.write would do it message by message (mcap_write: its bytes)
+        append_block(storage, cids, t_ns, payloads, _MCAP_CHUNK_BYTES)
+        writer.min_timestamp = min(writer.min_timestamp, int(t_ns.min()))
+        writer.max_timestamp = max(writer.max_timestamp, int(t_ns.max()))
+        for topic, n in Counter(topics).items():
+            storage.channel_stats[ids[topic]] += n
+            writer.counts[ids[topic]] += n
+            self.counts[topic] += n
 
     def write_raw(self, topic: str, t_ns: int, data: bytes) -> None:
         """Write an already serialised CDR payload of ``topic``'s type at log time ``t_ns``

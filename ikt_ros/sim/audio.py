@@ -140,9 +140,13 @@ def _add_at(out: F32Array, start: int, part: F64Array) -> None:
         out[start:stop] += part[: stop - start].astype(np.float32)
 
 
-@functools.lru_cache(maxsize=32)
+@functools.lru_cache(maxsize=1024)
 def _iir(kind: str, cutoff: tuple[float, ...], order: int, fs: float) -> tuple[F64Array, F64Array]:
-    """Cached Butterworth coefficients (``kind`` = ``lowpass`` or ``bandpass``)."""
+    """Cached Butterworth coefficients (``kind`` = ``lowpass`` or ``bandpass``).
+
+    Room to keep them all: the room's cutoffs are rounded to 10 Hz in 300-3000 Hz (271
+    values, :func:`_room`), per microphone rate; with 32 entries nearly every trial designed
+    its filter again (2 % of a session's simulation)."""
     wn = cutoff[0] if len(cutoff) == 1 else list(cutoff)
     b, a = signal.butter(order, wn, btype=kind, fs=fs)
     return np.asarray(b, dtype=float), np.asarray(a, dtype=float)
