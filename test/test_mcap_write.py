@@ -57,11 +57,10 @@ def _items(writer_path: Path, sizes: list[int], topics: list[str], t0: int = 10*
 
 
 def _same(tmp_path: Path, blocks: list[list[Item]], **kw: Any) -> dict[str, bytes]:
-    one = _bag(tmp_path / "one", blocks, many=False, **kw)
-    many = _bag(tmp_path / "many", blocks, many=True, **kw)
-    assert set(one) == {"one.mcap", "metadata.yaml"}
-    assert one["one.mcap"] == many["many.mcap"]
-    assert one["metadata.yaml"] == many["metadata.yaml"].replace(b"many.mcap", b"one.mcap")
+    one = _bag(tmp_path / "one" / "bag", blocks, many=False, **kw)
+    many = _bag(tmp_path / "many" / "bag", blocks, many=True, **kw)
+    assert set(one) == {"bag.mcap", "metadata.yaml"}
+    assert one == many
     return many
 
 
@@ -72,8 +71,8 @@ def test_a_block_spanning_several_chunks(tmp_path: Path) -> None:
     topics = [TOPICS[i] for i in rng.integers(0, 3, n)]
     items = _items(tmp_path / "w", sizes, topics)
     files = _same(tmp_path, [items[:10], items[10:2500], [], items[2500:]])
-    assert len(files["many.mcap"]) > 2 * 2**20  # the middle block alone closed a chunk
-    with BagReader(tmp_path / "many") as reader:
+    assert len(files["bag.mcap"]) > 2 * 2**20  # the middle block alone closed a chunk
+    with BagReader(tmp_path / "many" / "bag") as reader:
         got = [(c.topic, t, bytes(d)) for c, t, d in reader.raw_messages(reader.select())]
     assert got == items
 
@@ -103,3 +102,36 @@ def test_message_records_layout() -> None:
     assert blob[31 + 31:65] == b"abc"
     assert blob[65 + 1:65 + 9] == (22 + 9).to_bytes(8, "little")
     assert blob[65 + 15:65 + 23] == (2**63 - 1).to_bytes(8, "little")
+
+
+def test_write_block_is_write_many_in_columns(tmp_path: Path) -> None:
+    from ikt_ros.errors import BagError
+
+    items = _items(tmp_path / "w", [3, 4, 5, 6], ["/c", "/a", "/c", "/b"])
+    names = ["/c", "/a", "/b"]
+    for storage in ("mcap", "sqlite3"):
+        paths = []
+        for columns in (False, True):
+            path = tmp_path / f"{storage}-{columns}"
+            with BagWriter(path, storage) as bag:  # type: ignore[arg-type]
+                for topic in TOPICS:
+                    bag.add_topic(topic, TYPE)
+                if columns:
+                    bag.write_block(names, [0, 1, 0, 2], [t for _, t, _ in items],
+                                    [d for _, _, d in items])
+                else:
+                    bag.write_many(items)
+                assert dict(bag.counts) == {"/a": 1, "/b": 1, "/c": 2}
+            paths.append(path)
+        with BagReader(paths[0]) as a, BagReader(paths[1]) as b:
+            assert ([(c.topic, t, bytes(d)) for c, t, d in a.raw_messages(a.select())]
+                    == [(c.topic, t, bytes(d)) for c, t, d in b.raw_messages(b.select())])
+    with pytest.raises(BagError, match="2 topic indexes, 1 stamps"), \
+            BagWriter(tmp_path / "bad1", "mcap") as bag:
+        bag.add_topic("/a", TYPE)
+        bag.write_block(["/a"], [0, 0], [5], [b"", b""])
+    with pytest.raises(BagError, match="topic index out of range"), \
+            BagWriter(tmp_path / "bad2", "mcap") as bag:
+        bag.add_topic("/a", TYPE)
+        bag.write_block(["/a"], [1], [5], [b""])
+    assert not (tmp_path / "bad1").exists() and not (tmp_path / "bad2").exists()

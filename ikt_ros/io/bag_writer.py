@@ -31,6 +31,7 @@ from types import TracebackType
 from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
+import numpy.typing as npt
 from rosbags.interfaces import (
     Connection,
     Qos,
@@ -240,37 +241,57 @@ class BagWriter:
         are raised before anything is written. Any other storage, or a rosbags
         whose writer does not look as expected, goes through :meth:`write_raw`.
         """
-        writer = self._open_writer()
-        storage = getattr(writer, "storage", None)
-        if not _fast_mcap(writer, storage):
-            for topic, t_ns, data in items:
-                self.write_raw(topic, t_ns, data)
-            return
-        assert storage is not None
         rows = list(items)
         if not rows:
             return
         topics, stamps, payloads = (list(column) for column in zip(*rows, strict=True))
-        ids = {topic: conn.id for topic, conn in self._conns.items()}
-        for topic in dict.fromkeys(topics):
-            if topic not in ids:
+        names = list(dict.fromkeys(topics))
+        place = {topic: i for i, topic in enumerate(names)}
+        self.write_block(names, np.fromiter((place[t] for t in topics), dtype=np.int64,
+                                            count=len(topics)), stamps, payloads)
+
+    def write_block(self, topics: Sequence[str], index: npt.ArrayLike, t_ns: npt.ArrayLike,
+                    payloads: Sequence[bytes]) -> None:
+        """:meth:`write_many` for messages given as columns: message ``i`` is ``payloads[i]``
+        on ``topics[index[i]]`` at log time ``t_ns[i]`` (``index``, ``t_ns``: ``(n,)`` ints);
+        the same bag, byte for byte, as :meth:`write_raw` on each, without a tuple per
+        message (the simulator's bag writer: about 300 000 messages per minute simulated)."""
+        writer = self._open_writer()
+        which = np.asarray(index, dtype=np.int64).reshape(-1)
+        stamps = np.asarray(t_ns, dtype=np.int64).reshape(-1)
+        if not which.size == stamps.size == len(payloads):
+            raise BagError(f"{self.path}: write_block: {which.size} topic indexes, "
+                           f"{stamps.size} stamps and {len(payloads)} payloads")
+        if which.size == 0:
+            return
+        if which.min() < 0 or which.max() >= len(topics):
+            raise BagError(f"{self.path}: write_block: topic index out of range 0.."
+                           f"{len(topics) - 1}")
+        for topic in topics:
+            if topic not in self._conns:
                 raise BagError(f"{self.path}: topic {topic} was not added (call add_topic "
                                "first)")
-        t_ns = np.asarray(stamps, dtype=np.int64)
-        if t_ns.min() < 0:
-            i = int(np.argmax(t_ns < 0))
-            raise BagError(f"{self.path}: topic {topics[i]}: log time {stamps[i]} ns is "
-                           "negative")
-        cids = np.fromiter((ids[topic] for topic in topics), dtype=np.int64, count=len(topics))
+        if stamps.min() < 0:
+            i = int(np.argmax(stamps < 0))
+            raise BagError(f"{self.path}: topic {topics[which[i]]}: log time {stamps[i]} ns "
+                           "is negative")
+        storage = getattr(writer, "storage", None)
+        if not _fast_mcap(writer, storage):
+            for k, t, data in zip(which.tolist(), stamps.tolist(), payloads, strict=True):
+                self.write_raw(topics[k], t, data)
+            return
+        assert storage is not None
+        ids = np.array([self._conns[topic].id for topic in topics], dtype=np.int64)
         # the records go into rosbags' pending chunk, and full chunks are closed, as
         # McapWriter.write would do it message by message (mcap_write: its bytes)
-        append_block(storage, cids, t_ns, payloads, _MCAP_CHUNK_BYTES)
-        writer.min_timestamp = min(writer.min_timestamp, int(t_ns.min()))
-        writer.max_timestamp = max(writer.max_timestamp, int(t_ns.max()))
-        for topic, n in Counter(topics).items():
-            storage.channel_stats[ids[topic]] += n
-            writer.counts[ids[topic]] += n
-            self.counts[topic] += n
+        append_block(storage, ids[which], stamps, list(payloads), _MCAP_CHUNK_BYTES)
+        writer.min_timestamp = min(writer.min_timestamp, int(stamps.min()))
+        writer.max_timestamp = max(writer.max_timestamp, int(stamps.max()))
+        for k, n in enumerate(np.bincount(which, minlength=len(topics)).tolist()):
+            if n:
+                storage.channel_stats[int(ids[k])] += n
+                writer.counts[int(ids[k])] += n
+                self.counts[topics[k]] += n
 
     def write_raw(self, topic: str, t_ns: int, data: bytes) -> None:
         """Write an already serialised CDR payload of ``topic``'s type at log time ``t_ns``

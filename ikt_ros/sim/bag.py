@@ -78,7 +78,7 @@ def _dir_size(path: Path) -> int:
 def _write_segment(bag: BagWriter, profile: RobotProfile, segment: SimSegment) -> None:
     """All messages of one segment, in stamp order; joint states, wrenches and audio chunks
     serialised a segment at a time (:mod:`ikt_ros.io.batch_encode`: rosbags' bytes), and
-    the segment written in one :meth:`~ikt_ros.io.bags.BagWriter.write_many`."""
+    the segment written in one :meth:`~ikt_ros.io.bags.BagWriter.write_block`."""
     topics = profile.topics
     chunk = max(1, round(AUDIO_CHUNK_S * segment.audio_rate_hz))
     n_audio = segment.audio.size
@@ -110,10 +110,9 @@ def _write_segment(bag: BagWriter, profile: RobotProfile, segment: SimSegment) -
     # The payloads and topics in the order of ``stamps``, then picked in the merged order.
     payloads = [*event_raws, *joint_raws, *wrench_raws, *audio_raws]
     names = [topics.events, topics.joint_states, topics.wrench, topics.audio]
-    topic_of = [names[k] for k in kinds[order].tolist()]
     picked = [payloads[i] for i in order.tolist()]
-    items = list(zip(topic_of, stamps[order].tolist(), picked, strict=True))
-    bag.write_many(items)  # one call: rosbags' per-message overhead was a fifth of the time
+    # one call, as columns: rosbags' per-message overhead was a fifth of the time
+    bag.write_block(names, kinds[order], stamps[order], picked)
 
 
 def write_bag(
