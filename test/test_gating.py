@@ -591,3 +591,42 @@ def test_a_kema_bundle_fitted_on_the_gated_held_out_view_says_so(
     none = dataclasses.replace(gated, held_out={})
     kept, info = with_held_out_view({"weight": kema}, {"weight": none})
     assert kept["weight"] is kema and info["fitted_on"] == "recogniser out of fold"
+
+
+def _proba_bytes(model: object, X: dict[str, np.ndarray]) -> bytes:
+    """Every context's probabilities of ``X`` and the held-out views, as bytes."""
+    out = b"".join(np.ascontiguousarray(model.context_proba(k, x)).tobytes()  # type: ignore[attr-defined]
+                   for k, x in sorted(X.items()))
+    for view in getattr(model, "held_out", {}).values():
+        out += b"".join(v.proba.tobytes() for _, v in sorted(view.items()))
+    return out
+
+
+def test_kema_and_gated_share_fits_bit_for_bit_in_either_order(
+    robots: tuple[FeatureDataset, FeatureDataset]
+) -> None:
+    """Trained with one projection cache, the ``kema`` model and the ``gated`` model's KEMA
+    candidate share the projections and the recogniser (the same object, fitted once), and
+    the models are bit for bit those trained alone, ``gated`` first or ``kema`` first (the
+    demo trains ``gated`` first; its held-out folds follow each context's KEMA fit)."""
+    from ikt_ros.projection.kema import clear_memo
+
+    source, target = robots
+    pairs = [(c, c) for c in target.contexts("tgt")]
+    train = target.objects("tgt")[:10]
+    kw = dict(source=source, source_robot="src", source_objects=source.objects("src")[10:])
+    X = {c.key: target.block("tgt", c).X[-20:] for _, c in pairs}
+    kema_opt = TransferOptions(method="kema", augment=2)
+    gated_opt = TransferOptions(method="gated", augment=2, gate_params=UNIFORM)
+    clear_memo()
+    alone = {m: _proba_bytes(train_transfer(o, target, "tgt", train, pairs, **kw), X)
+             for m, o in (("kema", kema_opt), ("gated", gated_opt))}
+    for order in (("kema", "gated"), ("gated", "kema")):
+        clear_memo()
+        cache: dict = {}
+        models = {m: train_transfer(kema_opt if m == "kema" else gated_opt, target, "tgt",
+                                    train, pairs, projection_cache=cache, **kw) for m in order}
+        gated = models["gated"]
+        assert isinstance(gated, GatedModel)
+        assert gated.components["kema"].recognizer is models["kema"].recognizer
+        assert {m: _proba_bytes(models[m], X) for m in alone} == alone

@@ -154,3 +154,21 @@ def test_grouped_folds_are_computed_once_per_labelling_and_equal_a_fresh_split()
     as_objects = groups.astype(object)  # bytes of an object array are pointers: not cached
     recognition._grouped_folds(y, as_objects, 4, seed=7)
     assert len(recognition._FOLDS_CACHE) == 3
+
+
+def test_a_fit_without_the_training_score_is_the_same_classifier() -> None:
+    """``score_training=False`` only leaves ``train_accuracy_`` NaN: the SVM, the scaler, the
+    temperature, the weight and every probability are bit for bit the full fit's."""
+    X, y, groups = _separable(5)
+    X = X + np.random.default_rng(6).normal(0.0, 3.0, X.shape)  # overlapping classes
+    full = ContextClassifier(seed=3).fit(X, y, groups)
+    lean = ContextClassifier(seed=3).fit(X, y, groups, score_training=False)
+    assert np.isfinite(full.train_accuracy_) and np.isnan(lean.train_accuracy_)
+    assert full.svm_ is not None and lean.svm_ is not None
+    for name in ("support_vectors", "dual_coef", "intercept", "n_support"):
+        assert getattr(full.svm_, name).tobytes() == getattr(lean.svm_, name).tobytes()
+    assert (full.temperature_, full.weight_, full.cv_accuracy_) == (
+        lean.temperature_, lean.weight_, lean.cv_accuracy_)
+    assert full.oof_proba_ is not None and lean.oof_proba_ is not None
+    assert full.oof_proba_.tobytes() == lean.oof_proba_.tobytes()
+    assert full.predict_proba(X).tobytes() == lean.predict_proba(X).tobytes()

@@ -12,7 +12,7 @@ from ikt_ros.catalogue import CONTENTS, catalogue, parse_object
 from ikt_ros.errors import ConfigError
 from ikt_ros.records import BEHAVIORS
 from ikt_ros.sim.behaviors import NOMINAL_DURATION_S, plan_trial, trial_motion
-from ikt_ros.sim.kinematics import forward, jacobian, joint_torques
+from ikt_ros.sim.kinematics import cross3, forward, jacobian, joint_torques
 from ikt_ros.sim.objects import object_physics
 from ikt_ros.sim.physics import haptics
 from ikt_ros.sim.robots import sim_robot
@@ -312,3 +312,12 @@ def test_bad_arguments_raise_config_error(kwargs: dict[str, object]) -> None:
 def test_unknown_robot_raises_config_error() -> None:
     with pytest.raises(ConfigError):
         sim_robot("pr2")
+
+
+def test_cross3_is_np_cross_bit_for_bit() -> None:
+    rng = np.random.default_rng(8)
+    a = rng.normal(size=(50, 4, 3)) * 10.0 ** rng.integers(-8, 8, (50, 4, 3))
+    b = rng.normal(size=(50, 1, 3))
+    for x, y in ((a, b), (b, a), (a[:, 0], b[:, 0]), (a[3, 2], a), (a[:, :2], b[:, :1])):
+        got, want = cross3(x, y), np.cross(x, y)
+        assert got.shape == want.shape and got.tobytes() == want.tobytes()

@@ -155,7 +155,7 @@ def train_gated(
     # 5; where KEMA keeps weight, what the belief is fitted on) are fitted right after that
     # context's full KEMA fit, while KEMA's per-process memo still holds the context's source
     # kernel factors (fitted after every context's full fit, each context's source factor
-    # was computed twice: 1 s of a 950-row eigh, 21 times in the demo's kema+gated unit)
+    # was computed twice: a 950-row eigh, 0.4-1 s loaded, 21 times in the demo's unit)
     held_out: dict[str, F64Array] = {}
     for s_ctx, t_ctx, t_rows, s_rows in rows:
         n_t = len(t_rows.y)
@@ -302,7 +302,7 @@ def held_out_kema_proba(options: TransferOptions, s_rows: Sequence[LabeledRows],
         if cache is not None:
             cache[key] = kema
         # only its probabilities are read: no resubstitution accuracy (the fold's SVM
-        # predicting every training row again, a fifth of this function's time)
+        # predicting every one of its training rows again)
         clf = ContextClassifier(options.classifier, seed=options.seed, balanced=False).fit(
             ctx_data.X, ctx_data.y, ctx_data.groups, score_training=False)
         Z = kema.transform(t_rows.X[held], domain=len(s_rows))

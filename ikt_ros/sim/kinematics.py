@@ -111,6 +111,27 @@ def forward(chain: Chain, q: F64Array) -> ChainState:
     return ChainState(joint_pos, joint_axis, com, tool_pos, tool_rot)
 
 
+def cross3(a: F64Array, b: F64Array) -> F64Array:
+    """``np.cross(a, b)`` of float64 arrays of 3-vectors (last axis), broadcast: the same
+    products and differences in the same order (bit for bit ``np.cross``'s numbers), without
+    its axis moves and input copies (a fifth of :func:`joint_torques`' time)."""
+    cp = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    cp0, cp1, cp2 = cp[..., 0], cp[..., 1], cp[..., 2]
+    tmp = np.empty(cp0.shape)
+    np.multiply(a1, b2, out=cp0)
+    np.multiply(a2, b1, out=tmp)
+    cp0 -= tmp
+    np.multiply(a2, b0, out=cp1)
+    np.multiply(a0, b2, out=tmp)
+    cp1 -= tmp
+    np.multiply(a0, b1, out=cp2)
+    np.multiply(a1, b0, out=tmp)
+    cp2 -= tmp
+    return cp
+
+
 def joint_torques(
     state: ChainState, point: F64Array, force: F64Array, first_link: int | None = None
 ) -> F64Array:
@@ -122,7 +143,7 @@ def joint_torques(
     n_j = state.joint_pos.shape[1]
     last = n_j - 1 if first_link is None else first_link
     arm = point[:, None, :] - state.joint_pos[:, : last + 1]
-    moment = np.cross(arm, force[:, None, :])
+    moment = cross3(arm, force[:, None, :])
     tau = np.zeros((point.shape[0], n_j))
     tau[:, : last + 1] = -np.einsum("tjk,tjk->tj", state.joint_axis[:, : last + 1], moment)
     return tau
