@@ -321,7 +321,9 @@ def train_transfer(
     ``target_trials``: restrict the target's trials (identity protocol).
     ``projection_cache``: pass the same dict when training several tasks on the same data.
     With object correspondence the projection (KEMA or EDN) does not depend on the task, so it
-    is fitted once per context pair and reused; only the recognisers are trained per task.
+    is fitted once per context pair and reused; only the recognisers are trained per task (a
+    recogniser is kept there too, :func:`fit_recognizer`: the ``gated`` model's KEMA
+    candidate and the ``kema`` model trained on the same rows share one).
     ``jobs``: worker processes for the projection fits (KEMA, EDN; one torch thread each); the
     same model as ``jobs=1`` with ``torch_threads=1`` (each fit is deterministic in its rows,
     seed and thread count; with ``torch_threads=1`` a KEMA fit also runs BLAS on one thread).

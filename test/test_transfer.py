@@ -102,6 +102,7 @@ def test_projections_fitted_in_worker_processes_equal_the_sequential_fits(
     cache: dict = {}
     two = train_transfer(options, target, "tgt", objects, pairs, jobs=2, projection_cache=cache,
                          **kwargs)
-    assert len(pairs) > 1 and len(cache) == len(pairs)  # every fit came back from a worker
+    fits = [k for k in cache if k[0] != "recognizer"]  # the cache keeps the recogniser too
+    assert len(pairs) > 1 and len(fits) == len(pairs)  # every fit came back from a worker
     X = {t.key: target.block("tgt", t).X for _, t in pairs}
     np.testing.assert_array_equal(one.predict_proba(X), two.predict_proba(X))
