@@ -400,6 +400,8 @@ def _data_digest(data: Mapping[str, ContextData]) -> bytes:
                 h.update(b"none")
                 continue
             arr = np.ascontiguousarray(a)
+            if arr.dtype.kind == "O":  # hash the values, not the objects' addresses
+                arr = np.ascontiguousarray(arr.astype(np.str_))
             h.update(repr((arr.shape, arr.dtype.str)).encode())
             h.update(arr.data)
     return h.digest()

@@ -6,9 +6,10 @@ numpy instead of per-message Python calls: the bytes rosbags' own ``McapWriter.w
 
     append_block(storage, cids, t_ns, payloads, limit)   # cids, t_ns: (n,) ints; payloads: n bytes
 
-Used by :meth:`ikt_ros.io.bag_writer.BagWriter.write_many` only once it has checked that the
-storage is that writer (``_fast_mcap``); ``test_bag_writer_many.py`` compares the bag files with
-the ones written message by message through rosbags.
+Used by :meth:`ikt_ros.io.bag_writer.BagWriter.write_block` (and ``write_many``) only once it
+has checked that the storage is that writer (``_fast_mcap``); ``test_mcap_write.py`` and
+``test_bag_writer_many.py`` compare the bag files with the ones rosbags writes message by
+message. The last chunk is still closed by rosbags (``McapWriter.close``), from the same lists.
 
 Layouts (MCAP, little endian): a Message record is opcode ``0x05``, u64 record length, u16
 channel, u32 sequence (0), u64 log time, u64 publish time, then the payload; a Chunk ``0x06``
