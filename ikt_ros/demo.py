@@ -88,8 +88,19 @@ class DemoPlan:
         }
 
 
-def make_plan(quick: bool, seed: int = 0, n_target: int | None = None) -> DemoPlan:
-    """Pick behaviors, objects and sizes; target and novel objects never overlap."""
+FAST_EDN: dict[str, Any] = {"epochs": 300, "lr": 3e-4}
+"""``ikt demo --fast-edn``: the full demo's EDNs take 300 full-batch Adam steps at three times
+the paper's learning rate instead of its 1000 at 1e-4, about 70 % less CPU per fit. Not the
+default: designed on demo seeds 1-3 (equal or better there), on seed 0 the EDN bundle
+recognises one contents object of 19 fewer (docs/results.md, section 3)."""
+
+
+def make_plan(quick: bool, seed: int = 0, n_target: int | None = None,
+              fast_edn: bool = False) -> DemoPlan:
+    """Pick behaviors, objects and sizes; target and novel objects never overlap.
+
+    ``fast_edn``: the full demo's EDNs train with :data:`FAST_EDN` instead of the paper's
+    1000 epochs at lr 1e-4."""
     rng = np.random.default_rng(seed)
     names = sorted(catalogue())
     by_pair: dict[tuple[str, str], list[str]] = {}
@@ -110,8 +121,10 @@ def make_plan(quick: bool, seed: int = 0, n_target: int | None = None) -> DemoPl
                                       for v in by_pair.values()} | set(target))
         return DemoPlan(("hold", "shake", "drop"), tuple(source), target, tuple(novel),
                         trials=3, novel_trials=2, edn_epochs=300, augment=2, seed=seed)
+    edn = FAST_EDN if fast_edn else {"epochs": 1000}
     return DemoPlan(BEHAVIORS, tuple(names), target, tuple(novel), trials=5, novel_trials=2,
-                    edn_epochs=1000, augment=5, seed=seed)
+                    edn_epochs=int(edn["epochs"]), augment=5, seed=seed,
+                    edn_params={k: v for k, v in edn.items() if k != "epochs"})
 
 
 @dataclass
@@ -315,8 +328,10 @@ STAGES = ("simulate", "extract", "train", "replay")
 
 def run_demo(out: Path, *, quick: bool = False, seed: int = 0, n_target: int | None = None,
              log: Callable[[str], None] = print, progress: bool = True,
-             jobs: int | None = None) -> DemoResult:
+             jobs: int | None = None, fast_edn: bool = False) -> DemoResult:
     """Run every step (module docstring) and write the report folder ``out``.
+
+    ``fast_edn``: train the EDNs with :data:`FAST_EDN` (:func:`make_plan`).
 
     ``jobs``: worker processes (default: one per core; 1 runs everything in this process).
     The results do not depend on it. Every unit of every stage is one graph
@@ -327,7 +342,7 @@ def run_demo(out: Path, *, quick: bool = False, seed: int = 0, n_target: int | N
     from ikt_ros.evaluation.graph import run_graph, stage_times
     from ikt_ros.evaluation.runner import default_jobs
 
-    plan = make_plan(quick, seed, n_target)
+    plan = make_plan(quick, seed, n_target, fast_edn)
     jobs = default_jobs() if jobs is None else max(1, jobs)
     out.mkdir(parents=True, exist_ok=True)
     bags = out / "bags"

@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from ikt_ros.config import load_profile
 from ikt_ros.dataset import merge
@@ -52,3 +53,47 @@ def test_schedule_hands_units_in_order_to_the_first_free_worker() -> None:
     assert schedule_s([5.0, 1.0, 1.0, 1.0], 2) == 5.0
     assert schedule_s([1.0, 1.0, 5.0], 2) == 6.0  # the long unit came last
     assert schedule_s([2.0, 3.0], 1) == 5.0
+
+
+def test_the_full_demo_trains_the_papers_edns_and_fast_edn_is_a_flag_away(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """The full plan's EDN settings reach the demo's EDN fit unit (and so every manifest,
+    which records every EDN parameter): the paper's 1000 epochs at the EDN class's default
+    learning rate, or with ``--fast-edn`` :data:`FAST_EDN`; the quick plan is untouched."""
+    from ikt_ros import demo
+    from ikt_ros.cli import build_parser
+    from ikt_ros.dataset import LabeledRows
+    from ikt_ros.projection.edn import EDN
+    from ikt_ros.transfer import ProjectionWork
+
+    seen: list[dict[str, object]] = []
+
+    class Captured(Exception):
+        pass
+
+    def capture(self: EDN, *args: object) -> EDN:
+        seen.append(self.get_params())
+        raise Captured
+
+    monkeypatch.setattr(EDN, "fit", capture)
+    rows = LabeledRows(np.zeros((2, 3)), np.array(["a", "b"]), np.array(["o1", "o2"]),
+                       np.array([0, 0]))
+    work = ProjectionWork(None, rows, [rows], None)  # type: ignore[arg-type]
+
+    def fit_params(plan: demo.DemoPlan) -> dict[str, object]:
+        with pytest.raises(Captured):  # the demo's own EDN fit unit, up to EDN.fit
+            demo._train_unit("fit", work, {"plan": plan, "edn_params": dict(plan.edn_params)})
+        return seen.pop()
+
+    paper, fast = make_plan(False), make_plan(False, fast_edn=True)
+    got = fit_params(paper)
+    assert got["epochs"] == 1000 and got["lr"] == EDN().lr == 1e-4
+    assert fit_params(fast)["epochs"] == demo.FAST_EDN["epochs"] == 300
+    assert fit_params(fast)["lr"] == demo.FAST_EDN["lr"] == 3e-4
+    assert fast.to_dict()["edn_params"] == {"lr": 3e-4} and paper.to_dict()["edn_params"] == {}
+    assert (fast.target_objects, fast.novel_objects) == (paper.target_objects,
+                                                         paper.novel_objects)
+    quick = make_plan(True)
+    assert (quick.edn_epochs, dict(quick.edn_params)) == (300, {})
+    assert build_parser().parse_args(["demo", "--fast-edn"]).fast_edn is True
+    assert build_parser().parse_args(["demo"]).fast_edn is False

@@ -29,6 +29,10 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     p.add_argument("--jobs", type=at.integer(1, 256), default=None, metavar="N",
                    help="worker processes for simulating, extracting and training (default: "
                    "one per core; the results do not depend on it)")
+    p.add_argument("--fast-edn", action="store_true",
+                   help="train the EDNs 300 epochs at lr 3e-4 instead of the paper's 1000 at "
+                   "1e-4: about 70 %% less EDN CPU, EDN accuracy not always the same (docs/"
+                   "results.md, section 3; the quick demo always trains 300 at 1e-4)")
     p.add_argument("--no-progress", action="store_true")
     return p
 
@@ -39,7 +43,8 @@ def run(args: argparse.Namespace) -> int:
 
     out = Path(args.out) if args.out else default_out()
     result = run_demo(out, quick=args.quick, seed=args.seed, n_target=args.target_objects,
-                      progress=not args.no_progress, jobs=args.jobs)
+                      progress=not args.no_progress, jobs=args.jobs,
+                      fast_edn=args.fast_edn)
     print()
     print(f"Accuracy on {len(result.plan.novel_objects)} novel objects "
           f"(UR5 target explored {len(result.plan.target_objects)}; per trial):")
