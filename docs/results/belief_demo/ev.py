@@ -36,6 +36,18 @@ def fit(inp, **kw):
     return fit_belief(tabs, classes, durations_s=behavior_durations(), durations_from="sim",
                       fallback_weights=fb, behaviors=BEHAVIORS, **kw)
 
+def walk_posteriors(obj, per, fusion, plan):
+    """Walk the plan's whole order without stopping (each behavior's next recorded trial):
+    (task, top probability, right) after every trial, tasks in TASKS order, for ECE."""
+    left = {k: list(v) for k, v in per.items()}
+    walk = ObjectBelief(obj, fusion)
+    for beh in plan.order:
+        if left.get(beh):
+            walk.update(left[beh].pop(0))
+            for t in TASKS:
+                p = walk.posterior(t)
+                yield t, p.probability, p.label == task_label(obj, t)
+
 def evaluate(bf, ev):
     fusion, plan = bf.fusion, bf.plan
     res = {"all": {}, "once": {}, "stop": {}}
@@ -49,14 +61,8 @@ def evaluate(bf, ev):
         for rec in per.values():
             once.update(rec[0])
             for e in rec: every.update(e)
-        # walk the whole order without stopping, for ECE along the way
-        left = {k: list(v) for k, v in per.items()}
-        walk = ObjectBelief(obj, fusion)
-        for beh in plan.order:
-            if left.get(beh):
-                walk.update(left[beh].pop(0))
-                for t in TASKS:
-                    p = walk.posterior(t); confs.append(p.probability); rights.append(p.label == task_label(obj, t))
+        for _, prob, right in walk_posteriors(obj, per, fusion, plan):
+            confs.append(prob); rights.append(right)
         for t in TASKS:
             truth = task_label(obj, t)
             r_all[t].append(every.posterior(t).label == truth)

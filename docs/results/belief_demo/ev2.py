@@ -10,7 +10,7 @@ import ikt_ros.belief.learn as L
 from ikt_ros.belief import ObjectBelief
 from ikt_ros.catalogue import task_label
 from ikt_ros.demo_objects import follow_plan
-from ev import TASKS, fit, load as load1, ece
+from ev import TASKS, fit, load as load1, ece, walk_posteriors
 from ikt_ros.belief.tables import table_from_rows
 
 
@@ -69,14 +69,8 @@ def score(bf, ev):
         for rec in per.values():
             for e in rec:
                 every.update(e)
-        left = {k: list(v) for k, v in per.items()}
-        walk = ObjectBelief(obj, fusion)
-        for beh in plan.order:
-            if left.get(beh):
-                walk.update(left[beh].pop(0))
-                for t in TASKS:
-                    p = walk.posterior(t)
-                    confs[t][0].append(p.probability); confs[t][1].append(p.label == task_label(obj, t))
+        for t, prob, right in walk_posteriors(obj, per, fusion, plan):
+            confs[t][0].append(prob); confs[t][1].append(right)
         for t in TASKS:
             truth = task_label(obj, t)
             r["all"][t].append(every.posterior(t).label == truth)
