@@ -89,18 +89,24 @@ class DemoPlan:
 
 
 FAST_EDN: dict[str, Any] = {"epochs": 300, "lr": 3e-4}
-"""``ikt demo --fast-edn``: the full demo's EDNs take 300 full-batch Adam steps at three times
-the paper's learning rate instead of its 1000 at 1e-4, about 70 % less CPU per fit. Not the
-default: designed on demo seeds 1-3 (equal or better there), on seed 0 the EDN bundle
-recognises one contents object of 19 fewer (docs/results.md, section 3)."""
+"""The full demo's EDN training (the default since round 8; ``ikt demo --paper-edn`` trains
+:data:`PAPER_EDN`): 300 full-batch Adam steps at three times the paper's learning rate, about
+70 % less CPU per fit, the same final training loss within 0.0006. Designed on demo seeds 1-3:
+three of the four EDN accuracy means higher, per-trial weight 0.4 points lower (one trial in
+266 per seed); on seed 0 the EDN bundle recognises one contents object of 19 fewer
+(docs/results.md, section 3). The default because the paper's 1000 steps cost the demo about
+290 s of its 300 s budget on the slower machine kind CI runs on (BENCHMARKS.md)."""
+
+PAPER_EDN: dict[str, Any] = {"epochs": 1000}
+"""``ikt demo --paper-edn``: the paper's 1000 epochs at the EDN class's default lr 1e-4."""
 
 
 def make_plan(quick: bool, seed: int = 0, n_target: int | None = None,
-              fast_edn: bool = False) -> DemoPlan:
+              fast_edn: bool = True) -> DemoPlan:
     """Pick behaviors, objects and sizes; target and novel objects never overlap.
 
-    ``fast_edn``: the full demo's EDNs train with :data:`FAST_EDN` instead of the paper's
-    1000 epochs at lr 1e-4."""
+    ``fast_edn``: the full demo's EDNs train with :data:`FAST_EDN` (the default), else with
+    the paper's :data:`PAPER_EDN`."""
     rng = np.random.default_rng(seed)
     names = sorted(catalogue())
     by_pair: dict[tuple[str, str], list[str]] = {}
@@ -121,7 +127,7 @@ def make_plan(quick: bool, seed: int = 0, n_target: int | None = None,
                                       for v in by_pair.values()} | set(target))
         return DemoPlan(("hold", "shake", "drop"), tuple(source), target, tuple(novel),
                         trials=3, novel_trials=2, edn_epochs=300, augment=2, seed=seed)
-    edn = FAST_EDN if fast_edn else {"epochs": 1000}
+    edn = FAST_EDN if fast_edn else PAPER_EDN
     return DemoPlan(BEHAVIORS, tuple(names), target, tuple(novel), trials=5, novel_trials=2,
                     edn_epochs=int(edn["epochs"]), augment=5, seed=seed,
                     edn_params={k: v for k, v in edn.items() if k != "epochs"})
@@ -328,10 +334,11 @@ STAGES = ("simulate", "extract", "train", "replay")
 
 def run_demo(out: Path, *, quick: bool = False, seed: int = 0, n_target: int | None = None,
              log: Callable[[str], None] = print, progress: bool = True,
-             jobs: int | None = None, fast_edn: bool = False) -> DemoResult:
+             jobs: int | None = None, fast_edn: bool = True) -> DemoResult:
     """Run every step (module docstring) and write the report folder ``out``.
 
-    ``fast_edn``: train the EDNs with :data:`FAST_EDN` (:func:`make_plan`).
+    ``fast_edn``: train the EDNs with :data:`FAST_EDN` (the default), else :data:`PAPER_EDN`
+    (:func:`make_plan`).
 
     ``jobs``: worker processes (default: one per core; 1 runs everything in this process).
     The results do not depend on it. Every unit of every stage is one graph

@@ -55,11 +55,12 @@ def test_schedule_hands_units_in_order_to_the_first_free_worker() -> None:
     assert schedule_s([2.0, 3.0], 1) == 5.0
 
 
-def test_the_full_demo_trains_the_papers_edns_and_fast_edn_is_a_flag_away(
+def test_the_full_demo_trains_fast_edns_and_the_papers_are_a_flag_away(
         monkeypatch: pytest.MonkeyPatch) -> None:
     """The full plan's EDN settings reach the demo's EDN fit unit (and so every manifest,
-    which records every EDN parameter): the paper's 1000 epochs at the EDN class's default
-    learning rate, or with ``--fast-edn`` :data:`FAST_EDN`; the quick plan is untouched."""
+    which records every EDN parameter): :data:`FAST_EDN` by default, or with ``--paper-edn``
+    the paper's 1000 epochs at the EDN class's default learning rate; the quick plan is
+    untouched."""
     from ikt_ros import demo
     from ikt_ros.cli import build_parser
     from ikt_ros.dataset import LabeledRows
@@ -85,7 +86,7 @@ def test_the_full_demo_trains_the_papers_edns_and_fast_edn_is_a_flag_away(
             demo._train_unit("fit", work, {"plan": plan, "edn_params": dict(plan.edn_params)})
         return seen.pop()
 
-    paper, fast = make_plan(False), make_plan(False, fast_edn=True)
+    paper, fast = make_plan(False, fast_edn=False), make_plan(False)
     got = fit_params(paper)
     assert got["epochs"] == 1000 and got["lr"] == EDN().lr == 1e-4
     assert fit_params(fast)["epochs"] == demo.FAST_EDN["epochs"] == 300
@@ -95,5 +96,8 @@ def test_the_full_demo_trains_the_papers_edns_and_fast_edn_is_a_flag_away(
                                                          paper.novel_objects)
     quick = make_plan(True)
     assert (quick.edn_epochs, dict(quick.edn_params)) == (300, {})
+    assert build_parser().parse_args(["demo"]).fast_edn is True
     assert build_parser().parse_args(["demo", "--fast-edn"]).fast_edn is True
-    assert build_parser().parse_args(["demo"]).fast_edn is False
+    assert build_parser().parse_args(["demo", "--paper-edn"]).fast_edn is False
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["demo", "--paper-edn", "--fast-edn"])

@@ -29,10 +29,15 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     p.add_argument("--jobs", type=at.integer(1, 256), default=None, metavar="N",
                    help="worker processes for simulating, extracting and training (default: "
                    "one per core; the results do not depend on it)")
-    p.add_argument("--fast-edn", action="store_true",
-                   help="train the EDNs 300 epochs at lr 3e-4 instead of the paper's 1000 at "
-                   "1e-4: about 70 %% less EDN CPU, EDN accuracy not always the same (docs/"
-                   "results.md, section 3; the quick demo always trains 300 at 1e-4)")
+    edn = p.add_mutually_exclusive_group()
+    edn.add_argument("--paper-edn", dest="fast_edn", action="store_false",
+                     help="train the EDNs the paper's 1000 epochs at lr 1e-4 instead of the "
+                     "default 300 at 3e-4: about 3.5x the EDN CPU (about 290 s more on two "
+                     "slow cores), EDN accuracy not always the same (docs/results.md, "
+                     "section 3; the quick demo always trains 300 at 1e-4)")
+    edn.add_argument("--fast-edn", dest="fast_edn", action="store_true",
+                     help="the default: 300 epochs at lr 3e-4 (kept for scripts of round 7)")
+    p.set_defaults(fast_edn=True)
     p.add_argument("--no-progress", action="store_true")
     return p
 
