@@ -15,7 +15,7 @@ from ikt_ros.gating.model import held_out_view
 
 seed = int(sys.argv[1]); out = Path(sys.argv[2]); methods = sys.argv[3].split(",")
 out.mkdir(parents=True, exist_ok=True)
-plan = D.make_plan(False, seed)
+plan = D.make_plan(False, seed, fast_edn=False)  # the plan of sessions 6-7 (EDN only if asked)
 t0 = time.time()
 sessions = D._sessions(plan, seed)
 for s in sessions:

@@ -14,7 +14,7 @@ demo = Path(sys.argv[1]); seed = int(sys.argv[2]); index = int(sys.argv[3]); rep
 variants = [json.loads(a) for a in sys.argv[5:]]
 d = demo / "datasets"
 source = FeatureDataset.load(d / "baxter_source"); target = FeatureDataset.load(d / "ur5_target")
-plan = make_plan(False, seed)
+plan = make_plan(False, seed, fast_edn=False)  # the paper-EDN plan these runs were made with (session 7)
 pairs = [(c, c) for c in target.contexts("ur5") if c in set(source.contexts("baxter"))]
 base = TransferOptions(method="edn", task="weight", augment=plan.augment, seed=plan.seed,
                        edn_epochs=plan.edn_epochs, torch_threads=1)

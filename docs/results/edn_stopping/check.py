@@ -4,7 +4,7 @@ edn_params, replay the novel bag, print per-trial and object-level accuracy and 
 Usage: python docs/results/edn_stopping/check.py DEMO_FOLDER EDN_PARAMS_JSON OUT_FOLDER [SEED]
 DEMO_FOLDER holds datasets/{baxter_source,ur5_target,ur5_novel} and bags/ur5_novel (a finished
 `ikt demo --seed SEED` folder, or one made by extract.py); SEED (default 0) picks the plan
-(`make_plan(False, SEED)`) and the training seed, as `ikt demo --seed SEED` does.
+(`make_plan(False, SEED, fast_edn=False)`, the paper-EDN plan of session 7) and the training seed, as `ikt demo --seed SEED` does.
 EDN_PARAMS_JSON: e.g. '{"patience": 100}', '{"epochs": 300}', '{"epochs": 300, "lr": 3e-4}'
 (docs/results.md, section 3). res.json adds each fit's CPU seconds (time.process_time, one
 torch thread) and its final training loss.
@@ -26,7 +26,7 @@ shutil.rmtree(out, ignore_errors=True); out.mkdir(parents=True)
 d = demo / "datasets"
 source = FeatureDataset.load(d / "baxter_source"); target = FeatureDataset.load(d / "ur5_target")
 novel = FeatureDataset.load(d / "ur5_novel")
-plan = make_plan(False, seed)
+plan = make_plan(False, seed, fast_edn=False)  # session 7: the paper-EDN plan; the JSON edn_params override it
 assert set(plan.target_objects) == set(target.objects("ur5")), "DEMO_FOLDER is not this seed's"
 pairs = [(c, c) for c in target.contexts("ur5") if c in set(source.contexts("baxter"))]
 fits = []
