@@ -40,6 +40,7 @@ from ikt_ros.belief.fusion import EPS, FusionModel, TaskFusion, softmax_rows
 from ikt_ros.belief.order import learn_order, prefix_posteriors
 from ikt_ros.belief.plan import ExplorationPlan
 from ikt_ros.belief.tables import EpisodeTable, table_from_oof
+from ikt_ros.belief.weight_choice import choose_weights
 from ikt_ros.errors import ModelError
 from ikt_ros.records import BEHAVIORS, F64Array
 
@@ -63,6 +64,14 @@ STOPS: tuple[str, ...] = ("separate", "joint")
 
 STOP = "separate"
 """The default of :data:`STOPS`."""
+
+WEIGHT_RULES: tuple[str, ...] = ("fitted", "chosen")
+"""How the fusion's context weights are set (:func:`fit_belief`'s ``weights``): fitted on the
+episodes, or those or the recognisers' own, chosen on held-out objects
+(:mod:`ikt_ros.belief.weight_choice`)."""
+
+WEIGHTS = "fitted"
+"""The default of :data:`WEIGHT_RULES`."""
 
 MAX_TRIALS = 2
 """The learned order may do a behavior up to this many times (another recorded trial)."""
@@ -331,6 +340,7 @@ def fit_belief(
     margin: float | None = None,
     temperature_prior: float | None = None,
     stop: str | None = None,
+    weight_rule: str | None = None,
 ) -> BeliefFit:
     """Fit the belief of every task (``tables[task]``: the target's out-of-fold episodes).
 
@@ -344,9 +354,17 @@ def fit_belief(
     ``temperature_prior``: episodes' worth of the prior on ``log T`` (default
     :data:`ikt_ros.belief.fit.TEMPERATURE_PRIOR`); ``stop``: how the per-k thresholds are
     learned, ``"separate"`` per property (:func:`learn_thresholds_by_k`) or ``"joint"``
-    (:func:`learn_thresholds_joint`; default :data:`STOP`).
+    (:func:`learn_thresholds_joint`; default :data:`STOP`); ``weight_rule``: ``"fitted"`` (fit
+    the context weights on the episodes) or ``"chosen"`` (those or ``fallback_weights``,
+    whichever fuses the episodes' held-out objects better,
+    :func:`ikt_ros.belief.weight_choice.choose_weights`; recorded in
+    ``info["weights_by_task"]``); default :data:`WEIGHTS`.
     """
     margin = MARGIN if margin is None else margin
+    weights_rule = WEIGHTS if weight_rule is None else weight_rule
+    if weights_rule not in WEIGHT_RULES:
+        raise ModelError(f"belief weights rule {weights_rule!r}: expected one of "
+                         f"{', '.join(WEIGHT_RULES)}")
     stop = STOP if stop is None else stop
     if stop not in STOPS:
         raise ModelError(f"belief stop rule {stop!r}: expected one of {', '.join(STOPS)}")
@@ -379,6 +397,7 @@ def fit_belief(
     tasks: dict[str, TaskFusion] = {}
     calibrated_on: dict[str, str] = {}
     fallbacks: list[str] = []
+    weight_choices: dict[str, dict[str, Any]] = {}
     for task, cls in classes.items():
         temperatures: tuple[float, ...] = ()
         if task in fit_on:
@@ -387,6 +406,11 @@ def fit_belief(
                 # no context beat the prior out of fold: keep the recognisers' own weights
                 weights = dict(fallback_weights.get(task, {}))
                 fallbacks.append(task)
+            elif weights_rule == "chosen" and (fallback_weights or {}).get(task):
+                choice = choose_weights(fit_on[task], (fallback_weights or {})[task],
+                                        seed=seed, fitted=weights)
+                weights = choice.weights
+                weight_choices[task] = choice.to_dict()
             own = own_tables.get(task)
             calibrate, calibrated_on[task] = fit_on[task], "source"
             if own is not None:
@@ -427,6 +451,7 @@ def fit_belief(
                                   else float(temperature_prior)),
             "episodes": {t: len(v) for t, v in fit_on.items()},
             "temperatures_from": calibrated_on, "fallback_weights": fallbacks,
+            "weights": weights_rule, "weights_by_task": weight_choices,
             "statistics_by_task": {t: c.to_dict() for t, c in choices.items()}}
     return BeliefFit(fusion=fusion, plan=plan, info=info)
 

@@ -1,0 +1,113 @@
+"""Fitted fusion weights or the recognisers' own: chosen on the target's held-out objects.
+
+:func:`ikt_ros.belief.fit.fit_weights` fits one weight per context (21 in a full session) on the
+target's out-of-fold episodes. With a handful of target objects that overfits: simulated
+Baxter -> UR5, weight, 4 target objects (20 episodes), the fitted weights put 0.31 on one
+context and 0 on 15 of the 21, and fusing every behavior is right on 67 % of the test objects,
+where the recognisers' grouped-CV weights (what the property protocol's combined recogniser
+uses) give 86 % (docs/belief.md, session 8). With 76 real UR5 objects the fitted weights are
+the better ones (93.3 % against 92.0 %).
+
+So which weights a belief fuses with is decided by object-grouped cross-validation on the
+same episodes, with no threshold on the object count: the episodes' objects are split into
+:data:`FOLDS` seeded folds; on each, the weights are fitted on the other folds and both sets of
+weights fuse the held-out objects' episodes (every context of the behavior subsets that
+:func:`~ikt_ros.belief.fit.fit_weights` averages over, so the choice covers a belief after one
+behavior as after all of them). The fitted weights are kept only when they are right on more
+held-out episodes; a tie keeps the recognisers' (fewer parameters fitted on few objects).
+Accuracy, not likelihood, because the weights' overall scale is the temperature, which is
+fitted afterwards for whichever weights are chosen.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ikt_ros.belief.fit import _masks, _stack, behavior_subsets, fit_weights
+from ikt_ros.belief.tables import EpisodeTable
+from ikt_ros.records import F64Array
+
+FOLDS = 5
+"""Object folds of the choice (fewer when the episodes hold fewer objects)."""
+
+
+@dataclass(frozen=True)
+class WeightChoice:
+    """``weights``: the chosen context weights; ``used``: ``"fitted"`` or ``"recognisers"``;
+    ``accuracy``: percent of the held-out episodes (subset-averaged) each set gets right;
+    ``objects``: the objects the choice was made on; ``why``: one line."""
+
+    weights: dict[str, float]
+    used: str
+    accuracy: dict[str, float]
+    objects: int
+    why: str
+
+    def to_dict(self) -> dict[str, Any]:
+        """The manifest's record of the choice (without the weights themselves)."""
+        return {"used": self.used, "held_out_accuracy": dict(self.accuracy),
+                "objects": self.objects, "why": self.why}
+
+
+def subset_accuracy(table: EpisodeTable, weights: Mapping[str, float],
+                    subsets: F64Array, keys: list[str]) -> float:
+    """Share of ``table``'s valid episodes whose fused argmax is the true class, averaged over
+    the behavior ``subsets`` ``(S, K)`` masks of ``keys``; NaN without a valid episode."""
+    valid = table.y >= 0
+    if not np.any(valid):
+        return float("nan")
+    L = _stack(table.subset(valid), keys)  # (n, K, C)
+    y = table.y[valid]
+    ew = table.weights()[valid]
+    ew = ew / ew.sum()
+    w = np.asarray([float(weights.get(k, 0.0)) for k in keys])
+    right = 0.0
+    for m in subsets:
+        z = np.einsum("nkc,k->nc", L, w * m)
+        right += float(ew @ (z.argmax(axis=1) == y))
+    return right / max(len(subsets), 1)
+
+
+def choose_weights(table: EpisodeTable, recognisers: Mapping[str, float], *,
+                   seed: int = 0, fitted: Mapping[str, float] | None = None) -> WeightChoice:
+    """The fusion weights for ``table`` (a task's out-of-fold episodes): :func:`fit_weights`
+    on every episode, or ``recognisers`` (the recognisers' own context weights), by held-out
+    objects (module docstring). ``fitted``: the weights already fitted on all of ``table``."""
+    keys = sorted(table.log_p)
+    valid = table.y >= 0
+    objects = np.unique(table.objects[valid].astype(str))
+    full = dict(fitted) if fitted is not None else fit_weights(table, seed=seed)
+    rec = {k: float(recognisers.get(k, 0.0)) for k in keys}
+    if len(objects) < 2 or not any(v > 0 for v in rec.values()):
+        why = ("fewer than 2 objects to hold out" if len(objects) < 2
+               else "the recognisers give no context weight")
+        return WeightChoice(full, "fitted", {}, len(objects), why)
+    order = np.random.default_rng(seed).permutation(objects)
+    n_folds = min(FOLDS, len(objects))
+    fold_of = {str(o): i % n_folds for i, o in enumerate(order)}
+    masks = _masks(table, keys, behavior_subsets(table.behaviors, seed=seed))
+    right = {"fitted": 0.0, "recognisers": 0.0}
+    total = 0.0
+    for f in range(n_folds):
+        held = np.asarray([fold_of.get(str(o), -1) == f for o in table.objects]) & valid
+        if not np.any(held) or not np.any(valid & ~held):
+            continue
+        share = float(table.weights()[held].sum())
+        train_w = fit_weights(table.subset(~held), seed=seed)
+        test = table.subset(held)
+        right["fitted"] += share * subset_accuracy(test, train_w, masks, keys)
+        right["recognisers"] += share * subset_accuracy(test, rec, masks, keys)
+        total += share
+    accuracy = {k: round(100.0 * v / total, 2) if total > 0 else float("nan")
+                for k, v in right.items()}
+    if total > 0 and right["fitted"] > right["recognisers"] + 1e-9:
+        return WeightChoice(full, "fitted", accuracy, len(objects),
+                            f"fitted weights right on more held-out episodes ({n_folds} object "
+                            "folds)")
+    return WeightChoice(rec, "recognisers", accuracy, len(objects),
+                        f"the recognisers' weights right on as many held-out episodes or more "
+                        f"({n_folds} object folds)")
