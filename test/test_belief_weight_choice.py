@@ -9,7 +9,7 @@ import pytest
 from ikt_ros.belief.durations import behavior_durations
 from ikt_ros.belief.learn import fit_belief
 from ikt_ros.belief.tables import EpisodeTable, table_from_rows
-from ikt_ros.belief.weight_choice import choose_weights, subset_accuracy
+from ikt_ros.belief.weight_choice import CHOOSE_BELOW, choose_weights, subset_accuracy
 from ikt_ros.errors import ModelError
 
 CLASSES = ("a", "b", "c")
@@ -34,13 +34,22 @@ def _table(n_objects: int, *, loud_noise: bool, seed: int = 0) -> EpisodeTable:
 
 def test_fitted_weights_win_when_the_recognisers_trust_a_confident_noisy_context() -> None:
     """Equal recogniser weights let the confident noise decide about half the episodes; the
-    fitted weights drop it, and on 30 objects the held-out folds say so."""
-    table = _table(30, loud_noise=True)
+    fitted weights drop it, and on 18 objects the held-out folds say so."""
+    table = _table(18, loud_noise=True)
     choice = choose_weights(table, {"shake-audio": 0.5, "hold-audio": 0.5}, seed=0)
     assert choice.used == "fitted"
     assert choice.accuracy["fitted"] > choice.accuracy["recognisers"] + 20
     assert choice.weights["shake-audio"] > choice.weights["hold-audio"]
-    assert choice.objects == 30 and "held-out" in choice.why
+    assert choice.objects == 18 and "held-out" in choice.why
+
+
+def test_from_twenty_objects_the_fitted_weights_are_kept_unchosen() -> None:
+    """Even where the recognisers' weights would tie (they ignore the noise), 20+ objects keep
+    the fitted ones without a choice (the real UR5 data, 76 objects, prefers them)."""
+    table = _table(CHOOSE_BELOW, loud_noise=False)
+    choice = choose_weights(table, {"shake-audio": 1.0, "hold-audio": 0.0}, seed=0)
+    assert choice.used == "fitted" and choice.accuracy == {}
+    assert f"from {CHOOSE_BELOW} on" in choice.why
 
 
 def test_a_tie_keeps_the_recognisers_weights() -> None:
@@ -74,7 +83,7 @@ def test_subset_accuracy_averages_the_behavior_subsets() -> None:
 
 
 def test_fit_belief_records_the_choice_and_refuses_an_unknown_rule() -> None:
-    table = _table(30, loud_noise=True)
+    table = _table(18, loud_noise=True)
     kw = dict(durations_s=behavior_durations(table.behaviors), durations_from="test",
               fallback_weights={"t": {"shake-audio": 0.5, "hold-audio": 0.5}})
     chosen = fit_belief({"t": table}, {"t": CLASSES}, weight_rule="chosen", **kw)

@@ -8,15 +8,18 @@ where the recognisers' grouped-CV weights (what the property protocol's combined
 uses) give 86 % (docs/belief.md, session 8). With 76 real UR5 objects the fitted weights are
 the better ones (93.3 % against 92.0 %).
 
-So which weights a belief fuses with is decided by object-grouped cross-validation on the
-same episodes, with no threshold on the object count: the episodes' objects are split into
+So, below :data:`CHOOSE_BELOW` objects, which weights a belief fuses with is decided by
+object-grouped cross-validation on the same episodes: the episodes' objects are split into
 :data:`FOLDS` seeded folds; on each, the weights are fitted on the other folds and both sets of
 weights fuse the held-out objects' episodes (every context of the behavior subsets that
 :func:`~ikt_ros.belief.fit.fit_weights` averages over, so the choice covers a belief after one
 behavior as after all of them). The fitted weights are kept only when they are right on more
 held-out episodes; a tie keeps the recognisers' (fewer parameters fitted on few objects).
 Accuracy, not likelihood, because the weights' overall scale is the temperature, which is
-fitted afterwards for whichever weights are chosen.
+fitted afterwards for whichever weights are chosen. From :data:`CHOOSE_BELOW` objects on the
+fitted weights are kept: on the real UR5 data (76 objects, 10 folds) the choice took the
+recognisers' on some folds and cost the anytime marks 0.3-1.1 points (every recorded trial
+97.9 -> 96.8 %, the early stop 92.5 -> 92.1 %; docs/belief.md, session 8).
 """
 
 from __future__ import annotations
@@ -33,6 +36,10 @@ from ikt_ros.records import F64Array
 
 FOLDS = 5
 """Object folds of the choice (fewer when the episodes hold fewer objects)."""
+
+CHOOSE_BELOW = 20
+"""Choose only when the episodes hold fewer objects (the belief's
+:data:`~ikt_ros.belief.learn.BORROW_BELOW` for the source's statistics is the same count)."""
 
 
 @dataclass(frozen=True)
@@ -82,9 +89,10 @@ def choose_weights(table: EpisodeTable, recognisers: Mapping[str, float], *,
     objects = np.unique(table.objects[valid].astype(str))
     full = dict(fitted) if fitted is not None else fit_weights(table, seed=seed)
     rec = {k: float(recognisers.get(k, 0.0)) for k in keys}
-    if len(objects) < 2 or not any(v > 0 for v in rec.values()):
-        why = ("fewer than 2 objects to hold out" if len(objects) < 2
-               else "the recognisers give no context weight")
+    if len(objects) < 2 or len(objects) >= CHOOSE_BELOW or not any(v > 0 for v in rec.values()):
+        why = ("fewer than 2 objects to hold out" if len(objects) < 2 else
+               f"{len(objects)} objects (from {CHOOSE_BELOW} on the fitted weights are kept)"
+               if len(objects) >= CHOOSE_BELOW else "the recognisers give no context weight")
         return WeightChoice(full, "fitted", {}, len(objects), why)
     order = np.random.default_rng(seed).permutation(objects)
     n_folds = min(FOLDS, len(objects))
