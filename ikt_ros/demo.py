@@ -568,11 +568,15 @@ def _training_rows(plan: DemoPlan, seed: int, source: Any, target: Any) -> tuple
     return context, work
 
 
-DEMO_BELIEF: dict[str, Any] = {"temperature_prior": 0.0}
+DEMO_BELIEF: dict[str, Any] = {"temperature_prior": 0.0, "weight_rule": "fitted"}
 """Options of the demo bundles' belief fit (:func:`ikt_ros.belief.learn.fit_belief`), chosen
-on demo seeds 1-3, never on seed 0's novel objects (docs/belief.md, session 7): no prior on
-the temperatures (the gated bundle's stop met the early-stop floor on all three seeds, 2.3-6.6
-trials, none lost; with the default prior of 5 episodes on two, 2.8-10.1 trials)."""
+on demo seeds 1-3, never on seed 0's novel objects (docs/belief.md, sessions 7 and 8): no
+prior on the temperatures (the gated bundle's stop met the early-stop floor on all three
+seeds, 2.3-6.6 trials, none lost; with the default prior of 5 episodes on two, 2.8-10.1
+trials), and the context weights fitted (since session 8 the default chooses between them and
+the recognisers' on held-out objects below 20 objects; on the design seeds that raised the
+KEMA bundle's all-fused contents on two seeds but let the gated stop meet the floor on one
+seed instead of three)."""
 
 
 def _save_bundle(method: str, context: Mapping[str, Any], path: Path,

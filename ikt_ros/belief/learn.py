@@ -70,7 +70,7 @@ WEIGHT_RULES: tuple[str, ...] = ("fitted", "chosen")
 episodes, or those or the recognisers' own, chosen on held-out objects
 (:mod:`ikt_ros.belief.weight_choice`)."""
 
-WEIGHTS = "fitted"
+WEIGHTS = "chosen"
 """The default of :data:`WEIGHT_RULES`."""
 
 MAX_TRIALS = 2
