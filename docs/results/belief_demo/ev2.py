@@ -28,6 +28,16 @@ def load(path):
     return doc["seed"], out, k.get("held_out_contexts", {})
 
 
+def each_seed(argv):
+    """For ``OUT.json OPTIONS_JSON INPUTS.json...`` (argv[1:]): the options, then per inputs
+    file ``(doc, entry, seed, inputs)``, ``doc["seed S"] = entry`` (what ev4.py / ev5.py fill)."""
+    kw = json.loads(argv[2])
+    doc = {"options": kw}
+    for path in argv[3:]:
+        seed, inputs, _ = load(path)
+        yield kw, doc, doc.setdefault(f"seed {seed}", {}), seed, inputs
+
+
 @contextlib.contextmanager
 def knobs(l1=None, settled_min=None):
     orig_fw, orig_min = L.fit_weights, L.SETTLED_MIN

@@ -6,14 +6,10 @@ Usage: python ev4.py OUT.json '{"temperature_prior": 0.0}' /tmp/seed1/inputs.jso
 """
 import json, sys
 from ev import fit
-from ev2 import load, score
+from ev2 import each_seed, score
 
 if __name__ == "__main__":
-    kw = json.loads(sys.argv[2])
-    doc = {"options": kw}
-    for path in sys.argv[3:]:
-        seed, inputs, _ = load(path)
-        entry = doc.setdefault(f"seed {seed}", {})
+    for kw, doc, entry, seed, inputs in each_seed(sys.argv):
         for m in ("baseline", "kema", "kema:mixed", "gated"):
             s = score(fit(inputs[m], **kw), inputs[m][1])
             entry[f"{m} | {json.dumps(kw)}"] = s

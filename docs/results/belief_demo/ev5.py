@@ -15,7 +15,7 @@ Usage: python ev5.py OUT.json '{"temperature_prior": 0.0}' /tmp/seed1/inputs.jso
 import json, sys
 import numpy as np
 from ev import fit
-from ev2 import load, score
+from ev2 import each_seed, score
 from ikt_ros.belief.tables import EpisodeTable
 
 
@@ -47,11 +47,7 @@ def reweighted(inp, weight):
 
 
 if __name__ == "__main__":
-    kw = json.loads(sys.argv[2])
-    doc = {"options": kw}
-    for path in sys.argv[3:]:
-        seed, inputs, _ = load(path)
-        entry = doc.setdefault(f"seed {seed}", {})
+    for kw, doc, entry, seed, inputs in each_seed(sys.argv):
         for m in ("kema:mixed", "gated", "baseline"):
             for name, w in (("full", None), ("mates", 0.0), ("w0.25", 0.25)):
                 inp = inputs[m] if w is None else reweighted(inputs[m], w)
