@@ -18,8 +18,9 @@ held-out episodes; a tie keeps the recognisers' (fewer parameters fitted on few 
 Accuracy, not likelihood, because the weights' overall scale is the temperature, which is
 fitted afterwards for whichever weights are chosen. From :data:`CHOOSE_BELOW` objects on the
 fitted weights are kept: on the real UR5 data (76 objects, 10 folds) the choice took the
-recognisers' on some folds and cost the anytime marks 0.3-1.1 points (every recorded trial
-97.9 -> 96.8 %, the early stop 92.5 -> 92.1 %; docs/belief.md, session 8).
+recognisers' on some folds; every behavior fused stayed 93.3 %, the other anytime marks lost
+0.3-1.1 points (every recorded trial 97.9 -> 96.8 %, the early stop 92.5 -> 92.1 %;
+docs/belief.md, session 8).
 """
 
 from __future__ import annotations
