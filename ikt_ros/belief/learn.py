@@ -66,7 +66,7 @@ STOP = "separate"
 """The default of :data:`STOPS`."""
 
 WEIGHT_RULES: tuple[str, ...] = ("fitted", "chosen")
-"""How the fusion's context weights are set (:func:`fit_belief`'s ``weights``): fitted on the
+"""How the fusion's context weights are set (:func:`fit_belief`'s ``weight_rule``): fitted on the
 episodes, or those or the recognisers' own, chosen on held-out objects
 (:mod:`ikt_ros.belief.weight_choice`)."""
 
@@ -361,9 +361,9 @@ def fit_belief(
     ``info["weights_by_task"]``); default :data:`WEIGHTS`.
     """
     margin = MARGIN if margin is None else margin
-    weights_rule = WEIGHTS if weight_rule is None else weight_rule
-    if weights_rule not in WEIGHT_RULES:
-        raise ModelError(f"belief weights rule {weights_rule!r}: expected one of "
+    weight_rule = WEIGHTS if weight_rule is None else weight_rule
+    if weight_rule not in WEIGHT_RULES:
+        raise ModelError(f"belief weights rule {weight_rule!r}: expected one of "
                          f"{', '.join(WEIGHT_RULES)}")
     stop = STOP if stop is None else stop
     if stop not in STOPS:
@@ -406,7 +406,7 @@ def fit_belief(
                 # no context beat the prior out of fold: keep the recognisers' own weights
                 weights = dict(fallback_weights.get(task, {}))
                 fallbacks.append(task)
-            elif weights_rule == "chosen" and (fallback_weights or {}).get(task):
+            elif weight_rule == "chosen" and (fallback_weights or {}).get(task):
                 choice = choose_weights(fit_on[task], (fallback_weights or {})[task],
                                         seed=seed, fitted=weights)
                 weights = choice.weights
@@ -451,7 +451,7 @@ def fit_belief(
                                   else float(temperature_prior)),
             "episodes": {t: len(v) for t, v in fit_on.items()},
             "temperatures_from": calibrated_on, "fallback_weights": fallbacks,
-            "weights": weights_rule, "weights_by_task": weight_choices,
+            "weights": weight_rule, "weights_by_task": weight_choices,
             "statistics_by_task": {t: c.to_dict() for t, c in choices.items()}}
     return BeliefFit(fusion=fusion, plan=plan, info=info)
 

@@ -90,11 +90,14 @@ def choose_weights(table: EpisodeTable, recognisers: Mapping[str, float], *,
     objects = np.unique(table.objects[valid].astype(str))
     full = dict(fitted) if fitted is not None else fit_weights(table, seed=seed)
     rec = {k: float(recognisers.get(k, 0.0)) for k in keys}
-    if len(objects) < 2 or len(objects) >= CHOOSE_BELOW or not any(v > 0 for v in rec.values()):
-        why = ("fewer than 2 objects to hold out" if len(objects) < 2 else
-               f"{len(objects)} objects (from {CHOOSE_BELOW} on the fitted weights are kept)"
-               if len(objects) >= CHOOSE_BELOW else "the recognisers give no context weight")
-        return WeightChoice(full, "fitted", {}, len(objects), why)
+    if len(objects) < 2:
+        return WeightChoice(full, "fitted", {}, len(objects), "fewer than 2 objects to hold out")
+    if len(objects) >= CHOOSE_BELOW:
+        return WeightChoice(full, "fitted", {}, len(objects), f"{len(objects)} objects (from "
+                            f"{CHOOSE_BELOW} on the fitted weights are kept)")
+    if not any(v > 0 for v in rec.values()):
+        return WeightChoice(full, "fitted", {}, len(objects),
+                            "the recognisers give no context weight")
     order = np.random.default_rng(seed).permutation(objects)
     n_folds = min(FOLDS, len(objects))
     fold_of = {str(o): i % n_folds for i, o in enumerate(order)}
