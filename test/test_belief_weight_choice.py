@@ -90,6 +90,8 @@ def test_fit_belief_records_the_choice_and_refuses_an_unknown_rule() -> None:
     record = chosen.info["weights_by_task"]["t"]
     assert chosen.info["weights"] == "chosen" and record["used"] == "fitted"
     assert set(record["held_out_accuracy"]) == {"fitted", "recognisers"}
+    default = fit_belief({"t": table}, {"t": CLASSES}, **kw)  # what ikt train and evaluate get
+    assert default.info["weights"] == "chosen" and "t" in default.info["weights_by_task"]
     fitted = fit_belief({"t": table}, {"t": CLASSES}, weight_rule="fitted", **kw)
     assert fitted.info["weights_by_task"] == {}
     assert (dict(fitted.fusion.tasks["t"].context_weights)
