@@ -6,7 +6,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from ikt_ros.belief import learn
+from ikt_ros.belief.blend import heldout_curve
 from ikt_ros.belief.durations import behavior_durations
+from ikt_ros.belief.fit import fit_weights
 from ikt_ros.belief.learn import fit_belief
 from ikt_ros.belief.tables import EpisodeTable, table_from_rows
 from ikt_ros.belief.weight_choice import CHOOSE_BELOW, choose_weights, subset_accuracy
@@ -105,3 +108,42 @@ def test_fit_belief_records_the_choice_and_refuses_an_unknown_rule() -> None:
     assert kept.info["weights_by_task"]["t"]["used"] == "recognisers"
     with pytest.raises(ModelError, match="weights rule"):
         fit_belief({"t": table}, {"t": CLASSES}, weight_rule="median", **kw)
+
+
+def test_the_source_check_scores_each_candidate_with_the_weights_it_would_deploy() -> None:
+    """The held-out curve fuses with ``weights_for``: the same episodes score 100 % with the
+    informative context's weight and about chance without it."""
+    table = _table(9, loud_noise=True)
+    behaviors = table.behaviors
+    _, right = heldout_curve(table, None, 0.0, behaviors,
+                             weights_for=lambda t: {"shake-audio": 1.0, "hold-audio": 0.0})
+    _, wrong = heldout_curve(table, None, 0.0, behaviors,
+                             weights_for=lambda t: {"shake-audio": 0.0, "hold-audio": 1.0})
+    assert right[-1] == 100.0 and wrong[-1] < 60.0
+
+
+def test_fit_belief_checks_the_source_against_the_own_belief_it_would_deploy(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """With the recognisers' weights chosen for the target's own few objects, the source-mass
+    check must score "own" with those (not the fitted ones), and with the same temperature
+    prior: else a blend is compared with a weaker own than the one it replaces."""
+    own, source = _table(6, loud_noise=False), _table(18, loud_noise=True, seed=3)
+    rec = {"shake-audio": 1.0, "hold-audio": 0.0}
+    kw = dict(durations_s=behavior_durations(own.behaviors), durations_from="test",
+              fallback_weights={"t": rec}, temperature_prior=2.0)
+    deployed = fit_belief({"t": own}, {"t": CLASSES}, **kw)  # target only: no check
+    assert deployed.info["weights_by_task"]["t"]["used"] == "recognisers"
+    seen: dict[str, object] = {}
+    real = learn.choose_source_mass
+
+    def spy(*args: object, **kwargs: object) -> object:
+        seen.update(kwargs)
+        return real(*args, **kwargs)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(learn, "choose_source_mass", spy)
+    fit_belief({"t": own}, {"t": CLASSES}, source_tables={"t": source}, **kw)
+    weights_for = seen["weights_for"]
+    assert callable(weights_for)
+    assert dict(weights_for(own)) == dict(deployed.fusion.tasks["t"].context_weights) == rec
+    assert seen["temperature_prior"] == 2.0
+    assert dict(weights_for(own)) != fit_weights(own)

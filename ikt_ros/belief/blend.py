@@ -14,6 +14,14 @@ the *target's* objects:
     group along the order learned on the fitting episodes: the log-likelihood of the true
     class after k = 1..B behaviors (normalised by log n_classes), averaged over k.
 
+Each candidate is scored with the fusion the belief will deploy: its context weights come
+from the same rule as the final fit (``weights_for``: :func:`ikt_ros.belief.learn.task_weights`,
+which below 20 objects may keep the recognisers' weights instead of the fitted ones) and its
+temperatures from the same prior. Scoring the target's own statistics with fitted weights
+when the belief deploys the recognisers' compared the blend against a weaker "own" than the
+one it replaces (sim Baxter -> UR5, weight, 10 target objects, fold seed 1: the learned plan
+lost 4.4 points at k = 1 and 5.5 at k = 2; docs/belief.md, session 9).
+
 Averaging over k scores the whole anytime curve, not only the last behavior. A candidate
 replaces the target's own statistics only when it beats them on that score by at least
 :data:`MIN_GAIN` *and* is not below them after any k (the borrowed plan must not be worse
@@ -23,7 +31,7 @@ than the target's own at any k); otherwise the target keeps its own.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -46,6 +54,9 @@ target's own statistics to replace them."""
 
 MAX_STEP_LOSS = 0.0
 """... and what it may lose against them after any one number of steps k (none)."""
+
+WeightsFor = Callable[[EpisodeTable], Mapping[str, float]]
+"""The context weights a belief fitted on a table uses (the deployed rule, see module docs)."""
 
 
 def fitting_table(own: EpisodeTable | None, source: EpisodeTable | None,
@@ -97,10 +108,13 @@ def object_groups(objects: Sequence[str], n_groups: int) -> list[list[str]]:
 
 def heldout_curve(own: EpisodeTable, source: EpisodeTable | None, mass: float,
                   behaviors: Sequence[str], *, groups: int = GROUPS, seed: int = 0,
-                  max_trials: int = 1) -> tuple[list[float], list[float]]:
+                  max_trials: int = 1, weights_for: WeightsFor | None = None,
+                  temperature_prior: float | None = None) -> tuple[list[float], list[float]]:
     """Cross-validated score of ``mass`` over the target's objects after k = 1..B steps
     (module docstring; its mean over k is the candidate's score), and the held-out accuracy
-    (percent) after k = 1..B steps."""
+    (percent) after k = 1..B steps. ``weights_for``: the context weights of a belief fitted on
+    a table (default: :func:`~ikt_ros.belief.fit.fit_weights`); ``temperature_prior``: as
+    :func:`~ikt_ros.belief.fit.fit_temperatures`' ``prior``."""
     ll: F64Array | None = None
     right: F64Array | None = None
     n_total = 0
@@ -112,10 +126,12 @@ def heldout_curve(own: EpisodeTable, source: EpisodeTable | None, mass: float,
         fit_on = fitting_table(train if len(train) else None, source, mass)
         if fit_on is None or not len(test) or not np.any(fit_on.y >= 0):
             continue
-        weights = fit_weights(fit_on, seed=seed)
+        weights = (dict(weights_for(fit_on)) if weights_for is not None
+                   else fit_weights(fit_on, seed=seed))
         calibrate = train if len(train) and np.any(train.y >= 0) else fit_on
         fusion = TaskFusion(classes=own.classes, context_weights=weights,
-                            temperatures=fit_temperatures(calibrate, weights, seed=seed))
+                            temperatures=fit_temperatures(calibrate, weights, seed=seed,
+                                                          prior=temperature_prior))
         order = learn_order({"t": fit_on}, {"t": fusion}, behaviors, max_trials=max_trials)
         post = prefix_posteriors(test, fusion, order)  # (B, n, C)
         idx = np.arange(len(test))
@@ -135,8 +151,10 @@ def heldout_curve(own: EpisodeTable, source: EpisodeTable | None, mass: float,
 def choose_source_mass(own: EpisodeTable | None, source: EpisodeTable | None,
                        behaviors: Sequence[str], *,
                        masses: Sequence[float] = SOURCE_MASSES, groups: int = GROUPS,
-                       seed: int = 0, max_trials: int = 1) -> SourceMassChoice:
-    """The candidate of ``masses`` with the best held-out score (module docstring)."""
+                       seed: int = 0, max_trials: int = 1, weights_for: WeightsFor | None = None,
+                       temperature_prior: float | None = None) -> SourceMassChoice:
+    """The candidate of ``masses`` with the best held-out score (module docstring;
+    ``weights_for`` and ``temperature_prior`` as in :func:`heldout_curve`)."""
     if source is None or not len(source):
         return SourceMassChoice(0.0, reason="no source episodes")
     candidates = sorted(set(masses))
@@ -148,7 +166,8 @@ def choose_source_mass(own: EpisodeTable | None, source: EpisodeTable | None,
         return SourceMassChoice(mass, reason=f"the target has {n_objects} object(s) with "
                                 "out-of-fold episodes: too few to check the source against")
     curves = {m: heldout_curve(own, source, m, behaviors, groups=groups, seed=seed,
-                               max_trials=max_trials)[0] for m in candidates}
+                               max_trials=max_trials, weights_for=weights_for,
+                               temperature_prior=temperature_prior)[0] for m in candidates}
     scores: dict[str, float | None] = {
         _key(m): round(float(np.mean(c)), 5) if c else None for m, c in curves.items()}
     base = curves.get(0.0) or []

@@ -28,7 +28,13 @@ from typing import Any
 
 import numpy as np
 
-from ikt_ros.belief.blend import SOURCE_MASSES, SourceMassChoice, choose_source_mass, fitting_table
+from ikt_ros.belief.blend import (
+    SOURCE_MASSES,
+    SourceMassChoice,
+    WeightsFor,
+    choose_source_mass,
+    fitting_table,
+)
 from ikt_ros.belief.fit import (
     L1,
     TEMPERATURE_PRIOR,
@@ -78,6 +84,42 @@ MAX_TRIALS = 2
 
 BORROW_BELOW = 20
 """``auto`` statistics: borrow the source's when the target explored fewer objects."""
+
+
+@dataclass(frozen=True)
+class TaskWeights:
+    """The context weights a task's belief fuses with: ``weights``; ``fell_back``: the fit gave
+    every context 0 and the recognisers' own are used; ``choice``: the record of
+    :func:`~ikt_ros.belief.weight_choice.choose_weights` (rule ``"chosen"``), else None."""
+
+    weights: dict[str, float]
+    fell_back: bool = False
+    choice: dict[str, Any] | None = None
+
+
+def task_weights(table: EpisodeTable, recognisers: Mapping[str, float] | None,
+                 weight_rule: str, *, seed: int = 0) -> TaskWeights:
+    """The context weights of a belief fitted on ``table`` under ``weight_rule`` (one of
+    :data:`WEIGHT_RULES`), ``recognisers``: the recognisers' own weights (or None).
+
+    The one rule for the deployed fit and for every candidate the source-mass check scores
+    (:func:`ikt_ros.belief.blend.choose_source_mass`), so the check compares what would be
+    deployed."""
+    weights = fit_weights(table, seed=seed)
+    if not any(w > 0 for w in weights.values()) and recognisers:
+        # no context beat the prior out of fold: keep the recognisers' own weights
+        return TaskWeights(dict(recognisers), fell_back=True)
+    if weight_rule == "chosen" and recognisers:
+        choice = choose_weights(table, recognisers, seed=seed, fitted=weights)
+        return TaskWeights(choice.weights, choice=choice.to_dict())
+    return TaskWeights(weights)
+
+
+def _weights_rule(recognisers: Mapping[str, float] | None, weight_rule: str,
+                  seed: int) -> WeightsFor:
+    def weights_for(table: EpisodeTable) -> Mapping[str, float]:
+        return task_weights(table, recognisers, weight_rule, seed=seed).weights
+    return weights_for
 
 
 def stop_index(posteriors: Sequence[F64Array], thresholds: Sequence[float]) -> Any:
@@ -384,8 +426,12 @@ def fit_belief(
         src = (source_tables or {}).get(task)
         if src is not None and len(src):
             src = align(src, classes[task])
-            choices[task] = choose_source_mass(own, src, behaviors, masses=source_masses,
-                                               seed=seed, max_trials=MAX_TRIALS)
+            fallback = (fallback_weights or {}).get(task)
+            choices[task] = choose_source_mass(
+                own, src, behaviors, masses=source_masses, seed=seed, max_trials=MAX_TRIALS,
+                # each candidate is scored with the weights the belief would deploy
+                weights_for=_weights_rule(fallback, weight_rule, seed),
+                temperature_prior=temperature_prior)
             chosen = fitting_table(own, src, choices[task].mass)
         else:
             chosen = own
@@ -401,16 +447,13 @@ def fit_belief(
     for task, cls in classes.items():
         temperatures: tuple[float, ...] = ()
         if task in fit_on:
-            weights = fit_weights(fit_on[task], seed=seed)
-            if not any(w > 0 for w in weights.values()) and fallback_weights:
-                # no context beat the prior out of fold: keep the recognisers' own weights
-                weights = dict(fallback_weights.get(task, {}))
+            chosen_weights = task_weights(fit_on[task], (fallback_weights or {}).get(task),
+                                          weight_rule, seed=seed)
+            weights = chosen_weights.weights
+            if chosen_weights.fell_back:
                 fallbacks.append(task)
-            elif weight_rule == "chosen" and (fallback_weights or {}).get(task):
-                choice = choose_weights(fit_on[task], (fallback_weights or {})[task],
-                                        seed=seed, fitted=weights)
-                weights = choice.weights
-                weight_choices[task] = choice.to_dict()
+            if chosen_weights.choice is not None:
+                weight_choices[task] = chosen_weights.choice
             own = own_tables.get(task)
             calibrate, calibrated_on[task] = fit_on[task], "source"
             if own is not None:
