@@ -17,10 +17,9 @@ the *target's* objects:
 Each candidate is scored with the fusion the belief will deploy: its context weights come
 from the same rule as the final fit (``weights_for``: :func:`ikt_ros.belief.learn.task_weights`,
 which below 20 objects may keep the recognisers' weights instead of the fitted ones) and its
-temperatures from the same prior. Scoring the target's own statistics with fitted weights
-when the belief deploys the recognisers' compared the blend against a weaker "own" than the
-one it replaces (sim Baxter -> UR5, weight, 10 target objects, fold seed 1: the learned plan
-lost 4.4 points at k = 1 and 5.5 at k = 2; docs/belief.md, session 9).
+temperatures from the same prior, so the blend is compared with the "own" belief it would
+replace, not with another one (measured neutral on the 10-object runs; docs/belief.md,
+session 9).
 
 Averaging over k scores the whole anytime curve, not only the last behavior. A candidate
 replaces the target's own statistics only when it beats them on that score by at least
