@@ -100,6 +100,12 @@ three of the four EDN accuracy means higher, per-trial weight 0.4 points lower (
 PAPER_EDN: dict[str, Any] = {"epochs": 1000}
 """``ikt demo --paper-edn``: the paper's 1000 epochs at the EDN class's default lr 1e-4."""
 
+QUICK_EDN: dict[str, Any] = {"epochs": 100, "lr": 9e-4}
+"""``ikt demo --quick`` (the test suite's end-to-end run; its numbers are a smoke check, never
+reported): 100 steps at 9x the paper's lr reach the training loss of 300 at 3e-4 within
+0.0005, but lose weight accuracy on every full-demo design seed (docs/results.md, section
+3), so only the quick run uses them."""
+
 
 def make_plan(quick: bool, seed: int = 0, n_target: int | None = None,
               fast_edn: bool = True) -> DemoPlan:
@@ -126,7 +132,9 @@ def make_plan(quick: bool, seed: int = 0, n_target: int | None = None,
         source = sorted(set(novel) | {v[0] if v[0] not in novel else v[1]
                                       for v in by_pair.values()} | set(target))
         return DemoPlan(("hold", "shake", "drop"), tuple(source), target, tuple(novel),
-                        trials=3, novel_trials=2, edn_epochs=300, augment=2, seed=seed)
+                        trials=3, novel_trials=2, edn_epochs=int(QUICK_EDN["epochs"]),
+                        augment=2, seed=seed,
+                        edn_params={k: v for k, v in QUICK_EDN.items() if k != "epochs"})
     edn = FAST_EDN if fast_edn else PAPER_EDN
     return DemoPlan(BEHAVIORS, tuple(names), target, tuple(novel), trials=5, novel_trials=2,
                     edn_epochs=int(edn["epochs"]), augment=5, seed=seed,

@@ -59,8 +59,8 @@ def test_the_full_demo_trains_fast_edns_and_the_papers_are_a_flag_away(
         monkeypatch: pytest.MonkeyPatch) -> None:
     """The full plan's EDN settings reach the demo's EDN fit unit (and so every manifest,
     which records every EDN parameter): :data:`FAST_EDN` by default, or with ``--paper-edn``
-    the paper's 1000 epochs at the EDN class's default learning rate; the quick plan is
-    untouched."""
+    the paper's 1000 epochs at the EDN class's default learning rate; the quick plan (the
+    suite's smoke run) trains :data:`QUICK_EDN` whichever is asked."""
     from ikt_ros import demo
     from ikt_ros.cli import build_parser
     from ikt_ros.dataset import LabeledRows
@@ -95,7 +95,9 @@ def test_the_full_demo_trains_fast_edns_and_the_papers_are_a_flag_away(
     assert (fast.target_objects, fast.novel_objects) == (paper.target_objects,
                                                          paper.novel_objects)
     quick = make_plan(True)
-    assert (quick.edn_epochs, dict(quick.edn_params)) == (300, {})
+    assert fit_params(quick)["epochs"] == demo.QUICK_EDN["epochs"] == 100
+    assert fit_params(quick)["lr"] == demo.QUICK_EDN["lr"] == 9e-4
+    assert make_plan(True, fast_edn=False).to_dict() == quick.to_dict()
     assert build_parser().parse_args(["demo"]).fast_edn is True
     assert build_parser().parse_args(["demo", "--fast-edn"]).fast_edn is True
     assert build_parser().parse_args(["demo", "--paper-edn"]).fast_edn is False
