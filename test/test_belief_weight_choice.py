@@ -147,3 +147,19 @@ def test_fit_belief_checks_the_source_against_the_own_belief_it_would_deploy(
     assert dict(weights_for(own)) == dict(deployed.fusion.tasks["t"].context_weights) == rec
     assert seen["temperature_prior"] == 2.0
     assert dict(weights_for(own)) != fit_weights(own)
+
+
+def test_the_fitted_weights_must_win_by_more_than_one_held_out_objects_worth(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """10 objects: a margin of 10 points. Held-out accuracies 30 % against 25 % keep the
+    recognisers' weights; 36 % against 25 % keep the fitted ones."""
+    from ikt_ros.belief import weight_choice
+
+    table = _table(10, loud_noise=True)
+    rec = {"shake-audio": 0.5, "hold-audio": 0.5}
+    for fitted_accuracy, used in ((0.30, "recognisers"), (0.36, "fitted")):
+        monkeypatch.setattr(weight_choice, "subset_accuracy",
+                            lambda t, w, m, k, fa=fitted_accuracy: 0.25 if w == rec else fa)
+        choice = weight_choice.choose_weights(table, rec, seed=0)
+        assert choice.used == used, fitted_accuracy
+        assert "10.0 points" in choice.why

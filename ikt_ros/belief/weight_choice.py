@@ -14,7 +14,14 @@ object-grouped cross-validation on the same episodes: the episodes' objects are 
 weights fuse the held-out objects' episodes (every context of the behavior subsets that
 :func:`~ikt_ros.belief.fit.fit_weights` averages over, so the choice covers a belief after one
 behavior as after all of them). The fitted weights are kept only when they are right on more
-held-out episodes; a tie keeps the recognisers' (fewer parameters fitted on few objects).
+held-out episodes *by more than one held-out object's worth* (``100 / objects`` points, the
+smallest difference the held-out objects resolve: an object's episodes share its recognisers'
+errors); otherwise the recognisers' are kept (fewer parameters fitted on few objects).
+Without that margin, at 4 objects (one object per fold, most of them of a class the other
+three lack) both sets were right on 3-16 % of the held-out episodes, the fitted weights
+"won" on 3 folds of 5 (by 12.7 and 13.4 points on two), and fused the test objects'
+contents 17 points worse than the recognisers' on one of them (sim Baxter -> UR5, gated,
+fold seed 1; docs/belief.md, session 9).
 Accuracy, not likelihood, because the weights' overall scale is the temperature, which is
 fitted afterwards for whichever weights are chosen. From :data:`CHOOSE_BELOW` objects on the
 fitted weights are kept: on the real UR5 data (76 objects, 10 folds) the choice took the
@@ -116,10 +123,12 @@ def choose_weights(table: EpisodeTable, recognisers: Mapping[str, float], *,
         total += share
     accuracy = {k: round(100.0 * v / total, 2) if total > 0 else float("nan")
                 for k, v in right.items()}
-    if total > 0 and right["fitted"] > right["recognisers"] + 1e-9:
+    margin = 1.0 / len(objects)  # one held-out object's worth of episodes
+    if total > 0 and right["fitted"] > right["recognisers"] + margin * total + 1e-9:
         return WeightChoice(full, "fitted", accuracy, len(objects),
-                            f"fitted weights right on more held-out episodes ({n_folds} object "
+                            f"fitted weights right on more held-out episodes, by more than one "
+                            f"object's worth ({100 * margin:.1f} points; {n_folds} object "
                             "folds)")
     return WeightChoice(rec, "recognisers", accuracy, len(objects),
-                        f"the recognisers' weights right on as many held-out episodes or more "
-                        f"({n_folds} object folds)")
+                        f"the fitted weights not right on more held-out episodes by one object's "
+                        f"worth ({100 * margin:.1f} points; {n_folds} object folds)")
