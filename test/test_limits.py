@@ -179,6 +179,37 @@ def test_stored_and_deflated_archives_load_as_numpy_loads_them(compressed: bool)
         assert loaded[key].flags.writeable
 
 
+@pytest.mark.parametrize("method", [zipfile.ZIP_STORED, zipfile.ZIP_DEFLATED, zipfile.ZIP_BZIP2,
+                                    zipfile.ZIP_LZMA])
+def test_damaged_compressed_data_is_one_error_for_every_zip_method(method: int) -> None:
+    # The fuzzer's case 352 (seed 0) of test_fuzz_dataset_and_bundle_arrays reached a deflate
+    # stream whose damage zlib reports as zlib.error, which is not an OSError; every byte of
+    # every entry's data is flipped in turn, so each decoder's own errors are reached.
+    rng = np.random.default_rng(5)
+    buffer = io.BytesIO()
+    with zipfile.ZipFile(buffer, "w", compression=method) as archive:
+        for name in ("a", "b"):
+            with archive.open(f"{name}.npy", "w") as entry:
+                np.lib.format.write_array(entry, rng.normal(size=(40, 8)))
+    payload = buffer.getvalue()
+    with zipfile.ZipFile(io.BytesIO(payload)) as archive:
+        infos = archive.infolist()
+    refused = 0
+    for info in infos:
+        at = info.header_offset
+        name_length = int.from_bytes(payload[at + 26:at + 28], "little")
+        extra_length = int.from_bytes(payload[at + 28:at + 30], "little")
+        start = at + 30 + name_length + extra_length
+        for i in range(start, start + info.compress_size):
+            damaged = payload[:i] + bytes([payload[i] ^ 0x55]) + payload[i + 1:]
+            try:
+                load_npz(damaged, "test.npz", error=BundleError)
+            except BundleError as err:
+                assert str(err).startswith("test.npz: ") and "\n" not in str(err)
+                refused += 1
+    assert refused > 0  # some damage must be caught (the CRC catches what the decoder does not)
+
+
 def test_a_damaged_stored_entry_is_refused_by_its_crc() -> None:
     payload, _ = _archive(False)
     with zipfile.ZipFile(io.BytesIO(payload)) as archive:

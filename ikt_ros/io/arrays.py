@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import hashlib
 import io
+import lzma
 import math
 import os
 import re
@@ -158,6 +159,14 @@ def _header(fp: Any) -> tuple[tuple[int, ...], bool, np.dtype[Any]]:
     raise ValueError(f"unsupported .npy version {version}")  # pragma: no cover
 
 
+UNREADABLE_ARCHIVE: tuple[type[Exception], ...] = (
+    OSError, ValueError, EOFError, zipfile.BadZipFile, KeyError, NotImplementedError,
+    RuntimeError, zlib.error, lzma.LZMAError)
+"""What ``zipfile`` and numpy's header reader raise for a damaged archive, turned into
+:func:`load_npz`'s one-line error. A damaged deflated or LZMA entry raises ``zlib.error`` or
+``lzma.LZMAError``, neither an ``OSError`` (bzip2's is)."""
+
+
 def load_npz(payload: bytes, where: str, *, error: type[IktError],
              limit: int = MAX_ARRAY_BYTES) -> dict[str, npt.NDArray[Any]]:
     """Every array of the ``.npz`` archive ``payload``, checked before loading (see above)."""
@@ -183,6 +192,5 @@ def load_npz(payload: bytes, where: str, *, error: type[IktError],
             return arrays
     except IktError:
         raise
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile, KeyError,
-            NotImplementedError, RuntimeError) as err:
+    except UNREADABLE_ARCHIVE as err:
         raise error(f"{where}: unreadable arrays ({error_reason(err)})") from err
