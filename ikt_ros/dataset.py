@@ -221,7 +221,8 @@ class FeatureDataset:
                 "objects": len(self.objects(robot)),
                 "contexts": robot_contexts,
             }
-        return {"robots": self.robots, "contexts": contexts, "per_robot": per_robot}
+        return {"robots": self.robots, "contexts": contexts, "per_robot": per_robot,
+                "arrays_sha256": self.arrays_sha256}
 
     # -- files ----------------------------------------------------------------------------
     def save(self, path: str | os.PathLike[str]) -> Path:

@@ -191,6 +191,8 @@ def test_cli_anytime_and_train_with_borrowed_statistics(tmp_path: Path, robots: 
                  "--quiet", "--json", str(out), "--plot", str(plot)]) == 0
     report = json.loads(out.read_text())
     assert "borrowed" not in report["methods"]["baseline"]["20"]
+    assert report["datasets"]["target"]["dataset_sha256"] == \
+        FeatureDataset.load(tmp_path / "tgt").arrays_sha256
     assert plot.is_file() and (tmp_path / "any-reliability.png").is_file()
     assert "learned:" in capsys.readouterr().out
     assert main(["evaluate", "--protocol", "anytime", "--target", str(tmp_path / "tgt"),

@@ -13,6 +13,7 @@ from conftest import synthetic_dataset
 from ikt_ros.bundle import load_bundle
 from ikt_ros.catalogue import catalogue
 from ikt_ros.cli import main
+from ikt_ros.dataset import FeatureDataset
 from ikt_ros.errors import EXIT_CODES
 
 
@@ -39,8 +40,10 @@ def test_import_then_info_json(tmp_path: Path, capsys: pytest.CaptureFixture[str
     assert info["contexts"]["shake-effort"] == {
         "dim": 60, "objects": 95, "trials": 475, "trials_per_object": {"min": 5, "max": 5}
     }
+    assert info["arrays_sha256"] == FeatureDataset.load(tmp_path / "ds").arrays_sha256
     assert main(["info", str(tmp_path / "ds")]) == 0
-    assert "shake-audio" in capsys.readouterr().out
+    text = capsys.readouterr().out
+    assert "shake-audio" in text and f"arrays sha256 {info['arrays_sha256']}" in text
 
 
 def test_user_errors_are_one_line_with_the_documented_exit_code(
@@ -68,6 +71,11 @@ def test_evaluate_writes_report_and_plot(tmp_path: Path,
                  "--json", str(out), "--plot", str(png)]) == 0
     report = json.loads(out.read_text())
     assert report["counts"] == [7, 20]
+    stored = FeatureDataset.load(tmp_path / "ds")
+    assert report["datasets"] == {"target": {
+        "robot": "toy", "dataset": str(tmp_path / "ds"),
+        "dataset_sha256": stored.arrays_sha256,
+        "feature_config_hash": stored.feature_config("toy").config_hash()}, "sources": []}
     assert set(report["methods"]["baseline"]) == {"7", "20"}
     assert {"mean", "std"} <= set(report["a_all"])
     assert png.stat().st_size > 10_000

@@ -169,6 +169,14 @@ def run(args: argparse.Namespace) -> int:
         "task": args.task, "protocol": args.protocol, "kema": args.kema_preset,
         "by_correspondence": {r["correspondence"]: r for r in reports},
     }
+    # Which data the numbers came from, for every protocol: a report is reproducible from its
+    # seed only on the same datasets, and a path alone does not say that.
+    document["datasets"] = {
+        "target": {"robot": target_robot, "dataset": str(args.target),
+                   "dataset_sha256": target.arrays_sha256,
+                   "feature_config_hash": target.feature_config(target_robot).config_hash()},
+        "sources": list(source_manifest),
+    }
     out = Path(args.json)
     out.parent.mkdir(parents=True, exist_ok=True)
     write_file_atomic(out, json_report(

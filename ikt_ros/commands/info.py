@@ -25,7 +25,7 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(summary, indent=2))
         return 0
-    print(f"dataset {args.dataset}")
+    print(f"dataset {args.dataset} (arrays sha256 {summary['arrays_sha256'] or 'not saved'})")
     for robot, info in summary["per_robot"].items():
         print(f"robot {robot}: {info['objects']} objects in all contexts, "
               f"feature config {info['feature_config_hash'][:12]}")
