@@ -43,8 +43,8 @@ def spy_decide(ev, params=None):
     return _decide(ev, params)
 
 
-def spy_evidence(components, data, target_slices, source_slices, key, classes):
-    ev = _evidence(components, data, target_slices, source_slices, key, classes)
+def spy_evidence(components, data, target_slices, source_slices, key, classes, held_out=None):
+    ev = _evidence(components, data, target_slices, source_slices, key, classes, held_out)
     if "kema" in data:
         d = data["kema"][key]
         src, tgt = source_slices["kema"][key], target_slices["kema"][key]
