@@ -153,6 +153,24 @@ def test_npy_headers_read_as_numpy_reads_them() -> None:
         load_npz(_npz_of({"o": np.array([{}], dtype=object)}), "objects", error=BundleError)
 
 
+@pytest.mark.parametrize("text", [
+    "{'shape': (2,\n",                                   # the tokenizer: EOF in a statement
+    "{'shape': (2,), 'descr': '<i8', \x8a'fortran_order': False}\n",  # the parser: SyntaxError
+    "{'shape': (2,), 'descr': '<i8', 'fortran_order': False, 'x': 1}\n",  # numpy: a key too many
+])
+def test_a_damaged_npy_header_is_the_one_unreadable_error(text: str) -> None:
+    # The fuzzer's case 353 (seed 4) of the bundle arrays: numpy's header reader tokenizes and
+    # evaluates the text, and raised tokenize.TokenError / SyntaxError past load_npz.
+    out = io.BytesIO()
+    with zipfile.ZipFile(out, "w", zipfile.ZIP_STORED) as archive:
+        raw = text.encode("latin1")
+        archive.writestr("bad.npy", b"\x93NUMPY\x01\x00" + len(raw).to_bytes(2, "little") + raw
+                         + np.arange(2, dtype="<i8").tobytes())
+    with pytest.raises(BundleError,
+                       match=r"^bad\.npz: unreadable arrays \(unreadable \.npy header"):
+        load_npz(out.getvalue(), "bad.npz", error=BundleError)
+
+
 def _archive(compressed: bool) -> tuple[bytes, dict[str, np.ndarray]]:
     rng = np.random.default_rng(3)
     arrays: dict[str, np.ndarray] = {

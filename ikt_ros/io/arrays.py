@@ -151,11 +151,17 @@ def _header(fp: Any) -> tuple[tuple[int, ...], bool, np.dtype[Any]]:
         fp = io.BytesIO(magic + size + text)  # not numpy.save's form: numpy's reader decides
     else:
         fp = io.BytesIO(magic)
-    version = np.lib.format.read_magic(fp)
-    if version == (1, 0):
-        return np.lib.format.read_array_header_1_0(fp)
-    if version in ((2, 0), (3, 0)):
-        return np.lib.format.read_array_header_2_0(fp)
+    try:
+        version = np.lib.format.read_magic(fp)
+        if version == (1, 0):
+            return np.lib.format.read_array_header_1_0(fp)
+        if version in ((2, 0), (3, 0)):
+            return np.lib.format.read_array_header_2_0(fp)
+    except Exception as err:
+        # numpy's reader tokenizes and evaluates the header text: a damaged header raises
+        # whatever the tokenizer or the parser meets (SyntaxError, tokenize.TokenError, ...),
+        # not only ValueError. Any of them means the same thing here.
+        raise ValueError(f"unreadable .npy header ({error_reason(err)})") from err
     raise ValueError(f"unsupported .npy version {version}")  # pragma: no cover
 
 
