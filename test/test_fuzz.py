@@ -8,7 +8,8 @@ hang (each input gets :data:`HANG_S` seconds of wall time, enforced with ``SIGAL
 
 Each target mutates a real, valid seed file (written by rosbags, the ``mcap`` library or the
 package) with a seeded RNG for a wall-clock budget of a few seconds (:data:`BUDGET_S`; scale it
-with ``IKT_FUZZ_SCALE``, e.g. ``IKT_FUZZ_SCALE=20`` for a longer local run). A failure names the
+with ``IKT_FUZZ_SCALE``, e.g. ``IKT_FUZZ_SCALE=20`` for a longer local run, and pick other
+mutants with ``IKT_FUZZ_SEED``). A failure names the
 target, the iteration and the seed, so ``fuzz(..., seed=S, start=I)`` reproduces it.
 """
 
@@ -46,6 +47,8 @@ SCALE = float(os.environ.get("IKT_FUZZ_SCALE", "1"))
 BUDGET_S = 2.5 * SCALE
 """Wall-clock budget per target (the whole set stays well under 30 s in CI)."""
 MAX_CASES = int(400 * SCALE)
+SEED = int(os.environ.get("IKT_FUZZ_SEED", "0"))
+"""The mutation seed (``IKT_FUZZ_SEED``): another seed explores other mutants of each input."""
 MIN_CASES = 8  # fewer than this in the budget means the machine is far too slow to tell
 HANG_S = 10
 INTERESTING = (0, 1, 0x7F, 0x80, 0xFF, 0x7FFF, 0xFFFF, 0x7FFFFFFF, 0xFFFFFFFF, 2**63 - 1,
@@ -103,7 +106,7 @@ def mutate(data: bytes, rng: random.Random) -> bytes:
     return bytes(out)
 
 
-def fuzz(name: str, seed_input: bytes, check: Callable[[bytes], None], *, seed: int = 0,
+def fuzz(name: str, seed_input: bytes, check: Callable[[bytes], None], *, seed: int = SEED,
          start: int = 0, budget_s: float = BUDGET_S) -> int:
     """Run ``check`` on mutants of ``seed_input`` for ``budget_s``; returns the cases run."""
     began = time.monotonic()
