@@ -79,6 +79,27 @@ class Block:
         return {str(n): int(c) for n, c in zip(names, counts, strict=True)}
 
 
+
+def _real_array(values: npt.ArrayLike, what: str) -> npt.NDArray[np.float64]:
+    """``values`` as float64, refusing what that cast would change silently (complex numbers,
+    dates, text): a damaged or hand-made file must fail, not lose its imaginary parts."""
+    raw = np.asarray(values)
+    if raw.dtype.kind not in "biuf":
+        raise DatasetError(f"{what} of dtype {raw.dtype}: expected real numbers")
+    return raw.astype(np.float64, copy=False)
+
+
+def _integer_array(values: npt.ArrayLike, what: str) -> npt.NDArray[np.int64]:
+    """``values`` as int64: integers, or floats that are whole numbers (never truncated)."""
+    raw = np.asarray(values)
+    whole = np.isfinite(raw) & (raw == np.round(raw)) if raw.dtype.kind == "f" else True
+    if not np.all(whole):
+        raise DatasetError(f"{what}: expected whole numbers")
+    if raw.dtype.kind not in "biuf" and raw.size:
+        raise DatasetError(f"{what} of dtype {raw.dtype}: expected integers")
+    return raw.astype(np.int64, copy=False)
+
+
 class FeatureDataset:
     """Feature vectors of one or more robots, keyed by ``(robot, context)``.
 
@@ -116,10 +137,10 @@ class FeatureDataset:
         """
         if robot not in self._configs:
             raise DatasetError(f"robot {robot!r}: call add_robot() with its feature config first")
-        x = np.asarray(X, dtype=np.float64)
-        obj = np.asarray([str(o) for o in objects], dtype=np.str_)
-        tri = np.asarray(trials, dtype=np.int64)
         where = f"{robot}/{context.key}"
+        x = _real_array(X, f"{where}: features")
+        obj = np.asarray([str(o) for o in objects], dtype=np.str_)
+        tri = _integer_array(trials, f"{where}: trial numbers")
         if x.ndim != 2 or x.shape[0] != obj.shape[0] or obj.shape != tri.shape:
             raise DatasetError(
                 f"{where}: expected X (rows, dim) with one object and trial per row, got "

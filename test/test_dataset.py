@@ -91,7 +91,16 @@ def test_add_validates_shapes_duplicates_and_values() -> None:
         ds.add("r", Context("shake", "force"), np.zeros((1, 29)), ["a-b-1g"], [0])
     with pytest.raises(DatasetError, match="NaN"):
         ds.add("r", Context("shake", "force"), np.full((1, 30), np.nan), ["a-b-1g"], [0])
-    ds.add("r", Context("shake", "force"), np.zeros((1, 30)), ["a-b-1g"], [0])
+    # a cast that would change the values silently is refused, naming the block
+    with pytest.raises(DatasetError, match=r"r/shake-force: features of dtype complex128"):
+        ds.add("r", Context("shake", "force"), np.full((1, 30), 1 + 2j), ["a-b-1g"], [0])
+    with pytest.raises(DatasetError, match=r"r/shake-force: trial numbers: expected whole"):
+        ds.add("r", Context("shake", "force"), np.zeros((1, 30)), ["a-b-1g"], [1.5])
+    with pytest.raises(DatasetError, match=r"trial numbers of dtype datetime64"):
+        ds.add("r", Context("shake", "force"), np.zeros((1, 30)), ["a-b-1g"],
+               np.zeros(1, dtype="datetime64[s]"))
+    ds.add("r", Context("shake", "force"), np.zeros((1, 30), dtype=np.float32), ["a-b-1g"],
+           [0.0])
     with pytest.raises(DatasetError, match="duplicate trial 0"):
         ds.add("r", Context("shake", "force"), np.ones((1, 30)), ["a-b-1g"], [0])
     with pytest.raises(DatasetError, match="other feature configuration"):

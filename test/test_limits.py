@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import io
 import math
+import re
 import zipfile
 from pathlib import Path
 from typing import Any
@@ -23,7 +24,7 @@ from hypothesis import strategies as st
 from ikt_ros.config import parse_yaml
 from ikt_ros.errors import BundleError, ConfigError
 from ikt_ros.files import read_bounded
-from ikt_ros.io.arrays import load_npz
+from ikt_ros.io.arrays import ARRAY_KINDS, load_npz
 from ikt_ros.limits import MAX_YAML_DEPTH
 
 BOUNDED = settings(max_examples=120, deadline=None, derandomize=True,
@@ -59,9 +60,10 @@ def test_npy_headers_load_exactly_or_are_refused(shape: tuple[int, ...], descr: 
     except BundleError:
         # numpy itself refuses a shape whose non-zero dimensions overflow its index type
         overflow = math.prod(d for d in shape if d) * max(dtype.itemsize, 1) >= 2**63
-        assert dtype.hasobject or nbytes > LIMIT or size != nbytes or overflow
+        refused_kind = dtype.kind not in ARRAY_KINDS  # complex, records: not ours
+        assert dtype.hasobject or refused_kind or nbytes > LIMIT or size != nbytes or overflow
         return
-    assert not dtype.hasobject and nbytes <= LIMIT and size == nbytes
+    assert dtype.kind in ARRAY_KINDS and nbytes <= LIMIT and size == nbytes
     assert arrays["a"].shape == shape and arrays["a"].dtype == dtype
 
 
@@ -151,12 +153,17 @@ def test_npy_headers_read_as_numpy_reads_them() -> None:
     assert load_npz(out.getvalue(), "odd", error=BundleError)["odd"].tolist() == [0, 1]
     with pytest.raises(BundleError, match="holds Python objects"):
         load_npz(_npz_of({"o": np.array([{}], dtype=object)}), "objects", error=BundleError)
+    for odd in (np.ones(2, dtype=complex), np.zeros(2, dtype="datetime64[s]"),
+                np.zeros(2, dtype="S4"), np.zeros(2, dtype="V8")):
+        with pytest.raises(BundleError, match=re.escape(f"entry 'x.npy' has dtype {odd.dtype};")):
+            load_npz(_npz_of({"x": odd}), "odd", error=BundleError)
 
 
 @pytest.mark.parametrize("text", [
     "{'shape': (2,\n",                                   # the tokenizer: EOF in a statement
     "{'shape': (2,), 'descr': '<i8', \x8a'fortran_order': False}\n",  # the parser: SyntaxError
     "{'shape': (2,), 'descr': '<i8', 'fortran_order': False, 'x': 1}\n",  # numpy: a key too many
+    "{'descr': '<q9', 'fortran_order': False, 'shape': (2,), }\n",  # numpy.save's form: np.dtype
 ])
 def test_a_damaged_npy_header_is_the_one_unreadable_error(text: str) -> None:
     # The fuzzer's case 353 (seed 4) of the bundle arrays: numpy's header reader tokenizes and

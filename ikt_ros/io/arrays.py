@@ -91,6 +91,12 @@ def _stored(payload: memoryview, info: zipfile.ZipInfo) -> memoryview | None:
     return data
 
 
+ARRAY_KINDS = "biufU"
+"""The dtype kinds our datasets and bundles hold (their writers store float64, int64 and
+unicode text): complex numbers, dates, raw bytes or records in an archive are refused at
+load, not cast later without a word."""
+
+
 def _read_entry(archive: zipfile.ZipFile, info: zipfile.ZipInfo, where: str,
                 error: type[IktError], limit: int,
                 payload: memoryview | None = None) -> npt.NDArray[Any]:
@@ -99,11 +105,14 @@ def _read_entry(archive: zipfile.ZipFile, info: zipfile.ZipInfo, where: str,
     bytes, when the entry is stored: :func:`_stored`)."""
     stored = _stored(payload, info) if payload is not None else None
     with (io.BytesIO(stored) if stored is not None else archive.open(info)) as fp:
-        shape, fortran, dtype = _header(fp)
+        shape, fortran, dtype = _checked_header(fp)
         header_bytes = fp.tell()
         if dtype.hasobject:
             raise error(f"{where}: entry {info.filename!r} holds Python objects (dtype "
                         f"{dtype}); refused (no pickles)")
+        if dtype.kind not in ARRAY_KINDS:
+            raise error(f"{where}: entry {info.filename!r} has dtype {dtype}; expected "
+                        "booleans, integers, real numbers or text")
         if any(int(n) < 0 for n in shape):
             raise error(f"{where}: entry {info.filename!r} declares a negative shape {shape}")
         nbytes = math.prod(int(n) for n in shape) * dtype.itemsize
@@ -151,18 +160,23 @@ def _header(fp: Any) -> tuple[tuple[int, ...], bool, np.dtype[Any]]:
         fp = io.BytesIO(magic + size + text)  # not numpy.save's form: numpy's reader decides
     else:
         fp = io.BytesIO(magic)
-    try:
-        version = np.lib.format.read_magic(fp)
-        if version == (1, 0):
-            return np.lib.format.read_array_header_1_0(fp)
-        if version in ((2, 0), (3, 0)):
-            return np.lib.format.read_array_header_2_0(fp)
-    except Exception as err:
-        # numpy's reader tokenizes and evaluates the header text: a damaged header raises
-        # whatever the tokenizer or the parser meets (SyntaxError, tokenize.TokenError, ...),
-        # not only ValueError. Any of them means the same thing here.
-        raise ValueError(f"unreadable .npy header ({error_reason(err)})") from err
+    version = np.lib.format.read_magic(fp)
+    if version == (1, 0):
+        return np.lib.format.read_array_header_1_0(fp)
+    if version in ((2, 0), (3, 0)):
+        return np.lib.format.read_array_header_2_0(fp)
     raise ValueError(f"unsupported .npy version {version}")  # pragma: no cover
+
+
+def _checked_header(fp: Any) -> tuple[tuple[int, ...], bool, np.dtype[Any]]:
+    """:func:`_header`, whose every failure is a ``ValueError``: a damaged header makes
+    ``np.dtype`` raise ``TypeError`` (``'<q9'``) and numpy's reader, which tokenizes and
+    evaluates the text, whatever its tokenizer or parser meets (``SyntaxError``,
+    ``tokenize.TokenError``, ...). All of them mean the same thing here."""
+    try:
+        return _header(fp)
+    except Exception as err:
+        raise ValueError(f"unreadable .npy header ({error_reason(err)})") from err
 
 
 UNREADABLE_ARCHIVE: tuple[type[Exception], ...] = (
