@@ -83,6 +83,42 @@ def _table_from_events(bag: Path, out: Path) -> Path:
     return out
 
 
+@pytest.mark.parametrize("mode", ["file", "message"])
+def test_bags_compressed_by_rosbag2_give_the_same_dataset_and_replay(
+        sim_bag: Path, tmp_path: Path, mode: str) -> None:
+    """``ros2 bag record --compression-mode file|message --compression-format zstd``: the
+    storage file becomes ``*.mcap.zstd`` / ``*.db3.zstd``, or each message is compressed; the
+    batch readers must not assume the plain files (rosbags decompresses both)."""
+    import test_nodes_support as support
+    from rosbags.rosbag2 import Reader
+    from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
+
+    from ikt_ros.replay import replay
+
+    storage = StoragePlugin.MCAP if any(sim_bag.glob("*.mcap")) else StoragePlugin.SQLITE3
+    packed = tmp_path / f"bag-{mode}"
+    writer = Writer(packed, version=9, storage_plugin=storage)
+    writer.set_compression(CompressionMode[mode.upper()], CompressionFormat.ZSTD)
+    with Reader(sim_bag) as reader, writer:
+        out = {c.id: writer.add_connection(c.topic, c.msgtype, msgdef=c.msgdef.data,
+                                           rihs01=c.digest,
+                                           offered_qos_profiles=c.ext.offered_qos_profiles)
+               for c in reader.connections}
+        for connection, stamp, raw in reader.messages():
+            writer.write(out[connection.id], stamp, raw)
+    assert any(p.suffix == ".zstd" for p in packed.iterdir()) == (mode == "file")
+    plain, _ = extract_bags([sim_bag], UR5)
+    again, summary = extract_bags([packed], UR5)
+    assert summary.bags[0].trials == 16
+    for context in plain.contexts("ur5"):
+        np.testing.assert_array_equal(again.block("ur5", context).X,
+                                      plain.block("ur5", context).X)
+    bundle = support.synthetic_bundle(tmp_path)
+    want, got = replay(sim_bag, bundle, "ur5"), replay(packed, bundle, "ur5")
+    assert len(got.predictions) == len(want.predictions) == 16
+    assert got.predictions == want.predictions
+
+
 def test_trial_table_equals_bag_events(sim_bag: Path, tmp_path: Path) -> None:
     table = _table_from_events(sim_bag, tmp_path / "trials.csv")
     from_events, _ = extract_bags([sim_bag], UR5)
