@@ -186,3 +186,65 @@ def write_ros1(path: Path, msgs: list[Msg], *, compression: str | None = None,
             data = store.serialize_ros1(ros1_msg(store, msgtype, msg), msgtype)
             writer.write(conns[topic], t_ns, data)
     return path
+
+
+def rewrite_rosbag2(src: Path, dst: Path, *, parts: int = 1, compression: str | None = None
+                    ) -> Path:
+    """``src``'s messages written again by rosbags as a rosbag2 bag of the same storage:
+    ``compression`` ``"file"`` or ``"message"`` (zstd, as ``ros2 bag record
+    --compression-mode``), or split into ``parts`` storage files in order, one
+    ``metadata.yaml`` listing them all (as ``ros2 bag record --max-bag-size`` leaves it)."""
+    import shutil
+
+    import yaml
+    from rosbags.rosbag2 import Reader, StoragePlugin
+    from rosbags.rosbag2 import Writer as Rosbag2Writer
+    from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
+
+    with Reader(src) as reader:
+        connections = list(reader.connections)
+        messages = list(reader.messages())
+    meta = yaml.safe_load((src / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    storage = (StoragePlugin.MCAP if meta["storage_identifier"] == "mcap"
+               else StoragePlugin.SQLITE3)
+    bounds = np.linspace(0, len(messages), parts + 1).astype(int)
+    written = []
+    for i in range(parts):
+        part = dst if parts == 1 else dst.parent / f"{dst.name}-part{i}"
+        writer = Rosbag2Writer(part, version=9, storage_plugin=storage)
+        if compression is not None:
+            writer.set_compression(CompressionMode[compression.upper()], CompressionFormat.ZSTD)
+        with writer:
+            out = {c.id: writer.add_connection(c.topic, c.msgtype, msgdef=c.msgdef.data,
+                                               rihs01=c.digest,
+                                               offered_qos_profiles=c.ext.offered_qos_profiles)
+                   for c in connections}
+            for connection, stamp, raw in messages[bounds[i]:bounds[i + 1]]:
+                writer.write(out[connection.id], stamp, raw)
+        written.append(part)
+    if parts == 1:
+        return dst
+    dst.mkdir()
+    metas = [yaml.safe_load((p / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+             for p in written]
+    info = metas[0]
+    files = []
+    for i, (part, meta) in enumerate(zip(written, metas, strict=True)):
+        (storage_file,) = [f for f in part.iterdir() if f.name != "metadata.yaml"]
+        name = f"{dst.name}_{i}{''.join(storage_file.suffixes)}"
+        shutil.move(str(storage_file), dst / name)
+        files.append({**meta["files"][0], "path": name})
+    last = metas[-1]
+    start = info["starting_time"]["nanoseconds_since_epoch"]
+    end = last["starting_time"]["nanoseconds_since_epoch"] + last["duration"]["nanoseconds"]
+    info.update(relative_file_paths=[f["path"] for f in files], files=files,
+                message_count=sum(m["message_count"] for m in metas),
+                duration={"nanoseconds": end - start})
+    counts: Counter[str] = Counter()
+    for meta in metas:
+        for t in meta["topics_with_message_count"]:
+            counts[t["topic_metadata"]["name"]] += t["message_count"]
+    for t in info["topics_with_message_count"]:
+        t["message_count"] = counts[t["topic_metadata"]["name"]]
+    (dst / "metadata.yaml").write_text(yaml.safe_dump({"rosbag2_bagfile_information": info}))
+    return dst

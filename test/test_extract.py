@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from faults_support import haptic_messages
+from faults_support import haptic_messages, rewrite_rosbag2
 from rosbags.rosbag2 import StoragePlugin, Writer
 
 from ikt_ros import cli
@@ -83,30 +83,23 @@ def _table_from_events(bag: Path, out: Path) -> Path:
     return out
 
 
-@pytest.mark.parametrize("mode", ["file", "message"])
-def test_bags_compressed_by_rosbag2_give_the_same_dataset_and_replay(
-        sim_bag: Path, tmp_path: Path, mode: str) -> None:
-    """``ros2 bag record --compression-mode file|message --compression-format zstd``: the
-    storage file becomes ``*.mcap.zstd`` / ``*.db3.zstd``, or each message is compressed; the
-    batch readers must not assume the plain files (rosbags decompresses both)."""
+@pytest.mark.parametrize("layout", ["file", "message", "split"])
+def test_rosbag2_compressed_or_split_gives_the_same_dataset_and_replay(
+        sim_bag: Path, tmp_path: Path, layout: str) -> None:
+    """Bags as ``ros2 bag record`` also leaves them: ``--compression-mode file|message
+    --compression-format zstd`` (``*.mcap.zstd`` / ``*.db3.zstd``, or each message
+    compressed) and ``--max-bag-size`` (several storage files); the batch readers must not
+    assume one plain file (rosbags reads all of these)."""
     import test_nodes_support as support
-    from rosbags.rosbag2 import Reader
-    from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
 
     from ikt_ros.replay import replay
 
-    storage = StoragePlugin.MCAP if any(sim_bag.glob("*.mcap")) else StoragePlugin.SQLITE3
-    packed = tmp_path / f"bag-{mode}"
-    writer = Writer(packed, version=9, storage_plugin=storage)
-    writer.set_compression(CompressionMode[mode.upper()], CompressionFormat.ZSTD)
-    with Reader(sim_bag) as reader, writer:
-        out = {c.id: writer.add_connection(c.topic, c.msgtype, msgdef=c.msgdef.data,
-                                           rihs01=c.digest,
-                                           offered_qos_profiles=c.ext.offered_qos_profiles)
-               for c in reader.connections}
-        for connection, stamp, raw in reader.messages():
-            writer.write(out[connection.id], stamp, raw)
-    assert any(p.suffix == ".zstd" for p in packed.iterdir()) == (mode == "file")
+    packed = rewrite_rosbag2(sim_bag, tmp_path / f"bag-{layout}",
+                             parts=3 if layout == "split" else 1,
+                             compression=None if layout == "split" else layout)
+    files = [p for p in packed.iterdir() if p.name != "metadata.yaml"]
+    assert len(files) == (3 if layout == "split" else 1)
+    assert any(p.suffix == ".zstd" for p in files) == (layout == "file")
     plain, _ = extract_bags([sim_bag], UR5)
     again, summary = extract_bags([packed], UR5)
     assert summary.bags[0].trials == 16
