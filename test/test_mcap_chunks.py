@@ -55,6 +55,44 @@ def test_simulated_session_reads_as_rosbags(tmp_path: Path, compress: bool, inde
         assert same_as_rosbags(bare) > 1000
 
 
+def test_an_unchunked_unindexed_mcap_extracts_as_the_chunked_one(tmp_path: Path) -> None:
+    """``ros2 bag record --storage-preset-profile fastwrite`` writes MCAP without chunks,
+    message indexes or CRCs: the same dataset as the chunked file, by whatever path reads it."""
+    from mcap.reader import make_reader
+    from mcap.writer import CompressionType, IndexType, Writer
+
+    from ikt_ros.extract import extract_bags
+
+    write_bag(tmp_path / "bag", UR5, simulate("ur5", ["blue-rice-100g", "red-beans-50g"],
+                                              ["shake", "drop"], 1))
+    (chunked,) = (tmp_path / "bag").glob("*.mcap")
+    flat_file = tmp_path / "fastwrite.mcap"
+    with chunked.open("rb") as source, flat_file.open("wb") as sink:
+        writer = Writer(sink, use_chunking=False, use_statistics=False,
+                        use_summary_offsets=False, index_types=IndexType.NONE,
+                        compression=CompressionType.NONE, enable_crcs=False)
+        writer.start(profile="ros2", library="fastwrite-like")
+        schemas: dict[int, int] = {}
+        channels: dict[int, int] = {}
+        for schema, channel, message in make_reader(source).iter_messages(log_time_order=False):
+            assert schema is not None
+            if schema.id not in schemas:
+                schemas[schema.id] = writer.register_schema(schema.name, schema.encoding,
+                                                            schema.data)
+            if channel.id not in channels:
+                channels[channel.id] = writer.register_channel(
+                    channel.topic, channel.message_encoding, schemas[schema.id],
+                    metadata=channel.metadata)
+            writer.add_message(channels[channel.id], message.log_time, message.data,
+                               message.publish_time, message.sequence)
+        writer.finish()
+    want, _ = extract_bags([chunked], UR5)
+    got, summary = extract_bags([flat_file], UR5)
+    assert summary.bags[0].trials == 4 and not summary.failed_messages
+    for context in want.contexts("ur5"):
+        np.testing.assert_array_equal(got.block("ur5", context).X, want.block("ur5", context).X)
+
+
 def test_overlapping_chunks_and_equal_stamps_keep_rosbags_order(tmp_path: Path) -> None:
     """Messages written out of time order make chunks overlap; equal log times across topics
     and chunks must come out as rosbags' heap merge gives them."""
