@@ -79,7 +79,6 @@ class Block:
         return {str(n): int(c) for n, c in zip(names, counts, strict=True)}
 
 
-
 def _real_array(values: npt.ArrayLike, what: str) -> npt.NDArray[np.float64]:
     """``values`` as float64, refusing what that cast would change silently (complex numbers,
     dates, text): a damaged or hand-made file must fail, not lose its imaginary parts."""

@@ -175,6 +175,8 @@ def _checked_header(fp: Any) -> tuple[tuple[int, ...], bool, np.dtype[Any]]:
     ``tokenize.TokenError``, ...). All of them mean the same thing here."""
     try:
         return _header(fp)
+    except (OSError, EOFError, zlib.error, lzma.LZMAError):
+        raise  # reading the archive's bytes failed, not the header's text: load_npz says so
     except Exception as err:
         raise ValueError(f"unreadable .npy header ({error_reason(err)})") from err
 
