@@ -64,6 +64,16 @@ def test_object_groups_deal_every_object_once() -> None:
     assert len(groups) == 2
 
 
+def test_the_check_holds_one_target_object_out_up_to_ten_objects() -> None:
+    # each fit of the check should see nearly what the deployed belief sees: with 5 groups a
+    # 10-object target was scored on fits of 8 objects, where a source helps more (session 10)
+    source = _table({"hold": 0.5}, objects=30, trials=2, seed=5, prefix="s")
+    for n, groups in ((10, 10), (12, 10)):
+        own = _table({"hold": 0.5}, objects=n, trials=1, seed=3, prefix="t")
+        choice = choose_source_mass(own, source, BEHAVIORS, seed=0)
+        assert f"over {groups} groups of the target's {n} objects" in choice.reason, choice
+
+
 def test_a_source_that_trusts_another_behavior_is_overruled() -> None:
     own = _table({"hold": 0.75}, objects=10, trials=5, seed=2, prefix="t")
     wrong = _table({"shake": 0.9}, objects=60, trials=5, seed=3, prefix="s")

@@ -44,8 +44,12 @@ from ikt_ros.records import F64Array
 SOURCE_MASSES: tuple[float, ...] = (0.0, 0.25, 1.0, 4.0, math.inf)
 """Candidate weights of the source's episodes, relative to the target's own (0: own only)."""
 
-GROUPS = 5
-"""Groups of target objects in the cross-validation (fewer when it has fewer objects)."""
+GROUPS = 10
+"""Groups of target objects in the cross-validation (fewer when it has fewer objects: one
+object out up to 10). Each fit then sees nearly as many target objects as the deployed one;
+with 5 groups it saw 8 of 10, where a source helps more than at 10, and the check borrowed
+where the 10-object belief lost by it (sim Baxter -> UR5 weight, every fold seed; measured
+in docs/belief.md, session 10)."""
 
 MIN_GAIN = 0.005
 """Held-out score (normalised log-likelihood per episode and k) a candidate must gain over the
