@@ -11,14 +11,20 @@
 
 from __future__ import annotations
 
+import shutil
 from collections import Counter
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+import yaml
 from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
 from rosbags.rosbag1 import Writer as Ros1Writer
+from rosbags.rosbag2 import Reader as Rosbag2Reader
+from rosbags.rosbag2 import StoragePlugin
+from rosbags.rosbag2 import Writer as Rosbag2Writer
+from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
 
 from ikt_ros.config import load_profile
 from ikt_ros.io import convert, schemas
@@ -194,18 +200,12 @@ def rewrite_rosbag2(src: Path, dst: Path, *, parts: int = 1, compression: str | 
     ``compression`` ``"file"`` or ``"message"`` (zstd, as ``ros2 bag record
     --compression-mode``), or split into ``parts`` storage files in order, one
     ``metadata.yaml`` listing them all (as ``ros2 bag record --max-bag-size`` leaves it)."""
-    import shutil
-
-    import yaml
-    from rosbags.rosbag2 import Reader, StoragePlugin
-    from rosbags.rosbag2 import Writer as Rosbag2Writer
-    from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
-
-    with Reader(src) as reader:
+    with Rosbag2Reader(src) as reader:
         connections = list(reader.connections)
         messages = list(reader.messages())
-    meta = yaml.safe_load((src / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
-    storage = (StoragePlugin.MCAP if meta["storage_identifier"] == "mcap"
+    source_info = yaml.safe_load((src / "metadata.yaml").read_text())
+    storage = (StoragePlugin.MCAP
+               if source_info["rosbag2_bagfile_information"]["storage_identifier"] == "mcap"
                else StoragePlugin.SQLITE3)
     bounds = np.linspace(0, len(messages), parts + 1).astype(int)
     written = []
