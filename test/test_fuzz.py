@@ -404,3 +404,30 @@ def test_fuzz_dataset_and_bundle_arrays(tmp_path_factory: pytest.TempPathFactory
 
     fuzz("dataset-arrays", seeds["ds"], check_ds, budget_s=BUDGET_S / 2)
     fuzz("bundle-arrays", seeds["bundle"], check_bundle, budget_s=BUDGET_S / 2)
+
+
+def test_fuzz_mp3_stream_decoding() -> None:
+    """A damaged MP3 stream (audio_common's default coding), fed in message-sized pieces as a
+    live node or an extraction feeds it: decoded frames or MessageError, never another
+    exception. (Session 10: 42,600 mutants in a 60 s local run found nothing.)"""
+    from ikt_ros.io import mp3
+
+    if mp3.mp3_unavailable() is not None:
+        pytest.skip(f"no MP3 decoder here: {mp3.mp3_unavailable()}")
+    soundfile = pytest.importorskip("soundfile")
+    t = np.arange(16000) / 16000
+    encoded = io.BytesIO()
+    soundfile.write(encoded, (0.3 * np.sin(2 * np.pi * 440 * t)).astype(np.float32), 16000,
+                    format="MP3", subtype="MPEG_LAYER_III")
+    original = encoded.getvalue()
+
+    def check(mutant: bytes) -> None:
+        decoder = mp3.Mp3Decoder()
+        piece = 64 + len(mutant) % 1000  # message sizes vary with the mutant
+        for at in range(0, len(mutant), piece):
+            frames = decoder.decode(mutant[at:at + piece], 10**9 + at * 1000)
+            if frames is not None:
+                assert np.all(np.isfinite(frames.samples))
+
+    assert mp3.Mp3Decoder().decode(original, 10**9) is not None
+    fuzz("mp3-stream", original, check, budget_s=BUDGET_S / 2)
