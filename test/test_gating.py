@@ -85,6 +85,47 @@ def test_gate_without_class_mates_falls_back_to_the_prior() -> None:
     assert decide(ev).pool == "log"
 
 
+def _uncovered_evidence(n_classes: int, n_objects: int) -> GateEvidence:
+    """One object per class for the first ``n_objects`` of ``n_classes`` classes (no
+    class-mates); the baseline never knew a held-out object's class out of fold."""
+    rows = 4
+    y = np.repeat(np.arange(n_objects), rows)
+    groups = np.repeat(np.array([f"o{i}" for i in range(n_objects)]), rows)
+    kema = np.full((len(y), n_classes), 0.5 / (n_classes - 1))
+    kema[np.arange(len(y)), y] = 0.5
+    baseline = np.full((len(y), n_classes), 0.0)
+    baseline[:, :n_objects] = 1.0 / (n_objects - 1)
+    baseline[np.arange(len(y)), y] = 0.0
+    return GateEvidence(proba={"baseline": baseline, "kema": kema}, y=y, groups=groups,
+                        source_accuracy={"kema": 0.6}, chance=1 / n_classes)
+
+
+@pytest.mark.parametrize(("n_objects", "share"), [(4, 0.5 * 4 / 7), (6, 0.5 * 6 / 7),
+                                                  (7, 0.5)])
+def test_the_baseline_prior_shrinks_with_the_classes_its_objects_miss(
+        n_objects: int, share: float) -> None:
+    ev = _uncovered_evidence(7, n_objects)
+    decision = decide(ev)
+    assert "prior only" in decision.why
+    assert decision.weights["baseline"] == pytest.approx(share)
+    assert decision.weights["kema"] == pytest.approx(1 - share)
+    assert decision.evidence["class_coverage"] == pytest.approx(n_objects / 7, abs=1e-4)
+    if n_objects < 7:
+        assert f"hold {n_objects} of 7 classes" in decision.why
+    else:
+        assert "classes" not in decision.why
+    # round 4's prior (coverage_prior 0) is 1:1 whatever the coverage
+    assert decide(ev, {"coverage_prior": 0.0}).weights == pytest.approx(
+        {"baseline": 0.5, "kema": 0.5})
+
+
+def test_the_coverage_prior_keeps_a_dropped_source_dropped() -> None:
+    ev = _uncovered_evidence(7, 4)
+    ev = GateEvidence(proba=ev.proba, y=ev.y, groups=ev.groups,
+                      source_accuracy={"kema": 0.1}, chance=ev.chance)  # below chance 1/7
+    assert decide(ev).weights == {"baseline": 1.0, "kema": 0.0}
+
+
 def test_a_source_that_knows_nothing_leaves_the_prior() -> None:
     ev = _evidence("kema", n_objects=4, source_kema=0.2)  # chance is 0.25
     baseline = ev.proba["baseline"].copy()

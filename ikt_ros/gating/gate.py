@@ -37,8 +37,16 @@ the in-projection one; the decision's evidence reports both views' accuracies ei
 
 The prior weighs the candidates as ``GATE_DEFAULTS`` says, except that a transfer candidate
 whose recogniser does not beat chance on the *source's* held-out objects in the shared space
-(what the source knows) is dropped from it. Nothing here sees a test object: the evidence is
-computed inside the training call.
+(what the source knows) is dropped from it, and that the baseline's share is scaled by its
+*class coverage* (``coverage_prior`` 1): the share of the task's ``C`` classes that the
+target's own objects hold, ``m / C``. A target-only recogniser can never name a class it has
+no object of, so on a novel object of such a class its vote is worth nothing; ``m / C`` is
+the chance that a novel object's class is one it knows (test objects cover the classes about
+evenly), and the other candidates share the rest in their prior proportions. It acts where
+the evidence is thinnest, below ``C`` objects (the folds order objects round-robin over the
+classes, so the first ``C`` objects cover every class and none has a class-mate: contents
+with 4-6 objects), and leaves the weights as they were once every class is covered.
+Nothing here sees a test object: the evidence is computed inside the training call.
 """
 
 from __future__ import annotations
@@ -59,14 +67,16 @@ from ikt_ros.records import F64Array
 GATE_DEFAULTS: dict[str, float] = {"step": 0.1, "shrink": 64.0, "prior_kema": 1.0,
                                    "log_pool": 1.0, "alpha": 0.05, "min_objects": 4.0,
                                    "skill_slope": 4.0, "skill_max": 0.7, "skill_objects": 8.0,
-                                   "skill_z": 1.0, "held_out": 0.0}
+                                   "skill_z": 1.0, "held_out": 0.0, "coverage_prior": 1.0}
 """Grid step over the simplex, the shrinkage constant (objects) towards the prior,
 ``prior_<method>`` (1 unless given) the prior's unnormalised weight of a candidate, ``log_pool``
 (1: product of experts, 0: linear mix of probabilities), the significance guard (``alpha``,
 0 disables it; ``min_objects``), and the baseline's skill rule (``skill_slope``, 0 disables
 it; ``skill_max``; ``skill_objects``: the most target objects with a class-mate it applies to),
 and ``held_out`` (1: a transfer candidate's evidence is its held-out view,
-``GateEvidence.held_out``, where there is one; 0, the default: its in-projection view, as round 4).
+``GateEvidence.held_out``, where there is one; 0, the default: its in-projection view, as round 4),
+and ``coverage_prior`` (1: the baseline's prior share times its class coverage, see the module
+docstring; 0: round 4's prior whatever the coverage).
 Round 2 (docs/results.md, section 2d) chose the first six on seed-0 folds of the four real UR5
 pairs: the prior is 1/2 baseline, 1/2 KEMA in log space, and 20 target objects of evidence move
 the weights 5/21 of the way to the out-of-fold optimum. Round 4 (issue 14, gate floors) chose
@@ -74,7 +84,11 @@ the skill rule on seed-0 folds of the real pairs and the 12 simulated Baxter -> 
 together (docs/simulator.md). Round 5 (KEMA's held-out view as its evidence, ``held_out`` 1)
 was measured on seed-0 folds and not adopted: the held-out view is pessimistic for KEMA on the
 real pairs and on the audio pairs too, so it took gain from the real pairs for a smaller gain on
-the simulated effort pairs (docs/results.md 2d, round 5). Bundles store the decided weights,
+the simulated effort pairs (docs/results.md 2d, round 5). Round 6 (the coverage prior) was
+designed from round 4's diagnosis of the audio content pairs (below 7 objects no content has
+a class-mate, so the 1:1 prior decided alone and gave back half of KEMA's gain) and checked on
+seed-0 folds of the simulated content pairs; it cannot move a weight pair (4 classes, every
+count from 4 covers them) (docs/simulator.md, "Gate round 6"). Bundles store the decided weights,
 so a bundle keeps the rule it was trained with; bundles written before ``log_pool`` existed stay
 linear."""
 
@@ -206,6 +220,37 @@ def _prior(evidence: GateEvidence, methods: Sequence[str],
     return prior / prior.sum(), dropped
 
 
+def class_coverage(evidence: GateEvidence) -> float:
+    """Share of the task's classes (the probability columns) that the target's own training
+    rows hold, in (0, 1]."""
+    n_classes = next(iter(evidence.proba.values())).shape[1]
+    return len(np.unique(evidence.y)) / max(n_classes, 1)
+
+
+def _coverage_prior(prior: F64Array, methods: Sequence[str], evidence: GateEvidence,
+                    cfg: Mapping[str, float], info: dict[str, Any],
+                    notes: list[str]) -> F64Array:
+    """The baseline's prior share times its class coverage, the others scaled to the rest
+    ``(M,)`` (module docstring)."""
+    coverage = class_coverage(evidence)
+    info["class_coverage"] = round(coverage, 4)
+    if (float(cfg["coverage_prior"]) <= 0 or "baseline" not in methods or coverage >= 1.0
+            or len(methods) < 2):
+        return prior
+    b = methods.index("baseline")
+    others = 1.0 - float(prior[b])
+    if others <= 0:  # every transfer candidate was dropped: nothing to lean on
+        return prior
+    share = float(prior[b]) * coverage
+    out = np.where(np.arange(len(methods)) == b, share, prior * (1.0 - share) / others)
+    info["coverage_prior_baseline"] = round(share, 4)
+    notes.append(f"the target's objects hold {len(np.unique(evidence.y))} of "
+                 f"{next(iter(evidence.proba.values())).shape[1]} classes: the baseline "
+                 f"cannot name the others, so its prior share is {float(prior[b]):.2f} x "
+                 f"{coverage:.2f} = {share:.2f}")
+    return out
+
+
 def _per_object_gain(evidence: GateEvidence, weights: Mapping[str, float], rule: str,
                      valid: npt.NDArray[np.bool_]) -> F64Array:
     """Per valid target object, the mean log-likelihood gain of the pooled recogniser over the
@@ -290,6 +335,7 @@ def decide(evidence: GateEvidence, params: Mapping[str, float] | None = None) ->
         info[f"evidence_view_{m}"] = "held-out" if evidence is not given else "in-projection"
     notes = [f"{m} dropped from the prior (source held-out accuracy at or below chance)"
              for m in dropped]
+    prior = _coverage_prior(prior, methods, evidence, cfg, info, notes)
     if n_objects == 0:
         weights = prior
         notes.insert(0, "no target object with a class-mate: prior only")

@@ -8,6 +8,7 @@ Usage (N_FOLDS: "N", folds 0..N-1 of the seed's N-fold set, or "A:B", folds A..B
 set, written as seedK_fA_...json):
   python collect_v4.py real SEED N_FOLDS REAL_DS OUT_DIR          # 4 real UR5 pairs, 4..20
   python collect_v4.py sim SEED N_FOLDS UR5_DS BAXTER_DS OUT_DIR  # 12 sim pairs, 4..10
+  ... [TASK]  (optional last argument: only the pairs of that task, e.g. content)
 Strict novel objects, ``--augment 5``, the seeds of ``ikt evaluate`` (fold seed SEED, model
 seed SEED + 7919 * count), so the candidates equal those of ``ikt evaluate --methods gated``.
 """
@@ -70,6 +71,8 @@ def main() -> None:
         tgt, src = FeatureDataset.load(sys.argv[4]), FeatureDataset.load(sys.argv[5])
         t_robot, s_robot = "ur5", "baxter"
         out_dir, plist, counts = sys.argv[6], SIM_PAIRS, (4, 5, 6, 7, 8, 9, 10)
+    only = sys.argv[7 if kind == "sim" else 6:][:1]
+    plist = [p for p in plist if not only or p[0] == only[0]]
     for task, s, t in plist:
         folds = make_folds(tgt.objects(t_robot), task, n_folds=n_folds, seed=seed)[first:]
         pairs = resolve_pairs(tgt, t_robot, src, s_robot, s, t)
