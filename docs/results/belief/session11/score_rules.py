@@ -63,7 +63,11 @@ RULES = {
     "+ paired test over objects, p < 0.2": rule(alpha=0.2),
     "+ paired test over objects, p < 0.1": rule(alpha=0.1),
     "+ paired test p < 0.1 and the accuracy guard": rule(acc_guard=True, alpha=0.1),
+    "+ paired test over objects, p < 0.05": rule(alpha=0.05),
     "min gain 0.02": rule(min_gain=0.02),
+    "min gain 0.05": rule(min_gain=0.05),
+    "min gain 0.08": rule(min_gain=0.08),
+    "min gain 0.1": rule(min_gain=0.1),
 }
 
 
