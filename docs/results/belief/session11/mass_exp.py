@@ -66,7 +66,7 @@ def per_group(own, source, mass, behaviors, *, groups, seed, max_trials, weights
         ll = np.log(np.clip(p_true, 1e-12, None)).sum(axis=1) / log_c
         right = (post[:k].argmax(axis=2) == test.y[None, :]).sum(axis=1)
         out.append({"objects": list(held), "ll": ll.tolist(), "right": right.tolist(),
-                    "n": int(len(test))})
+                    "n": len(test)})
     return out
 
 

@@ -28,7 +28,8 @@ def curves(groups):
 def per_object_gain(rec, m):
     """Per held-out group: mean (over episodes and k) score gain of mass m over own."""
     own, other = rec["heldout"]["0"], rec["heldout"][m]
-    return np.array([(np.sum(b["ll"]) - np.sum(a["ll"])) / (a["n"] * len(a["ll"]))
+    return np.array([np.sum(b["ll"]) / (b["n"] * len(b["ll"]))
+                     - np.sum(a["ll"]) / (a["n"] * len(a["ll"]))
                      for a, b in zip(own, other, strict=True)])
 
 
@@ -39,9 +40,10 @@ def rule(acc_guard=False, alpha=None, min_gain=MIN_GAIN):
         for m in MASSES[1:]:
             ll, acc = curves(rec["heldout"][m])
             s = round(float(np.mean(ll)), 5)
-            if np.min(ll - base_ll) < 0 or s < float(np.mean(base_ll)) + min_gain:
+            n = min(len(ll), len(base_ll))  # orders of different lengths: the common steps
+            if np.min(ll[:n] - base_ll[:n]) < 0 or s < float(np.mean(base_ll)) + min_gain:
                 continue
-            if acc_guard and np.min(acc - base_acc) < 0:
+            if acc_guard and np.min(acc[:n] - base_acc[:n]) < 0:
                 continue
             if alpha is not None:
                 g = per_object_gain(rec, m)
@@ -57,6 +59,34 @@ def rule(acc_guard=False, alpha=None, min_gain=MIN_GAIN):
     return choose
 
 
+def oracle(rec):
+    """Not a rule: the mass whose learned-order gain over own on the *test* objects is
+    largest (ties: own) -- how far a per-fold choice of the mass could go at best."""
+    def mean_gain(m):
+        a, b = rec["test"]["0"]["learned"], rec["test"][m]["learned"]
+        k = min(len(a["right"]), len(b["right"]))
+        return float(np.mean(np.subtract(b["right"][:k], a["right"][:k])))
+    return max(MASSES, key=lambda m: (mean_gain(m), m == "0"))
+
+
+def oracle_worst(rec):
+    """Not a rule: the mass whose worst step (any order, any k) against own on the fold's
+    *test* objects is highest (ties: own)."""
+    def worst(m):
+        vals = []
+        for o in ORDERS:
+            a, b = rec["test"]["0"][o], rec["test"][m][o]
+            k = min(len(a["right"]), len(b["right"]))
+            vals.append(float(np.min(np.subtract(b["right"][:k], a["right"][:k]))))
+        return min(vals)
+    return max(MASSES, key=lambda m: (worst(m), m == "0"))
+
+
+def never(rec):
+    """Not a rule either: the target's own statistics always (gain 0 everywhere)."""
+    return "0"
+
+
 RULES = {
     "shipped (re-derived)": rule(),
     "+ held-out accuracy never below own at any k": rule(acc_guard=True),
@@ -68,22 +98,28 @@ RULES = {
     "min gain 0.05": rule(min_gain=0.05),
     "min gain 0.08": rule(min_gain=0.08),
     "min gain 0.1": rule(min_gain=0.1),
+    "oracle on the test objects (an upper bound, not a rule)": oracle,
+    "oracle on the fold's worst step (not a rule)": oracle_worst,
 }
 
 
 def score(records, choose):
-    """Gain by k per order of the chosen masses over own, pooled over folds."""
+    """Gain by k per order of the chosen masses over own, pooled over folds (a fold whose
+    order is shorter keeps its final belief, as the protocol pads it)."""
     out = {}
     for order in ORDERS:
-        right_own = right_b = n = 0
+        pairs = []
         for rec in records:
             m = choose(rec)
-            a, b = rec["test"]["0"][order], rec["test"][m][order]
-            K = max(len(a["right"]), len(b["right"]))
-            pad = (lambda r: np.array(r + [r[-1]] * (K - len(r)), dtype=float))  # noqa: E731
-            right_own = right_own + pad(a["right"])
-            right_b = right_b + pad(b["right"])
-            n += a["n"]
+            pairs.append((rec["test"]["0"][order], rec["test"][m][order]))
+        K = max(max(len(a["right"]), len(b["right"])) for a, b in pairs)
+
+        def pad(r, K=K):
+            return np.array(r + [r[-1]] * (K - len(r)), dtype=float)
+
+        right_own = sum(pad(a["right"]) for a, _ in pairs)
+        right_b = sum(pad(b["right"]) for _, b in pairs)
+        n = sum(a["n"] for a, _ in pairs)
         out[order] = 100.0 * (right_b - right_own) / n
     return out
 

@@ -4,12 +4,14 @@ import json
 from pathlib import Path
 
 here = Path(__file__).parent
-print("| seed | objects | baseline | gated, round 4 (gain) | gated, round 6 (gain) | combined recogniser, round 6 | ECE round 4 / 6 |")
+print("| seed | objects | baseline | gated, round 4 (gain) | gated, round 6 (gain) | "
+      "combined recogniser, round 6 | ECE round 4 / 6 |")
 print("|---|---|---|---|---|---|---|")
 for seed in (1, 2, 3, 4, 5):
     try:
-        a = json.load(open(here.parent / f"fused_session9/margin_content_seed{seed}.json"))
-        b = json.load(open(here / f"round6_content_seed{seed}.json"))
+        a = json.loads((here.parent / f"fused_session9/margin_content_seed{seed}.json")
+                       .read_text())
+        b = json.loads((here / f"round6_content_seed{seed}.json").read_text())
     except FileNotFoundError:
         continue
     for c in b["methods"]["gated"]:
