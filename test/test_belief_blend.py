@@ -12,7 +12,12 @@ import math
 import numpy as np
 import pytest
 
-from ikt_ros.belief.blend import choose_source_mass, heldout_curve, object_groups
+from ikt_ros.belief.blend import (
+    choose_source_mass,
+    heldout_curve,
+    heldout_groups,
+    object_groups,
+)
 from ikt_ros.belief.durations import behavior_durations
 from ikt_ros.belief.learn import fit_belief
 from ikt_ros.belief.tables import EpisodeTable, pooled, table_from_rows
@@ -72,6 +77,22 @@ def test_the_check_holds_one_target_object_out_up_to_ten_objects() -> None:
         own = _table({"hold": 0.5}, objects=n, trials=1, seed=3, prefix="t")
         choice = choose_source_mass(own, source, BEHAVIORS, seed=0)
         assert f"over {groups} groups of the target's {n} objects" in choice.reason, choice
+
+
+def test_the_check_curve_is_the_sum_of_its_held_out_groups() -> None:
+    source = _table({"hold": 0.5}, objects=30, trials=2, seed=5, prefix="s")
+    own = _table({"hold": 0.6}, objects=10, trials=2, seed=3, prefix="t")
+    parts = heldout_groups(own, source, 1.0, BEHAVIORS, seed=0)
+    # one target object out at a time, every episode scored once
+    assert sorted(o for g in parts for o in g.objects) == sorted(set(own.objects.tolist()))
+    assert all(len(g.objects) == 1 for g in parts)
+    assert sum(g.episodes for g in parts) == int(np.sum(own.y >= 0))
+    ll, acc = heldout_curve(own, source, 1.0, BEHAVIORS, seed=0)
+    n = sum(g.episodes for g in parts)
+    assert ll == pytest.approx([float(v) / n for v in np.sum([g.ll for g in parts], axis=0)])
+    assert acc == pytest.approx([100.0 * float(v) / n
+                                 for v in np.sum([g.right for g in parts], axis=0)], abs=0.01)
+    assert all(0 <= r <= g.episodes for g in parts for r in g.right)
 
 
 def test_a_source_that_trusts_another_behavior_is_overruled() -> None:

@@ -109,18 +109,25 @@ def object_groups(objects: Sequence[str], n_groups: int) -> list[list[str]]:
     return [names[i::k] for i in range(k)]
 
 
-def heldout_curve(own: EpisodeTable, source: EpisodeTable | None, mass: float,
-                  behaviors: Sequence[str], *, groups: int = GROUPS, seed: int = 0,
-                  max_trials: int = 1, weights_for: WeightsFor | None = None,
-                  temperature_prior: float | None = None) -> tuple[list[float], list[float]]:
-    """Cross-validated score of ``mass`` over the target's objects after k = 1..B steps
-    (module docstring; its mean over k is the candidate's score), and the held-out accuracy
-    (percent) after k = 1..B steps. ``weights_for``: the context weights of a belief fitted on
-    a table (default: :func:`~ikt_ros.belief.fit.fit_weights`); ``temperature_prior``: as
-    :func:`~ikt_ros.belief.fit.fit_temperatures`' ``prior``."""
-    ll: F64Array | None = None
-    right: F64Array | None = None
-    n_total = 0
+@dataclass(frozen=True)
+class HeldoutGroup:
+    """One group of the check's cross-validation: its held-out target ``objects``, the summed
+    normalised log-likelihood of the true class after k = 1..B steps ``ll`` ``(B,)``, the right
+    answers after k steps ``right`` ``(B,)``, and its ``episodes``."""
+
+    objects: tuple[str, ...]
+    ll: F64Array
+    right: F64Array
+    episodes: int
+
+
+def heldout_groups(own: EpisodeTable, source: EpisodeTable | None, mass: float,
+                   behaviors: Sequence[str], *, groups: int = GROUPS, seed: int = 0,
+                   max_trials: int = 1, weights_for: WeightsFor | None = None,
+                   temperature_prior: float | None = None) -> list[HeldoutGroup]:
+    """The check's cross-validation of ``mass`` over the target's objects, group by group
+    (arguments as :func:`heldout_curve`, which sums them)."""
+    out: list[HeldoutGroup] = []
     log_c = math.log(max(len(own.classes), 2))
     for held in object_groups([str(o) for o in own.objects], groups):
         test_rows = np.isin(own.objects, held) & (own.y >= 0)
@@ -138,15 +145,33 @@ def heldout_curve(own: EpisodeTable, source: EpisodeTable | None, mass: float,
         order = learn_order({"t": fit_on}, {"t": fusion}, behaviors, max_trials=max_trials)
         post = prefix_posteriors(test, fusion, order)  # (B, n, C)
         idx = np.arange(len(test))
-        p_true = post[:, idx, test.y]
         k = min(len(behaviors), post.shape[0])  # the first B steps (orders may repeat)
-        fold_ll = np.log(np.clip(p_true[:k], 1e-12, None)).sum(axis=1) / log_c
-        fold_right = (post[:k].argmax(axis=2) == test.y[None, :]).sum(axis=1).astype(float)
-        ll = fold_ll if ll is None else ll + fold_ll
-        right = fold_right if right is None else right + fold_right
-        n_total += len(test)
-    if n_total == 0 or ll is None or right is None:
+        p_true = post[:k, idx, test.y]
+        out.append(HeldoutGroup(
+            objects=tuple(held),
+            ll=np.log(np.clip(p_true, 1e-12, None)).sum(axis=1) / log_c,
+            right=(post[:k].argmax(axis=2) == test.y[None, :]).sum(axis=1).astype(float),
+            episodes=len(test)))
+    return out
+
+
+def heldout_curve(own: EpisodeTable, source: EpisodeTable | None, mass: float,
+                  behaviors: Sequence[str], *, groups: int = GROUPS, seed: int = 0,
+                  max_trials: int = 1, weights_for: WeightsFor | None = None,
+                  temperature_prior: float | None = None) -> tuple[list[float], list[float]]:
+    """Cross-validated score of ``mass`` over the target's objects after k = 1..B steps
+    (module docstring; its mean over k is the candidate's score), and the held-out accuracy
+    (percent) after k = 1..B steps. ``weights_for``: the context weights of a belief fitted on
+    a table (default: :func:`~ikt_ros.belief.fit.fit_weights`); ``temperature_prior``: as
+    :func:`~ikt_ros.belief.fit.fit_temperatures`' ``prior``."""
+    parts = heldout_groups(own, source, mass, behaviors, groups=groups, seed=seed,
+                           max_trials=max_trials, weights_for=weights_for,
+                           temperature_prior=temperature_prior)
+    n_total = sum(g.episodes for g in parts)
+    if n_total == 0:
         return [], []
+    ll = np.sum([g.ll for g in parts], axis=0)
+    right = np.sum([g.right for g in parts], axis=0)
     return ([float(v) / n_total for v in ll],
             [round(100.0 * float(r) / n_total, 2) for r in right])
 

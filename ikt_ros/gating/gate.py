@@ -220,6 +220,14 @@ def _prior(evidence: GateEvidence, methods: Sequence[str],
     return prior / prior.sum(), dropped
 
 
+def with_share(weights: F64Array, index: int, share: float) -> F64Array:
+    """``weights`` ``(M,)`` with entry ``index`` set to ``share`` and the others scaled in
+    proportion to fill the rest (all 0 when they were)."""
+    others = 1.0 - float(weights[index])
+    rest = weights * (1.0 - share) / others if others > 0 else np.zeros_like(weights)
+    return np.where(np.arange(len(weights)) == index, share, rest)
+
+
 def class_coverage(evidence: GateEvidence) -> float:
     """Share of the task's classes (the probability columns) that the target's own training
     rows hold, in (0, 1]."""
@@ -238,11 +246,10 @@ def _coverage_prior(prior: F64Array, methods: Sequence[str], evidence: GateEvide
             or len(methods) < 2):
         return prior
     b = methods.index("baseline")
-    others = 1.0 - float(prior[b])
-    if others <= 0:  # every transfer candidate was dropped: nothing to lean on
+    if float(prior[b]) >= 1.0:  # every transfer candidate was dropped: nothing to lean on
         return prior
     share = float(prior[b]) * coverage
-    out = np.where(np.arange(len(methods)) == b, share, prior * (1.0 - share) / others)
+    out = with_share(prior, b, share)
     info["coverage_prior_baseline"] = round(share, 4)
     notes.append(f"the target's objects hold {len(np.unique(evidence.y))} of "
                  f"{next(iter(evidence.proba.values())).shape[1]} classes: the baseline "
@@ -295,9 +302,7 @@ def _baseline_skill(evidence: GateEvidence, methods: Sequence[str], weights: F64
     floor = min(cap, float(prior[b]) + slope * skill)
     if skill <= 0 or weights[b] >= floor:
         return weights
-    others = 1.0 - weights[b]
-    out = np.where(np.arange(len(methods)) == b, floor,
-                   weights * (1.0 - floor) / others if others > 0 else 0.0)
+    out = with_share(weights, b, floor)
     info["skill_floor"] = round(floor, 4)
     notes.append(f"the baseline's own out-of-fold skill on {n_objects} target object(s) "
                  f"({skill:.2f} of the way from chance to perfect, one standard error "

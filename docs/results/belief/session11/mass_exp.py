@@ -16,14 +16,9 @@ import json
 import math
 import sys
 
-import numpy as np
-
 import ikt_ros.belief.learn as learn
 import ikt_ros.evaluation.anytime as anytime
-from ikt_ros.belief.blend import SOURCE_MASSES, fitting_table, object_groups
-from ikt_ros.belief.fit import fit_temperatures, fit_weights
-from ikt_ros.belief.fusion import TaskFusion
-from ikt_ros.belief.order import learn_order, prefix_posteriors
+from ikt_ros.belief.blend import SOURCE_MASSES, heldout_groups
 from ikt_ros.cli import main
 
 captured: list = []
@@ -40,34 +35,11 @@ def spy_choose(own, source, behaviors, **kw):
 learn.choose_source_mass = spy_choose
 
 
-def per_group(own, source, mass, behaviors, *, groups, seed, max_trials, weights_for,
-              temperature_prior, **_):
-    """blend.heldout_curve, kept per group (same code path, not aggregated)."""
-    out = []
-    log_c = math.log(max(len(own.classes), 2))
-    for held in object_groups([str(o) for o in own.objects], groups):
-        test_rows = np.isin(own.objects, held) & (own.y >= 0)
-        train = own.subset(~np.isin(own.objects, held))
-        test = own.subset(test_rows)
-        fit_on = fitting_table(train if len(train) else None, source, mass)
-        if fit_on is None or not len(test) or not np.any(fit_on.y >= 0):
-            continue
-        weights = (dict(weights_for(fit_on)) if weights_for is not None
-                   else fit_weights(fit_on, seed=seed))
-        calibrate = train if len(train) and np.any(train.y >= 0) else fit_on
-        fusion = TaskFusion(classes=own.classes, context_weights=weights,
-                            temperatures=fit_temperatures(calibrate, weights, seed=seed,
-                                                          prior=temperature_prior))
-        order = learn_order({"t": fit_on}, {"t": fusion}, behaviors, max_trials=max_trials)
-        post = prefix_posteriors(test, fusion, order)
-        idx = np.arange(len(test))
-        k = min(len(behaviors), post.shape[0])
-        p_true = post[:k, idx, test.y]
-        ll = np.log(np.clip(p_true, 1e-12, None)).sum(axis=1) / log_c
-        right = (post[:k].argmax(axis=2) == test.y[None, :]).sum(axis=1)
-        out.append({"objects": list(held), "ll": ll.tolist(), "right": right.tolist(),
-                    "n": len(test)})
-    return out
+def per_group(own, source, mass, behaviors, **kw):
+    """The shipped check's cross-validation of ``mass``, kept per group
+    (:func:`ikt_ros.belief.blend.heldout_groups`)."""
+    return [{"objects": list(g.objects), "ll": g.ll.tolist(), "right": g.right.tolist(),
+             "n": g.episodes} for g in heldout_groups(own, source, mass, behaviors, **kw)]
 
 
 def unit(setup, method, fold, count, borrow):
@@ -93,9 +65,9 @@ def unit(setup, method, fold, count, borrow):
         if len(masses) > 1:  # the shipped check: its choice and its per-group evidence
             rec["chosen"] = choice
             o, s, b, kw = captured[0]
+            kw = {"groups": learn_groups(), **{k: v for k, v in kw.items() if k != "masses"}}
             for m in SOURCE_MASSES:
-                rec["heldout"][key(m)] = per_group(o, s, m, b, **{
-                    "groups": learn_groups(), **kw})
+                rec["heldout"][key(m)] = per_group(o, s, m, b, **kw)
             continue
         runs = {order: anytime.walk(table, fitted.fusion, learn.with_policy(fitted.plan, order),
                                     setup.task, behaviors) for order in anytime.ORDERS}
