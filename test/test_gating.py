@@ -397,6 +397,32 @@ def test_train_gated_bundle_reports_its_gates(
         manifest["tasks"]["weight"]["contexts"].keys()
 
 
+def test_a_target_missing_classes_gives_its_baseline_less_prior(
+    robots: tuple[FeatureDataset, FeatureDataset], tmp_path: Path
+) -> None:
+    """End to end through ``ikt train``: 4 contents objects hold 4 of the task's classes, so
+    each context's gate records the coverage and, where the prior decides, scales the
+    baseline's half by it."""
+    source, target = robots
+    src, tgt = tmp_path / "src", tmp_path / "tgt"
+    source.save(src)
+    target.save(tgt)
+    out = tmp_path / "bundle"
+    assert main(["train", "--target", str(tgt), "--source", str(src), "--method", "gated",
+                 "--task", "content", "--target-objects", "4", "-o", str(out)]) == 0
+    manifest = json.loads((out / "manifest.json").read_text())
+    n_classes = len(load_bundle(out).models["content"].classes)
+    assert n_classes > 4
+    for ctx in manifest["tasks"]["content"]["contexts"].values():
+        gate = ctx["gate"]
+        coverage = gate["evidence"]["class_coverage"]
+        assert coverage == pytest.approx(4 / n_classes, abs=1e-4)
+        assert f"hold 4 of {n_classes} classes" in gate["why"]
+        if "prior only" in gate["why"]:
+            assert gate["weights"]["baseline"] == pytest.approx(0.5 * coverage, abs=1e-4)
+        assert gate["weights"]["baseline"] < 0.5
+
+
 def test_evaluate_cli_reports_gates_and_candidates(
     robots: tuple[FeatureDataset, FeatureDataset], tmp_path: Path,
     capsys: pytest.CaptureFixture[str]
