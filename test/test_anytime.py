@@ -107,6 +107,15 @@ def test_report_has_the_issue_keys_and_consistent_numbers(robots: tuple) -> None
         assert set(se) == set(ORDERS)
         assert all(len(se[o]) == len(entry["borrowed"]["gain_by_k"][o]) and min(se[o]) >= 0
                    for o in ORDERS)
+        for o in ORDERS:  # the lowest step of each order, with its noise
+            gains, worst = entry["borrowed"]["gain_by_k"][o], entry["borrowed"]["worst_gain"][o]
+            assert worst["gain"] == pytest.approx(min(gains))
+            assert gains[worst["k"] - 1] == pytest.approx(min(gains))
+            assert worst["se"] == pytest.approx(se[o][worst["k"] - 1])
+            if worst["se"] > 0:
+                assert worst["z"] == pytest.approx(worst["gain"] / worst["se"], abs=1e-3)
+            else:
+                assert worst["z"] is None
     full = report["methods"]["baseline"]["40"]
     assert full["all_behaviors_accuracy"] > 60.0  # chance is 25 %
     assert full["all_behaviors_accuracy"] >= full["orders"]["fixed"]["accuracy_by_k"][0]
@@ -134,6 +143,16 @@ def test_gain_standard_error_is_paired_and_clustered_by_object() -> None:
     apart = AnytimeUnit("baseline", "f0", 2, unit.runs, {}, np.zeros(4),
                         episode_objects=("a", "b", "c", "d"))
     assert gain_standard_error([apart], "source", "learned")[0] < se[0]
+
+
+def test_worst_gain_names_the_lowest_step_and_its_noise() -> None:
+    from ikt_ros.evaluation.anytime import worst_gain
+
+    assert worst_gain([1.0, -2.0, 0.5], [1.0, 2.0, 0.5]) == {
+        "k": 2, "gain": -2.0, "se": 2.0, "z": -1.0}
+    # the first of two equal dips; no standard error there: no z
+    assert worst_gain([-1.0, -1.0], [0.0, 1.0]) == {"k": 1, "gain": -1.0, "se": 0.0, "z": None}
+    assert worst_gain([], []) == {"k": None, "gain": None, "se": None, "z": None}
 
 
 def test_learned_order_read_by_distinct_behaviors() -> None:

@@ -336,7 +336,22 @@ def _against_own(units: Sequence[AnytimeUnit], run: str, own: dict[str, Any]) ->
         for o in ORDERS}
     if all(u.episode_objects for u in units):
         summary["gain_se_by_k"] = {o: gain_standard_error(units, run, o) for o in ORDERS}
+        summary["worst_gain"] = {o: worst_gain(summary["gain_by_k"][o],
+                                               summary["gain_se_by_k"][o]) for o in ORDERS}
     return summary
+
+
+def worst_gain(gain: Sequence[float], se: Sequence[float]) -> dict[str, float | int | None]:
+    """The step where ``gain`` (points, per k) is lowest: ``k`` (1-based), ``gain``, its
+    standard error ``se`` and ``z = gain / se`` (None where the standard error is 0: the two
+    plans agree on every episode there). Whether a dip is more than noise: with 95 test
+    objects a per-k standard error is 1.5-2.5 points (docs/belief.md, session 11)."""
+    if not gain:
+        return {"k": None, "gain": None, "se": None, "z": None}
+    i = int(np.argmin(gain))
+    s = float(se[i]) if i < len(se) else 0.0
+    return {"k": i + 1, "gain": float(gain[i]), "se": s,
+            "z": round(float(gain[i]) / s, 3) if s > 0 else None}
 
 
 def gain_standard_error(units: Sequence[AnytimeUnit], run: str, order: str) -> list[float]:
