@@ -28,6 +28,7 @@ from ikt_ros.evaluation.anytime import (
     run_anytime_protocol,
     walk,
 )
+from ikt_ros.evaluation.anytime_plots import print_anytime
 from ikt_ros.evaluation.folds import make_folds
 from ikt_ros.evaluation.setup import EvalSetup, resolve_pairs
 from ikt_ros.transfer import train_transfer
@@ -51,7 +52,8 @@ def _setup(robots: tuple[FeatureDataset, FeatureDataset], task: str) -> EvalSetu
                      source=source, source_robot="src")
 
 
-def test_report_has_the_issue_keys_and_consistent_numbers(robots: tuple) -> None:
+def test_report_has_the_issue_keys_and_consistent_numbers(
+        robots: tuple, capsys: pytest.CaptureFixture[str]) -> None:
     setup = _setup(robots, "weight")
     folds = make_folds(setup.target.objects("tgt"), "weight", n_folds=2, seed=0)
     report = run_anytime_protocol(setup, ["baseline"], folds, [10, 40], progress=False)
@@ -116,6 +118,13 @@ def test_report_has_the_issue_keys_and_consistent_numbers(robots: tuple) -> None
                 assert worst["z"] == pytest.approx(worst["gain"] / worst["se"], abs=1e-3)
             else:
                 assert worst["z"] is None
+    # the printed table names each borrowed order's lowest step with its noise
+    print_anytime(report)
+    lowest = [line for line in capsys.readouterr().out.splitlines() if "lowest:" in line]
+    worst = report["methods"]["baseline"]["10"]["borrowed"]["worst_gain"]["fixed"]
+    assert len(lowest) == 2 * 2 * len(ORDERS)  # borrowed + source-only, 2 counts, 3 orders
+    assert lowest[0].split("lowest:")[1].strip().startswith(
+        f"k={worst['k']} {worst['gain']:+.1f} +- {worst['se']:.1f}")
     full = report["methods"]["baseline"]["40"]
     assert full["all_behaviors_accuracy"] > 60.0  # chance is 25 %
     assert full["all_behaviors_accuracy"] >= full["orders"]["fixed"]["accuracy_by_k"][0]

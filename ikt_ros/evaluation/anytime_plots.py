@@ -121,6 +121,11 @@ def print_anytime(report: dict[str, Any]) -> None:
                     gain = " ".join(f"{g:+5.1f}" for g in block["gain_by_k"][order])
                     se = " ".join(f"{g:5.1f}" for g in block["gain_se_by_k"][order])
                     print(f"  {'gain':>8}: {gain}\n  {'its SE':>8}: {se}")
+                    worst = block.get("worst_gain", {}).get(order)
+                    if worst and worst.get("k") is not None:
+                        z = "" if worst["z"] is None else f", z {worst['z']:+.2f}"
+                        print(f"  {'lowest':>8}: k={worst['k']} {worst['gain']:+.1f} "
+                              f"+- {worst['se']:.1f}{z}")
             for choice in block.get("choices", []):
                 print(f"    fold: {choice.get('used')} (source mass "
                       f"{choice.get('source_mass')}), {choice.get('why')}")
