@@ -228,11 +228,16 @@ def with_share(weights: F64Array, index: int, share: float) -> F64Array:
     return np.where(np.arange(len(weights)) == index, share, rest)
 
 
+def classes_held(evidence: GateEvidence) -> tuple[int, int]:
+    """How many of the task's classes (the probability columns) the target's own training
+    rows hold, and how many there are."""
+    return len(np.unique(evidence.y)), next(iter(evidence.proba.values())).shape[1]
+
+
 def class_coverage(evidence: GateEvidence) -> float:
-    """Share of the task's classes (the probability columns) that the target's own training
-    rows hold, in (0, 1]."""
-    n_classes = next(iter(evidence.proba.values())).shape[1]
-    return len(np.unique(evidence.y)) / max(n_classes, 1)
+    """Share of the task's classes that the target's own training rows hold, in (0, 1]."""
+    held, n_classes = classes_held(evidence)
+    return held / max(n_classes, 1)
 
 
 def _coverage_prior(prior: F64Array, methods: Sequence[str], evidence: GateEvidence,
@@ -240,7 +245,8 @@ def _coverage_prior(prior: F64Array, methods: Sequence[str], evidence: GateEvide
                     notes: list[str]) -> F64Array:
     """The baseline's prior share times its class coverage, the others scaled to the rest
     ``(M,)`` (module docstring)."""
-    coverage = class_coverage(evidence)
+    held, n_classes = classes_held(evidence)
+    coverage = held / max(n_classes, 1)
     info["class_coverage"] = round(coverage, 4)
     if (float(cfg["coverage_prior"]) <= 0 or "baseline" not in methods or coverage >= 1.0
             or len(methods) < 2):
@@ -251,8 +257,7 @@ def _coverage_prior(prior: F64Array, methods: Sequence[str], evidence: GateEvide
     share = float(prior[b]) * coverage
     out = with_share(prior, b, share)
     info["coverage_prior_baseline"] = round(share, 4)
-    notes.append(f"the target's objects hold {len(np.unique(evidence.y))} of "
-                 f"{next(iter(evidence.proba.values())).shape[1]} classes: the baseline "
+    notes.append(f"the target's objects hold {held} of {n_classes} classes: the baseline "
                  f"cannot name the others, so its prior share is {float(prior[b]):.2f} x "
                  f"{coverage:.2f} = {share:.2f}")
     return out
