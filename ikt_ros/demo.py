@@ -16,8 +16,8 @@ units it needs are done, the longest remaining chain first, so the stages overla
 do not depend on ``jobs``; ``results.json`` keeps each unit's CPU seconds (``unit_cpu_s``,
 from which :func:`schedule_s` estimates a stage alone on an idle machine) and the timeline
 (``timeline``: each unit's worker, start and end).
-4. Simulate a UR5 session on novel objects (one per content-weight pair, none of them explored
-   by the target) and replay it through bag_replay -> feature_extractor -> transfer_node once
+4. Simulate a UR5 session on novel objects (every object the target did not explore; the quick
+   run: one per content-weight pair) and replay it through bag_replay -> feature_extractor -> transfer_node once
    per bundle, exactly as ``ikt replay --beliefs`` does: per-trial predictions and, per object,
    the fused belief after every trial (:mod:`ikt_ros.demo_objects`: all behaviors fused, and
    early stopping when the robot follows the plan).
@@ -71,6 +71,9 @@ class DemoPlan:
     edn_params: Mapping[str, Any] = field(default_factory=dict)
     """Further :class:`~ikt_ros.projection.edn.EDN` arguments (e.g. early stopping's
     ``patience``); the bundles' manifests record every EDN parameter."""
+    pair_objects: tuple[str, ...] = ()
+    """One novel object per content-weight pair: the test set of the demos before session 12,
+    a subset of ``novel_objects`` whose object-level results are reported beside."""
 
     def to_dict(self) -> dict[str, Any]:
         """JSON form for results.json."""
@@ -85,6 +88,7 @@ class DemoPlan:
             "augment": self.augment,
             "seed": self.seed,
             "edn_params": dict(self.edn_params),
+            "pair_objects": list(self.pair_objects),
         }
 
 
@@ -111,6 +115,12 @@ def make_plan(quick: bool, seed: int = 0, n_target: int | None = None,
               fast_edn: bool = True) -> DemoPlan:
     """Pick behaviors, objects and sizes; target and novel objects never overlap.
 
+    One object per content-weight pair is drawn first (the quick run's novel objects, the full
+    run's ``pair_objects``), then the target's objects among the rest; the full run tests on
+    every object the target did not explore: one object is then about 1.2 points of an
+    object-level accuracy instead of 5.3, which the early-stop floor (at most 2 points lost)
+    needs (docs/belief.md, session 12).
+
     ``fast_edn``: the full demo's EDNs train with :data:`FAST_EDN` (the default), else with
     the paper's :data:`PAPER_EDN`."""
     rng = np.random.default_rng(seed)
@@ -136,9 +146,11 @@ def make_plan(quick: bool, seed: int = 0, n_target: int | None = None,
                         augment=2, seed=seed,
                         edn_params={k: v for k, v in QUICK_EDN.items() if k != "epochs"})
     edn = FAST_EDN if fast_edn else PAPER_EDN
-    return DemoPlan(BEHAVIORS, tuple(names), target, tuple(novel), trials=5, novel_trials=2,
+    unexplored = tuple(n for n in names if n not in set(target))
+    return DemoPlan(BEHAVIORS, tuple(names), target, unexplored, trials=5, novel_trials=2,
                     edn_epochs=int(edn["epochs"]), augment=5, seed=seed,
-                    edn_params={k: v for k, v in edn.items() if k != "epochs"})
+                    edn_params={k: v for k, v in edn.items() if k != "epochs"},
+                    pair_objects=tuple(novel))
 
 
 @dataclass
@@ -623,6 +635,8 @@ def write_report(result: DemoResult) -> None:
            "jobs": result.jobs, "unit_cpu_s": result.cpu_s, "timeline": result.timeline,
            "extraction": result.extraction,
            "objects": {m: level.to_dict() for m, level in result.objects.items()},
+           "pair_objects": {m: level.on(result.plan.pair_objects)
+                            for m, level in result.objects.items()},
            "floors": result.floors()}
     write_file_atomic(out / "results.json", json.dumps(doc, indent=1) + "\n")
     _plot_accuracy(result, out / "accuracy.png")
@@ -638,8 +652,8 @@ def write_report(result: DemoResult) -> None:
         f"{len(plan.behaviors)} behaviors ({', '.join(plan.behaviors)}).",
         f"Target: simulated UR5 that explored {len(plan.target_objects)} objects "
         f"({', '.join(plan.target_objects)}).",
-        f"Test: a new UR5 session on {len(plan.novel_objects)} novel objects (one per "
-        f"content-weight pair) x {plan.novel_trials} trials, replayed through bag_replay -> "
+        f"Test: a new UR5 session on {len(plan.novel_objects)} novel objects ({_novel_kind(plan)}) "
+        f"x {plan.novel_trials} trials, replayed through bag_replay -> "
         "feature_extractor -> transfer_node.",
         "",
         "Per-trial accuracy on the novel objects (each trial predicted from its own behavior's "
@@ -662,6 +676,13 @@ def write_report(result: DemoResult) -> None:
               "", "Files: `bags/`, `datasets/`, `bundles/`, `predictions/*.jsonl`, "
               "`beliefs/*.jsonl`, `results.json`.", ""]
     write_file_atomic(out / "report.md", "\n".join(lines))
+
+
+def _novel_kind(plan: DemoPlan) -> str:
+    """What the novel objects are, in words."""
+    if plan.pair_objects:
+        return "every object the target did not explore"
+    return "one per content-weight pair"
 
 
 def _object_lines(result: DemoResult) -> list[str]:
@@ -708,6 +729,7 @@ def _object_lines(result: DemoResult) -> list[str]:
               f"{_yes(floors['stop_ok'])}. Methods whose own early stop meets that: "
               f"{', '.join(floors['stop_ok_methods']) or 'none'}.",
               ""]
+    lines += _pair_lines(result)
     if not floors["content_ok"]:
         ranked = sorted(best.context_accuracy["content"].items(), key=lambda kv: -kv[1])
         lines += [
@@ -723,6 +745,26 @@ def _object_lines(result: DemoResult) -> list[str]:
     lines += [f"Live beliefs agree with the core fusion of the same trials on: {agree} objects.",
               ""]
     return lines
+
+
+def _pair_lines(result: DemoResult) -> list[str]:
+    """The object-level results on the earlier demos' test set (one novel object per
+    content-weight pair), a subset of the novel objects; empty when that is all of them."""
+    pairs = result.plan.pair_objects
+    if not pairs or set(pairs) == set(result.plan.novel_objects):
+        return []
+    rows = []
+    for method, level in result.objects.items():
+        sub = level.on(pairs)
+        if not sub["objects"]:
+            continue
+        fused, stop = sub["all_behaviors_accuracy"], sub["stopping"]
+        rows.append(f"{method} " + " / ".join(f"{fused[t]:.1f}" for t in TASKS) + ", stop "
+                    + " / ".join(f"{stop['accuracy'][t]:.1f}" for t in TASKS)
+                    + f" after {stop['mean_behaviors']:.2f} trials")
+    return [f"On the {len(pairs)} objects the demos before session 12 tested on (one per "
+            "content-weight pair; one object is 5.3 points), all fused weight / content %: "
+            + "; ".join(rows) + ".", ""]
 
 
 def _points_lost(level: ObjectLevel) -> dict[str, float]:

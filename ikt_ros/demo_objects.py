@@ -58,6 +58,9 @@ class ObjectLevel:
     bins) of the published beliefs' top probability, every trial of every object."""
     overconfidence: dict[str, float] = field(default_factory=dict)
     """Mean top probability minus accuracy over the same beliefs (> 0: over-confident)."""
+    right: dict[str, dict[str, dict[str, bool]]] = field(default_factory=dict)
+    """Per object label: ``{"all": {task: right}, "stop": {task: right}}`` (live final belief,
+    and the belief at the plan's stop)."""
 
     @property
     def mean_behaviors(self) -> float:
@@ -68,6 +71,21 @@ class ObjectLevel:
     def mean_distinct(self) -> float:
         """Mean distinct behaviors done until the plan's stop."""
         return float(np.mean([len(set(v)) for v in self.used.values()])) if self.used else 0.0
+
+    def on(self, objects: Sequence[str]) -> dict[str, Any]:
+        """Accuracy fused and at the stop, and trials used, over ``objects`` only (those of
+        them this level has); JSON form, percentages rounded to 0.1."""
+        keep = [o for o in objects if o in self.right and o in self.used]
+        if not keep:
+            return {"objects": 0}
+
+        def pct(view: str) -> dict[str, float]:
+            tasks = self.right[keep[0]][view]
+            return {t: round(100 * float(np.mean([self.right[o][view][t] for o in keep])), 1)
+                    for t in tasks}
+        return {"objects": len(keep), "all_behaviors_accuracy": pct("all"),
+                "stopping": {"accuracy": pct("stop"), "mean_behaviors": round(float(
+                    np.mean([len(self.used[o]) for o in keep])), 2)}}
 
     def to_dict(self) -> dict[str, Any]:
         """JSON form (percentages rounded to 0.1)."""
@@ -88,6 +106,7 @@ class ObjectLevel:
             "live_agrees_with_core": self.live_agrees,
             "ece": {t: round(v, 4) for t, v in self.ece.items()},
             "overconfidence": {t: round(v, 4) for t, v in self.overconfidence.items()},
+            "right": self.right,
         }
 
 
@@ -185,11 +204,15 @@ def object_level(method: str, beliefs: Sequence[BeliefReport], bundle: Any, data
     once_right: dict[str, list[bool]] = {t: [] for t in tasks}
     agrees = 0
     labels = {b.object_label: b for b in final.values()}
+    right: dict[str, dict[str, dict[str, bool]]] = {}
     for obj, per_behavior in sorted(evidence.items()):
         belief = follow_plan(per_behavior, fusion, plan, obj, obj)
         used[obj] = belief.behaviors
+        stop = {t: belief.posterior(t).label == task_label(obj, t) for t in tasks}
         for task in tasks:
-            stopped_right[task].append(belief.posterior(task).label == task_label(obj, task))
+            stopped_right[task].append(stop[task])
+        if obj in labels:
+            right[obj] = {"all": {t: _right(labels[obj], t) for t in tasks}, "stop": stop}
         everything = ObjectBelief(obj, fusion, label=obj)
         once = ObjectBelief(obj, fusion, label=obj)
         for recorded in per_behavior.values():
@@ -212,5 +235,5 @@ def object_level(method: str, beliefs: Sequence[BeliefReport], bundle: Any, data
         once={t: float(np.mean(v)) for t, v in once_right.items()},
         used=used, trials_per_object=float(np.mean(depths)) if depths else 0.0,
         context_accuracy=_context_accuracy(evidence, fusion, tasks), live_agrees=agrees,
-        ece=ece, overconfidence=gap,
+        ece=ece, overconfidence=gap, right=right,
     )

@@ -8,6 +8,7 @@ from pathlib import Path
 import pytest
 
 from ikt_ros.cli import main
+from ikt_ros.catalogue import parse_object
 from ikt_ros.demo import make_plan
 
 pytestmark = pytest.mark.slow
@@ -18,7 +19,12 @@ def test_plans_keep_novel_objects_away_from_the_target() -> None:
         plan = make_plan(quick, seed=3)
         assert not set(plan.target_objects) & set(plan.novel_objects)
         assert set(plan.novel_objects) <= set(plan.source_objects)
-        assert len(plan.novel_objects) == 19
+    quick, full = make_plan(True, seed=3), make_plan(False, seed=3)
+    assert len(quick.novel_objects) == 19  # one per content-weight pair
+    # the full demo tests on every object its target did not explore, the pair draw among them
+    assert set(full.novel_objects) == set(full.source_objects) - set(full.target_objects)
+    assert len(full.pair_objects) == 19 and set(full.pair_objects) <= set(full.novel_objects)
+    assert len({(parse_object(o).content, parse_object(o).weight) for o in full.pair_objects}) == 19
 
 
 def test_quick_demo_runs_end_to_end(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -59,9 +65,16 @@ def test_quick_demo_runs_end_to_end(tmp_path: Path, capsys: pytest.CaptureFixtur
         stop = objects["stopping"]
         assert stop["mean_behaviors"] == pytest.approx(
             sum(len(v) for v in used.values()) / len(used), abs=0.01)
+        # per object right / wrong, the source of any subset's accuracy (pair_objects)
+        right = objects["right"]
+        assert set(right) == set(plan["novel_objects"])
         for task in ("weight", "content"):
             assert 0 <= objects["all_behaviors_accuracy"][task] <= 100
             assert 0 <= stop["accuracy"][task] <= 100
+            for view, reported in (("all", objects["all_behaviors_accuracy"][task]),
+                                   ("stop", stop["accuracy"][task])):
+                assert reported == pytest.approx(
+                    100 * sum(r[view][task] for r in right.values()) / len(right), abs=0.06)
     assert set(results["floors"]) >= {"best_method", "weight_ok", "content_ok", "stop_ok",
                                       "stop_ok_methods"}
     for method, objects in results["objects"].items():

@@ -103,3 +103,19 @@ def test_the_full_demo_trains_fast_edns_and_the_papers_are_a_flag_away(
     assert build_parser().parse_args(["demo", "--paper-edn"]).fast_edn is False
     with pytest.raises(SystemExit):
         build_parser().parse_args(["demo", "--paper-edn", "--fast-edn"])
+
+
+def test_object_level_on_a_subset_counts_only_those_objects() -> None:
+    from ikt_ros.demo_objects import ObjectLevel
+
+    right = {"a": {"all": {"weight": True}, "stop": {"weight": False}},
+             "b": {"all": {"weight": True}, "stop": {"weight": True}},
+             "c": {"all": {"weight": False}, "stop": {"weight": False}}}
+    used = {"a": ["shake"], "b": ["shake", "hold", "pick"], "c": ["drop"] * 2}
+    level = ObjectLevel(method="kema", objects=3, all_fused={"weight": 2 / 3}, curve={},
+                        stopped={"weight": 1 / 3}, used=used, trials_per_object=14, right=right)
+    sub = level.on(["a", "b", "unknown"])
+    assert sub["objects"] == 2
+    assert sub["all_behaviors_accuracy"] == {"weight": 100.0}
+    assert sub["stopping"] == {"accuracy": {"weight": 50.0}, "mean_behaviors": 2.0}
+    assert level.on(["unknown"]) == {"objects": 0}

@@ -1,7 +1,8 @@
 """Issue 11 design harness, part 1: simulate, extract and train one `ikt demo` seed (no EDN unless asked) and dump
 what the belief is fitted on (the bundles' out-of-fold episode tables) and the novel objects' per-context evidence.
 
-Usage: python prep.py SEED OUT_FOLDER baseline,kema,gated  (bags in OUT_FOLDER are reused).
+Usage: python prep.py SEED OUT_FOLDER baseline,kema,gated [all]  (bags in OUT_FOLDER are reused;
+``all``: the novel objects are every object the target did not explore, session 12).
 """
 import dataclasses, json, sys, time
 from pathlib import Path
@@ -16,6 +17,9 @@ from ikt_ros.gating.model import held_out_view
 seed = int(sys.argv[1]); out = Path(sys.argv[2]); methods = sys.argv[3].split(",")
 out.mkdir(parents=True, exist_ok=True)
 plan = D.make_plan(False, seed, fast_edn=False)  # the plan of sessions 6-7 (EDN only if asked)
+if len(sys.argv) > 4 and sys.argv[4] == "all":  # the demo's plan today (its EDN epochs too)
+    plan = dataclasses.replace(D.make_plan(False, seed), novel_objects=tuple(
+        n for n in plan.source_objects if n not in set(plan.target_objects)))
 t0 = time.time()
 sessions = D._sessions(plan, seed)
 for s in sessions:
@@ -28,7 +32,7 @@ source = merge(ex[s.name][0] for s in sessions if s.robot == "baxter")
 target, novel = ex["ur5_target"][0], ex["ur5_novel"][0]
 pairs = [(c, c) for c in target.contexts("ur5") if c in set(source.contexts("baxter"))]
 ctx = {"plan": plan, "target": target, "source": source, "pairs": pairs,
-       "source_objects": source.objects("baxter"), "edn_params": {}}
+       "source_objects": source.objects("baxter"), "edn_params": dict(plan.edn_params)}
 models = {}
 if "gated" in methods or "kema" in methods:
     models.update(D._train_unit("models", (("kema", "gated"), D.TASKS), ctx))
