@@ -17,10 +17,11 @@ do not depend on ``jobs``; ``results.json`` keeps each unit's CPU seconds (``uni
 from which :func:`schedule_s` estimates a stage alone on an idle machine) and the timeline
 (``timeline``: each unit's worker, start and end).
 4. Simulate a UR5 session on novel objects (every object the target did not explore; the quick
-   run: one per content-weight pair) and replay it through bag_replay -> feature_extractor -> transfer_node once
-   per bundle, exactly as ``ikt replay --beliefs`` does: per-trial predictions and, per object,
-   the fused belief after every trial (:mod:`ikt_ros.demo_objects`: all behaviors fused, and
-   early stopping when the robot follows the plan).
+   run: one per content-weight pair) and replay it through bag_replay -> feature_extractor ->
+   transfer_node once per bundle, exactly as ``ikt replay --beliefs`` does: per-trial
+   predictions and, per object, the fused belief after every trial
+   (:mod:`ikt_ros.demo_objects`: all behaviors fused, and early stopping when the robot
+   follows the plan).
 5. Print the accuracy tables and write a report folder: ``report.md``, ``results.json``, plots,
    the predictions and beliefs (JSON lines) and the bundles.
 
@@ -652,8 +653,8 @@ def write_report(result: DemoResult) -> None:
         f"{len(plan.behaviors)} behaviors ({', '.join(plan.behaviors)}).",
         f"Target: simulated UR5 that explored {len(plan.target_objects)} objects "
         f"({', '.join(plan.target_objects)}).",
-        f"Test: a new UR5 session on {len(plan.novel_objects)} novel objects ({_novel_kind(plan)}) "
-        f"x {plan.novel_trials} trials, replayed through bag_replay -> "
+        f"Test: a new UR5 session on {len(plan.novel_objects)} novel objects "
+        f"({_novel_kind(plan)}) x {plan.novel_trials} trials, replayed through bag_replay -> "
         "feature_extractor -> transfer_node.",
         "",
         "Per-trial accuracy on the novel objects (each trial predicted from its own behavior's "

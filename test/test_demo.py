@@ -7,8 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from ikt_ros.cli import main
 from ikt_ros.catalogue import parse_object
+from ikt_ros.cli import main
 from ikt_ros.demo import make_plan
 
 pytestmark = pytest.mark.slow
@@ -24,7 +24,8 @@ def test_plans_keep_novel_objects_away_from_the_target() -> None:
     # the full demo tests on every object its target did not explore, the pair draw among them
     assert set(full.novel_objects) == set(full.source_objects) - set(full.target_objects)
     assert len(full.pair_objects) == 19 and set(full.pair_objects) <= set(full.novel_objects)
-    assert len({(parse_object(o).content, parse_object(o).weight) for o in full.pair_objects}) == 19
+    pairs = {(parse_object(o).content, parse_object(o).weight) for o in full.pair_objects}
+    assert len(pairs) == 19
 
 
 def test_quick_demo_runs_end_to_end(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
