@@ -589,15 +589,15 @@ def _training_rows(plan: DemoPlan, seed: int, source: Any, target: Any) -> tuple
     return context, work
 
 
-DEMO_BELIEF: dict[str, Any] = {"temperature_prior": 0.0, "weight_rule": "fitted"}
+DEMO_BELIEF: dict[str, Any] = {"temperature_prior": 0.0}
 """Options of the demo bundles' belief fit (:func:`ikt_ros.belief.learn.fit_belief`), chosen
-on demo seeds 1-3, never on seed 0's novel objects (docs/belief.md, sessions 7 and 8): no
-prior on the temperatures (the gated bundle's stop met the early-stop floor on all three
-seeds, 2.3-6.6 trials, none lost; with the default prior of 5 episodes on two, 2.8-10.1
-trials), and the context weights fitted (since session 8 the default chooses between them and
-the recognisers' on held-out objects below 20 objects; on the design seeds that raised the
-KEMA bundle's all-fused contents on two seeds but let the gated stop meet the floor on one
-seed instead of three)."""
+on demo seeds 1-3, never on seed 0's novel objects (docs/belief.md, sessions 7, 8 and 12): no
+prior on the temperatures, and the library's default context weights (chosen between the
+fitted ones and the recognisers' on held-out objects). Session 12 scored 24 option sets on the
+design seeds with every unexplored object as a test object (85 a seed, not 19): with these
+the best method's stop meets the early-stop floor on one seed of three and loses at most 1.1
+points; with the weights always fitted (sessions 8-11) on none, and the gated stop then loses
+3.5-9.4 points that the 19-object subsets had hidden."""
 
 
 def _save_bundle(method: str, context: Mapping[str, Any], path: Path,

@@ -119,3 +119,12 @@ def test_object_level_on_a_subset_counts_only_those_objects() -> None:
     assert sub["all_behaviors_accuracy"] == {"weight": 100.0}
     assert sub["stopping"] == {"accuracy": {"weight": 50.0}, "mean_behaviors": 2.0}
     assert level.on(["unknown"]) == {"objects": 0}
+
+
+def test_every_demo_method_has_its_own_plot_colour() -> None:
+    from ikt_ros.demo import METHODS
+    from ikt_ros.evaluation.plots import COLORS
+
+    # a method without one takes matplotlib's cycle colour: its line and its stop marker differed
+    assert set(METHODS) <= set(COLORS)
+    assert len({COLORS[m] for m in METHODS}) == len(METHODS)

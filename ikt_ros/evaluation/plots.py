@@ -7,8 +7,11 @@ from typing import Any
 
 from ikt_ros.io.outputs import save_figure
 
-COLORS = {"baseline": "#d16a8a", "kema": "#2b6cb0", "edn": "#2f855a"}
-LABELS = {"baseline": "Baseline (target only)", "kema": "KEMA transfer", "edn": "EDN transfer"}
+COLORS = {"baseline": "#d16a8a", "kema": "#2b6cb0", "edn": "#2f855a", "gated": "#dd6b20"}
+"""One colour per method, so a method looks the same in every plot (a method missing here would
+take matplotlib's next cycle colour, and its line and its markers could differ)."""
+LABELS = {"baseline": "Baseline (target only)", "kema": "KEMA transfer", "edn": "EDN transfer",
+          "gated": "Gated (per-context gate)"}
 
 
 def plot_report(report: dict[str, Any], path: str | Path) -> Path:
