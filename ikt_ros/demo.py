@@ -597,7 +597,7 @@ fitted ones and the recognisers' on held-out objects). Session 12 scored 24 opti
 design seeds with every unexplored object as a test object (85 a seed, not 19): with these
 the best method's stop meets the early-stop floor on one seed of three and loses at most 1.1
 points; with the weights always fitted (sessions 8-11) on none, and the gated stop then loses
-3.5-9.4 points that the 19-object subsets had hidden."""
+7.1 and 3.5 weight points on two seeds, where the 19-object subsets had shown no loss."""
 
 
 def _save_bundle(method: str, context: Mapping[str, Any], path: Path,

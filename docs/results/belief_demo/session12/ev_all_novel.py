@@ -25,7 +25,7 @@ if __name__ == "__main__":
     doc = {"options": kw}
     for path in sys.argv[3:]:
         seed, inputs, _ = load(path)
-        pairs = set(D.make_plan(False, seed).novel_objects)
+        pairs = set(D.make_plan(False, seed).pair_objects)  # the 19-object draw
         entry = doc.setdefault(f"seed {seed}", {})
         for m in METHODS:
             if m not in inputs:
