@@ -168,6 +168,14 @@ def _header(fp: Any) -> tuple[tuple[int, ...], bool, np.dtype[Any]]:
     raise ValueError(f"unsupported .npy version {version}")  # pragma: no cover
 
 
+ARCHIVE_BYTES_ERRORS: tuple[type[Exception], ...] = (OSError, EOFError, zlib.error,
+                                                     lzma.LZMAError)
+"""What reading a damaged archive's *bytes* raises (a deflated or LZMA entry raises
+``zlib.error`` or ``lzma.LZMAError``, neither an ``OSError``; bzip2's is), as opposed to a
+damaged header's text: :func:`_checked_header` lets these through and :func:`load_npz` turns
+them, with the rest of :data:`UNREADABLE_ARCHIVE`, into its one-line error."""
+
+
 def _checked_header(fp: Any) -> tuple[tuple[int, ...], bool, np.dtype[Any]]:
     """:func:`_header`, whose every failure is a ``ValueError``: a damaged header makes
     ``np.dtype`` raise ``TypeError`` (``'<q9'``) and numpy's reader, which tokenizes and
@@ -175,18 +183,18 @@ def _checked_header(fp: Any) -> tuple[tuple[int, ...], bool, np.dtype[Any]]:
     ``tokenize.TokenError``, ...). All of them mean the same thing here."""
     try:
         return _header(fp)
-    except (OSError, EOFError, zlib.error, lzma.LZMAError):
+    except ARCHIVE_BYTES_ERRORS:
         raise  # reading the archive's bytes failed, not the header's text: load_npz says so
     except Exception as err:
         raise ValueError(f"unreadable .npy header ({error_reason(err)})") from err
 
 
 UNREADABLE_ARCHIVE: tuple[type[Exception], ...] = (
-    OSError, ValueError, EOFError, zipfile.BadZipFile, KeyError, NotImplementedError,
-    RuntimeError, zlib.error, lzma.LZMAError)
-"""What ``zipfile`` and numpy's header reader raise for a damaged archive, turned into
-:func:`load_npz`'s one-line error. A damaged deflated or LZMA entry raises ``zlib.error`` or
-``lzma.LZMAError``, neither an ``OSError`` (bzip2's is)."""
+    *ARCHIVE_BYTES_ERRORS, ValueError, zipfile.BadZipFile, KeyError, NotImplementedError,
+    RuntimeError)
+"""What ``zipfile`` and numpy's header reader raise for a damaged archive (its bytes,
+:data:`ARCHIVE_BYTES_ERRORS`, or its structure), turned into :func:`load_npz`'s one-line
+error."""
 
 
 def load_npz(payload: bytes, where: str, *, error: type[IktError],
