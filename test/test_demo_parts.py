@@ -128,3 +128,30 @@ def test_every_demo_method_has_its_own_plot_colour() -> None:
     # a method without one takes matplotlib's cycle colour: its line and its stop marker differed
     assert set(METHODS) <= set(COLORS)
     assert len({COLORS[m] for m in METHODS}) == len(METHODS)
+
+
+def test_the_report_shows_the_pair_subset_only_when_it_is_a_subset(tmp_path: Path) -> None:
+    import dataclasses
+
+    from ikt_ros.demo import DemoResult, _pair_lines
+    from ikt_ros.demo_objects import ObjectLevel
+
+    plan = make_plan(False, seed=3)
+    right = {o: {"all": {"weight": True, "content": i % 2 == 0},
+                 "stop": {"weight": True, "content": False}}
+             for i, o in enumerate(plan.novel_objects)}
+    used = {o: ["shake", "drop"] for o in plan.novel_objects}
+    level = ObjectLevel(method="kema", objects=len(right), all_fused={}, curve={}, stopped={},
+                        used=used, trials_per_object=14, right=right)
+    result = DemoResult(plan=plan, accuracy={}, predictions={}, timings_s={}, out=tmp_path,
+                        objects={"kema": level})
+    (line, blank) = _pair_lines(result)
+    expected = level.on(plan.pair_objects)
+    assert expected["objects"] == 19 and blank == ""
+    assert line.startswith("On the 19 objects")
+    assert (f"kema {expected['all_behaviors_accuracy']['weight']:.1f} / "
+            f"{expected['all_behaviors_accuracy']['content']:.1f}, stop 100.0 / 0.0 after "
+            "2.00 trials") in line
+    # the quick plan tests on the pair draw itself: nothing to show beside
+    same = dataclasses.replace(plan, novel_objects=plan.pair_objects)
+    assert _pair_lines(dataclasses.replace(result, plan=same)) == []
