@@ -33,6 +33,8 @@ transfer_node:
     beliefs_topic: /ikt/object_beliefs  # one ObjectBelief per trial per object session
     max_sessions: 64                  # object sessions open at once (the least recent closes)
     session_idle_timeout_s: 300.0     # sensor seconds without a trial before a session closes
+    exploration_policy: ""            # "": the bundle's plan; or fixed, learned, active
+    stop_confidence: 0.0              # 0: the bundle's learned stop; else settle at this posterior
 
 bag_replay:
   ros__parameters:

@@ -14,7 +14,8 @@ import pytest
 from conftest import synthetic_dataset
 
 from ikt_ros.belief.durations import behavior_durations
-from ikt_ros.belief.learn import fit_belief, prefix_posteriors, with_policy
+from ikt_ros.belief.learn import fit_belief, prefix_posteriors
+from ikt_ros.belief.plan import with_policy
 from ikt_ros.belief.tables import table_from_oof
 from ikt_ros.bundle import load_bundle
 from ikt_ros.cli import main

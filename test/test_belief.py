@@ -292,3 +292,20 @@ def test_posterior_is_fused_again_when_the_evidence_changes() -> None:
         behavior="shake", t_ns=1, trial=0,
         probabilities={"weight": {"shake-force": np.array([0.1, 0.2, 0.7])}})
     assert belief.posterior("weight").label == fusion.tasks["weight"].classes[2]
+
+
+def test_plan_overrides_check_their_values() -> None:
+    from ikt_ros.belief.plan import with_policy, with_stop_confidence
+    from ikt_ros.errors import ModelError
+
+    plan = ExplorationPlan(order=("hold", "shake"), policy="learned", threshold=0.9,
+                           thresholds={"weight": 0.8}, thresholds_by_k={"weight": (0.95,)})
+    stop = with_stop_confidence(plan, 0.6)
+    assert stop.threshold_of("weight", 1) == 0.6 == stop.threshold_of("content", 0)
+    assert stop.order == plan.order and stop.policy == "learned"
+    assert with_policy(plan, "fixed").order == ("hold", "shake")  # the paper's order
+    for bad in (0.0, 1.5, -0.1):
+        with pytest.raises(ModelError, match="stop confidence"):
+            with_stop_confidence(plan, bad)
+    with pytest.raises(ModelError, match="greedy"):
+        with_policy(plan, "greedy")

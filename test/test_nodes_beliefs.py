@@ -241,3 +241,47 @@ def test_gain_and_stamp_of_a_belief(bundle_dir: Path, trials: dict) -> None:
     assert msg.gain_unit == plan.gain
     gain = float(msg.expected_gain)
     assert math.isnan(gain) or gain >= 0.0
+
+
+def test_the_operator_overrides_the_plan_at_run_time(bundle_dir: Path, trials: dict) -> None:
+    host, node, probe = host_with(bundle_dir)
+    obj = support.OBJECTS[0]
+    send(host, probe, trials[(obj, "push", 0)], t_s=10, object_id="a")
+    bundle_plan = ExplorationPlan.from_bundle(load_bundle(bundle_dir))
+    assert bundle_plan.policy == "fixed"  # this bundle carries no fitted plan
+    (ok,) = host.set_parameters("transfer_node", {"exploration_policy": "active"})
+    assert ok.successful and node.sessions is not None
+    assert node.sessions.plan.policy == "active"
+    assert node.sessions.plan.order == bundle_plan.order
+    send(host, probe, trials[(obj, "push", 1)], t_s=15, object_id="a")
+    # no confusions in the bundle: active follows the order, shake first of those not done
+    assert probe.beliefs[-1].next_behavior == "shake" or probe.beliefs[-1].done
+    # a stop confidence no posterior misses settles every object after one trial ...
+    (ok,) = host.set_parameters("transfer_node", {"stop_confidence": 0.01})
+    assert ok.successful
+    send(host, probe, trials[(support.OBJECTS[1], "drop", 0)], t_s=20, object_id="b")
+    last = probe.beliefs[-1]
+    assert last.done and last.next_behavior == ""
+    # ... and 1.0 only a certain one: the same trial, another object, goes on
+    (ok,) = host.set_parameters("transfer_node", {"stop_confidence": 1.0})
+    assert ok.successful
+    send(host, probe, trials[(support.OBJECTS[1], "drop", 0)], t_s=25, object_id="c")
+    assert not probe.beliefs[-1].done and probe.beliefs[-1].next_behavior
+    # a policy the plan does not know is refused; the one in use stays
+    (refused,) = host.set_parameters("transfer_node", {"exploration_policy": "greedy"})
+    assert not refused.successful and "greedy" in refused.reason
+    assert node.policy == "active" and node.sessions.plan.policy == "active"
+    assert node.health.counters["refused parameter changes"] == 1
+    # back to the bundle's own plan
+    results = host.set_parameters("transfer_node", {"exploration_policy": "",
+                                                    "stop_confidence": 0.0})
+    assert [r.successful for r in results] == [True, True]
+    assert node.sessions.plan == bundle_plan
+
+
+def test_a_start_up_plan_override_applies_to_the_first_trial(bundle_dir: Path,
+                                                            trials: dict) -> None:
+    host, node, probe = host_with(bundle_dir, stop_confidence=0.01)
+    send(host, probe, trials[(support.OBJECTS[2], "shake", 0)], t_s=10, object_id="a")
+    assert probe.beliefs[-1].done
+    assert node.sessions is not None and node.sessions.plan.thresholds_by_k == {}

@@ -115,3 +115,31 @@ def test_cli_beliefs(unlabeled_bag: Path, bundle_dir: Path, tmp_path: Path,
                  "--beliefs", str(out)]) == 0
     assert "wrote beliefs" in capsys.readouterr().out
     assert len(out.read_text(encoding="utf-8").splitlines()) == 12
+
+
+def test_cli_plan_overrides(unlabeled_bag: Path, bundle_dir: Path, tmp_path: Path,
+                            capsys: pytest.CaptureFixture[str]) -> None:
+    done = tmp_path / "done.jsonl"
+    assert main(["replay", "--bag", str(unlabeled_bag), "--bundle", str(bundle_dir),
+                 "--beliefs", str(done), "--stop-confidence", "0.01"]) == 0
+    lines = [json.loads(x) for x in done.read_text(encoding="utf-8").splitlines()]
+    assert len(lines) == 12 and all(x["done"] and x["next_behavior"] is None for x in lines)
+    fixed = tmp_path / "fixed.jsonl"
+    assert main(["replay", "--bag", str(unlabeled_bag), "--bundle", str(bundle_dir),
+                 "--beliefs", str(fixed), "--policy", "fixed", "--stop-confidence", "1"]) == 0
+    lines = [json.loads(x) for x in fixed.read_text(encoding="utf-8").splitlines()]
+    # the bag does shake, drop, push on each object: the paper's order over them, no stop
+    nexts = {(tuple(x["behaviors"]), x["next_behavior"]) for x in lines}
+    assert nexts == {(("shake",), "drop"), (("shake", "drop"), "push"),
+                     (("shake", "drop", "push"), None)}
+    capsys.readouterr()
+    assert main(["replay", "--bag", str(unlabeled_bag), "--bundle", str(bundle_dir),
+                 "--policy", "greedy"]) == 2
+    assert "invalid choice: 'greedy'" in capsys.readouterr().err
+
+
+def test_the_cli_policies_are_the_plans() -> None:
+    from ikt_ros.belief.plan import POLICIES
+    from ikt_ros.commands.replay import POLICY_CHOICES
+
+    assert POLICY_CHOICES == POLICIES

@@ -537,9 +537,3 @@ FITTED_ON_GATED = "gated pool out of fold, KEMA held out from its projection"
 (:func:`ikt_ros.gating.model.pooled_oof`)."""
 
 
-def with_policy(plan: ExplorationPlan, policy: str) -> ExplorationPlan:
-    """The same plan under another policy (``fixed`` also resets the order to the paper's)."""
-    if policy == "fixed":
-        return replace(plan, policy="fixed",
-                       order=tuple(b for b in BEHAVIORS if b in set(plan.order)))
-    return replace(plan, policy=policy)

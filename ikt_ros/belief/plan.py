@@ -21,7 +21,7 @@ from __future__ import annotations
 
 from collections import Counter
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -200,6 +200,27 @@ class ExplorationPlan:
 
 
 POLICIES: tuple[str, ...] = ("fixed", "learned", "active")
+
+
+def with_policy(plan: ExplorationPlan, policy: str) -> ExplorationPlan:
+    """The same plan under another policy (``fixed`` also resets the order to the paper's).
+    ``active`` without confusions (gain unit ``"none"``) follows the plan's order."""
+    if policy not in POLICIES:
+        raise ModelError(f"plan: policy {policy!r}: expected one of {', '.join(POLICIES)}")
+    if policy == "fixed":
+        return replace(plan, policy="fixed",
+                       order=tuple(b for b in BEHAVIORS if b in set(plan.order)))
+    return replace(plan, policy=policy)
+
+
+def with_stop_confidence(plan: ExplorationPlan, confidence: float) -> ExplorationPlan:
+    """The same plan, every property settled once its posterior maximum reaches
+    ``confidence`` (in (0, 1]; 1: only a certain posterior stops early) after any number of
+    trials: the learned per-property and per-k thresholds are dropped. An operator's trade of
+    accuracy for robot time; the learned thresholds are the ones measured (docs/belief.md)."""
+    if not 0.0 < confidence <= 1.0:
+        raise ModelError(f"plan: stop confidence {confidence}: expected in (0, 1]")
+    return replace(plan, threshold=float(confidence), thresholds={}, thresholds_by_k={})
 
 
 def _entropy_bits(p: Any) -> Any:

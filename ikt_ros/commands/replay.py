@@ -14,6 +14,10 @@ from typing import Any
 from ikt_ros.commands import argtypes as at
 from ikt_ros.errors import DataLossError, IncompleteError
 
+POLICY_CHOICES = ("fixed", "learned", "active")
+"""``--policy``'s choices: :data:`ikt_ros.belief.plan.POLICIES` (a test keeps them equal), not
+imported, so that parsing the command line stays free of numpy."""
+
 LOST_KEY = "lost messages (damaged bag)"
 """The bag_replay diagnostics key that counts what a damaged bag cost."""
 
@@ -46,16 +50,32 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
                    help="playback rate (0: as fast as possible, the default)")
     p.add_argument("--recover", action="store_true",
                    help="play the intact part of a damaged bag (exit 6 if data was lost)")
+    p.add_argument("--policy", choices=POLICY_CHOICES,
+                   help="transfer_node's exploration_policy (default: the bundle's plan)")
+    p.add_argument("--stop-confidence", type=at.real(0.0, 1.0), metavar="P",
+                   help="transfer_node's stop_confidence: every property settled at this "
+                        "posterior maximum (default: the bundle's learned thresholds)")
     return p
+
+
+def node_parameters(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
+    """The per-node parameters the options set (over a ``--params`` file's)."""
+    parameters: dict[str, dict[str, Any]] = {}
+    if args.recover:
+        parameters["bag_replay"] = {"recover": True}
+    plan = {"exploration_policy": args.policy, "stop_confidence": args.stop_confidence}
+    plan = {k: v for k, v in plan.items() if v is not None}
+    if plan:
+        parameters["transfer_node"] = plan
+    return parameters
 
 
 def run(args: argparse.Namespace) -> int:
     """Replay and print the summary."""
     from ikt_ros.replay import replay
 
-    parameters = {"bag_replay": {"recover": True}} if args.recover else None
     result = replay(args.bag, args.bundle, args.robot, out=args.out, mcap=args.mcap,
-                    params=args.params, rate=args.rate, parameters=parameters,
+                    params=args.params, rate=args.rate, parameters=node_parameters(args) or None,
                     beliefs=args.beliefs)
     print(result.summary())
     lost = max((int(values.get(LOST_KEY, 0)) for values in result.diagnostics.values()),

@@ -27,8 +27,9 @@ from ikt_ros.belief import ExplorationPlan, FusionModel, ObjectBelief, TrialEvid
 from ikt_ros.belief.blend import SOURCE_MASSES
 from ikt_ros.belief.durations import DURATIONS_FROM, behavior_durations
 from ikt_ros.belief.fusion import EPS
-from ikt_ros.belief.learn import MAX_TRIALS, BeliefFit, fit_belief, with_policy
+from ikt_ros.belief.learn import MAX_TRIALS, BeliefFit, fit_belief
 from ikt_ros.belief.order import prefix_posteriors, repeat_rows
+from ikt_ros.belief.plan import with_policy
 from ikt_ros.belief.source import source_tables
 from ikt_ros.belief.tables import EpisodeTable, table_from_oof, table_from_rows
 from ikt_ros.dataset import labeled_rows

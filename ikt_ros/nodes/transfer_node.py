@@ -24,6 +24,11 @@ Object beliefs: every trial is also fused into its object's session
 on ``beliefs_topic`` (``ikt_ros_msgs/ObjectBelief``: behaviors fused, fused distributions, the
 next behavior with its expected gain, ``done``), one message per trial. Sessions opened, idled
 out, evicted and open are counted on ``/diagnostics``; a new bundle closes every session.
+The plan is the bundle's (its learned order and stopping thresholds) unless an operator
+overrides it at run time: ``exploration_policy`` ("": the bundle's; ``fixed``, ``learned`` or
+``active``) and ``stop_confidence`` (0: the bundle's learned thresholds; else every property is
+settled once its posterior maximum reaches it, after any number of trials: robot time traded
+for accuracy). An override applies to the next trial of every open session.
 
 Service ``predict_properties`` (``ikt_ros_msgs/srv/PredictProperties``; ``/predict_properties``
 in the root namespace): mode GIVEN predicts ``request.features``; LATEST the latest trial
@@ -37,7 +42,8 @@ the latest session of ``request.object_label``; both empty: the latest session).
 Parameters: ``bundle_path`` (""), ``confidence_threshold`` (0.5), ``features_topic``
 (/ikt/trial_features), ``predictions_topic`` (/ikt/predictions), ``beliefs_topic``
 (/ikt/object_beliefs), ``service_name`` (predict_properties), ``cache_size`` (256),
-``max_sessions`` (64), ``session_idle_timeout_s`` (300.0), ``diagnostics_period_s`` (1.0).
+``max_sessions`` (64), ``session_idle_timeout_s`` (300.0), ``exploration_policy`` (""),
+``stop_confidence`` (0.0), ``diagnostics_period_s`` (1.0).
 """
 
 from __future__ import annotations
@@ -46,6 +52,7 @@ from collections import OrderedDict
 from typing import Any
 
 from ikt_ros.belief import ExplorationPlan, FusionModel, SessionTable, TrialEvidence
+from ikt_ros.belief.plan import POLICIES, with_policy, with_stop_confidence
 from ikt_ros.bundle import Bundle, context_of, load_bundle
 from ikt_ros.errors import BundleError, ConfigError, IktError, ModelError
 from ikt_ros.records import Prediction, TrialFeatures
@@ -67,9 +74,16 @@ PARAMETER_RANGES: dict[str, ParamRange] = {
     "cache_size": ParamRange(1, UNBOUNDED),
     "max_sessions": ParamRange(1, UNBOUNDED),
     "session_idle_timeout_s": ParamRange(1e-3, UNBOUNDED),
+    "stop_confidence": ParamRange(0.0, 1.0),
     "diagnostics_period_s": ParamRange(0.0, UNBOUNDED),
 }
 """Bounds of the numeric parameters (a ``ParameterDescriptor`` range under rclpy)."""
+
+PLAN_PARAMETERS = ("exploration_policy", "stop_confidence")
+"""The operator's overrides of the bundle's exploration plan (settable at run time)."""
+
+RUNTIME_PARAMETERS = ("bundle_path", "confidence_threshold", *PLAN_PARAMETERS)
+"""Parameters a running node takes; every other one it declares is read at start-up only."""
 
 GIVEN, LATEST, NAMED, BELIEF = 0, 1, 2, 3
 MODES = {GIVEN: "GIVEN", LATEST: "LATEST", NAMED: "NAMED", BELIEF: "BELIEF"}
@@ -94,6 +108,8 @@ class TransferNode(NodeBase):
         beliefs_topic = param("beliefs_topic", "/ikt/object_beliefs")
         self.max_sessions = int(param("max_sessions", 64))
         self.idle_timeout_s = float(param("session_idle_timeout_s", 300.0))
+        self.policy = str(param("exploration_policy", ""))
+        self.stop_confidence = float(param("stop_confidence", 0.0))
         period = param("diagnostics_period_s", 1.0)
 
         self.health = NodeHealth(self, period_s=period)
@@ -128,15 +144,35 @@ class TransferNode(NodeBase):
         self.add_post_set_parameters_callback(self._apply_parameters)
 
     def _declare(self, name: str, default: Any) -> Any:
-        if name not in ("bundle_path", "confidence_threshold"):
+        if name not in RUNTIME_PARAMETERS:
             self._startup_parameters.add(name)
         return declare_in_range(self, name, default, PARAMETER_RANGES)
 
     # -- bundle ----------------------------------------------------------------------------------
 
+    def _plan_of(self, bundle: Bundle) -> ExplorationPlan:
+        """The bundle's plan under the operator's overrides; :class:`ConfigError` for a
+        policy that is not one of ``POLICIES``."""
+        plan = ExplorationPlan.from_bundle(bundle)
+        if self.policy:
+            if self.policy not in POLICIES:
+                raise ConfigError(f"exploration_policy {self.policy!r}: expected '' (the "
+                                  f"bundle's) or one of {', '.join(POLICIES)}")
+            plan = with_policy(plan, self.policy)
+        if self.stop_confidence > 0:
+            plan = with_stop_confidence(plan, self.stop_confidence)
+        return plan
+
     def _load(self, path: str, bundle: Bundle | None = None) -> None:
         bundle = bundle if bundle is not None else load_bundle(path)
-        fusion, plan = FusionModel.from_bundle(bundle), ExplorationPlan.from_bundle(bundle)
+        fusion = FusionModel.from_bundle(bundle)
+        try:
+            plan = self._plan_of(bundle)
+        except ConfigError as err:  # a start-up value: the set-time check never lets one in
+            self.get_logger().error(f"{err}; using the bundle's own policy")
+            self.health.counters["refused parameter changes"] += 1
+            self.policy = ""
+            plan = self._plan_of(bundle)
         if self.sessions is None:
             self.sessions = SessionTable(fusion, plan, max_sessions=self.max_sessions,
                                          idle_timeout_s=self.idle_timeout_s,
@@ -161,6 +197,9 @@ class TransferNode(NodeBase):
                     if not p.value:
                         raise BundleError("an empty bundle_path would unload the bundle")
                     staged[str(p.value)] = load_bundle(str(p.value))
+                elif p.name == "exploration_policy" and p.value not in ("", *POLICIES):
+                    raise ConfigError(f"exploration_policy {p.value!r}: expected '' (the "
+                                      f"bundle's) or one of {', '.join(POLICIES)}")
                 elif p.name in self._startup_parameters:
                     raise ConfigError(f"{p.name}: read at start-up; restart the node")
             except IktError as err:
@@ -182,6 +221,13 @@ class TransferNode(NodeBase):
                 self.threshold = float(p.value)
                 if self.sessions is not None:
                     self.sessions.threshold = self.threshold
+            elif p.name == "exploration_policy":
+                self.policy = str(p.value)
+            elif p.name == "stop_confidence":
+                self.stop_confidence = float(p.value)
+        if self.bundle is not None and self.sessions is not None and any(
+                p.name in PLAN_PARAMETERS for p in params):
+            self.sessions.plan = self._plan_of(self.bundle)
 
     # -- prediction ------------------------------------------------------------------------------
 
