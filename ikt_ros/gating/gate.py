@@ -67,7 +67,8 @@ from ikt_ros.records import F64Array
 GATE_DEFAULTS: dict[str, float] = {"step": 0.1, "shrink": 64.0, "prior_kema": 1.0,
                                    "log_pool": 1.0, "alpha": 0.05, "min_objects": 4.0,
                                    "skill_slope": 4.0, "skill_max": 0.7, "skill_objects": 8.0,
-                                   "skill_z": 1.0, "held_out": 0.0, "coverage_prior": 1.0}
+                                   "skill_z": 1.0, "held_out": 0.0, "coverage_prior": 1.0,
+                                   "skill_by_total": 0.0}
 """Grid step over the simplex, the shrinkage constant (objects) towards the prior,
 ``prior_<method>`` (1 unless given) the prior's unnormalised weight of a candidate, ``log_pool``
 (1: product of experts, 0: linear mix of probabilities), the significance guard (``alpha``,
@@ -76,7 +77,8 @@ it; ``skill_max``; ``skill_objects``: the most target objects with a class-mate 
 and ``held_out`` (1: a transfer candidate's evidence is its held-out view,
 ``GateEvidence.held_out``, where there is one; 0, the default: its in-projection view, as round 4),
 and ``coverage_prior`` (1: the baseline's prior share times its class coverage, see the module
-docstring; 0: round 4's prior whatever the coverage).
+docstring; 0: round 4's prior whatever the coverage), and ``skill_by_total`` (1: the skill rule's
+``skill_objects`` bound counts every target object, 0: those with a class-mate).
 Round 2 (docs/results.md, section 2d) chose the first six on seed-0 folds of the four real UR5
 pairs: the prior is 1/2 baseline, 1/2 KEMA in log space, and 20 target objects of evidence move
 the weights 5/21 of the way to the out-of-fold optimum. Round 4 (issue 14, gate floors) chose
@@ -293,8 +295,10 @@ def _baseline_skill(evidence: GateEvidence, methods: Sequence[str], weights: F64
                     notes: list[str]) -> F64Array:
     """The skill rule (module docstring): the baseline's share raised to its floor ``(M,)``."""
     slope, cap = float(cfg["skill_slope"]), float(cfg["skill_max"])
-    if (slope <= 0 or "baseline" not in methods or len(methods) < 2
-            or not 0 < n_objects <= float(cfg["skill_objects"])):
+    counted = (len(np.unique(evidence.groups)) if float(cfg["skill_by_total"]) > 0
+               else n_objects)
+    if (slope <= 0 or "baseline" not in methods or len(methods) < 2 or n_objects == 0
+            or not 0 < counted <= float(cfg["skill_objects"])):
         return weights
     b = methods.index("baseline")
     hit = np.argmax(evidence.proba["baseline"], axis=1) == evidence.y
