@@ -697,3 +697,29 @@ def test_kema_and_gated_share_fits_bit_for_bit_in_either_order(
         assert isinstance(gated, GatedModel)
         assert gated.components["kema"].recognizer is models["kema"].recognizer
         assert {m: _proba_bytes(models[m], X) for m in alone} == alone
+
+
+def test_the_skill_rule_bound_can_count_every_target_object() -> None:
+    """Ten target objects, eight with a class-mate (an unbalanced target): the skill rule
+    applies by its default count (eight <= ``skill_objects``) and not when every object is
+    counted (``skill_by_total``, measured and not adopted: docs/simulator.md)."""
+    labels = [0] * 5 + [1] * 3 + [2, 3]  # demo design seed 3's weights: 150, 50, 22, 100 g
+    y = np.repeat(np.array(labels), 5)
+    groups = np.repeat(np.array([f"o{i}" for i in range(len(labels))]), 5)
+    base = np.full((len(y), 4), 0.1)
+    base[np.arange(len(y)), y] = 0.7
+    single = np.isin(groups, ["o8", "o9"])
+    base[single, y[single]] = 0.0  # alone in its class: never known out of fold
+    base /= base.sum(axis=1, keepdims=True)
+    kema = np.full((len(y), 4), 0.02)
+    kema[np.arange(len(y)), y] = 0.94
+    ev = GateEvidence(proba={"baseline": base, "kema": kema}, y=y, groups=groups,
+                      source_accuracy={"kema": 0.85})
+    assert decide(ev).evidence["valid_objects"] == 8
+    assert decide(ev).weights["baseline"] == pytest.approx(GATE_DEFAULTS["skill_max"])
+    by_total = decide(ev, {"skill_by_total": 1.0})
+    assert by_total.weights == decide(ev, {"skill_slope": 0.0}).weights
+    assert "skill_floor" not in by_total.evidence
+    # six objects in all: both counts are within the bound
+    few = _leaky_evidence(baseline_right=1.0)
+    assert decide(few, {"skill_by_total": 1.0}).weights == decide(few).weights
