@@ -285,3 +285,13 @@ def test_a_start_up_plan_override_applies_to_the_first_trial(bundle_dir: Path,
     send(host, probe, trials[(support.OBJECTS[2], "shake", 0)], t_s=10, object_id="a")
     assert probe.beliefs[-1].done
     assert node.sessions is not None and node.sessions.plan.thresholds_by_k == {}
+
+
+def test_an_unknown_start_up_policy_falls_back_to_the_bundles(bundle_dir: Path,
+                                                             trials: dict) -> None:
+    host, node, probe = host_with(bundle_dir, exploration_policy="greedy")
+    assert node.policy == "" and node.health.counters["refused parameter changes"] == 1
+    assert node.sessions is not None
+    assert node.sessions.plan == ExplorationPlan.from_bundle(load_bundle(bundle_dir))
+    send(host, probe, trials[(support.OBJECTS[0], "shake", 0)], t_s=10, object_id="a")
+    assert len(probe.beliefs) == 1

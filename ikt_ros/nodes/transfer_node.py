@@ -85,6 +85,16 @@ PLAN_PARAMETERS = ("exploration_policy", "stop_confidence")
 RUNTIME_PARAMETERS = ("bundle_path", "confidence_threshold", *PLAN_PARAMETERS)
 """Parameters a running node takes; every other one it declares is read at start-up only."""
 
+
+def checked_policy(value: Any) -> str:
+    """``value`` as an ``exploration_policy``: "" (the bundle's) or one of ``POLICIES``;
+    :class:`ConfigError` otherwise (the one check for a set and for a start-up value)."""
+    if value not in ("", *POLICIES):
+        raise ConfigError(f"exploration_policy {value!r}: expected '' (the bundle's) or one "
+                          f"of {', '.join(POLICIES)}")
+    return str(value)
+
+
 GIVEN, LATEST, NAMED, BELIEF = 0, 1, 2, 3
 MODES = {GIVEN: "GIVEN", LATEST: "LATEST", NAMED: "NAMED", BELIEF: "BELIEF"}
 
@@ -154,11 +164,9 @@ class TransferNode(NodeBase):
         """The bundle's plan under the operator's overrides; :class:`ConfigError` for a
         policy that is not one of ``POLICIES``."""
         plan = ExplorationPlan.from_bundle(bundle)
-        if self.policy:
-            if self.policy not in POLICIES:
-                raise ConfigError(f"exploration_policy {self.policy!r}: expected '' (the "
-                                  f"bundle's) or one of {', '.join(POLICIES)}")
-            plan = with_policy(plan, self.policy)
+        policy = checked_policy(self.policy)
+        if policy:
+            plan = with_policy(plan, policy)
         if self.stop_confidence > 0:
             plan = with_stop_confidence(plan, self.stop_confidence)
         return plan
@@ -197,9 +205,8 @@ class TransferNode(NodeBase):
                     if not p.value:
                         raise BundleError("an empty bundle_path would unload the bundle")
                     staged[str(p.value)] = load_bundle(str(p.value))
-                elif p.name == "exploration_policy" and p.value not in ("", *POLICIES):
-                    raise ConfigError(f"exploration_policy {p.value!r}: expected '' (the "
-                                      f"bundle's) or one of {', '.join(POLICIES)}")
+                elif p.name == "exploration_policy":
+                    checked_policy(p.value)
                 elif p.name in self._startup_parameters:
                     raise ConfigError(f"{p.name}: read at start-up; restart the node")
             except IktError as err:
