@@ -23,7 +23,9 @@ and ``contexts``: per target context its ``source_context``, ``projection``
 the object belief's fitted fusion and exploration plan (``{"fusion", "plan", "statistics":
 "target"|"source", "durations_from", "episodes", "temperatures_from"}``, :mod:`ikt_ros.belief`;
 bundles written before it existed lack the key and get the fallback fusion and the fixed
-order).
+order); ``class_support``: per task (not ``object``) the target's objects per class the bundle
+knows and which classes out-of-fold evidence could test (two or more objects) or not
+(:mod:`ikt_ros.gating.support`; absent from bundles written before it existed).
 
 A ``gated`` bundle (``method: "gated"``, ``gate_methods``, ``gate_params``) stores per task
 ``components``: per candidate method its ``classes`` and ``contexts`` as above (arrays under
@@ -482,11 +484,27 @@ def build_bundle(
         "sources": [dict(s) for s in sources or ()],
         "tasks": tasks,
         "belief": dict(belief),
+        "class_support": _class_support(models, target_objects),
     }
     if first.method == "gated":
         manifest["gate_methods"] = list(first.gate_methods)
         manifest["gate_params"] = dict(first.gate_params)
     return Bundle(manifest=manifest, models=dict(models))
+
+
+def _class_support(models: Mapping[str, TransferModel],
+                   target_objects: Sequence[str]) -> dict[str, Any]:
+    """``manifest["class_support"]``: per task, the target's objects per class the bundle
+    knows, and which classes out-of-fold evidence could not test
+    (:mod:`ikt_ros.gating.support`)."""
+    from ikt_ros.gating.support import class_support
+
+    out: dict[str, Any] = {}
+    for task, model in models.items():
+        support = class_support(target_objects, task, model.classes)
+        if support is not None:
+            out[task] = support.to_dict()
+    return out
 
 
 def load_bundle(path: str | os.PathLike[str]) -> Bundle:

@@ -669,6 +669,7 @@ def write_report(result: DemoResult) -> None:
     lines += ["", f"Default bundle: `{DEFAULT_METHOD}` (`bundles/{DEFAULT_METHOD}`; its manifest "
               "says per context which recogniser the gate chose, with which weight and why).",
               "", "![accuracy](accuracy.png)", ""]
+    lines += _support_lines(result.plan)
     lines += _object_lines(result)
     if result.timeline:
         lines += ["![timeline](timeline.png) (each unit's process, start and end)", ""]
@@ -677,6 +678,24 @@ def write_report(result: DemoResult) -> None:
               "", "Files: `bags/`, `datasets/`, `bundles/`, `predictions/*.jsonl`, "
               "`beliefs/*.jsonl`, `results.json`.", ""]
     write_file_atomic(out / "report.md", "\n".join(lines))
+
+
+def _support_lines(plan: DemoPlan) -> list[str]:
+    """What the target's objects let the bundles' out-of-fold evidence test (every bundle's
+    ``class_support``; :mod:`ikt_ros.gating.support`)."""
+    from ikt_ros.catalogue import task_label
+    from ikt_ros.gating.support import class_support
+
+    notes = []
+    for task in TASKS:
+        classes = sorted({task_label(o, task) for o in plan.source_objects})
+        support = class_support(plan.target_objects, task, classes)
+        note = support.note() if support is not None else None
+        if note:
+            notes.append(f"- {note}")
+    if not notes:
+        return []
+    return ["Training evidence (every bundle's manifest, `class_support`):", "", *notes, ""]
 
 
 def _novel_kind(plan: DemoPlan) -> str:

@@ -10,6 +10,7 @@ import pytest
 from ikt_ros.catalogue import parse_object
 from ikt_ros.cli import main
 from ikt_ros.demo import make_plan
+from ikt_ros.gating.support import support_notes
 
 pytestmark = pytest.mark.slow
 
@@ -91,6 +92,11 @@ def test_quick_demo_runs_end_to_end(tmp_path: Path, capsys: pytest.CaptureFixtur
             assert not early or lost > 2.0 - 0.11, method
     report = (out / "report.md").read_text()
     assert report.startswith("# ikt demo report") and "Object-level accuracy" in report
+    # the quick target's 8 objects leave classes with one object: the report names them, as
+    # the default bundle's manifest does
+    gated = json.loads((out / "bundles" / "gated" / "manifest.json").read_text())
+    notes = support_notes(gated)
+    assert len(notes) == 2 and all(f"- {note}" in report for note in notes)
     assert "Object-level" in printed
     assert (out / "accuracy.png").stat().st_size > 5_000
     assert (out / "objects.png").stat().st_size > 5_000

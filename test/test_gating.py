@@ -370,7 +370,8 @@ def test_gated_report_names_the_gate_per_context(
 
 
 def test_train_gated_bundle_reports_its_gates(
-    robots: tuple[FeatureDataset, FeatureDataset], tmp_path: Path
+    robots: tuple[FeatureDataset, FeatureDataset], tmp_path: Path,
+    capsys: pytest.CaptureFixture[str]
 ) -> None:
     source, target = robots
     src, tgt = tmp_path / "src", tmp_path / "tgt"
@@ -381,6 +382,9 @@ def test_train_gated_bundle_reports_its_gates(
                "--task", "weight", "--target-objects", "8", "-o", str(out)])
     assert rc == 0
     manifest = json.loads((out / "manifest.json").read_text())
+    # 8 objects of a balanced order: two of each weight, every class testable, no note
+    assert manifest["class_support"]["weight"]["single"] == []
+    assert "out-of-fold evidence tests" not in capsys.readouterr().out
     assert manifest["method"] == "gated" and manifest["gate_methods"] == ["baseline", "kema"]
     for ctx in manifest["tasks"]["weight"]["contexts"].values():
         assert ctx["projection"] == "gated"
@@ -398,11 +402,12 @@ def test_train_gated_bundle_reports_its_gates(
 
 
 def test_a_target_missing_classes_gives_its_baseline_less_prior(
-    robots: tuple[FeatureDataset, FeatureDataset], tmp_path: Path
+    robots: tuple[FeatureDataset, FeatureDataset], tmp_path: Path,
+    capsys: pytest.CaptureFixture[str]
 ) -> None:
     """End to end through ``ikt train``: 4 contents objects hold 4 of the task's classes, so
     each context's gate records the coverage and, where the prior decides, scales the
-    baseline's half by it."""
+    baseline's half by it; the manifest and a note say no class could be tested."""
     source, target = robots
     src, tgt = tmp_path / "src", tmp_path / "tgt"
     source.save(src)
@@ -413,6 +418,10 @@ def test_a_target_missing_classes_gives_its_baseline_less_prior(
     manifest = json.loads((out / "manifest.json").read_text())
     n_classes = len(load_bundle(out).models["content"].classes)
     assert n_classes > 4
+    support = manifest["class_support"]["content"]
+    assert len(support["single"]) == 4 and len(support["absent"]) == n_classes - 4
+    assert f"note: content: out-of-fold evidence tests 0 of {n_classes} classes" in \
+        capsys.readouterr().out
     for ctx in manifest["tasks"]["content"]["contexts"].values():
         gate = ctx["gate"]
         coverage = gate["evidence"]["class_coverage"]

@@ -169,7 +169,10 @@ def settled_floor(full_accuracy: float) -> float:
     objects a 7-class contents belief is right about half the time even after every behavior,
     so it would never reach 0.8 and the robot would never stop early. Where the property is
     learned well (every-behavior accuracy >= 0.8, as on the real UR5 with 76 objects) this is
-    :data:`SETTLED_MIN` unchanged."""
+    :data:`SETTLED_MIN` unchanged. The learners' grid starts at the first of
+    :data:`LOW_THRESHOLDS` and :data:`THRESHOLDS` at or above this floor (a property right 76 %
+    of the time may go no lower than 0.8); putting the floor itself on the grid was measured
+    and not adopted (docs/belief.md, session 13)."""
     return min(SETTLED_MIN, max(full_accuracy, LOW_THRESHOLDS[0]))
 
 

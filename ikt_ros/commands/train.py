@@ -113,6 +113,7 @@ def run(args: argparse.Namespace) -> int:
     from ikt_ros.bundle import build_bundle
     from ikt_ros.catalogue import check_task
     from ikt_ros.dataset import FeatureDataset
+    from ikt_ros.gating.support import support_notes
     from ikt_ros.io.outputs import BUNDLE, claim_folder
     from ikt_ros.sources import check_source_classes, resolve_sources
     from ikt_ros.transfer import TransferOptions, available_source_objects, train_transfer
@@ -186,6 +187,8 @@ def run(args: argparse.Namespace) -> int:
         source_masses=(math.inf,) if args.belief_statistics == "source" else None,
     )
     path = bundle.save(args.output)
+    for note in support_notes(bundle.manifest):
+        print(f"note: {note}")
     plan = bundle.manifest["belief"]["plan"]
     print(f"wrote bundle {path} ({', '.join(tasks)}; feature config "
           f"{bundle.feature_config_hash[:12]}; belief: {bundle.manifest['belief']['statistics']} "

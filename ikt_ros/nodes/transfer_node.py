@@ -55,6 +55,7 @@ from ikt_ros.belief import ExplorationPlan, FusionModel, SessionTable, TrialEvid
 from ikt_ros.belief.plan import POLICIES, with_policy, with_stop_confidence
 from ikt_ros.bundle import Bundle, context_of, load_bundle
 from ikt_ros.errors import BundleError, ConfigError, IktError, ModelError
+from ikt_ros.gating.support import support_notes
 from ikt_ros.records import Prediction, TrialFeatures
 from ikt_ros.runtime.health import NodeHealth
 from ikt_ros.runtime.interfaces import (
@@ -195,6 +196,8 @@ class TransferNode(NodeBase):
         self.get_logger().info(
             f"bundle {path}: {manifest.get('method')} for {manifest.get('target_robot')}, "
             f"tasks {', '.join(bundle.tasks)}, {len(bundle.contexts())} contexts")
+        for note in support_notes(manifest):
+            self.get_logger().warning(f"bundle {path}: {note}")
 
     def _on_parameters(self, params: list[Any]) -> Any:
         """Validation phase: may refuse the set; changes nothing in use."""
