@@ -90,6 +90,18 @@ def solve(walks, allowed):
 LEVELS = tuple(round(x, 2) for x in np.arange(0.20, 1.0001, 0.02))
 
 
+def stops_at(walks, tw, tc):
+    """Per object, the trial at which weight's posterior maximum is >= tw and contents' >= tc
+    (else the walk's end) ``(n,)``, and whether each property is right there ``(n, 2)``."""
+    ks, right = [], []
+    for rights, _, probs in walks:
+        hit = np.nonzero((probs[:, 0] >= tw) & (probs[:, 1] >= tc))[0]
+        k = int(hit[0]) + 1 if len(hit) else len(rights)
+        ks.append(k)
+        right.append(rights[k - 1])
+    return np.asarray(ks), np.asarray(right, bool)
+
+
 def best_thresholds(walks, allowed):
     """The posterior-threshold stop (stop once weight's maximum >= tw and contents' >= tc,
     else at the walk's end) with the fewest mean trials among those within the floor, the pair
@@ -99,13 +111,8 @@ def best_thresholds(walks, allowed):
     found = None
     for tw in LEVELS:
         for tc in LEVELS:
-            ks, right = [], []
-            for rights, _, probs in walks:
-                hit = np.nonzero((probs[:, 0] >= tw) & (probs[:, 1] >= tc))[0]
-                k = int(hit[0]) + 1 if len(hit) else len(rights)
-                ks.append(k)
-                right.append(rights[k - 1])
-            right = np.asarray(right, int)
+            ks, right = stops_at(walks, tw, tc)
+            right = right.astype(int)
             if np.all(right.sum(axis=0) - final.sum(axis=0) >= -allowed):
                 mean = float(np.mean(ks))
                 if found is None or mean < found[0]:

@@ -15,7 +15,7 @@ import numpy as np
 from ikt_ros.demo import DEMO_BELIEF
 from ev import TASKS, evaluate, fit
 from ev2 import load
-from hindsight_stop import walk_rights
+from hindsight_stop import stops_at, walk_rights
 
 METHODS = ("baseline", "kema:mixed", "gated", "edn")
 GRID = tuple(round(x, 2) for x in np.arange(0.20, 1.0001, 0.02))
@@ -34,13 +34,8 @@ def walks_of(path):
 
 def score_pair(walks, tw, tc):
     """(mean trials, points lost per task against every recorded trial fused)."""
-    ks, right = [], []
-    for rights, _, probs in walks:
-        hit = np.nonzero((probs[:, 0] >= tw) & (probs[:, 1] >= tc))[0]
-        k = int(hit[0]) + 1 if len(hit) else len(rights)
-        ks.append(k)
-        right.append(rights[k - 1])
-    right = np.asarray(right, float)
+    ks, right = stops_at(walks, tw, tc)
+    right = right.astype(float)
     final = np.asarray([w[1] for w in walks], float)
     lost = 100.0 * (final.mean(axis=0) - right.mean(axis=0))
     return float(np.mean(ks)), {t: round(float(lost[i]), 1) for i, t in enumerate(TASKS)}
