@@ -420,8 +420,10 @@ def test_a_target_missing_classes_gives_its_baseline_less_prior(
     assert n_classes > 4
     support = manifest["class_support"]["content"]
     assert len(support["single"]) == 4 and len(support["absent"]) == n_classes - 4
-    assert f"note: content: out-of-fold evidence tests 0 of {n_classes} classes" in \
-        capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert f"note: content: out-of-fold evidence tests 0 of {n_classes} classes" in printed
+    # the source's unexplored objects of those classes are named as what to explore next
+    assert "Candidates: " in printed.split("note: content:")[1]
     for ctx in manifest["tasks"]["content"]["contexts"].values():
         gate = ctx["gate"]
         coverage = gate["evidence"]["class_coverage"]

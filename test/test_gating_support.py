@@ -31,6 +31,14 @@ def test_classes_with_fewer_than_two_objects_are_untested() -> None:
     assert "100g, 22g (one target object each)" in note
 
 
+def test_the_note_names_objects_to_explore_for_the_untested_classes() -> None:
+    s = class_support(UNBALANCED, "weight", WEIGHTS)
+    assert s is not None
+    note = s.note(["z-rice-22g", "y-rice-22g", "x-rice-22g", "w-rice-150g", "v-pasta-100g"])
+    assert str(note).endswith("Candidates: 100g: v-pasta-100g; 22g: x-rice-22g, y-rice-22g.")
+    assert "Candidates" not in str(s.note(["w-rice-150g"]))  # a tested class is not suggested
+
+
 def test_a_class_no_target_object_has_is_named_absent() -> None:
     s = class_support(UNBALANCED[:8], "weight", WEIGHTS)
     assert s is not None and s.absent == ["100g", "22g"] and s.single == []

@@ -29,6 +29,9 @@ from ikt_ros.catalogue import task_label
 UNTESTED_BELOW = 2
 """Objects a class needs among the target's for out-of-fold evidence to test it."""
 
+SUGGESTED_PER_CLASS = 2
+"""Objects named per untested class in a note's candidates."""
+
 IDENTITY_TASKS: tuple[str, ...] = ("object",)
 """Tasks whose every class is one object by definition: nothing to report."""
 
@@ -67,8 +70,10 @@ class ClassSupport:
         return cls(task=task, objects_per_class={str(c): int(n) for c, n in
                                                  doc.get("objects_per_class", {}).items()})
 
-    def note(self) -> str | None:
-        """One line for a user when some class cannot be tested, else None."""
+    def note(self, candidates: Sequence[str] = ()) -> str | None:
+        """One line for a user when some class cannot be tested, else None; ``candidates``:
+        objects the target could explore next (e.g. the source's), up to
+        :data:`SUGGESTED_PER_CLASS` of each untested class are named."""
         untested = [*self.single, *self.absent]
         if not untested:
             return None
@@ -78,11 +83,20 @@ class ClassSupport:
             parts.append(f"{', '.join(self.single)} (one target object each)")
         if self.absent:
             parts.append(f"{', '.join(self.absent)} (no target object)")
-        return (f"{self.task}: out-of-fold evidence tests {len(self.tested)} of "
+        text = (f"{self.task}: out-of-fold evidence tests {len(self.tested)} of "
                 f"{len(self.objects_per_class)} classes, those with two or more target objects: "
                 f"{held}; it cannot test {'; '.join(parts)}. The gate's weights and the belief's "
                 "thresholds rest on the tested classes only; explore a second object of the "
                 "others to test them (docs/simulator.md, 'Noticed in session 12').")
+        by_class: dict[str, list[str]] = {}
+        for name in sorted(set(candidates)):
+            label = task_label(name, self.task)
+            if label in untested and len(by_class.setdefault(label, [])) < SUGGESTED_PER_CLASS:
+                by_class[label].append(name)
+        if by_class:
+            text += " Candidates: " + "; ".join(f"{c}: {', '.join(by_class[c])}"
+                                                for c in untested if c in by_class) + "."
+        return text
 
 
 def class_support(objects: Sequence[str], task: str,
@@ -96,16 +110,16 @@ def class_support(objects: Sequence[str], task: str,
                                                       for c in classes})
 
 
-def support_notes(manifest: Mapping[str, Any]) -> list[str]:
+def support_notes(manifest: Mapping[str, Any], candidates: Sequence[str] = ()) -> list[str]:
     """The notes of a bundle manifest's ``class_support`` (none for bundles written before
-    it existed)."""
+    it existed); ``candidates`` as in :meth:`ClassSupport.note`."""
     stored = manifest.get("class_support")
     if not isinstance(stored, Mapping):
         return []
     notes = []
     for task, doc in stored.items():
         if isinstance(doc, Mapping):
-            note = ClassSupport.from_dict(str(task), doc).note()
+            note = ClassSupport.from_dict(str(task), doc).note(candidates)
             if note:
                 notes.append(note)
     return notes
