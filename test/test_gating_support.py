@@ -39,6 +39,14 @@ def test_the_note_names_objects_to_explore_for_the_untested_classes() -> None:
     assert "Candidates" not in str(s.note(["w-rice-150g"]))  # a tested class is not suggested
 
 
+def test_the_short_note_is_one_line_naming_the_untested_classes() -> None:
+    s = class_support(UNBALANCED, "weight", WEIGHTS)
+    assert s is not None and str(s.short_note()).startswith(
+        "weight: 100g, 22g have fewer than two target objects")
+    balanced = class_support(UNBALANCED[:5] + UNBALANCED[:5], "weight", ("150g",))
+    assert balanced is not None and balanced.short_note() is None
+
+
 def test_a_class_no_target_object_has_is_named_absent() -> None:
     s = class_support(UNBALANCED[:8], "weight", WEIGHTS)
     assert s is not None and s.absent == ["100g", "22g"] and s.single == []
@@ -77,5 +85,8 @@ def test_the_manifest_and_the_node_log_name_the_untested_classes(
         OfflineHost(parameters={"transfer_node": {"bundle_path": str(bundle_dir)}}).add_node(
             TransferNode)
     warned = [r.getMessage() for r in caplog.records if r.levelno == logging.WARNING]
-    assert any("weight: out-of-fold evidence tests 0 of 4 classes" in m for m in warned)
+    weights = ", ".join(stored["weight"]["single"])
+    assert f"bundle {bundle_dir}: weight: {weights} have fewer than two target objects" \
+        in warned[0]
     assert any(m.startswith(f"bundle {bundle_dir}: content:") for m in warned)
+    assert all(len(m) < 260 for m in warned)  # one log line each

@@ -99,6 +99,16 @@ class ClassSupport:
         return text
 
 
+    def short_note(self) -> str | None:
+        """The note in one short line (a log line), else None."""
+        untested = [*self.single, *self.absent]
+        if not untested:
+            return None
+        return (f"{self.task}: {', '.join(untested)} have fewer than two target objects; the "
+                "gate's weights and the belief's thresholds were not tested on them "
+                "(manifest class_support)")
+
+
 def class_support(objects: Sequence[str], task: str,
                   classes: Sequence[str]) -> ClassSupport | None:
     """The support of ``task``'s ``classes`` among the target's ``objects`` (names that carry
@@ -110,16 +120,19 @@ def class_support(objects: Sequence[str], task: str,
                                                       for c in classes})
 
 
-def support_notes(manifest: Mapping[str, Any], candidates: Sequence[str] = ()) -> list[str]:
+def support_notes(manifest: Mapping[str, Any], candidates: Sequence[str] = (), *,
+                  short: bool = False) -> list[str]:
     """The notes of a bundle manifest's ``class_support`` (none for bundles written before
-    it existed); ``candidates`` as in :meth:`ClassSupport.note`."""
+    it existed); ``candidates`` as in :meth:`ClassSupport.note`; ``short``: the one-line
+    form (:meth:`ClassSupport.short_note`)."""
     stored = manifest.get("class_support")
     if not isinstance(stored, Mapping):
         return []
     notes = []
     for task, doc in stored.items():
         if isinstance(doc, Mapping):
-            note = ClassSupport.from_dict(str(task), doc).note(candidates)
+            support = ClassSupport.from_dict(str(task), doc)
+            note = support.short_note() if short else support.note(candidates)
             if note:
                 notes.append(note)
     return notes

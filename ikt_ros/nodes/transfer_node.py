@@ -196,7 +196,7 @@ class TransferNode(NodeBase):
         self.get_logger().info(
             f"bundle {path}: {manifest.get('method')} for {manifest.get('target_robot')}, "
             f"tasks {', '.join(bundle.tasks)}, {len(bundle.contexts())} contexts")
-        for note in support_notes(manifest):
+        for note in support_notes(manifest, short=True):
             self.get_logger().warning(f"bundle {path}: {note}")
 
     def _on_parameters(self, params: list[Any]) -> Any:
