@@ -43,6 +43,9 @@ def test_the_short_note_is_one_line_naming_the_untested_classes() -> None:
     s = class_support(UNBALANCED, "weight", WEIGHTS)
     assert s is not None and str(s.short_note()).startswith(
         "weight: 100g, 22g have fewer than two target objects")
+    one = class_support([*UNBALANCED[:9], "s-rice-22g"], "weight", WEIGHTS)  # only 100g
+    assert one is not None and "weight: 100g has fewer" in str(one.short_note())
+    assert str(one.short_note()).endswith("not tested on it (manifest class_support)")
     balanced = class_support(UNBALANCED[:5] + UNBALANCED[:5], "weight", ("150g",))
     assert balanced is not None and balanced.short_note() is None
 

@@ -104,8 +104,9 @@ class ClassSupport:
         untested = [*self.single, *self.absent]
         if not untested:
             return None
-        return (f"{self.task}: {', '.join(untested)} have fewer than two target objects; the "
-                "gate's weights and the belief's thresholds were not tested on them "
+        verb, them = ("has", "it") if len(untested) == 1 else ("have", "them")
+        return (f"{self.task}: {', '.join(untested)} {verb} fewer than two target objects; the "
+                f"gate's weights and the belief's thresholds were not tested on {them} "
                 "(manifest class_support)")
 
 
