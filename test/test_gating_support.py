@@ -65,6 +65,9 @@ def test_a_balanced_target_has_nothing_to_report() -> None:
 def test_identity_and_old_manifests() -> None:
     assert class_support(UNBALANCED, "object", sorted(UNBALANCED)) is None
     assert support_notes({}) == []  # a bundle written before class_support existed
+    for bad in ([1], {"weight": [1]}, {"weight": {"objects_per_class": {"50g": "two"}}},
+                {"weight": {"objects_per_class": [1, 2]}}):
+        assert support_notes({"class_support": bad}) == []  # advice never breaks a load
     doc = class_support(UNBALANCED, "weight", WEIGHTS).to_dict()  # type: ignore[union-attr]
     assert ClassSupport.from_dict("weight", doc).to_dict() == doc
     assert support_notes({"class_support": {"weight": doc}}) == [

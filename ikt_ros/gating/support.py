@@ -98,7 +98,6 @@ class ClassSupport:
                                                 for c in untested if c in by_class) + "."
         return text
 
-
     def short_note(self) -> str | None:
         """The note in one short line (a log line), else None."""
         untested = [*self.single, *self.absent]
@@ -131,9 +130,13 @@ def support_notes(manifest: Mapping[str, Any], candidates: Sequence[str] = (), *
         return []
     notes = []
     for task, doc in stored.items():
-        if isinstance(doc, Mapping):
+        if not isinstance(doc, Mapping):
+            continue
+        try:
             support = ClassSupport.from_dict(str(task), doc)
             note = support.short_note() if short else support.note(candidates)
-            if note:
-                notes.append(note)
+        except (AttributeError, TypeError, ValueError):
+            continue  # advice only: a malformed entry must not stop a bundle from loading
+        if note:
+            notes.append(note)
     return notes
