@@ -50,8 +50,8 @@ if __name__ == "__main__":
     pairs = sorted({p for v in per_seed.values() for p in v})
     seeds = sorted(per_seed)
     print("| pair | " + " | ".join(f"seed {k}" for k in seeds) + " | mean over seeds | "
-          "seeds below -1 | worst count of the seed-mean curve |")
-    print("|---|" + "---|" * (len(seeds) + 3))
+          "seeds below -1 | worst count of the seed-mean curve | seed-mean gain per count |")
+    print("|---|" + "---|" * (len(seeds) + 4))
     for pair in pairs:
         means = [float(np.mean(per_seed[k][pair][1])) for k in seeds if pair in per_seed[k]]
         curves = np.asarray([per_seed[k][pair][1] for k in seeds if pair in per_seed[k]])
@@ -59,4 +59,5 @@ if __name__ == "__main__":
         worst = int(np.argmin(curves.mean(axis=0)))
         print(f"| {pair} | " + " | ".join(f"{m:+.2f}" for m in means) +
               f" | **{np.mean(means):+.2f}** | {sum(m < -1 for m in means)} of {len(means)} | "
-              f"{curves.mean(axis=0)[worst]:+.1f} at {counts[worst]} |")
+              f"{curves.mean(axis=0)[worst]:+.1f} at {counts[worst]} | " +
+              " ".join(f"{g:+.1f}" for g in curves.mean(axis=0)) + " |")
