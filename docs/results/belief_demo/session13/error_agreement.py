@@ -3,7 +3,7 @@ property, every context's answer (argmax of each recorded trial's probabilities)
 of contexts (of different behaviors) that are both wrong on the same object, the share that name
 the same wrong class. Errors that agree do not average out when fused.
 
-Usage: PYTHONPATH=... python error_agreement.py OUT.json DIR/inputs.json ...
+Usage (from the repository root): PYTHONPATH=.:docs/results/belief_demo:docs/results/belief_demo/session12:docs/results/belief_demo/session13 python docs/results/belief_demo/session13/error_agreement.py OUT.json DIR/inputs.json ...
 """
 import itertools, json, sys
 import numpy as np

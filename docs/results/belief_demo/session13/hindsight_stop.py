@@ -14,7 +14,7 @@ The bound is exact: a dynamic programme over objects whose state is each propert
 surplus (right at the stop minus right with everything fused), the surplus clipped at
 ``CLIP`` above (enough for 85 objects, see ``solve``).
 
-Usage: PYTHONPATH=.:docs/results/belief_demo python hindsight_stop.py OUT.json DIR0/inputs.json ...
+Usage (from the repository root): PYTHONPATH=.:docs/results/belief_demo:docs/results/belief_demo/session12:docs/results/belief_demo/session13 python docs/results/belief_demo/session13/hindsight_stop.py OUT.json DIR0/inputs.json ...
 """
 import dataclasses, json, math, sys
 import numpy as np

@@ -2,7 +2,7 @@
 (tw, tc) across design seeds: the most trials any seed uses against the most points any seed
 loses on any property. Shows how far a fixed pair is from the floor on all seeds at once.
 
-Usage: PYTHONPATH=... python pareto.py OUT.json DIR1/inputs.json ...
+Usage (from the repository root): PYTHONPATH=.:docs/results/belief_demo:docs/results/belief_demo/session12:docs/results/belief_demo/session13 python docs/results/belief_demo/session13/pareto.py OUT.json DIR1/inputs.json ...
 """
 import json, sys
 from stop_pairs import GRID, METHODS, score_pair, walks_of

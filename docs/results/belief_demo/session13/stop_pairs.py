@@ -1,6 +1,9 @@
 """Session 13, second rule (PREREGISTERED.md): fixed stop thresholds per property for each demo
 bundle, chosen on design seeds 1-3, then scored on other seeds.
 
+(from the repository root, PYTHONPATH=.:docs/results/belief_demo:docs/results/belief_demo/session12:docs/results/belief_demo/session13
+python docs/results/belief_demo/session13/stop_pairs.py ...)
+
     choose OUT.json DIR1/inputs.json DIR2/inputs.json DIR3/inputs.json   # the design seeds
     score CHOSEN.json OUT.json DIR/inputs.json ...                        # any seeds
 
