@@ -187,7 +187,8 @@ def run(args: argparse.Namespace) -> int:
         source_masses=(math.inf,) if args.belief_statistics == "source" else None,
     )
     path = bundle.save(args.output)
-    unexplored = [o for o in source_objects if o not in set(objects)]
+    explored = set(objects)
+    unexplored = [o for o in source_objects if o not in explored]
     for note in support_notes(bundle.manifest, unexplored):
         print(f"note: {note}")
     plan = bundle.manifest["belief"]["plan"]

@@ -59,6 +59,11 @@ class ClassSupport:
         """Classes no target object has (a target-only recogniser can never name them)."""
         return [c for c, n in self.objects_per_class.items() if n == 0]
 
+    @property
+    def untested(self) -> list[str]:
+        """Classes out-of-fold evidence cannot test: :attr:`single`, then :attr:`absent`."""
+        return [*self.single, *self.absent]
+
     def to_dict(self) -> dict[str, Any]:
         """JSON form (the manifest's ``class_support[task]``)."""
         return {"objects_per_class": dict(self.objects_per_class), "tested": self.tested,
@@ -74,7 +79,7 @@ class ClassSupport:
         """One line for a user when some class cannot be tested, else None; ``candidates``:
         objects the target could explore next (e.g. the source's), up to
         :data:`SUGGESTED_PER_CLASS` of each untested class are named."""
-        untested = [*self.single, *self.absent]
+        untested = self.untested
         if not untested:
             return None
         held = ", ".join(f"{c} ({self.objects_per_class[c]})" for c in self.tested) or "none"
@@ -100,7 +105,7 @@ class ClassSupport:
 
     def short_note(self) -> str | None:
         """The note in one short line (a log line), else None."""
-        untested = [*self.single, *self.absent]
+        untested = self.untested
         if not untested:
             return None
         verb, them = ("has", "it") if len(untested) == 1 else ("have", "them")
